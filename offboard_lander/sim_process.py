@@ -1,0 +1,110 @@
+"""Start `offboard-lander sim` as a child process and stop it by its own handle.
+
+The application talks to the simulator only as it would to a real PX4: over MAVLink, from
+another process. Used by `offboard-lander demo` and by the scenario tests.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+import socket
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import LanderError
+
+READY_LINE = "simulator ready"
+
+
+def free_udp_port() -> int:
+    """A UDP port on loopback that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class SimProcess:
+    """``async with SimProcess(uav_port=..., ugv_port=...) as sim: ...``; ``sim.report`` after exit."""
+
+    def __init__(
+        self,
+        uav_port: int,
+        ugv_port: int,
+        world: Path | None = None,
+        extra: list[str] | None = None,
+        ready_timeout_s: float = 30.0,
+    ):
+        self.uav_port, self.ugv_port = uav_port, ugv_port
+        self._dir = tempfile.TemporaryDirectory(prefix="offboard-lander-sim-")
+        self.report_path = Path(self._dir.name) / "report.json"
+        self.args = [
+            "--uav-port",
+            str(uav_port),
+            "--ugv-port",
+            str(ugv_port),
+            "--report",
+            str(self.report_path),
+        ]
+        if world is not None:
+            self.args += ["--world", str(world)]
+        self.args += extra or []
+        self.ready_timeout_s = ready_timeout_s
+        self.proc: asyncio.subprocess.Process | None = None
+        self.report: dict | None = None
+        self.stdout_lines: list[str] = []
+
+    @property
+    def uav_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.uav_port}"
+
+    @property
+    def ugv_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.ugv_port}"
+
+    async def start(self) -> None:
+        self.proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "offboard_lander", "sim", *self.args,
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        )  # fmt: skip
+        try:
+            async with asyncio.timeout(self.ready_timeout_s):
+                while True:
+                    line = await self.proc.stdout.readline()
+                    if not line:
+                        err = (await self.proc.stderr.read()).decode(errors="replace").strip()
+                        raise LanderError(f"the simulator exited before it was ready: {err}")
+                    self.stdout_lines.append(line.decode().rstrip())
+                    if self.stdout_lines[-1] == READY_LINE:
+                        return
+        except TimeoutError:
+            await self.stop()
+            raise LanderError(f"the simulator was not ready within {self.ready_timeout_s:.0f} s") from None
+
+    async def stop(self, timeout_s: float = 15.0) -> int | None:
+        """SIGINT (the simulator writes its report), then SIGKILL if it does not exit in time."""
+        if self.proc is None:
+            return None
+        if self.proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(signal.SIGINT)
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await self.proc.wait()
+            except TimeoutError:
+                self.proc.kill()
+                await self.proc.wait()
+        if self.report_path.exists():
+            self.report = json.loads(self.report_path.read_text())
+        return self.proc.returncode
+
+    async def __aenter__(self) -> SimProcess:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.stop()
+        self._dir.cleanup()

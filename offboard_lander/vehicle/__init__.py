@@ -1,0 +1,1 @@
+"""Vehicle links: MAVSDK discovery and the helpers every action uses to wait safely."""

@@ -1,0 +1,73 @@
+"""Airframe profiles: the physical vehicle the PX4 model flies.
+
+``sih-quadx`` is PX4's SIH airframe 10040 with the SIH_* parameters of reference/px4-sih;
+``x500`` is the Holybro X500 of PX4's Gazebo model (the paper's vehicle).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from .errors import SimError
+
+
+class AirframeName(enum.StrEnum):
+    X500 = "x500"
+    SIH_QUADX = "sih-quadx"
+
+
+@dataclass(frozen=True, slots=True)
+class Airframe:
+    """Rigid-body and actuator figures of a quadrotor (SI units, body FRD axes)."""
+
+    name: AirframeName
+    mass_kg: float
+    inertia_kg_m2: tuple[float, float, float]
+    thrust_max_n: float  # all rotors together
+    torque_max_nm: tuple[float, float, float]  # body torque at normalized command 1 (roll, pitch, yaw)
+    motor_time_constant_s: float
+    drag_linear_n_per_m_s: float
+    drag_quadratic_n_per_m2_s2: float
+    size_m: float  # rotor tip to tip, for the report and contact footprint
+
+    @property
+    def hover_thrust(self) -> float:
+        """Normalized collective thrust that balances gravity (what PX4's hover estimator finds)."""
+        return self.mass_kg * 9.80665 / self.thrust_max_n
+
+
+AIRFRAMES: dict[AirframeName, Airframe] = {
+    AirframeName.SIH_QUADX: Airframe(
+        name=AirframeName.SIH_QUADX,
+        mass_kg=1.0,
+        inertia_kg_m2=(0.025, 0.025, 0.030),
+        thrust_max_n=4 * 5.0,
+        # SIH: L_ROLL = L_PITCH = 0.2 m, T_MAX 5 N, Q_MAX 0.1 Nm. Full normalized torque is taken as
+        # +-0.75 per rotor: the figure that reproduces the reference tilt responses (summary.md).
+        torque_max_nm=(0.2 * 5.0 * 3, 0.2 * 5.0 * 3, 0.1 * 3),
+        motor_time_constant_s=0.05,
+        drag_linear_n_per_m_s=1.0,
+        drag_quadratic_n_per_m2_s2=0.0,
+        size_m=0.5,
+    ),
+    AirframeName.X500: Airframe(
+        name=AirframeName.X500,
+        mass_kg=2.0,
+        inertia_kg_m2=(0.0217, 0.0217, 0.040),
+        thrust_max_n=4 * 8.55,
+        torque_max_nm=(0.174 * 8.55 * 2, 0.174 * 8.55 * 2, 0.12 * 2),
+        motor_time_constant_s=0.03,
+        drag_linear_n_per_m_s=0.25,
+        drag_quadratic_n_per_m2_s2=0.05,
+        size_m=0.61,
+    ),
+}
+
+
+def airframe(name: str) -> Airframe:
+    try:
+        return AIRFRAMES[AirframeName(name)]
+    except ValueError:
+        known = ", ".join(a.value for a in AirframeName)
+        raise SimError(f"unknown airframe {name!r}; known: {known}") from None

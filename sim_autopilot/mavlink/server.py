@@ -1,0 +1,162 @@
+"""The real-time simulator: the world paced to the wall clock, each vehicle a PX4 on its own UDP port.
+
+Like PX4 SITL, each vehicle sends from its own socket to the port a client listens on (14540 for
+the UAV, 14541 for the UGV) and answers whoever talks to it there. Every socket binds to loopback
+unless asked otherwise. Pacing runs on absolute deadlines: when late it skips (the simulation
+slows down), it never bursts.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import logging
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..world import World
+from .endpoint import VehicleEndpoint
+from .telemetry import MAV_TYPE_GROUND_ROVER, MAV_TYPE_QUADROTOR, TelemetryEncoder, unix_now_s
+
+log = logging.getLogger(__name__)
+
+MAX_LAG_S = 0.25  # behind the wall clock by more than this: drop the lag instead of catching up
+
+
+@dataclass(frozen=True, slots=True)
+class Ports:
+    uav: int = 14540
+    ugv: int = 14541
+    gcs: int | None = None  # QGroundControl listens on 14550
+    host: str = "127.0.0.1"
+    bind_host: str = "127.0.0.1"
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, server: SimServer, endpoint: VehicleEndpoint):
+        self.server = server
+        self.endpoint = endpoint
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        replies = self.endpoint.receive(data, self.server.world.time_s, time.monotonic())
+        for r in replies:
+            self.transport.sendto(r, addr)
+
+    def error_received(self, exc) -> None:  # e.g. ICMP port unreachable while no client listens
+        self.endpoint.stats.counters["socket_errors"] += 1
+
+
+class SimServer:
+    def __init__(self, world: World, ports: Ports = Ports(), record_setpoints: bool = False):
+        self.world = world
+        self.ports = ports
+        boot = unix_now_s()
+        rates = world.config.telemetry.rates()
+        vehicles = {"uav": (world.uav, 1, MAV_TYPE_QUADROTOR), "ugv": (world.ugv, 2, MAV_TYPE_GROUND_ROVER)}
+        self.endpoints = {
+            name: VehicleEndpoint(
+                TelemetryEncoder(model, sysid, mav_type, world.home, model.origin_ned_m, boot),
+                rates,
+                record_setpoints,
+            )
+            for name, (model, sysid, mav_type) in vehicles.items()
+        }
+        self._links: dict[str, list[tuple[asyncio.DatagramTransport, tuple]]] = {}
+        self.overruns = 0
+        self.cpu_s = 0.0
+        self.wall_s = 0.0
+        self.ready = asyncio.Event()
+
+    async def _open(self) -> None:
+        loop = asyncio.get_running_loop()
+        p = self.ports
+        for name, port in (("uav", p.uav), ("ugv", p.ugv)):
+            targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
+            self._links[name] = []
+            for target in targets:
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda n=name: _Protocol(self, self.endpoints[n]), local_addr=(p.bind_host, 0)
+                )
+                self._links[name].append((transport, target))
+
+    def _close(self) -> None:
+        for links in self._links.values():
+            for transport, _ in links:
+                transport.close()
+
+    def _send_due(self) -> None:
+        t = self.world.time_s
+        for name, ep in self.endpoints.items():
+            out = ep.due(t)
+            if not out:
+                continue
+            for transport, target in self._links[name]:
+                for data in out:
+                    transport.sendto(data, target)
+
+    async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None) -> None:
+        """Run in real time until ``duration_s`` of simulation time has passed or ``stop`` is set."""
+        await self._open()
+        world = self.world
+        loop = asyncio.get_running_loop()
+        cpu0, wall0 = time.process_time(), loop.time()
+        anchor_wall, anchor_tick = loop.time(), world.tick
+        self.ready.set()
+        try:
+            while (duration_s is None or world.time_s < duration_s) and not (stop and stop.is_set()):
+                target = anchor_tick + int((loop.time() - anchor_wall) * world.physics_hz)
+                if target - world.tick > MAX_LAG_S * world.physics_hz:
+                    self.overruns += 1
+                    anchor_wall, anchor_tick = loop.time(), world.tick
+                    target = world.tick + world.control_divider
+                while world.tick < target:
+                    world.step()
+                    if world.tick % world.control_divider == 0:
+                        self._send_due()
+                next_tick = (world.tick // world.control_divider + 1) * world.control_divider
+                deadline = anchor_wall + (next_tick - anchor_tick) / world.physics_hz
+                await asyncio.sleep(max(deadline - loop.time(), 0.0))
+        finally:
+            self.cpu_s = time.process_time() - cpu0
+            self.wall_s = loop.time() - wall0
+            self._close()
+        log.info("simulator stopped at t=%.2f s", world.time_s)
+
+    def mute(self, vehicle: str, seconds: float) -> None:
+        """Stop all telemetry from one vehicle for a while (a link failure)."""
+        self.endpoints[vehicle].muted_until_s = self.world.time_s + seconds
+
+    def report(self) -> dict:
+        rep = self.world.recorder.report()
+        links = {}
+        for name, ep in self.endpoints.items():
+            info = {"counters": dict(sorted(ep.stats.counters.items()))}
+            rx = ep.stats.setpoint_rx_s
+            if len(rx) > 2:
+                periods_ms = sorted((b - a) * 1000 for a, b in itertools.pairwise(rx))
+                info["setpoint_stream"] = {
+                    "count": len(rx),
+                    "rate_hz": round((len(rx) - 1) / (rx[-1] - rx[0]), 2),
+                    "period_p50_ms": round(statistics.median(periods_ms), 3),
+                    "period_p99_ms": round(periods_ms[int(0.99 * (len(periods_ms) - 1))], 3),
+                    "period_max_ms": round(periods_ms[-1], 3),
+                }
+            links[name] = info
+        rep["links"] = links
+        rep["realtime"] = {
+            "wall_s": round(self.wall_s, 3),
+            "cpu_s": round(self.cpu_s, 3),
+            "cpu_percent": round(100 * self.cpu_s / self.wall_s, 1) if self.wall_s else None,
+            "overruns": self.overruns,
+        }
+        return rep
+
+    def write_report(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.report(), indent=2) + "\n")

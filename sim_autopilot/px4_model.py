@@ -1,0 +1,457 @@
+"""PX4's behaviour for a multicopter: commander, navigator and failsafes, with no MAVLink in it.
+
+The model is driven by calls (``arm``, ``takeoff``, ``set_mode``, ``offboard_setpoint`` ...) that
+return PX4's command results, and by ``control_step`` at the control rate. It writes PX4's
+STATUSTEXTs to ``outbox``. Timings and texts follow what real PX4 did in reference/px4-sih
+(facts.md); the physics it flies is ``Multicopter``, the truth.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .airframes import Airframe
+from .estimator_error import EstimatorError
+from .land_detector import LandDetector
+from .modes import CommandResult, FlightMode, LandedState, Severity, StatusText
+from .multicopter import AttitudeCommand, Multicopter
+from .params import Params
+from .position_control import PositionController, TrajectorySetpoint, VelocityLimits
+from .rotation import matrix_to_euler, wrap_pi
+from .setpoints import OffboardSetpoint, SetpointFrame
+
+log = logging.getLogger(__name__)
+
+OFFBOARD_SIGNAL_TIMEOUT_S = 0.5  # a setpoint stream older than this cannot start OFFBOARD (> 2 Hz)
+IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKEOFF -> IN_AIR about 1 s after the climb (facts.md 6)
+TAKEOFF_PRESS_S = 0.7  # PX4 presses on the ground (vd +1.5 m/s) before its climb ramp
+TAKEOFF_APPROACH_ACC_M_S2 = 0.6  # how hard the climb slows near the target altitude
+AUTO_APPROACH_ACC_M_S2 = 1.5  # braking in auto modes (PX4's jerk-limited planner, simplified)
+DENIED_HEALTH = "Arming denied: Resolve system health failures first"
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatedState:
+    """What PX4's EKF reports (local NED, m, m/s, rad)."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rate_body_rad_s: np.ndarray
+    dist_bottom_m: float
+
+
+class Px4Multicopter:
+    """PX4 firmware on a multicopter, as seen from its MAVLink interface."""
+
+    def __init__(
+        self,
+        frame: Airframe,
+        params: Params,
+        body: Multicopter,
+        estimator_error: EstimatorError,
+        ready_after_s: float = 3.7,
+        healthy: bool = True,
+    ):
+        self.frame = frame
+        self.params = params
+        self.body = body
+        self.estimator_error = estimator_error
+        self.ready_after_s = ready_after_s
+        self.healthy = healthy
+        self.outbox: deque[StatusText] = deque(maxlen=64)
+        self.armed = False
+        self.mode = FlightMode.HOLD  # the user's intention
+        self.failsafe = False
+        self.detector = LandDetector()
+        # PX4's local frame starts where it booted; home is its origin
+        self.origin_ned_m = body.truth.pos_ned_m.copy()
+        self.home_ned_m = np.zeros(3)
+        self.controller = PositionController(params, frame.hover_thrust)
+        self.attitude_cmd: AttitudeCommand | None = None
+        self.position_target: TrajectorySetpoint | None = None
+        self._t = 0.0
+        self._armed_at_s = 0.0
+        self._took_off_since_arm = False
+        self._landed_at_s: float | None = None
+        self._sp: OffboardSetpoint | None = None
+        self._sp_resolved: TrajectorySetpoint | None = None
+        self._sp_last_s = -math.inf
+        self._offboard_loss_reported = False
+        self._hold_target_ned_m: np.ndarray | None = None
+        self._hold_yaw_rad = 0.0
+        self._auto_vel_sp = np.zeros(3)
+        self._takeoff_started_s = 0.0
+        self._takeoff_target_down_m = 0.0
+        self._takeoff_done_s: float | None = None
+        self._rtl_phase = "climb"
+        self.est = self._estimate()
+
+    # -- state the MAVLink layer reports ------------------------------------------------------
+    @property
+    def nav_mode(self) -> FlightMode:
+        """The mode actually flying: the failsafe overrides the user's intention."""
+        return FlightMode.POSCTL if self.failsafe else self.mode
+
+    @property
+    def landed(self) -> bool:
+        return self.detector.landed
+
+    @property
+    def landed_state(self) -> LandedState:
+        if self.detector.landed:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.TAKEOFF or (
+            self._takeoff_done_s is not None and self._t - self._takeoff_done_s < IN_AIR_AFTER_TAKEOFF_S
+        ):
+            return LandedState.TAKEOFF
+        if self.nav_mode is FlightMode.LAND or (self.mode is FlightMode.RTL and self._rtl_phase == "land"):
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def preflight_ok(self) -> bool:
+        """PX4's pre_flight_checks_pass."""
+        if self._t < self.ready_after_s or not self.healthy:
+            return False
+        return not (self.mode is FlightMode.OFFBOARD and not self.armed and not self._offboard_signal_ok())
+
+    def armable(self) -> bool:
+        return self.preflight_ok()
+
+    def _say(self, severity: Severity, text: str) -> None:
+        log.debug("px4 statustext: %s", text)
+        self.outbox.append(StatusText(severity, text))
+
+    def reload_params(self) -> None:
+        """A parameter changed (PARAM_SET): the attitude gains are cached in the body."""
+        self.body.reload_params()
+
+    # -- commands -----------------------------------------------------------------------------
+    def arm(self) -> CommandResult:
+        if self.armed:
+            return CommandResult.ACCEPTED
+        if not self.armable():
+            self._say(Severity.CRITICAL, DENIED_HEALTH)
+            return CommandResult.TEMPORARILY_REJECTED
+        self.armed = True
+        self._armed_at_s = self._t
+        self._took_off_since_arm = False
+        self.controller.reset()
+        self._say(Severity.INFO, "Armed by external command")
+        return CommandResult.ACCEPTED
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        if not self.armed:
+            return CommandResult.ACCEPTED
+        if not self.detector.landed and not force:
+            self._say(Severity.CRITICAL, "Disarming denied: not landed")
+            return CommandResult.DENIED
+        self._disarm("Disarmed by external command")
+        return CommandResult.ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self.failsafe = False
+        self.attitude_cmd = None
+        self._say(Severity.INFO, text)
+        if self.mode is not FlightMode.OFFBOARD:  # PX4 shows the user's OFFBOARD intention again
+            self.mode = FlightMode.HOLD
+
+    def takeoff(self, altitude_amsl_m: float = math.nan, home_alt_amsl_m: float = 0.0) -> CommandResult:
+        if not self.armed:
+            self._say(Severity.CRITICAL, "Takeoff denied: disarmed")
+            return CommandResult.TEMPORARILY_REJECTED
+        if math.isnan(altitude_amsl_m):
+            rel = self.params["MIS_TAKEOFF_ALT"]
+            self._say(Severity.INFO, f"Using default takeoff altitude: {rel:.1f} m")
+        else:
+            rel = altitude_amsl_m - home_alt_amsl_m
+        self._takeoff_target_down_m = float(self.home_ned_m[2] - rel)
+        self._takeoff_started_s = self._t
+        self._takeoff_done_s = None
+        self._enter(FlightMode.TAKEOFF)
+        return CommandResult.ACCEPTED
+
+    def land(self) -> CommandResult:
+        self._say(Severity.INFO, "Landing at current position")
+        self._enter(FlightMode.LAND)
+        return CommandResult.ACCEPTED
+
+    def return_to_launch(self) -> CommandResult:
+        if not self.armed or self.detector.landed:
+            return CommandResult.TEMPORARILY_REJECTED
+        self._rtl_phase = "climb"
+        self._say(Severity.INFO, "RTL: start return")
+        self._enter(FlightMode.RTL)
+        return CommandResult.ACCEPTED
+
+    def goto(self, target_ned_m: tuple[float, float, float], yaw_rad: float = math.nan) -> CommandResult:
+        """DO_REPOSITION: hold at a new position (PX4 flies there in AUTO.LOITER)."""
+        if not self.armed or self.detector.landed:
+            return CommandResult.TEMPORARILY_REJECTED
+        self._enter(FlightMode.HOLD)
+        self._hold_target_ned_m = np.array(target_ned_m, dtype=float)
+        if not math.isnan(yaw_rad):
+            self._hold_yaw_rad = yaw_rad
+        return CommandResult.ACCEPTED
+
+    def set_mode(self, mode: FlightMode) -> CommandResult:
+        if mode is FlightMode.OFFBOARD:
+            return self._request_offboard()
+        if mode is FlightMode.TAKEOFF:
+            return self.takeoff()
+        if mode is FlightMode.LAND:
+            return self.land()
+        if mode is FlightMode.RTL:
+            return self.return_to_launch()
+        if mode is FlightMode.HOLD:
+            self._enter(FlightMode.HOLD)
+            return CommandResult.ACCEPTED
+        # manual modes need RC, and there is none; no mission is loaded
+        self._say(Severity.CRITICAL, f"Switching to {mode.value} is currently not available")
+        return CommandResult.TEMPORARILY_REJECTED
+
+    def _request_offboard(self) -> CommandResult:
+        if not self.armed:  # PX4 accepts it on the ground, but then fails its preflight checks
+            self._enter(FlightMode.OFFBOARD)
+            return CommandResult.ACCEPTED
+        if not self._offboard_signal_ok():
+            self._say(Severity.CRITICAL, "Switching to Offboard is currently not available")
+            return CommandResult.TEMPORARILY_REJECTED
+        self._enter(FlightMode.OFFBOARD)
+        return CommandResult.ACCEPTED
+
+    def _enter(self, mode: FlightMode) -> None:
+        self.failsafe = False
+        self._offboard_loss_reported = False
+        self.mode = mode
+        est = self.est
+        self._hold_target_ned_m = est.pos_ned_m.copy()
+        self._hold_yaw_rad = est.yaw_rad
+        self._auto_vel_sp = est.vel_ned_m_s.copy()
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """A SET_POSITION_TARGET_* arrived: resolve its frame now, as PX4's receiver does."""
+        if not sp.has_any():
+            return
+        self._sp = sp
+        self._sp_last_s = self._t
+        self._sp_resolved = self._resolve(sp)
+
+    def _offboard_signal_ok(self) -> bool:
+        return self._t - self._sp_last_s <= OFFBOARD_SIGNAL_TIMEOUT_S
+
+    def _resolve(self, sp: OffboardSetpoint) -> TrajectorySetpoint:
+        est = self.est
+        pos, vel, acc = np.array(sp.pos_m), np.array(sp.vel_m_s), np.array(sp.acc_m_s2)
+        yaw = sp.yaw_rad
+        if sp.frame is SetpointFrame.BODY_NED:
+            c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            pos, vel, acc = rot @ pos, rot @ vel, rot @ acc
+            if not math.isnan(yaw):
+                yaw = wrap_pi(yaw + est.yaw_rad)
+        if sp.frame is not SetpointFrame.LOCAL_NED:
+            pos = pos + est.pos_ned_m
+        return TrajectorySetpoint(tuple(pos), tuple(vel), tuple(acc), yaw, sp.yaw_rate_rad_s)
+
+    # -- the control tick ---------------------------------------------------------------------
+    def _estimate(self) -> EstimatedState:
+        tr = self.body.truth
+        roll, pitch, yaw = matrix_to_euler(tr.rot)
+        return EstimatedState(
+            pos_ned_m=tr.pos_ned_m - self.origin_ned_m + self.estimator_error.pos_ned_m,
+            vel_ned_m_s=tr.vel_ned_m_s + self.estimator_error.vel_ned_m_s,
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            rate_body_rad_s=tr.rate_body_rad_s.copy(),
+            dist_bottom_m=max(tr.surface.down_m - tr.pos_ned_m[2], 0.0),
+        )
+
+    def control_step(self, t_s: float, dt: float) -> None:
+        """Commander, navigator and position control, once per control period."""
+        self._t = t_s
+        self.estimator_error.step(dt)
+        self.est = self._estimate()
+        self._update_land_detector()
+        self._check_failsafes()
+        if not self.armed:
+            self.attitude_cmd = None
+            self.position_target = None
+            return
+        sp, limits, tilt_max = self._navigate(dt)
+        self.position_target = sp
+        pressing = self.mode is FlightMode.TAKEOFF and sp is not None
+        if sp is None or (self.detector.landed and not (pressing or self._wants_takeoff(sp))):
+            self.attitude_cmd = AttitudeCommand(self.body.truth.rot.copy(), 0.0)  # idle on the ground
+            self.controller.reset()
+            return
+        est = self.est
+        self.attitude_cmd = self.controller.update(
+            sp, est.pos_ned_m, est.vel_ned_m_s, est.yaw_rad, dt, limits, tilt_max
+        )
+
+    def _wants_takeoff(self, sp: TrajectorySetpoint | None) -> bool:
+        """PX4's takeoff state machine: the setpoint asks to climb (and the motors have spun up)."""
+        if sp is None or self._t - self._armed_at_s < self.params["COM_SPOOLUP_TIME"]:
+            return False
+        vz, z = sp.vel_ned_m_s[2], sp.pos_ned_m[2]
+        return (not math.isnan(vz) and vz < -0.05) or (not math.isnan(z) and z < self.est.pos_ned_m[2] - 0.3)
+
+    def _update_land_detector(self) -> None:
+        wants = self._wants_takeoff(self.position_target)
+        change = self.detector.update(self._t, self.armed, self.body.truth.grounded, wants)
+        if change == "takeoff":
+            self._took_off_since_arm = True
+            self._landed_at_s = None
+            self._say(Severity.INFO, "Takeoff detected")
+        elif change == "landed" and self.armed:
+            self._landed_at_s = self._t
+            self._say(Severity.INFO, "Landing detected")
+
+    def _check_failsafes(self) -> None:
+        p = self.params
+        if not self.armed:
+            return
+        if self.detector.landed:
+            if self._took_off_since_arm and self._landed_at_s is not None:
+                if self._t - self._landed_at_s >= p["COM_DISARM_LAND"]:
+                    self._disarm("Disarmed by landing")
+            elif (
+                not self._took_off_since_arm
+                and self.mode is not FlightMode.TAKEOFF
+                and self._t - self._armed_at_s >= p["COM_DISARM_PRFLT"]
+            ):
+                self._disarm("Disarmed by auto preflight disarming")
+            return
+        if (
+            self.mode is FlightMode.OFFBOARD
+            and not self.failsafe
+            and self._t - self._sp_last_s > p["COM_OF_LOSS_T"]
+        ):
+            self.failsafe = True
+            est = self.est
+            self._hold_target_ned_m = est.pos_ned_m.copy()
+            self._hold_yaw_rad = est.yaw_rad
+            self._say(Severity.CRITICAL, "Failsafe activated")
+
+    def _limits(self, xy_m_s: float) -> VelocityLimits:
+        p = self.params
+        return VelocityLimits(xy_m_s, p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
+
+    def _navigate(self, dt: float) -> tuple[TrajectorySetpoint | None, VelocityLimits, float | None]:
+        """Choose the trajectory setpoint for the active mode (None: idle on the ground)."""
+        p = self.params
+        mode = self.nav_mode
+        spooling = self._t - self._armed_at_s < p["COM_SPOOLUP_TIME"]
+        cruise = self._limits(p["MPC_XY_CRUISE"])
+        if mode is FlightMode.OFFBOARD:
+            if self._sp_resolved is None or (self.detector.landed and spooling):
+                return None, cruise, None
+            return self._sp_resolved, self._limits(p["MPC_XY_VEL_MAX"]), None
+        if mode is FlightMode.POSCTL:  # offboard-loss failsafe without RC: hold and descend
+            return self._hold_xy_descend(dt, p["MPC_LAND_SPEED"]), cruise, None
+        if mode is FlightMode.TAKEOFF:
+            return self._takeoff_setpoint(dt, spooling), cruise, math.radians(p["MPC_TILTMAX_LND"])
+        if mode is FlightMode.LAND:
+            return self._hold_xy_descend(dt, self._land_speed()), cruise, math.radians(p["MPC_TILTMAX_LND"])
+        if mode is FlightMode.RTL:
+            return self._rtl_setpoint(dt), cruise, None
+        if self.detector.landed:  # HOLD on the ground: idle
+            return None, cruise, None
+        return self._goto_setpoint(self._hold_target_ned_m, dt), cruise, None
+
+    def _goto_setpoint(self, target: np.ndarray, dt: float, vertical: bool = True) -> TrajectorySetpoint:
+        """Fly to ``target`` at cruise speed, braking on approach, with PX4's acceleration limit."""
+        p = self.params
+        est = self.est
+        err = target - est.pos_ned_m
+        dist_xy = math.hypot(err[0], err[1])
+        v_des = np.zeros(3)
+        if dist_xy > 1e-6:
+            speed = min(
+                p["MPC_XY_CRUISE"], p["MPC_XY_P"] * dist_xy, math.sqrt(2 * AUTO_APPROACH_ACC_M_S2 * dist_xy)
+            )
+            v_des[:2] = err[:2] / dist_xy * speed
+        if vertical:
+            v_des[2] = min(max(p["MPC_Z_P"] * err[2], -p["MPC_Z_VEL_MAX_UP"]), p["MPC_Z_V_AUTO_DN"])
+        dv = v_des - self._auto_vel_sp
+        max_dv_xy = p["MPC_ACC_HOR"] * dt
+        n = math.hypot(dv[0], dv[1])
+        if n > max_dv_xy:
+            dv[:2] *= max_dv_xy / n
+        dv[2] = min(max(dv[2], -p["MPC_ACC_UP_MAX"] * dt), p["MPC_ACC_DOWN_MAX"] * dt)
+        self._auto_vel_sp = self._auto_vel_sp + dv
+        return TrajectorySetpoint(vel_ned_m_s=tuple(self._auto_vel_sp), yaw_rad=self._hold_yaw_rad)
+
+    def _hold_xy_descend(self, dt: float, speed_m_s: float) -> TrajectorySetpoint:
+        horiz = self._goto_setpoint(self._hold_target_ned_m, dt, vertical=False)
+        vel = (horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], speed_m_s)
+        return TrajectorySetpoint(vel_ned_m_s=vel, yaw_rad=self._hold_yaw_rad)
+
+    def _land_speed(self) -> float:
+        """PX4's land descent speed: fast high up, MPC_LAND_SPEED below ALT2, crawl below ALT3."""
+        p = self.params
+        h = self.est.dist_bottom_m
+        slow, fast = p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"]
+        if h < p["MPC_LAND_ALT3"]:
+            frac = max(h / p["MPC_LAND_ALT3"], 0.0)
+            return p["MPC_LAND_CRWL"] + frac * (slow - p["MPC_LAND_CRWL"])
+        if h < p["MPC_LAND_ALT2"]:
+            return slow
+        if h < p["MPC_LAND_ALT1"]:
+            frac = (h - p["MPC_LAND_ALT2"]) / (p["MPC_LAND_ALT1"] - p["MPC_LAND_ALT2"])
+            return slow + frac * (fast - slow)
+        return fast
+
+    def _takeoff_setpoint(self, dt: float, spooling: bool) -> TrajectorySetpoint | None:
+        p = self.params
+        if spooling:
+            return None
+        est = self.est
+        horiz = self._goto_setpoint(self._hold_target_ned_m, dt, vertical=False)
+        since = self._t - self._takeoff_started_s
+        remaining = est.pos_ned_m[2] - self._takeoff_target_down_m  # > 0 while below the target
+        if since < TAKEOFF_PRESS_S and self.detector.landed:
+            vd = p["MPC_TKO_SPEED"]  # press on the ground while the motors spin up
+        else:
+            ramp = min(max((since - TAKEOFF_PRESS_S) / p["MPC_TKO_RAMP_T"], 0.0), 1.0)
+            approach = math.sqrt(2 * TAKEOFF_APPROACH_ACC_M_S2 * max(remaining, 0.0))
+            vd = -min(p["MPC_TKO_SPEED"] * ramp, approach, p["MPC_Z_P"] * max(remaining, 0.0) + 0.2)
+            if remaining < 0:
+                vd = min(p["MPC_Z_P"] * -remaining, p["MPC_Z_V_AUTO_DN"])
+        if remaining < p["NAV_MC_ALT_RAD"] and not self.detector.landed:
+            self._takeoff_done_s = self._t
+            self.mode = FlightMode.HOLD
+            self._hold_target_ned_m = np.array(
+                [self._hold_target_ned_m[0], self._hold_target_ned_m[1], self._takeoff_target_down_m]
+            )
+            self._auto_vel_sp = np.array([horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd])
+        return TrajectorySetpoint(
+            vel_ned_m_s=(horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd), yaw_rad=self._hold_yaw_rad
+        )
+
+    def _rtl_setpoint(self, dt: float) -> TrajectorySetpoint:
+        p = self.params
+        est = self.est
+        return_down = min(self.home_ned_m[2] - p["RTL_RETURN_ALT"], est.pos_ned_m[2])
+        if self._rtl_phase == "climb":
+            target = np.array([est.pos_ned_m[0], est.pos_ned_m[1], return_down])
+            if abs(est.pos_ned_m[2] - return_down) < p["NAV_MC_ALT_RAD"]:
+                self._rtl_phase = "return"
+                self._hold_target_ned_m = np.array([self.home_ned_m[0], self.home_ned_m[1], est.pos_ned_m[2]])
+            return self._goto_setpoint(target, dt)
+        if self._rtl_phase == "return":
+            err = self._hold_target_ned_m[:2] - est.pos_ned_m[:2]
+            if math.hypot(err[0], err[1]) < p["NAV_ACC_RAD"] / 2:
+                self._rtl_phase = "land"
+            return self._goto_setpoint(self._hold_target_ned_m, dt)
+        return self._hold_xy_descend(dt, self._land_speed())

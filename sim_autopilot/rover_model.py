@@ -1,0 +1,190 @@
+"""PX4's behaviour for a ground rover: arming, HOLD / MISSION / OFFBOARD, the offboard-loss
+failsafe, and setpoint handling as a PX4 differential rover accepts it. No MAVLink in it.
+
+A scripted UGV (world file ``ugv.motion``) runs its script in AUTO.MISSION, as if it were a
+mission; a client that takes it over in OFFBOARD drives it with velocity or position setpoints.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from .estimator_error import EstimatorError
+from .modes import CommandResult, FlightMode, LandedState, Severity, StatusText
+from .params import Params
+from .px4_model import OFFBOARD_SIGNAL_TIMEOUT_S, EstimatedState
+from .rotation import wrap_pi
+from .setpoints import OffboardSetpoint, SetpointFrame
+from .ugv import DriveCommand, ScriptRunner, UgvBody
+
+HEADING_GAIN = 2.0  # yaw rate per rad of heading error
+POSITION_GAIN = 0.5  # speed per m of distance to a position setpoint
+ARRIVED_M = 0.3
+
+
+class Px4Rover:
+    def __init__(
+        self,
+        body: UgvBody,
+        params: Params,
+        estimator_error: EstimatorError,
+        script: ScriptRunner | None,
+        ready_after_s: float = 3.7,
+    ):
+        self.body = body
+        self.params = params
+        self.estimator_error = estimator_error
+        self.script = script
+        self.ready_after_s = ready_after_s
+        self.outbox: deque[StatusText] = deque(maxlen=64)
+        self.armed = False
+        self.mode = FlightMode.HOLD
+        self.failsafe = False
+        self.script_started = False
+        self.origin_ned_m = np.array([body.north_m, body.east_m, 0.0])  # its local frame's origin
+        self.home_ned_m = np.zeros(3)
+        self.drive = DriveCommand(0.0, 0.0)
+        self._t = 0.0
+        self._sp: OffboardSetpoint | None = None
+        self._sp_last_s = -math.inf
+        self.est = self._estimate()
+
+    nav_mode = property(lambda self: FlightMode.HOLD if self.failsafe else self.mode)
+    landed_state = property(lambda self: LandedState.ON_GROUND)
+    landed = property(lambda self: True)
+
+    def preflight_ok(self) -> bool:
+        return self._t >= self.ready_after_s
+
+    def _say(self, severity: Severity, text: str) -> None:
+        self.outbox.append(StatusText(severity, text))
+
+    # -- commands -----------------------------------------------------------------------------
+    def arm(self) -> CommandResult:
+        if not self.preflight_ok():
+            self._say(Severity.CRITICAL, "Arming denied: Resolve system health failures first")
+            return CommandResult.TEMPORARILY_REJECTED
+        if not self.armed:
+            self.armed = True
+            self._say(Severity.INFO, "Armed by external command")
+        return CommandResult.ACCEPTED
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        if self.armed:
+            self.armed = False
+            self._say(Severity.INFO, "Disarmed by external command")
+        return CommandResult.ACCEPTED
+
+    def takeoff(self, *_args, **_kwargs) -> CommandResult:
+        return CommandResult.UNSUPPORTED
+
+    land = return_to_launch = takeoff
+
+    def goto(self, target_ned_m, yaw_rad: float = math.nan) -> CommandResult:
+        self._sp = OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(target_ned_m))
+        self.mode = FlightMode.HOLD
+        return CommandResult.ACCEPTED
+
+    def set_mode(self, mode: FlightMode) -> CommandResult:
+        if mode is FlightMode.OFFBOARD and not self._signal_ok():
+            self._say(Severity.CRITICAL, "Switching to Offboard is currently not available")
+            return CommandResult.TEMPORARILY_REJECTED
+        if mode is FlightMode.MISSION and self.script is None:
+            self._say(Severity.CRITICAL, "Switching to Mission is currently not available")
+            return CommandResult.TEMPORARILY_REJECTED
+        if mode not in (FlightMode.OFFBOARD, FlightMode.MISSION, FlightMode.HOLD):
+            self._say(Severity.CRITICAL, f"Switching to {mode.value} is currently not available")
+            return CommandResult.TEMPORARILY_REJECTED
+        self.failsafe = False
+        self.mode = mode
+        if mode is FlightMode.HOLD:
+            self._sp = None
+        return CommandResult.ACCEPTED
+
+    def start_script(self) -> None:
+        """The world's start trigger fired: the driver arms and starts the scripted motion."""
+        if self.script is None or self.script_started:
+            return
+        self.script_started = True
+        self.armed = True
+        self.mode = FlightMode.MISSION
+        self._say(Severity.INFO, "Mission started")
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        if sp.has_any():
+            self._sp = sp
+            self._sp_last_s = self._t
+
+    def _signal_ok(self) -> bool:
+        return self._t - self._sp_last_s <= OFFBOARD_SIGNAL_TIMEOUT_S
+
+    # -- the control tick ---------------------------------------------------------------------
+    def _estimate(self) -> EstimatedState:
+        b = self.body
+        return EstimatedState(
+            pos_ned_m=np.array([b.north_m, b.east_m, 0.0])
+            - self.origin_ned_m
+            + self.estimator_error.pos_ned_m * [1, 1, 0],
+            vel_ned_m_s=np.array(b.vel_ned_m_s) + self.estimator_error.vel_ned_m_s * [1, 1, 0],
+            roll_rad=0.0,
+            pitch_rad=0.0,
+            yaw_rad=b.heading_rad,
+            rate_body_rad_s=np.array([0.0, 0.0, b.yaw_rate_rad_s]),
+            dist_bottom_m=0.0,
+        )
+
+    def control_step(self, t_s: float, dt: float) -> None:
+        self._t = t_s
+        self.estimator_error.step(dt)
+        self.est = self._estimate()
+        if (
+            self.mode is FlightMode.OFFBOARD
+            and not self.failsafe
+            and t_s - self._sp_last_s > self.params["COM_OF_LOSS_T"]
+        ):
+            self.failsafe = True
+            self._say(Severity.CRITICAL, "Failsafe activated")
+        self.drive = self._drive_command(t_s)
+
+    def _drive_command(self, t_s: float) -> DriveCommand:
+        if not self.armed:
+            return DriveCommand(0.0, 0.0)
+        mode = self.nav_mode
+        if mode is FlightMode.MISSION and self.script is not None:
+            return self.script.command(t_s, self.body)
+        if mode in (FlightMode.OFFBOARD, FlightMode.HOLD) and self._sp is not None:
+            if mode is FlightMode.HOLD and self._sp.frame is not SetpointFrame.LOCAL_NED:
+                return DriveCommand(0.0, 0.0)
+            return self._follow(self._sp)
+        return DriveCommand(0.0, 0.0)
+
+    def _follow(self, sp: OffboardSetpoint) -> DriveCommand:
+        est = self.est
+        cruise = self.body.shape.max_speed_m_s
+        if sp.frame is SetpointFrame.BODY_NED and not math.isnan(sp.vel_m_s[0]):
+            rate = 0.0 if math.isnan(sp.yaw_rate_rad_s) else sp.yaw_rate_rad_s
+            return DriveCommand(sp.vel_m_s[0], rate)
+        if not math.isnan(sp.pos_m[0]) and not math.isnan(sp.pos_m[1]):
+            target = np.array(sp.pos_m[:2])
+            if sp.frame is not SetpointFrame.LOCAL_NED:
+                target = target + est.pos_ned_m[:2]
+            dn, de = target - est.pos_ned_m[:2]
+            dist = math.hypot(dn, de)
+            if dist < ARRIVED_M:
+                return DriveCommand(0.0, 0.0)
+            return self._steer(math.atan2(de, dn), min(cruise, POSITION_GAIN * dist + 0.1))
+        if not math.isnan(sp.vel_m_s[0]) and not math.isnan(sp.vel_m_s[1]):
+            vn, ve = sp.vel_m_s[0], sp.vel_m_s[1]
+            speed = math.hypot(vn, ve)
+            if speed < 1e-3:
+                return DriveCommand(0.0, 0.0)
+            return self._steer(math.atan2(ve, vn), speed)
+        return DriveCommand(0.0, 0.0)
+
+    def _steer(self, heading_rad: float, speed_m_s: float) -> DriveCommand:
+        err = wrap_pi(heading_rad - self.est.yaw_rad)
+        # a differential drive turns on the spot when far off its heading
+        return DriveCommand(speed_m_s * max(math.cos(err), 0.0), HEADING_GAIN * err)

@@ -1,0 +1,124 @@
+"""Ground truth for the report: trajectory summaries and every touchdown of the UAV.
+
+Only the simulator's truth goes in here, never what a vehicle reports about itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
+
+from .multicopter import Contact
+
+if TYPE_CHECKING:
+    from .world import World
+
+
+@dataclass
+class Touchdown:
+    time_s: float
+    on_ugv_deck: bool
+    surface: str
+    marker_distance_m: float  # horizontal, UAV centre to marker centre
+    rel_speed_m_s: float  # UAV relative to the surface it touched, 3D
+    rel_vel_ned_m_s: tuple[float, float, float]
+    uav_ned_m: tuple[float, float, float]
+    ugv_speed_m_s: float
+    bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
+
+
+@dataclass
+class TrackSummary:
+    start_ned_m: tuple[float, float, float] | None = None
+    final_ned_m: tuple[float, float, float] | None = None
+    distance_m: float = 0.0
+    max_speed_m_s: float = 0.0
+    max_height_m: float = 0.0
+    samples: int = 0
+    _last: tuple[float, float, float] | None = field(default=None, repr=False)
+
+    def add(self, ned: tuple[float, float, float], speed_m_s: float) -> None:
+        if self.start_ned_m is None:
+            self.start_ned_m = ned
+        if self._last is not None:
+            self.distance_m += math.dist(ned, self._last)
+        self._last = ned
+        self.final_ned_m = ned
+        self.max_speed_m_s = max(self.max_speed_m_s, speed_m_s)
+        self.max_height_m = max(self.max_height_m, -ned[2])
+        self.samples += 1
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("_last")
+        return d
+
+
+class TruthRecorder:
+    SAMPLE_EVERY_S = 0.1
+    BOUNCE_S = 0.5  # a hop shorter than this after a touchdown is a bounce, not a new flight
+
+    def __init__(self, world: World):
+        self.world = world
+        self.touchdowns: list[Touchdown] = []
+        self.liftoffs_s: list[float] = []
+        self.uav = TrackSummary()
+        self.ugv = TrackSummary()
+        self._next_sample_s = 0.0
+
+    @property
+    def first_liftoff_s(self) -> float | None:
+        return self.liftoffs_s[0] if self.liftoffs_s else None
+
+    def sample(self, t_s: float) -> None:
+        if t_s + 1e-9 < self._next_sample_s:
+            return
+        self._next_sample_s = t_s + self.SAMPLE_EVERY_S
+        tr = self.world.uav_body.truth
+        self.uav.add(tuple(round(float(v), 4) for v in tr.pos_ned_m), float(math.hypot(*tr.vel_ned_m_s)))
+        b = self.world.ugv_body
+        self.ugv.add((round(b.north_m, 4), round(b.east_m, 4), 0.0), abs(b.speed_m_s))
+
+    def liftoff(self, t_s: float) -> None:
+        self.liftoffs_s.append(round(t_s, 4))
+
+    def touchdown(self, t_s: float, contact: Contact) -> None:
+        if self.touchdowns and self.liftoffs_s:
+            last_off = self.liftoffs_s[-1]
+            if t_s - last_off < self.BOUNCE_S and 0 <= last_off - self.touchdowns[-1].time_s < self.BOUNCE_S:
+                self.liftoffs_s.pop()
+                self.touchdowns[-1].bounces += 1
+                return
+        w = self.world
+        pos = w.uav_body.truth.pos_ned_m
+        mn, me, _ = w.marker_ned_m()
+        self.touchdowns.append(
+            Touchdown(
+                time_s=round(t_s, 4),
+                on_ugv_deck=contact.surface.name == "ugv_deck",
+                surface=contact.surface.name,
+                marker_distance_m=round(math.hypot(pos[0] - mn, pos[1] - me), 4),
+                rel_speed_m_s=round(contact.rel_speed_m_s, 4),
+                rel_vel_ned_m_s=tuple(round(v, 4) for v in contact.rel_vel_ned_m_s),
+                uav_ned_m=tuple(round(float(v), 4) for v in pos),
+                ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
+            )
+        )
+
+    def report(self) -> dict:
+        w = self.world
+        return {
+            "format": "offboard-lander/sim-report/1",
+            "sim_time_s": round(w.time_s, 4),
+            "seed": w.config.seed,
+            "uav": {
+                "airframe": str(w.config.uav.airframe),
+                "trajectory": self.uav.as_dict(),
+                "liftoffs_s": self.liftoffs_s,
+                "touchdowns": [asdict(t) for t in self.touchdowns],
+                "final_armed": w.uav.armed,
+                "final_mode": str(w.uav.nav_mode),
+            },
+            "ugv": {"trajectory": self.ugv.as_dict(), "distance_driven_m": round(w.ugv_body.distance_m, 3)},
+        }

@@ -1,0 +1,32 @@
+"""Wind: a mean vector plus Gauss-Markov gusts per axis (NED, m/s), seeded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Wind:
+    def __init__(
+        self,
+        mean_ned_m_s: tuple[float, float, float],
+        gust_sigma_m_s: float,
+        gust_time_s: float,
+        rng: np.random.Generator,
+    ):
+        self.mean = np.array(mean_ned_m_s, dtype=float)
+        self.sigma = np.array([gust_sigma_m_s, gust_sigma_m_s, 0.3 * gust_sigma_m_s])
+        self.tau = gust_time_s
+        self._rng = rng
+        self.gust = rng.normal(0.0, 1.0, 3) * self.sigma
+
+    def step(self, dt: float) -> None:
+        if not self.sigma.any():
+            return
+        phi = math.exp(-dt / self.tau)
+        self.gust = phi * self.gust + math.sqrt(1 - phi * phi) * self.sigma * self._rng.normal(0.0, 1.0, 3)
+
+    @property
+    def ned_m_s(self) -> np.ndarray:
+        return self.mean + self.gust

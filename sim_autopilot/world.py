@@ -1,0 +1,141 @@
+"""The world: both vehicles, the wind and the contact between them, advanced in integer ticks.
+
+``t = tick * dt``; physics runs at ``physics_hz`` and the PX4 models at the 100 Hz control rate
+(every ``physics_hz / 100`` ticks). Positions here are the truth, in the world's NED frame (origin
+at the home point, on the ground); each vehicle's PX4 reports in its own local frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .airframes import airframe
+from .errors import SimError
+from .estimator_error import EstimatorError, EstimatorErrorConfig
+from .geo import GeoPoint
+from .multicopter import Multicopter, Surface
+from .params import Params
+from .px4_model import Px4Multicopter
+from .rover_model import Px4Rover
+from .truth_recorder import TruthRecorder
+from .ugv import ScriptRunner, UgvBody, UgvShape
+from .wind import Wind
+from .world_file import WorldConfig
+
+CONTROL_HZ = 100
+
+
+class World:
+    def __init__(self, config: WorldConfig):
+        if config.physics_hz % CONTROL_HZ:
+            raise SimError(f"physics_hz {config.physics_hz} is not a multiple of {CONTROL_HZ} Hz")
+        self.config = config
+        self.tick = 0
+        self.physics_hz = config.physics_hz
+        self.dt = 1.0 / config.physics_hz
+        self.control_divider = config.physics_hz // CONTROL_HZ
+        self.control_dt = 1.0 / CONTROL_HZ
+        self.home = GeoPoint(config.home.lat_deg, config.home.lon_deg, config.home.alt_amsl_m)
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(4)]
+
+        u = config.ugv
+        shape = UgvShape(
+            length_m=u.shape.length_m,
+            width_m=u.shape.width_m,
+            height_m=u.shape.height_m,
+            max_speed_m_s=u.shape.max_speed_m_s,
+            max_accel_m_s2=u.shape.max_accel_m_s2,
+            max_yaw_rate_rad_s=math.radians(u.shape.max_yaw_rate_deg_s),
+        )
+        self.ugv_body = UgvBody(shape, u.start.north_m, u.start.east_m, math.radians(u.start.heading_deg))
+        script = ScriptRunner(u.motion.segments, u.motion.loop) if u.motion else None
+        gps = EstimatorErrorConfig(
+            enabled=u.gps.sigma_m > 0 or u.gps.vel_sigma_m_s > 0,
+            pos_horizontal_sigma_m=u.gps.sigma_m,
+            pos_vertical_sigma_m=0.0,
+            vel_horizontal_sigma_m_s=u.gps.vel_sigma_m_s,
+            vel_vertical_sigma_m_s=0.0,
+            correlation_time_s=u.gps.correlation_time_s,
+        )
+        ugv_params = Params(overrides={"MAV_SYS_ID": 2, "MAV_TYPE": 10, **u.params})
+        self.ugv = Px4Rover(self.ugv_body, ugv_params, EstimatorError(gps, rngs[0]), script)
+
+        a = config.uav
+        frame = airframe(a.airframe)
+        if a.start.on_ugv:
+            n, e = self.ugv_body.deck_point_ned(a.start.north_m, a.start.east_m)
+            start = (n, e, -shape.height_m)
+        else:
+            start = (a.start.north_m, a.start.east_m, 0.0)
+        uav_params = Params(overrides=a.params)
+        self.uav_body = Multicopter(frame, uav_params, start, math.radians(a.start.yaw_deg))
+        self.uav_body.truth.surface = self._surface_at(start[0], start[1])
+        est = EstimatorErrorConfig(**a.estimator_error.model_dump())
+        self.uav = Px4Multicopter(
+            frame, uav_params, self.uav_body, EstimatorError(est, rngs[1]), a.ready_after_s, a.healthy
+        )
+        w = config.wind
+        self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
+        self.recorder = TruthRecorder(self)
+        self._motion_start = u.motion.start if u.motion else None
+
+    @property
+    def time_s(self) -> float:
+        return self.tick * self.dt
+
+    def _surface_at(self, north_m: float, east_m: float) -> Surface:
+        b = self.ugv_body
+        if b.contains(north_m, east_m):
+            return Surface(
+                down_m=-b.shape.height_m,
+                vel_ned_m_s=b.vel_ned_m_s,
+                yaw_rate_rad_s=b.yaw_rate_rad_s,
+                pivot_ned_m=(b.north_m, b.east_m),
+                name="ugv_deck",
+            )
+        return Surface(0.0)
+
+    def step(self) -> None:
+        """Advance one physics tick."""
+        t = self.time_s
+        if self.tick % self.control_divider == 0:
+            self._maybe_start_script(t)
+            self.uav.control_step(t, self.control_dt)
+            self.ugv.control_step(t, self.control_dt)
+            self.wind.step(self.control_dt)
+            self.recorder.sample(t)
+        drive = self.ugv.drive
+        self.ugv_body.step(self.dt, drive.speed_m_s, drive.yaw_rate_rad_s, drive.accel_m_s2)
+        pos = self.uav_body.truth.pos_ned_m
+        was_grounded = self.uav_body.truth.grounded
+        contact = self.uav_body.step(
+            self.dt, self.uav.attitude_cmd, self.wind.ned_m_s, self._surface_at(pos[0], pos[1])
+        )
+        if contact is not None:
+            self.recorder.touchdown(t + self.dt, contact)
+        elif was_grounded and not self.uav_body.truth.grounded:
+            self.recorder.liftoff(t + self.dt)
+        self.tick += 1
+
+    def run_for(self, seconds: float) -> None:
+        for _ in range(round(seconds * self.physics_hz)):
+            self.step()
+
+    def _maybe_start_script(self, t: float) -> None:
+        s = self._motion_start
+        if s is None or self.ugv.script_started:
+            return
+        if s.at_s is not None and t >= s.at_s:
+            self.ugv.start_script()
+        elif s.after_uav_liftoff_s is not None:
+            liftoff = self.recorder.first_liftoff_s
+            if liftoff is not None and t >= liftoff + s.after_uav_liftoff_s:
+                self.ugv.start_script()
+
+    def marker_ned_m(self) -> tuple[float, float, float]:
+        """Truth: the centre of the deck's marker, world NED."""
+        m = self.config.ugv.marker
+        n, e = self.ugv_body.deck_point_ned(m.offset_forward_m, m.offset_right_m)
+        return n, e, -self.ugv_body.shape.height_m

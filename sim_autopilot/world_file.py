@@ -1,0 +1,306 @@
+"""The world file: YAML, parsed and validated once into typed values.
+
+Every field has a default, so an empty file (or none) is the paper's scenario: the UAV resting on
+the UGV's deck at (0, 0), and the UGV driving north at 0.4 m/s from 3 s after the UAV lifts off.
+A bad file raises WorldFileError naming the file, the field path and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .airframes import AirframeName
+from .errors import WorldFileError
+from .params import PX4_DEFAULTS
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Home(_Strict):
+    """PX4 SITL's default home."""
+
+    lat_deg: Annotated[float, Field(ge=-90, le=90)] = 47.397742
+    lon_deg: Annotated[float, Field(ge=-180, le=180)] = 8.545594
+    alt_amsl_m: float = 488.0
+
+
+class EstimatorErrorSpec(_Strict):
+    enabled: bool = True
+    pos_horizontal_sigma_m: NonNegFloat = 0.3
+    pos_vertical_sigma_m: NonNegFloat = 0.3
+    vel_horizontal_sigma_m_s: NonNegFloat = 0.05
+    vel_vertical_sigma_m_s: NonNegFloat = 0.05
+    correlation_time_s: PositiveFloat = 20.0
+
+
+class UavStart(_Strict):
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_deg: float = 0.0
+    on_ugv: bool = True  # rest on the UGV's deck (north/east are then offsets on the deck)
+
+
+def _known_param(name: str) -> str:
+    if name not in {p.name for p in PX4_DEFAULTS}:
+        raise ValueError(f"unknown PX4 parameter {name!r}")
+    return name
+
+
+class UavSpec(_Strict):
+    airframe: AirframeName = AirframeName.X500
+    start: UavStart = UavStart()
+    params: dict[str, float] = {}
+    estimator_error: EstimatorErrorSpec = EstimatorErrorSpec()
+    ready_after_s: NonNegFloat = 3.7  # PX4's preflight checks pass this long after boot
+    healthy: bool = True  # False: the preflight checks never pass (arming is refused)
+
+    @field_validator("params")
+    @classmethod
+    def _params_known(cls, v: dict[str, float]) -> dict[str, float]:
+        for name in v:
+            _known_param(name)
+        return v
+
+
+class UgvShapeSpec(_Strict):
+    """A Clearpath Husky A200 by default."""
+
+    length_m: PositiveFloat = 0.990
+    width_m: PositiveFloat = 0.670
+    height_m: PositiveFloat = 0.390
+    max_speed_m_s: PositiveFloat = 1.0
+    max_accel_m_s2: PositiveFloat = 1.0
+    max_yaw_rate_deg_s: PositiveFloat = 115.0
+
+
+class UgvStart(_Strict):
+    north_m: float = 0.0
+    east_m: float = 0.0
+    heading_deg: float = 0.0
+
+
+class Constant(_Strict):
+    type: Literal["constant"]
+    speed_m_s: float
+    duration_s: PositiveFloat
+
+
+class Turn(_Strict):
+    type: Literal["turn"]
+    speed_m_s: float
+    rate_deg_s: float
+    duration_s: PositiveFloat
+
+
+class Accelerate(_Strict):
+    type: Literal["accelerate"]
+    to_speed_m_s: float
+    accel_m_s2: PositiveFloat
+
+
+class Stop(_Strict):
+    type: Literal["stop"]
+    duration_s: PositiveFloat
+
+
+class Waypoints(_Strict):
+    type: Literal["waypoints"]
+    points: Annotated[list[tuple[float, float]], Field(min_length=1)]
+    speed_m_s: PositiveFloat
+
+
+Segment = Annotated[Constant | Turn | Accelerate | Stop | Waypoints, Field(discriminator="type")]
+
+
+class MotionStart(_Strict):
+    """When the scripted motion begins: at a time, or some seconds after the UAV lifts off."""
+
+    at_s: NonNegFloat | None = None
+    after_uav_liftoff_s: NonNegFloat | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> MotionStart:
+        if (self.at_s is None) == (self.after_uav_liftoff_s is None):
+            raise ValueError("give exactly one of at_s or after_uav_liftoff_s")
+        return self
+
+
+class Motion(_Strict):
+    start: MotionStart = MotionStart(after_uav_liftoff_s=3.0)
+    loop: bool = False
+    segments: list[Segment] = [Constant(type="constant", speed_m_s=0.4, duration_s=3600.0)]
+
+
+class GpsNoise(_Strict):
+    """The UGV's reported position: a slow bias (Gauss-Markov), realistically about 1 m."""
+
+    sigma_m: NonNegFloat = 1.0
+    correlation_time_s: PositiveFloat = 60.0
+    vel_sigma_m_s: NonNegFloat = 0.05
+
+
+class NestedMarker(_Strict):
+    id: Annotated[int, Field(ge=0)] = 3
+    size_m: PositiveFloat = 0.06
+
+
+class MarkerSpec(_Strict):
+    """The ArUco marker on the deck (used by the camera)."""
+
+    dictionary: str = "DICT_4X4_50"
+    id: Annotated[int, Field(ge=0)] = 16
+    size_m: PositiveFloat = 0.4
+    border_m: Annotated[float, Field(ge=0.1)] = 0.1
+    offset_forward_m: float = 0.0
+    offset_right_m: float = 0.0
+    nested: NestedMarker | None = NestedMarker()
+
+
+class UgvSpec(_Strict):
+    shape: UgvShapeSpec = UgvShapeSpec()
+    start: UgvStart = UgvStart()
+    motion: Motion | None = Motion()  # None: no script; the UGV is driven over MAVLink only
+    gps: GpsNoise = GpsNoise()
+    marker: MarkerSpec = MarkerSpec()
+    params: dict[str, float] = {}
+
+    @field_validator("params")
+    @classmethod
+    def _params_known(cls, v: dict[str, float]) -> dict[str, float]:
+        for name in v:
+            _known_param(name)
+        return v
+
+    @model_validator(mode="after")
+    def _marker_fits(self) -> UgvSpec:
+        m = self.marker
+        half = m.size_m / 2 + m.border_m
+        if abs(m.offset_forward_m) + half > self.shape.length_m / 2 + 1e-9 or (
+            abs(m.offset_right_m) + half > self.shape.width_m / 2 + 1e-9
+        ):
+            raise ValueError("the marker with its border does not fit on the deck")
+        return self
+
+
+class WindSpec(_Strict):
+    mean_north_m_s: float = 0.0
+    mean_east_m_s: float = 0.0
+    gust_sigma_m_s: NonNegFloat = 0.3
+    gust_time_s: PositiveFloat = 3.0
+
+
+# PX4's default stream rates on the onboard/API link (facts.md section 1), Hz
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 5.0,
+    "SYSTEM_TIME": 1.0,
+    "GPS_RAW_INT": 8.0,
+    "ATTITUDE": 100.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "VFR_HUD": 10.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0,
+    "ALTITUDE": 10.0,
+    "DISTANCE_SENSOR": 10.0,
+    "BATTERY_STATUS": 0.5,
+    "HOME_POSITION": 0.5,
+    "EXTENDED_SYS_STATE": 5.0,
+    "ESTIMATOR_STATUS": 1.0,
+}
+
+
+class TelemetrySpec(_Strict):
+    rates_hz: dict[str, NonNegFloat] = {}
+
+    @field_validator("rates_hz")
+    @classmethod
+    def _known(cls, v: dict[str, float]) -> dict[str, float]:
+        for name, rate in v.items():
+            if name not in DEFAULT_RATES_HZ:
+                raise ValueError(f"unknown stream {name!r}; known: {', '.join(DEFAULT_RATES_HZ)}")
+            if name == "HEARTBEAT" and rate != 1.0:
+                raise ValueError("PX4's HEARTBEAT rate is fixed at 1 Hz")
+        return v
+
+    def rates(self) -> dict[str, float]:
+        return {**DEFAULT_RATES_HZ, **self.rates_hz}
+
+
+class WorldConfig(_Strict):
+    version: Literal[1] = 1
+    seed: int = 1
+    physics_hz: Annotated[int, Field(ge=100, le=2000)] = 400
+    home: Home = Home()
+    uav: UavSpec = UavSpec()
+    ugv: UgvSpec = UgvSpec()
+    wind: WindSpec = WindSpec()
+    telemetry: TelemetrySpec = TelemetrySpec()
+
+    @field_validator("physics_hz")
+    @classmethod
+    def _multiple_of_control(cls, v: int) -> int:
+        if v % 100:
+            raise ValueError("must be an integer multiple of the 100 Hz control rate")
+        return v
+
+
+def _format_errors(path: str, err: ValidationError) -> str:
+    lines = [f"{path}: invalid world file"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-")) or "(top level)"
+        msg = e["msg"].removeprefix("Value error, ")
+        got = e.get("input")
+        shown = "" if isinstance(got, dict | list) or got is None else f" (got {got!r})"
+        lines.append(f"  {loc}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def parse_world(data: object, source: str = "<world>") -> WorldConfig:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise WorldFileError(f"{source}: a world file is a YAML mapping, got {type(data).__name__}")
+    try:
+        cfg = WorldConfig.model_validate(data)
+    except ValidationError as err:
+        raise WorldFileError(_format_errors(source, err)) from None
+    for v in (cfg.uav.start.north_m, cfg.uav.start.east_m, cfg.home.alt_amsl_m):
+        if not math.isfinite(v):
+            raise WorldFileError(f"{source}: positions must be finite numbers")
+    return cfg
+
+
+def load_world(path: str | Path | None) -> WorldConfig:
+    """Read and validate a world file; None gives the default world (the paper's scenario)."""
+    if path is None:
+        return WorldConfig()
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise WorldFileError(f"{p}: cannot read world file: {err.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise WorldFileError(f"{p}: not valid YAML: {err}") from None
+    return parse_world(data, str(p))
+
+
+def bundled_world(name: str) -> Path:
+    """Path of a world shipped with the package (sim_autopilot/worlds/NAME.yaml)."""
+    path = Path(str(resources.files("sim_autopilot") / "worlds" / f"{name}.yaml"))
+    if not path.exists():
+        raise WorldFileError(f"no bundled world named {name!r}")
+    return path
