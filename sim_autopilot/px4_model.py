@@ -29,8 +29,11 @@ log = logging.getLogger(__name__)
 
 OFFBOARD_SIGNAL_TIMEOUT_S = 0.5  # a setpoint stream older than this cannot start OFFBOARD (> 2 Hz)
 IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKEOFF -> IN_AIR about 1 s after the climb (facts.md 6)
-TAKEOFF_PRESS_S = 0.7  # PX4 presses on the ground (vd +1.5 m/s) before its climb ramp
-TAKEOFF_APPROACH_ACC_M_S2 = 0.6  # how hard the climb slows near the target altitude
+TAKEOFF_PRESS_VD_M_S = 2.6  # PX4's takeoff starts pressing down at this vd setpoint ...
+TAKEOFF_PRESS_DECAY_M_S2 = 2.0  # ... falling at this rate to 0, then the climb ramp begins
+TAKEOFF_APPROACH_ACC_M_S2 = 0.55  # the climb slows to the target altitude like sqrt(2 a d)
+TAKEOFF_DONE_M = 0.25  # the setpoint this close to the target altitude: takeoff complete
+TAKEOFF_DETECT_S = 0.75  # PX4 says "Takeoff detected" +0.6 to +0.9 s after NAV_TAKEOFF, while pressing
 AUTO_APPROACH_ACC_M_S2 = 1.5  # braking in auto modes (PX4's jerk-limited planner, simplified)
 DENIED_HEALTH = "Arming denied: Resolve system health failures first"
 
@@ -90,6 +93,7 @@ class Px4Multicopter:
         self._auto_vel_sp = np.zeros(3)
         self._takeoff_started_s = 0.0
         self._takeoff_target_down_m = 0.0
+        self._takeoff_sp_down_m = 0.0
         self._takeoff_done_s: float | None = None
         self._rtl_phase = "climb"
         self.est = self._estimate()
@@ -303,6 +307,8 @@ class Px4Multicopter:
         """PX4's takeoff state machine: the setpoint asks to climb (and the motors have spun up)."""
         if sp is None or self._t - self._armed_at_s < self.params["COM_SPOOLUP_TIME"]:
             return False
+        if self.mode is FlightMode.TAKEOFF:
+            return self._t - self._takeoff_started_s >= TAKEOFF_DETECT_S
         vz, z = sp.vel_ned_m_s[2], sp.pos_ned_m[2]
         return (not math.isnan(vz) and vz < -0.05) or (not math.isnan(z) and z < self.est.pos_ned_m[2] - 0.3)
 
@@ -413,30 +419,39 @@ class Px4Multicopter:
         return fast
 
     def _takeoff_setpoint(self, dt: float, spooling: bool) -> TrajectorySetpoint | None:
+        """PX4's takeoff profile, read off its POSITION_TARGET_LOCAL_NED in takeoff_7m.csv: press on
+        the ground (vd falling from +2.6 m/s at 2 m/s^2), then a climb ramp of MPC_TKO_SPEED over
+        MPC_TKO_RAMP_T, then a square-root approach; done when the *setpoint* nears the target."""
         p = self.params
         if spooling:
             return None
-        est = self.est
         horiz = self._goto_setpoint(self._hold_target_ned_m, dt, vertical=False)
         since = self._t - self._takeoff_started_s
-        remaining = est.pos_ned_m[2] - self._takeoff_target_down_m  # > 0 while below the target
-        if since < TAKEOFF_PRESS_S and self.detector.landed:
-            vd = p["MPC_TKO_SPEED"]  # press on the ground while the motors spin up
+        press_vd = TAKEOFF_PRESS_VD_M_S - TAKEOFF_PRESS_DECAY_M_S2 * since
+        if press_vd > 0:
+            self._takeoff_sp_down_m = float(self.est.pos_ned_m[2])
+            vd, pos_d = press_vd, math.nan
         else:
-            ramp = min(max((since - TAKEOFF_PRESS_S) / p["MPC_TKO_RAMP_T"], 0.0), 1.0)
-            approach = math.sqrt(2 * TAKEOFF_APPROACH_ACC_M_S2 * max(remaining, 0.0))
-            vd = -min(p["MPC_TKO_SPEED"] * ramp, approach, p["MPC_Z_P"] * max(remaining, 0.0) + 0.2)
-            if remaining < 0:
-                vd = min(p["MPC_Z_P"] * -remaining, p["MPC_Z_V_AUTO_DN"])
-        if remaining < p["NAV_MC_ALT_RAD"] and not self.detector.landed:
-            self._takeoff_done_s = self._t
-            self.mode = FlightMode.HOLD
-            self._hold_target_ned_m = np.array(
-                [self._hold_target_ned_m[0], self._hold_target_ned_m[1], self._takeoff_target_down_m]
+            ramp_t = since - TAKEOFF_PRESS_VD_M_S / TAKEOFF_PRESS_DECAY_M_S2
+            remaining = max(self._takeoff_sp_down_m - self._takeoff_target_down_m, 0.0)
+            climb = min(
+                p["MPC_TKO_SPEED"] * min(ramp_t / p["MPC_TKO_RAMP_T"], 1.0),
+                math.sqrt(2 * TAKEOFF_APPROACH_ACC_M_S2 * remaining),
             )
-            self._auto_vel_sp = np.array([horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd])
+            vd = -climb
+            self._takeoff_sp_down_m = max(self._takeoff_sp_down_m + vd * dt, self._takeoff_target_down_m)
+            pos_d = self._takeoff_sp_down_m
+            if remaining < TAKEOFF_DONE_M:
+                self._takeoff_done_s = self._t
+                self.mode = FlightMode.HOLD
+                self._hold_target_ned_m = np.array(
+                    [self._hold_target_ned_m[0], self._hold_target_ned_m[1], self._takeoff_target_down_m]
+                )
+                self._auto_vel_sp = np.array([horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd])
         return TrajectorySetpoint(
-            vel_ned_m_s=(horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd), yaw_rad=self._hold_yaw_rad
+            pos_ned_m=(math.nan, math.nan, pos_d),
+            vel_ned_m_s=(horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd),
+            yaw_rad=self._hold_yaw_rad,
         )
 
     def _rtl_setpoint(self, dt: float) -> TrajectorySetpoint:

@@ -50,6 +50,7 @@ class Px4Rover:
         self._t = 0.0
         self._sp: OffboardSetpoint | None = None
         self._sp_last_s = -math.inf
+        self._goto: OffboardSetpoint | None = None
         self.est = self._estimate()
 
     nav_mode = property(lambda self: FlightMode.HOLD if self.failsafe else self.mode)
@@ -84,7 +85,9 @@ class Px4Rover:
     land = return_to_launch = takeoff
 
     def goto(self, target_ned_m, yaw_rad: float = math.nan) -> CommandResult:
-        self._sp = OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(target_ned_m))
+        """DO_REPOSITION: drive to a point and stop there (in HOLD, as a PX4 rover does)."""
+        self._goto = OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(target_ned_m))
+        self.failsafe = False
         self.mode = FlightMode.HOLD
         return CommandResult.ACCEPTED
 
@@ -100,8 +103,7 @@ class Px4Rover:
             return CommandResult.TEMPORARILY_REJECTED
         self.failsafe = False
         self.mode = mode
-        if mode is FlightMode.HOLD:
-            self._sp = None
+        self._goto = None
         return CommandResult.ACCEPTED
 
     def start_script(self) -> None:
@@ -155,11 +157,11 @@ class Px4Rover:
         mode = self.nav_mode
         if mode is FlightMode.MISSION and self.script is not None:
             return self.script.command(t_s, self.body)
-        if mode in (FlightMode.OFFBOARD, FlightMode.HOLD) and self._sp is not None:
-            if mode is FlightMode.HOLD and self._sp.frame is not SetpointFrame.LOCAL_NED:
-                return DriveCommand(0.0, 0.0)
+        if mode is FlightMode.OFFBOARD and self._sp is not None:
             return self._follow(self._sp)
-        return DriveCommand(0.0, 0.0)
+        if mode is FlightMode.HOLD and self._goto is not None and not self.failsafe:
+            return self._follow(self._goto)
+        return DriveCommand(0.0, 0.0)  # HOLD: stop
 
     def _follow(self, sp: OffboardSetpoint) -> DriveCommand:
         est = self.est

@@ -95,13 +95,7 @@ class EndpointStats:
 
 
 class VehicleEndpoint:
-    def __init__(
-        self,
-        encoder: TelemetryEncoder,
-        rates_hz: dict[str, float],
-        world_geo_to_local,
-        record_setpoints=False,
-    ):
+    def __init__(self, encoder: TelemetryEncoder, rates_hz: dict[str, float], record_setpoints: bool = False):
         self.enc = encoder
         self.model = encoder.model
         self.sysid = encoder.sysid

@@ -1,0 +1,209 @@
+"""PX4's behaviour, in lockstep: the sequences and delays measured on real PX4 (facts.md)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from sim_helpers import airborne, height_m, run_until, speed_down_m_s, stream, texts, world
+
+from sim_autopilot.modes import CommandResult, FlightMode, LandedState
+from sim_autopilot.setpoints import OffboardSetpoint, SetpointFrame
+
+DENIED = "Arming denied: Resolve system health failures first"
+
+
+def test_arming_is_refused_until_the_preflight_checks_pass():
+    w = world()
+    w.run_for(1.4)  # facts.md 3: an ARM 1.4 s after boot is refused
+    assert w.uav.arm() is CommandResult.TEMPORARILY_REJECTED
+    assert DENIED in texts(w)
+    assert not w.uav.armed
+    w.run_for(3.0)  # armable ~3.6-3.8 s after boot
+    assert w.uav.arm() is CommandResult.ACCEPTED
+    assert "Armed by external command" in texts(w)
+
+
+def test_an_unhealthy_vehicle_never_arms():
+    w = world(uav={"healthy": False})
+    w.run_for(20.0)
+    assert w.uav.arm() is CommandResult.TEMPORARILY_REJECTED
+    assert DENIED in texts(w)
+    assert not w.uav.armed and not w.uav.preflight_ok()
+
+
+def test_takeoff_sequence_modes_texts_and_landed_states():
+    w = world()
+    w.run_for(4.0)
+    w.uav.params.set("MIS_TAKEOFF_ALT", 7.0)
+    w.uav.arm()
+    w.run_for(1.5)  # MAVSDK's takeoff() comes about this long after arm()
+    texts(w)
+    assert w.uav.takeoff() is CommandResult.ACCEPTED
+    t0 = w.time_s
+    assert w.uav.nav_mode is FlightMode.TAKEOFF
+    assert texts(w) == ["Using default takeoff altitude: 7.0 m"]
+    t_detect = run_until(w, lambda: not w.uav.landed, 3.0, "Takeoff detected") - t0
+    assert 0.55 <= t_detect <= 0.95  # real PX4: +0.6 to +0.9 s
+    assert "Takeoff detected" in texts(w)
+    assert w.uav.landed_state is LandedState.TAKEOFF
+    t_hold = run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "Hold after takeoff") - t0
+    assert 7.0 <= t_hold <= 9.5  # real PX4: +8.13 s for 7 m
+    assert w.uav.landed_state is LandedState.TAKEOFF
+    t_in_air = run_until(w, lambda: w.uav.landed_state is LandedState.IN_AIR, 3.0, "IN_AIR") - t0
+    assert 0.5 <= t_in_air - t_hold <= 1.5  # IN_AIR comes about 1 s after Hold
+    assert w.recorder.liftoffs_s[0] - t0 > 1.5  # PX4 presses on the ground first (truth liftoff +2.8 s)
+    w.run_for(8.0)
+    assert abs(height_m(w) - 7.0) < 0.4
+
+
+def test_land_detection_and_auto_disarm_delays():
+    w = airborne(world(), 7.0)
+    texts(w)
+    assert w.uav.land() is CommandResult.ACCEPTED
+    assert texts(w) == ["Landing at current position"]
+    w.run_for(1.0)
+    assert w.uav.landed_state is LandedState.LANDING
+    t_landed = run_until(w, lambda: w.uav.landed, 40, "landed")
+    touchdown = w.recorder.touchdowns[-1].time_s
+    assert 3.9 <= t_landed - touchdown <= 4.9  # real PX4: 4.3-4.6 s after the true touchdown
+    assert "Landing detected" in texts(w)
+    assert w.uav.landed_state is LandedState.ON_GROUND
+    t_disarm = run_until(w, lambda: not w.uav.armed, 5, "disarm")
+    assert t_disarm - t_landed == pytest.approx(2.0, abs=0.02)  # COM_DISARM_LAND exactly
+    assert "Disarmed by landing" in texts(w)
+    assert w.uav.mode is FlightMode.HOLD  # AUTO.LOITER after the disarm
+
+
+def test_land_descends_at_px4_speeds():
+    w = airborne(world(), 7.0)
+    w.uav.land()
+    speeds = {}
+    while not w.recorder.touchdowns or w.recorder.touchdowns[-1].time_s < w.time_s - 1:
+        w.run_for(0.05)
+        speeds.setdefault(round(height_m(w) * 2) / 2, []).append(speed_down_m_s(w))
+        if w.time_s > 60:
+            break
+    mean = {h: sum(v) / len(v) for h, v in speeds.items() if v}
+    assert mean[3.0] == pytest.approx(0.7, abs=0.1)  # MPC_LAND_SPEED below MPC_LAND_ALT2
+    assert mean[6.0] > 0.7  # faster above 5 m
+    assert mean[0.5] < 0.55  # crawling below MPC_LAND_ALT3
+
+
+def test_offboard_is_refused_in_the_air_without_a_setpoint_stream():
+    w = airborne(world())
+    texts(w)
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.TEMPORARILY_REJECTED
+    assert texts(w) == ["Switching to Offboard is currently not available"]
+    assert w.uav.nav_mode is FlightMode.HOLD
+    stream(w, 1.0)
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED
+    assert w.uav.nav_mode is FlightMode.OFFBOARD
+
+
+def test_offboard_selected_on_the_ground_blocks_arming_as_on_px4():
+    w = world()
+    w.run_for(5.0)
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED  # facts.md 4: accepted (!)
+    assert not w.uav.preflight_ok()
+    assert w.uav.arm() is CommandResult.TEMPORARILY_REJECTED
+    assert DENIED in texts(w)
+
+
+def test_offboard_loss_falls_back_after_com_of_loss_t_then_descends_lands_and_disarms():
+    w = airborne(world(), 7.0)
+    stream(w, 2.0)
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED
+    stream(w, 3.0)
+    texts(w)
+    last_setpoint = w.time_s - 0.05
+    t_fs = run_until(w, lambda: w.uav.failsafe, 3.0, "failsafe")
+    assert 0.95 <= t_fs - last_setpoint <= 1.06  # COM_OF_LOSS_T = 1.0 (real PX4: +0.953 s)
+    assert w.uav.nav_mode is FlightMode.POSCTL and w.uav.mode is FlightMode.OFFBOARD
+    assert "Failsafe activated" in texts(w)
+    x0 = w.uav_body.truth.pos_ned_m.copy()
+    w.run_for(3.0)
+    descent = [speed_down_m_s(w)]
+    for _ in range(20):
+        w.run_for(0.1)
+        descent.append(speed_down_m_s(w))
+    assert sum(descent) / len(descent) == pytest.approx(0.7, abs=0.08)  # MPC_LAND_SPEED
+    drift = w.uav_body.truth.pos_ned_m[:2] - x0[:2]
+    assert float((drift**2).sum() ** 0.5) < 1.5  # holds position horizontally
+    assert w.uav.landed_state is LandedState.IN_AIR  # no LANDING state: this is not AUTO.LAND
+    t_landed = run_until(w, lambda: w.uav.landed, 30, "landed")
+    t_disarm = run_until(w, lambda: not w.uav.armed, 5, "disarmed")
+    assert t_disarm - t_landed == pytest.approx(2.0, abs=0.02)
+    assert w.uav.nav_mode is FlightMode.OFFBOARD  # the user's intention shows again after the disarm
+
+
+def test_auto_disarm_when_armed_but_never_taking_off():
+    w = world()
+    w.run_for(4.0)
+    w.uav.arm()
+    t_arm = w.time_s
+    t = run_until(w, lambda: not w.uav.armed, 15, "preflight auto-disarm")
+    assert t - t_arm == pytest.approx(10.0, abs=0.02)  # COM_DISARM_PRFLT
+    assert "Disarmed by auto preflight disarming" in texts(w)
+
+
+def test_disarm_is_refused_in_the_air_unless_forced():
+    w = airborne(world())
+    assert w.uav.disarm() is CommandResult.DENIED
+    assert w.uav.armed
+    assert w.uav.disarm(force=True) is CommandResult.ACCEPTED
+    run_until(w, lambda: bool(w.recorder.touchdowns), 10, "falls")
+    assert w.recorder.touchdowns[-1].rel_speed_m_s > 3.0  # it fell
+
+
+def test_offboard_velocity_and_position_setpoints_are_followed():
+    w = airborne(world())
+    stream(w, 1.0)
+    w.uav.set_mode(FlightMode.OFFBOARD)
+    stream(w, 8.0, vel=(1.0, 0.0, 0.0), every_s=0.01)
+    assert w.uav_body.truth.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.15)
+
+    target = (20.0, -5.0, -6.0)
+    for _ in range(2000):
+        w.uav.offboard_setpoint(OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=target, yaw_rad=0.0))
+        w.run_for(0.01)
+    assert [round(float(v), 1) for v in w.uav.est.pos_ned_m] == pytest.approx(list(target), abs=0.3)
+
+
+def test_return_to_launch_climbs_returns_and_lands():
+    w = airborne(world(uav={"params": {"RTL_RETURN_ALT": 10.0}}))
+    stream(w, 1.0)
+    w.uav.set_mode(FlightMode.OFFBOARD)
+    stream(w, 6.0, vel=(2.0, 1.0, 0.0), every_s=0.01)
+    assert w.uav.return_to_launch() is CommandResult.ACCEPTED
+    run_until(w, lambda: not w.uav.armed, 120, "RTL to disarm")
+    final = w.uav_body.truth.pos_ned_m
+    assert float(final[0] ** 2 + final[1] ** 2) ** 0.5 < 1.5
+    assert w.recorder.uav.max_height_m > 9.0
+
+
+def test_takeoff_to_a_commanded_altitude():
+    w = world()
+    w.run_for(4.0)
+    w.uav.arm()
+    w.run_for(1.5)
+    home_amsl = w.home.alt_amsl_m
+    assert w.uav.takeoff(home_amsl + 4.0, home_amsl) is CommandResult.ACCEPTED
+    assert texts(w) == ["Armed by external command"]  # no "default altitude" text
+    run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "takeoff complete")
+    w.run_for(6.0)
+    assert height_m(w) == pytest.approx(4.0, abs=0.3)
+
+
+def test_body_frame_velocity_follows_the_heading():
+    w = airborne(world(uav={"start": {"on_ugv": False, "yaw_deg": 90.0}}))
+    stream(w, 1.0)
+    w.uav.set_mode(FlightMode.OFFBOARD)
+    for _ in range(600):  # 1 m/s forward while facing east
+        w.uav.offboard_setpoint(
+            OffboardSetpoint(SetpointFrame.BODY_NED, vel_m_s=(1.0, 0.0, 0.0), yaw_rate_rad_s=0.0)
+        )
+        w.run_for(0.01)
+    v = w.uav_body.truth.vel_ned_m_s
+    assert v[1] == pytest.approx(0.9, abs=0.15) and abs(v[0]) < 0.1
+    assert w.uav.est.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
