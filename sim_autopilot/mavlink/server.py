@@ -35,6 +35,18 @@ class Ports:
     bind_host: str = "127.0.0.1"
 
 
+def stream_stats(arrivals_s: list[float]) -> dict:
+    """Rate and period percentiles of a stream of arrival times (host monotonic clock, s)."""
+    periods_ms = sorted((b - a) * 1000 for a, b in itertools.pairwise(arrivals_s))
+    return {
+        "count": len(arrivals_s),
+        "rate_hz": round((len(arrivals_s) - 1) / (arrivals_s[-1] - arrivals_s[0]), 2),
+        "period_p50_ms": round(statistics.median(periods_ms), 3),
+        "period_p99_ms": round(periods_ms[int(0.99 * (len(periods_ms) - 1))], 3),
+        "period_max_ms": round(periods_ms[-1], 3),
+    }
+
+
 class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, server: SimServer, endpoint: VehicleEndpoint):
         self.server = server
@@ -140,14 +152,8 @@ class SimServer:
             info = {"counters": dict(sorted(ep.stats.counters.items()))}
             rx = ep.stats.setpoint_rx_s
             if len(rx) > 2:
-                periods_ms = sorted((b - a) * 1000 for a, b in itertools.pairwise(rx))
-                info["setpoint_stream"] = {
-                    "count": len(rx),
-                    "rate_hz": round((len(rx) - 1) / (rx[-1] - rx[0]), 2),
-                    "period_p50_ms": round(statistics.median(periods_ms), 3),
-                    "period_p99_ms": round(periods_ms[int(0.99 * (len(periods_ms) - 1))], 3),
-                    "period_max_ms": round(periods_ms[-1], 3),
-                }
+                info["setpoint_stream"] = stream_stats(rx)
+                info["setpoint_rx_monotonic_s"] = [round(t, 6) for t in rx]
             links[name] = info
         rep["links"] = links
         rep["realtime"] = {
