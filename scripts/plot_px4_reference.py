@@ -1,6 +1,6 @@
 """Draw the simulator's responses over real PX4 SITL's (both recorded runs): docs/px4_reference.png.
 
-    python scripts/plot_px4_reference.py [-o docs/px4_reference.png]
+python scripts/plot_px4_reference.py [-o docs/px4_reference.png]
 """
 
 import argparse
@@ -9,10 +9,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from sim_autopilot.reference_replay import load_reference, replay  # noqa: E402
+from sim_autopilot.reference_replay import load_reference, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "px4_sih"
@@ -49,7 +49,7 @@ def main(out: Path) -> None:
         ax2.set_ylabel("tilt [deg]" if col == 0 else "")
         ax2.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, loc="lower right")
-    fig.suptitle("sim_autopilot (sih-quadx) against real PX4 SITL with SIH, flying the same offboard setpoints")
+    fig.suptitle("sim_autopilot (sih-quadx) against real PX4 SITL (SIH), flying the same offboard setpoints")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
