@@ -17,6 +17,7 @@ import click
 
 from . import __version__
 from .errors import LanderError
+from .vehicle.mavsdk_log import route_mavsdk_logs
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1
@@ -27,6 +28,7 @@ log = logging.getLogger("offboard_lander")
 def _setup_logging(verbose: int) -> None:
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    route_mavsdk_logs()
 
 
 def _fail(message: str, code: int = EXIT_BAD_INPUT) -> None:

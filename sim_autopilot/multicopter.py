@@ -14,7 +14,7 @@ import numpy as np
 
 from .airframes import Airframe
 from .params import Params
-from .rotation import G_M_S2, exp_so3, log_so3
+from .rotation import G_M_S2, cross3, exp_so3, log_so3
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,7 +147,7 @@ class Multicopter:
             return self._step_grounded(dt, acc, surface)
         torque = self._torque_act * self._torque_max
         w = tr.rate_body_rad_s
-        w_dot = (torque - np.cross(w, self._inertia * w)) / self._inertia
+        w_dot = (torque - cross3(w, self._inertia * w)) / self._inertia
         tr.rate_body_rad_s = w + w_dot * dt
         tr.rot = tr.rot @ exp_so3(tr.rate_body_rad_s * dt)
         tr.acc_ned_m_s2 = acc

@@ -46,6 +46,11 @@ def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
     return (r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (numpy's cross costs ~50 us a call on vectors this small)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rotation matrix of the rotation vector w (Rodrigues)."""
     angle = math.sqrt(float(w @ w))
@@ -69,11 +74,11 @@ def body_z_to_matrix(body_z_ned: np.ndarray, yaw_rad: float) -> np.ndarray:
     """PX4's bodyzToAttitude: the attitude whose body z axis is ``body_z_ned`` with the given yaw."""
     z = body_z_ned / np.linalg.norm(body_z_ned)
     y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x = np.cross(y_c, z)
+    x = cross3(y_c, z)
     if z[2] < 0:  # upside down: keep the heading meaningful
         x = -x
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    y = cross3(z, x)
     return np.column_stack((x, y, z))
 
 

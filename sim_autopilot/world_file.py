@@ -238,6 +238,15 @@ class TelemetrySpec(_Strict):
         return {**DEFAULT_RATES_HZ, **self.rates_hz}
 
 
+class TelemetryLoss(_Strict):
+    """A link failure: the vehicle sends nothing for a while (it still hears, and flies on)."""
+
+    type: Literal["telemetry_loss"]
+    vehicle: Literal["uav", "ugv"]
+    at_s: NonNegFloat
+    duration_s: PositiveFloat
+
+
 class WorldConfig(_Strict):
     version: Literal[1] = 1
     seed: int = 1
@@ -247,6 +256,7 @@ class WorldConfig(_Strict):
     ugv: UgvSpec = UgvSpec()
     wind: WindSpec = WindSpec()
     telemetry: TelemetrySpec = TelemetrySpec()
+    faults: list[TelemetryLoss] = []
 
     @field_validator("physics_hz")
     @classmethod

@@ -20,7 +20,7 @@ def world(**overrides) -> World:
         "wind": {"gust_sigma_m_s": 0.0},
     }
     for key, value in overrides.items():
-        data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value
+        data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value  # lists replace
     return World(parse_world(data))
 
 

@@ -152,3 +152,18 @@ def test_garbage_is_ignored_and_counted():
     assert not w.uav.armed  # nothing in the garbage armed it
     [ack] = send(ep, w, cmd(400, 1))  # and the next good command still works
     assert ack.result == 0 and w.uav.armed
+
+
+def test_a_telemetry_loss_fault_silences_the_vehicle_for_its_duration():
+    w = world(faults=[{"type": "telemetry_loss", "vehicle": "uav", "at_s": 2.0, "duration_s": 3.0}])
+    enc = TelemetryEncoder(w.uav, 1, MAV_TYPE_QUADROTOR, w.home, w.uav.origin_ned_m, 0.0)
+    ep = VehicleEndpoint(
+        enc, DEFAULT_RATES_HZ, blackouts_s=tuple((f.at_s, f.at_s + f.duration_s) for f in w.config.faults)
+    )
+    silent = []
+    for _ in range(800):
+        w.run_for(0.01)
+        if not ep.due(w.time_s):
+            silent.append(w.time_s)
+    assert silent[0] == pytest.approx(2.0, abs=0.011) and silent[-1] == pytest.approx(4.99, abs=0.011)
+    assert len(silent) == pytest.approx(300, abs=2)  # nothing at all for 3 s, then the streams resume

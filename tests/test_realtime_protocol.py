@@ -152,6 +152,7 @@ async def test_garbage_floods_do_not_stop_heartbeats_or_a_following_flight():
         result = await asyncio.wait_for(demo_flight(sim.uav_url, None, DemoPlan(leg_duration_s=2.0)), 150)
         assert result.disarmed_after_land
         await sim.stop()
+    assert sim.report["realtime"]["overruns"] == 0  # kept real time through the flood
     counters = sim.report["links"]["uav"]["counters"]
     assert counters["wrong_target"] >= 1000
     assert (
@@ -179,3 +180,27 @@ def test_sim_runs_for_a_duration_and_writes_its_report(tmp_path):
     assert data["format"] == "offboard-lander/sim-report/1"
     assert data["sim_time_s"] == pytest.approx(3.0, abs=0.02)
     assert 2.9 <= data["realtime"]["wall_s"] <= 3.6
+
+
+async def test_gcs_link_carries_both_vehicles():
+    gcs = free_udp_port()
+    async with (
+        SimProcess(free_udp_port(), free_udp_port(), extra=["--gcs-port", str(gcs)]),
+        MavClient(gcs) as c,
+    ):
+        await asyncio.sleep(2.5)
+        beats = {m.get_srcSystem(): m.type for _, m in c.received if m.get_type() == "HEARTBEAT"}
+        assert beats == {1: mavlink.MAV_TYPE_QUADROTOR, 2: mavlink.MAV_TYPE_GROUND_ROVER}
+
+
+async def test_sigterm_stops_the_simulator_and_writes_its_report():
+    sim = SimProcess(free_udp_port(), free_udp_port())
+    await sim.start()
+    await asyncio.sleep(1.0)
+    sim.proc.terminate()
+    async with asyncio.timeout(15):
+        code = await sim.proc.wait()
+    assert code == 0
+    report = json.loads(sim.report_path.read_text())
+    assert report["sim_time_s"] > 0.9
+    await sim.stop()

@@ -95,7 +95,13 @@ class EndpointStats:
 
 
 class VehicleEndpoint:
-    def __init__(self, encoder: TelemetryEncoder, rates_hz: dict[str, float], record_setpoints: bool = False):
+    def __init__(
+        self,
+        encoder: TelemetryEncoder,
+        rates_hz: dict[str, float],
+        record_setpoints: bool = False,
+        blackouts_s: tuple[tuple[float, float], ...] = (),
+    ):
         self.enc = encoder
         self.model = encoder.model
         self.sysid = encoder.sysid
@@ -104,13 +110,14 @@ class VehicleEndpoint:
         self.stats = EndpointStats()
         self.record_setpoints = record_setpoints
         self._hb_key = None
-        self.muted_until_s = -math.inf  # telemetry blackout (for failure tests)
+        self.blackouts_s = blackouts_s  # (start, end) of telemetry losses, simulation time
 
     # -- outgoing -------------------------------------------------------------------------------
     def due(self, t_s: float) -> list[bytes]:
         """Every message due at simulation time t_s, plus STATUSTEXTs and state-change heartbeats."""
-        if t_s < self.muted_until_s:
-            self.model.outbox.clear()
+        if any(start <= t_s < end for start, end in self.blackouts_s):
+            self.model.outbox.clear()  # a lost link loses its STATUSTEXTs too
+            self.stats.counters["blacked_out_ticks"] += 1
             return []
         out: list[bytes] = []
         key = self.enc.heartbeat_key()

@@ -141,10 +141,6 @@ class SimServer:
             self._close()
         log.info("simulator stopped at t=%.2f s", world.time_s)
 
-    def mute(self, vehicle: str, seconds: float) -> None:
-        """Stop all telemetry from one vehicle for a while (a link failure)."""
-        self.endpoints[vehicle].muted_until_s = self.world.time_s + seconds
-
     def report(self) -> dict:
         rep = self.world.recorder.report()
         links = {}
