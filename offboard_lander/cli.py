@@ -79,6 +79,10 @@ def main(verbose: int) -> None:
     "--ugv-port", default=14541, show_default=True, type=PORT, help="Where the UGV (system 2) sends."
 )
 @click.option("--gcs-port", type=PORT, help="Also send both vehicles to this port (QGroundControl: 14550).")
+@click.option(
+    "--camera-port", default=8090, show_default=True, type=PORT, help="The camera's MJPEG stream (HTTP)."
+)
+@click.option("--no-camera", is_flag=True, help="Do not serve the camera stream.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address the clients listen on.")
 @click.option(
     "--bind",
@@ -93,8 +97,9 @@ def main(verbose: int) -> None:
     help="Record setpoint arrival times; the report gets the stream's rate and jitter.",
 )
 def sim(
-    world_path, report_path, duration, uav_port, ugv_port, gcs_port, host, bind_host, record_setpoints
-) -> None:
+    world_path, report_path, duration, uav_port, ugv_port, gcs_port, camera_port, no_camera, host, bind_host,
+    record_setpoints,
+) -> None:  # fmt: skip
     """Run the built-in simulator in real time: a PX4 quadrotor and a PX4 rover on MAVLink."""
     from sim_autopilot.errors import SimError
     from sim_autopilot.mavlink.server import Ports
@@ -111,10 +116,11 @@ def sim(
         _fail(str(err))
     if report_path is not None and not report_path.parent.exists():
         _fail(f"--report: folder {report_path.parent} does not exist")
-    ports = Ports(uav=uav_port, ugv=ugv_port, gcs=gcs_port, host=host, bind_host=bind_host)
+    camera = None if no_camera else camera_port
+    ports = Ports(uav=uav_port, ugv=ugv_port, gcs=gcs_port, camera=camera, host=host, bind_host=bind_host)
 
-    def ready(_server) -> None:
-        for line in connection_banner(ports):
+    def ready(server) -> None:
+        for line in connection_banner(ports, server):
             click.echo(line)
         click.echo("simulator ready", nl=True)
         sys.stdout.flush()

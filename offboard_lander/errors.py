@@ -11,3 +11,15 @@ class LinkError(LanderError):
 
 class ScenarioError(LanderError):
     """A scripted flight did not do what it should (with the measured figures)."""
+
+
+class VisionError(LanderError):
+    """The camera and the marker pipeline: sources that fail, calibration files that are wrong."""
+
+
+class FrameSourceError(VisionError):
+    """A frame source could not deliver: it cannot be opened, it ended, or it stalled."""
+
+
+class FrameDecodeError(VisionError):
+    """A frame arrived but could not be decoded; the source itself may go on."""

@@ -27,6 +27,12 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 class SimProcess:
     """``async with SimProcess(uav_port=..., ugv_port=...) as sim: ...``; ``sim.report`` after exit."""
 
@@ -39,16 +45,18 @@ class SimProcess:
         ready_timeout_s: float = 30.0,
     ):
         self.uav_port, self.ugv_port = uav_port, ugv_port
+        self.camera_port = free_tcp_port()
         self._dir = tempfile.TemporaryDirectory(prefix="offboard-lander-sim-")
         self.report_path = Path(self._dir.name) / "report.json"
-        self.args = [
+        ports = [
             "--uav-port",
             str(uav_port),
             "--ugv-port",
             str(ugv_port),
-            "--report",
-            str(self.report_path),
+            "--camera-port",
+            str(self.camera_port),
         ]
+        self.args = [*ports, "--report", str(self.report_path)]
         if world is not None:
             self.args += ["--world", str(world)]
         self.args += extra or []
@@ -64,6 +72,10 @@ class SimProcess:
     @property
     def ugv_url(self) -> str:
         return f"udpin://127.0.0.1:{self.ugv_port}"
+
+    @property
+    def camera_url(self) -> str:
+        return f"http://127.0.0.1:{self.camera_port}/camera.mjpg"
 
     async def start(self) -> None:
         self.proc = await asyncio.create_subprocess_exec(

@@ -17,13 +17,15 @@ from .world_file import WorldConfig
 log = logging.getLogger(__name__)
 
 
-def connection_banner(ports: Ports) -> list[str]:
+def connection_banner(ports: Ports, server: SimServer | None = None) -> list[str]:
     lines = [
         f"UAV  system 1 (PX4 quadrotor): sends to {ports.host}:{ports.uav}  -> MAVSDK: udpin://0.0.0.0:{ports.uav}",
         f"UGV  system 2 (PX4 rover):     sends to {ports.host}:{ports.ugv}  -> MAVSDK: udpin://0.0.0.0:{ports.ugv}",
     ]
     if ports.gcs:
         lines.append(f"GCS  both systems also to {ports.host}:{ports.gcs} (QGroundControl)")
+    if server is not None and server.camera_stream is not None:
+        lines.append(f"CAM  downward camera, MJPEG over HTTP: {server.camera_stream.url}")
     return lines
 
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .airframes import airframe
+from .camera.camera import DownwardCamera
 from .errors import SimError
 from .estimator_error import EstimatorError, EstimatorErrorConfig
 from .geo import GeoPoint
@@ -80,6 +81,15 @@ class World:
         self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
         self.recorder = TruthRecorder(self)
         self._motion_start = u.motion.start if u.motion else None
+        self._camera_rng = rngs[3]
+        self._camera: DownwardCamera | None = None
+
+    @property
+    def camera(self) -> DownwardCamera:
+        """The UAV's downward camera, built on first use (rendering costs nothing until asked for)."""
+        if self._camera is None:
+            self._camera = DownwardCamera(self, self._camera_rng)
+        return self._camera
 
     @property
     def time_s(self) -> float:

@@ -159,7 +159,7 @@ class MarkerSpec(_Strict):
     """The ArUco marker on the deck (used by the camera)."""
 
     dictionary: str = "DICT_4X4_50"
-    id: Annotated[int, Field(ge=0)] = 16
+    id: Annotated[int, Field(ge=0)] = 16  # 16 has a white centre: a nested marker fits there
     size_m: PositiveFloat = 0.4
     border_m: Annotated[float, Field(ge=0.1)] = 0.1
     offset_forward_m: float = 0.0
@@ -191,6 +191,20 @@ class UgvSpec(_Strict):
         ):
             raise ValueError("the marker with its border does not fit on the deck")
         return self
+
+
+class CameraSpec(_Strict):
+    """The UAV's downward camera: a pinhole rigidly mounted under the body (tilts with it)."""
+
+    width_px: Annotated[int, Field(ge=64, le=4096)] = 640
+    height_px: Annotated[int, Field(ge=48, le=4096)] = 480
+    hfov_deg: Annotated[float, Field(gt=10, lt=170)] = 82.0  # fx = fy = 368.1 px at 640 px
+    rate_hz: Annotated[float, Field(gt=0, le=100)] = 30.0
+    mount_offset_m: tuple[float, float, float] = (0.0, 0.0, -0.10)  # body FRD, from the UAV's reference point
+    latency_s: NonNegFloat = 0.03  # capture -> frame out of the stream
+    exposure_s: NonNegFloat = 0.008  # motion blur: the image motion during this time
+    noise_sigma: NonNegFloat = 3.0  # grey levels (0-255)
+    jpeg_quality: Annotated[int, Field(ge=10, le=100)] = 85
 
 
 class WindSpec(_Strict):
@@ -256,6 +270,7 @@ class WorldConfig(_Strict):
     ugv: UgvSpec = UgvSpec()
     wind: WindSpec = WindSpec()
     telemetry: TelemetrySpec = TelemetrySpec()
+    camera: CameraSpec = CameraSpec()
     faults: list[TelemetryLoss] = []
 
     @field_validator("physics_hz")

@@ -17,6 +17,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
+
+from ..camera.stream import MjpegServer
 from ..world import World
 from .endpoint import VehicleEndpoint
 from .telemetry import MAV_TYPE_GROUND_ROVER, MAV_TYPE_QUADROTOR, TelemetryEncoder, unix_now_s
@@ -31,6 +34,7 @@ class Ports:
     uav: int = 14540
     ugv: int = 14541
     gcs: int | None = None  # QGroundControl listens on 14550
+    camera: int | None = 8090  # the camera's MJPEG stream (HTTP); None: no camera
     host: str = "127.0.0.1"
     bind_host: str = "127.0.0.1"
 
@@ -81,6 +85,7 @@ class SimServer:
             for name, (model, sysid, mav_type) in vehicles.items()
         }
         self._links: dict[str, list[tuple[asyncio.DatagramTransport, tuple]]] = {}
+        self.camera_stream = MjpegServer(ports.bind_host, ports.camera) if ports.camera is not None else None
         self.overruns = 0
         self.cpu_s = 0.0
         self.wall_s = 0.0
@@ -89,6 +94,8 @@ class SimServer:
     async def _open(self) -> None:
         loop = asyncio.get_running_loop()
         p = self.ports
+        if self.camera_stream is not None:
+            await self.camera_stream.start()
         for name, port in (("uav", p.uav), ("ugv", p.ugv)):
             targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
             self._links[name] = []
@@ -98,10 +105,27 @@ class SimServer:
                 )
                 self._links[name].append((transport, target))
 
-    def _close(self) -> None:
+    async def _close(self) -> None:
         for links in self._links.values():
             for transport, _ in links:
                 transport.close()
+        if self.camera_stream is not None:
+            await self.camera_stream.close()
+
+    def _camera_tick(self) -> None:
+        """Capture when a frame is due and someone watches; publish it after the capture latency."""
+        world, stream = self.world, self.camera_stream
+        if stream is None or not world.camera.due(world.time_s) or not stream.has_clients:
+            return
+        frame = world.camera.capture()
+        ok, jpeg = cv2.imencode(
+            ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
+        )
+        if ok:
+            loop = asyncio.get_running_loop()
+            loop.call_later(
+                world.config.camera.latency_s, stream.publish, jpeg.tobytes(), frame.capture_time_s, frame.seq
+            )
 
     def _send_due(self) -> None:
         t = self.world.time_s
@@ -132,13 +156,14 @@ class SimServer:
                     world.step()
                     if world.tick % world.control_divider == 0:
                         self._send_due()
+                        self._camera_tick()
                 next_tick = (world.tick // world.control_divider + 1) * world.control_divider
                 deadline = anchor_wall + (next_tick - anchor_tick) / world.physics_hz
                 await asyncio.sleep(max(deadline - loop.time(), 0.0))
         finally:
             self.cpu_s = time.process_time() - cpu0
             self.wall_s = loop.time() - wall0
-            self._close()
+            await self._close()
         log.info("simulator stopped at t=%.2f s", world.time_s)
 
     def report(self) -> dict:
@@ -152,6 +177,8 @@ class SimServer:
                 info["setpoint_rx_monotonic_s"] = [round(t, 6) for t in rx]
             links[name] = info
         rep["links"] = links
+        if self.camera_stream is not None:
+            rep["camera"] = {"url": self.camera_stream.url, "frames_sent": self.camera_stream.frames_sent}
         rep["realtime"] = {
             "wall_s": round(self.wall_s, 3),
             "cpu_s": round(self.cpu_s, 3),

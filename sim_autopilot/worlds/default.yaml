@@ -28,6 +28,9 @@ ugv:
       - {type: constant, speed_m_s: 0.4, duration_s: 3600}
   gps: {sigma_m: 1.0, correlation_time_s: 60.0, vel_sigma_m_s: 0.05}
   marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, border_m: 0.1, offset_forward_m: 0.0, offset_right_m: 0.0, nested: {id: 3, size_m: 0.06}}
+camera:                     # the UAV's downward camera
+  {width_px: 640, height_px: 480, hfov_deg: 82.0, rate_hz: 30.0, mount_offset_m: [0.0, 0.0, -0.10],
+   latency_s: 0.03, exposure_s: 0.008, noise_sigma: 3.0, jpeg_quality: 85}
 wind: {mean_north_m_s: 0.0, mean_east_m_s: 0.0, gust_sigma_m_s: 0.3, gust_time_s: 3.0}
 telemetry:
   rates_hz: {}              # override PX4's default stream rates, e.g. {ATTITUDE: 50}

@@ -1,0 +1,1 @@
+"""Frames -> ArUco detections -> tag positions in NED, with the attitude at the frame's capture time."""

@@ -1,0 +1,67 @@
+"""The vision pipeline: frame -> detection (in a worker thread) -> tag position in NED.
+
+Detection never runs on the event loop, so it cannot delay the 100 Hz control loop. Each result
+says what happened to its frame: a TagObservation, or why there is none.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+from ..errors import FrameDecodeError
+from .detector import MarkerDetector, best_detection
+from .frames import Frame, FrameSource
+from .transform import CameraMount, PoseHistory, TagObservation, observe
+
+log = logging.getLogger(__name__)
+NO_POSE = "no vehicle pose at the capture time"
+
+
+@dataclass(frozen=True, slots=True)
+class FrameResult:
+    seq: int
+    capture_time_s: float
+    observation: TagObservation | None
+    reason: str  # "tag", "no marker", "no vehicle pose at the capture time", "undecodable frame"
+    detect_ms: float
+
+
+class VisionPipeline:
+    def __init__(self, detector: MarkerDetector, mount: CameraMount, poses: PoseHistory):
+        self.detector = detector
+        self.mount = mount
+        self.poses = poses
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision")
+
+    async def process(self, frame: Frame) -> FrameResult:
+        loop = asyncio.get_running_loop()
+        t0 = time.perf_counter()
+        detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image)
+        ms = (time.perf_counter() - t0) * 1000
+        best = best_detection(detections)
+        if best is None:
+            return FrameResult(frame.seq, frame.capture_time_s, None, "no marker", ms)
+        pose = self.poses.at(frame.capture_time_s)
+        if pose is None:
+            return FrameResult(frame.seq, frame.capture_time_s, None, NO_POSE, ms)
+        obs = observe(best, pose, self.mount, frame.capture_time_s)
+        return FrameResult(frame.seq, frame.capture_time_s, obs, "tag", ms)
+
+    async def results(self, source: FrameSource, timeout_s: float = 1.0) -> AsyncIterator[FrameResult]:
+        """Results for every frame of ``source``; a stalled or ended source raises FrameSourceError."""
+        while True:
+            try:
+                frame = await source.read(timeout_s)
+            except FrameDecodeError as err:
+                log.warning("%s", err)
+                yield FrameResult(-1, float("nan"), None, "undecodable frame", 0.0)
+                continue
+            yield await self.process(frame)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)

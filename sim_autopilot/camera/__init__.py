@@ -1,0 +1,1 @@
+"""The UAV's downward camera: scene, renderer, the camera bound to the world, and its stream."""

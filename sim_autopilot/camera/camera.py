@@ -1,0 +1,98 @@
+"""The downward camera bound to the world: when to capture, from where, and the truth of each frame."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..rotation import cross3
+from .renderer import R_BODY_FROM_CAM, CameraPose, DeckPose, Renderer
+from .scene import make_deck, make_ground
+
+if TYPE_CHECKING:
+    from ..world import World
+
+
+@dataclass(frozen=True, slots=True)
+class FrameTruth:
+    """Ground truth at the instant of capture (world NED, m): for tests and benchmarks only."""
+
+    uav_pos_ned_m: np.ndarray
+    uav_rot_ned_body: np.ndarray
+    camera_pos_ned_m: np.ndarray
+    marker_ned_m: np.ndarray
+    marker_rel_uav_ned_m: np.ndarray  # marker centre minus the UAV's reference point
+    marker_px: tuple[float, float] | None  # where the marker centre is in the image (None: behind)
+
+
+@dataclass(frozen=True, slots=True)
+class SimFrame:
+    seq: int
+    capture_time_s: float  # simulation time = the UAV's boot time, like ATTITUDE.time_boot_ms
+    image: np.ndarray  # greyscale uint8
+    truth: FrameTruth
+
+
+class DownwardCamera:
+    def __init__(self, world: World, rng: np.random.Generator):
+        self.world = world
+        self.spec = world.config.camera
+        u = world.config.ugv
+        self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
+        self.mount_offset_m = np.array(self.spec.mount_offset_m)
+        self.period_s = 1.0 / self.spec.rate_hz
+        self._next_s = 0.0
+        self.seq = 0
+
+    def due(self, t_s: float) -> bool:
+        """True once per camera period (on the tick at or after each multiple of the period)."""
+        if t_s + 1e-9 < self._next_s:
+            return False
+        self._next_s += self.period_s * max(1, math.floor((t_s - self._next_s) / self.period_s) + 1)
+        return True
+
+    def pose(self) -> CameraPose:
+        tr = self.world.uav_body.truth
+        return CameraPose(tr.pos_ned_m + tr.rot @ self.mount_offset_m, tr.rot @ R_BODY_FROM_CAM)
+
+    def capture(self) -> SimFrame:
+        w = self.world
+        tr = w.uav_body.truth
+        b = w.ugv_body
+        cam = self.pose()
+        deck = DeckPose(b.north_m, b.east_m, -b.shape.height_m, b.heading_rad)
+        marker = np.array(w.marker_ned_m())
+        u, v, depth = self.renderer.project(cam, marker)
+        motion = self._image_motion_px(cam, marker, depth)
+        image = self.renderer.render(cam, deck, motion)
+        truth = FrameTruth(
+            uav_pos_ned_m=tr.pos_ned_m.copy(),
+            uav_rot_ned_body=tr.rot.copy(),
+            camera_pos_ned_m=cam.pos_ned_m,
+            marker_ned_m=marker,
+            marker_rel_uav_ned_m=marker - tr.pos_ned_m,
+            marker_px=(u, v) if depth > 0 else None,
+        )
+        self.seq += 1
+        return SimFrame(self.seq, w.time_s, image, truth)
+
+    def _image_motion_px(self, cam: CameraPose, marker: np.ndarray, depth: float) -> tuple[float, float]:
+        """How far the marker's image moves during the exposure (from the relative velocity and rates)."""
+        exposure = self.spec.exposure_s
+        if exposure <= 0 or depth <= 0:
+            return 0.0, 0.0
+        tr = self.world.uav_body.truth
+        rel_vel = np.array(self.world.ugv_body.vel_ned_m_s) - tr.vel_ned_m_s
+        omega_ned = tr.rot @ tr.rate_body_rad_s
+        rel = marker - cam.pos_ned_m
+        # the point's velocity in the camera frame: translation plus the camera's own rotation
+        v_ned = rel_vel - cross3(omega_ned, rel)
+        p_cam = cam.r_ned_cam.T @ rel
+        v_cam = cam.r_ned_cam.T @ v_ned
+        f = self.renderer.k[0, 0]
+        du = f * (v_cam[0] * p_cam[2] - p_cam[0] * v_cam[2]) / p_cam[2] ** 2
+        dv = f * (v_cam[1] * p_cam[2] - p_cam[1] * v_cam[2]) / p_cam[2] ** 2
+        return float(du * exposure), float(dv * exposure)

@@ -1,0 +1,224 @@
+"""Frame sources: the simulator's stream (plain cv2.VideoCapture and ours), replay, broken streams."""
+
+import asyncio
+import contextlib
+import math
+import threading
+
+import cv2
+import numpy as np
+import pytest
+from vision_helpers import camera_world, detector, pose_uav
+
+from offboard_lander.errors import FrameDecodeError, FrameSourceError
+from offboard_lander.sim_process import SimProcess, free_udp_port
+from offboard_lander.vision.capture_source import CaptureSource
+from offboard_lander.vision.frames import Frame, TimeBase
+from offboard_lander.vision.open_source import open_frame_source
+from offboard_lander.vision.pipeline import VisionPipeline
+from offboard_lander.vision.replay_source import FolderReplaySource, record_frames
+from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose
+
+
+@pytest.fixture
+async def sim():
+    async with SimProcess(free_udp_port(), free_udp_port()) as s:
+        yield s
+
+
+@pytest.mark.realtime
+async def test_plain_cv2_videocapture_reads_the_simulators_stream(sim):
+    def grab(n):
+        cap = cv2.VideoCapture(sim.camera_url)
+        assert cap.isOpened()
+        shapes = []
+        while len(shapes) < n:
+            ok, img = cap.read()
+            assert ok
+            shapes.append(img.shape)
+        cap.release()
+        return shapes
+
+    shapes = await asyncio.wait_for(asyncio.to_thread(grab, 20), 20)
+    assert set(shapes) == {(480, 640, 3)}  # 3-channel BGR, as OpenCV's FFmpeg backend returns it
+
+
+@pytest.mark.realtime
+async def test_mjpeg_source_stamps_frames_with_the_vehicles_capture_time(sim):
+    async with open_frame_source(sim.camera_url) as source:
+        frames = [await source.read(timeout_s=2.0) for _ in range(31)]
+    assert all(f.time_base is TimeBase.VEHICLE and f.image.shape == (480, 640) for f in frames)
+    times = np.array([f.capture_time_s for f in frames])
+    periods = np.diff(times)
+    assert (periods > 0).all()
+    assert periods.mean() == pytest.approx(1 / 30, abs=0.003)  # 30 Hz, on the 100 Hz control grid
+    assert [f.seq for f in frames] == list(range(frames[0].seq, frames[0].seq + 31))
+
+
+@pytest.mark.realtime
+async def test_videocapture_source_on_the_same_stream_uses_host_time(sim):
+    async with CaptureSource(sim.camera_url, latency_s=0.05) as source:
+        a = await source.read(3.0)
+        b = await source.read(3.0)
+    assert a.time_base is TimeBase.HOST and b.seq > a.seq and b.capture_time_s > a.capture_time_s
+    assert a.image.ndim == 2
+
+
+async def test_replay_folder_gives_back_the_recorded_frames(tmp_path):
+    rng = np.random.default_rng(0)
+    recorded = [
+        Frame(i, 10.0 + i / 30, rng.integers(0, 255, (48, 64), dtype=np.uint8), TimeBase.VEHICLE)
+        for i in range(1, 6)
+    ]
+    assert record_frames(recorded, tmp_path / "rec") == 5
+    async with open_frame_source(str(tmp_path / "rec")) as source:
+        assert isinstance(source, FolderReplaySource)
+        replayed = [await source.read() for _ in range(5)]
+        with pytest.raises(FrameSourceError, match="ended"):
+            await source.read()
+    for a, b in zip(recorded, replayed, strict=True):
+        assert (a.seq, a.capture_time_s) == (b.seq, pytest.approx(b.capture_time_s, abs=1e-6))
+        assert np.array_equal(a.image, b.image)
+
+
+async def test_bad_camera_specifications_fail_clearly(tmp_path):
+    with pytest.raises(FrameSourceError, match="empty"):
+        open_frame_source("  ")
+    with pytest.raises(FrameSourceError, match="no such file"):
+        open_frame_source(str(tmp_path / "missing.mp4"))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FrameSourceError, match="no images"):
+        async with open_frame_source(str(tmp_path / "empty")):
+            pass
+    (tmp_path / "garbage.mp4").write_bytes(b"not a video at all")
+    with pytest.raises(FrameSourceError, match="cannot be opened"):
+        async with open_frame_source(str(tmp_path / "garbage.mp4")):
+            pass
+
+
+# -- a deliberately bad MJPEG server --------------------------------------------------------------
+GOOD_JPEG = cv2.imencode(".jpg", np.full((48, 64), 128, np.uint8))[1].tobytes()
+
+
+def part(payload: bytes, t: float | None = 1.0) -> bytes:
+    stamp = f"X-Capture-Time: {t}\r\n" if t is not None else ""
+    return (
+        f"--b\r\nContent-Type: image/jpeg\r\nContent-Length: {len(payload)}\r\n{stamp}\r\n".encode()
+        + payload
+        + b"\r\n"
+    )
+
+
+HEAD = b"HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=b\r\n\r\n"
+
+
+@contextlib.asynccontextmanager
+async def bad_server(behaviour):
+    async def handle(reader, writer):
+        await reader.readuntil(b"\r\n\r\n")
+        try:
+            await behaviour(writer)
+        finally:
+            writer.close()
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    try:
+        yield f"http://127.0.0.1:{server.sockets[0].getsockname()[1]}/camera.mjpg"
+    finally:
+        server.close()
+
+
+async def test_a_stalled_stream_is_reported_not_waited_on_forever():
+    async def stall(writer):
+        writer.write(HEAD + part(GOOD_JPEG))
+        await writer.drain()
+        await asyncio.sleep(30)
+
+    async with bad_server(stall) as url, open_frame_source(url) as source:
+        assert (await source.read(1.0)).capture_time_s == 1.0
+        with pytest.raises(FrameSourceError, match="stalled"):
+            await asyncio.wait_for(source.read(0.3), 5)
+
+
+async def test_garbage_frames_and_a_stream_that_ends():
+    async def garbage_then_end(writer):
+        writer.write(HEAD + part(b"\xff\xd8 definitely not a jpeg") + part(GOOD_JPEG, t=None))
+        await writer.drain()
+
+    async with bad_server(garbage_then_end) as url, open_frame_source(url, latency_s=0.02) as source:
+        with pytest.raises(FrameDecodeError, match="not a decodable image"):
+            await source.read(2.0)
+        frame = await source.read(2.0)  # the source goes on after a bad frame
+        assert frame.time_base is TimeBase.HOST  # no X-Capture-Time: the host's clock
+        with pytest.raises(FrameSourceError, match="ended"):
+            await source.read(2.0)
+
+
+@pytest.mark.parametrize(
+    "response, expected",
+    [
+        (b"HTTP/1.1 404 Not Found\r\n\r\n", "HTTP status 404"),
+        (b"HTTP/1.1 200 OK\r\nContent-Type: text/html\r\n\r\n<html>", "not an MJPEG stream"),
+        (b"garbage garbage\r\n\r\n", "not an HTTP response"),
+        (HEAD + b"--b\r\nContent-Length: 99999999999\r\n\r\n", "malformed"),
+    ],
+)
+async def test_broken_responses(response, expected):
+    async def send(writer):
+        writer.write(response)
+        await writer.drain()
+        await asyncio.sleep(1)
+
+    async with bad_server(send) as url:
+        source = open_frame_source(url)
+        with pytest.raises(FrameSourceError, match=expected):
+            await source.open()
+            await source.read(2.0)
+        await source.close()
+
+
+async def test_nobody_listening():
+    with pytest.raises(FrameSourceError, match="cannot open"):
+        await open_frame_source(f"http://127.0.0.1:{free_udp_port()}/camera.mjpg").open()
+
+
+async def test_pipeline_detects_off_the_event_loop_and_uses_the_pose_at_capture_time(tmp_path):
+    w = camera_world()
+    poses = PoseHistory()
+    frames, truths = [], []
+    for k in range(12):
+        t = 5.0 + k / 30
+        pose_uav(w, 0.1 * k, -0.2, 3.0, 0.1, -0.05, 0.2)
+        w.tick = round(t * w.physics_hz)
+        f = w.camera.capture()
+        frames.append(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+        truths.append(f.truth)
+        for dt in (-0.02, -0.01, 0.0, 0.01, 0.02):  # the 100 Hz attitude around each capture
+            poses.add(VehiclePose(t + dt, 0.1, -0.05, 0.2, tuple(f.truth.uav_pos_ned_m)))
+    record_frames(frames, tmp_path / "rec")
+    det = detector()
+    threads = set()
+    original = det.detect
+
+    def spy(image):
+        threads.add(threading.current_thread().name)
+        return original(image)
+
+    det.detect = spy
+    pipeline = VisionPipeline(det, CameraMount(), poses)
+    results = []
+    async with open_frame_source(str(tmp_path / "rec")) as source:
+        async for r in pipeline.results(source):
+            results.append(r)
+            if len(results) == len(frames):
+                break
+    pipeline.close()
+    assert threads and all(name.startswith("vision") for name in threads)
+    for r, truth in zip(results, truths, strict=True):
+        assert r.reason == "tag"
+        err = np.array(r.observation.rel_ned_m) - truth.marker_rel_uav_ned_m
+        assert math.hypot(err[0], err[1]) < 0.02
+    early = await VisionPipeline(detector(), CameraMount(), poses).process(
+        Frame(99, 1.0, frames[0].image, TimeBase.VEHICLE)
+    )
+    assert early.observation is None and early.reason.startswith("no vehicle pose")

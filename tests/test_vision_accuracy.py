@@ -1,0 +1,93 @@
+"""Render then detect: the lander's tag positions against the simulator's ground truth.
+
+Each frame is rendered by the simulator's camera (perspective at tilt, noise, motion blur) from a
+random pose above the deck, then detected and transformed by the lander's vision code.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from vision_helpers import camera_world, detector, horizontal_error_m, pose_uav, random_view, sight
+
+SAMPLES = 40
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    w = camera_world(seed=11)
+    rng = np.random.default_rng(11)
+    det = detector(roi=False)
+    out = {}
+    for height in (0.3, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 7.0):
+        hits, errors = 0, []
+        for _ in range(SAMPLES):
+            attitude = random_view(w, rng, height)
+            frame = w.camera.capture()
+            obs = sight(det, frame, attitude)
+            if obs is not None:
+                hits += 1
+                errors.append(horizontal_error_m(obs, frame))
+        out[height] = (hits / SAMPLES, float(np.median(errors)) if errors else math.inf)
+    return out
+
+
+def test_detection_rate_is_at_least_95_percent_up_to_7_m(sweep):
+    for height, (rate, _) in sweep.items():
+        assert rate >= 0.95, f"{height} m: {rate:.0%}"
+
+
+def test_median_horizontal_error_3_cm_at_7_m_and_1_cm_below_2_m(sweep):
+    assert sweep[7.0][1] <= 0.03
+    for height in (0.3, 0.5, 1.0, 1.5):
+        assert sweep[height][1] <= 0.01, f"{height} m: {sweep[height][1]:.4f} m"
+
+
+def test_attitude_compensation_beats_a_fixed_rotation_at_10_deg_roll():
+    w = camera_world()
+    det = detector(roi=False)
+    with_att, level = [], []
+    for east in np.linspace(-1.0, 1.0, 9):
+        attitude = (math.radians(10.0), 0.0, 0.3)
+        pose_uav(w, 0.2, east, 7.0, *attitude)
+        frame = w.camera.capture()
+        with_att.append(horizontal_error_m(sight(det, frame, attitude), frame))
+        level.append(horizontal_error_m(sight(det, frame, attitude, level=True), frame))
+    assert np.median(level) > 1.0  # 7 m x tan(10 deg): the paper's fixed rotation misses by ~1.2 m
+    assert np.median(with_att) * 5 <= np.median(level)
+
+
+def test_nested_marker_gives_continuous_positions_from_7_m_to_15_cm():
+    w = camera_world(noise_sigma=3.0)
+    det = detector(roi=True)
+    heights = np.concatenate([np.arange(7.0, 1.0, -0.05), np.arange(1.0, 0.149, -0.01)])
+    ids, errors = [], []
+    for h in heights:
+        pose_uav(w, 0.03, -0.02, float(h), 0.02, -0.03, 0.4)
+        frame = w.camera.capture()
+        obs = sight(det, frame, (0.02, -0.03, 0.4))
+        assert obs is not None, f"no position at {h:.2f} m"
+        ids.append(obs.marker_id)
+        errors.append(horizontal_error_m(obs, frame))
+    assert ids[0] == 16 and ids[-1] == 3  # the big marker high up, the small one at the end
+    switch = ids.index(3)
+    assert 0.3 <= heights[switch] <= 1.5  # one handoff, where the big marker leaves the view
+    assert all(i == 3 for i in ids[switch:])
+    assert max(errors[switch - 3 : switch + 3]) < 0.01  # seamless: no jump at the handoff
+    assert max(errors) < 0.08
+
+
+def test_roi_tracking_finds_the_same_marker_as_a_full_search():
+    w = camera_world()
+    rng = np.random.default_rng(3)
+    tracked, full = detector(roi=True), detector(roi=False)
+    pose_uav(w, 0.3, 0.2, 4.0, 0.05, 0.02, 0.0)
+    for _ in range(30):  # drift slowly so the ROI keeps finding it
+        w.uav_body.truth.pos_ned_m[:2] += rng.uniform(-0.05, 0.05, 2)
+        frame = w.camera.capture()
+        a = {d.marker_id: d for d in tracked.detect(frame.image)}
+        b = {d.marker_id: d for d in full.detect(frame.image)}
+        assert a.keys() == b.keys() and a
+        for mid, d in a.items():
+            assert np.abs(d.corners_px - b[mid].corners_px).max() < 0.05
+    assert tracked.stats["roi_hit"] >= 28 and tracked.stats["full_frame"] <= 2
