@@ -19,7 +19,7 @@ from ..world_file import MarkerSpec, UgvShapeSpec
 DECK_PX_PER_M = 2000.0
 DECK_GREY = 70
 GROUND_PX_PER_M = 60.0
-GROUND_SIZE_PX = 2048
+GROUND_SIZE_PX = 1024  # periodic, so a small tile does (about 17 m at 60 px/m)
 
 
 def aruco_dictionary(name: str):
@@ -93,11 +93,15 @@ def make_ground(rng: np.random.Generator) -> np.ndarray:
     """A grass-and-gravel-like texture, periodic (filtered in the frequency domain, so it tiles with
     no seam), tiled twice so any window of the image size can be cut from it."""
     n = GROUND_SIZE_PX
-    f = np.fft.fftfreq(n)
-    radius = np.hypot(*np.meshgrid(f, f))
-    spectrum = np.fft.fft2(rng.normal(0, 1, (n, n))) * (
-        np.exp(-((radius / 0.02) ** 2)) + 0.15 * (radius < 0.25)
-    )
-    tex = np.real(np.fft.ifft2(spectrum))
+    white = rng.standard_normal((n, n), dtype=np.float32)
+    tex = np.fft.irfft2(np.fft.rfft2(white) * _ground_filter(n), s=(n, n))
     tex = 128 + 32 * (tex - tex.mean()) / tex.std()
     return np.tile(np.clip(tex, 30, 220).astype(np.uint8), (2, 2))
+
+
+def _ground_filter(n: int) -> np.ndarray:
+    """Soft blobs plus some fine grain (the shape of the ground's spatial spectrum)."""
+    fy = np.fft.fftfreq(n)[:, None]
+    fx = np.fft.rfftfreq(n)[None, :]
+    radius = np.hypot(fy, fx)
+    return np.exp(-((radius / 0.02) ** 2)) + 0.15 * (radius < 0.25)

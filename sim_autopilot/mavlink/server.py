@@ -95,6 +95,7 @@ class SimServer:
         loop = asyncio.get_running_loop()
         p = self.ports
         if self.camera_stream is not None:
+            _ = self.world.camera  # build the scene now, not on the first tick of the paced loop
             await self.camera_stream.start()
         for name, port in (("uav", p.uav), ("ugv", p.ugv)):
             targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
