@@ -91,3 +91,11 @@ def test_roi_tracking_finds_the_same_marker_as_a_full_search():
         for mid, d in a.items():
             assert np.abs(d.corners_px - b[mid].corners_px).max() < 0.05
     assert tracked.stats["roi_hit"] >= 28 and tracked.stats["full_frame"] <= 2
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (320, 240), (1920, 1080)])
+def test_any_camera_size_renders_everywhere(size):
+    w = camera_world(width_px=size[0], height_px=size[1])
+    for north, east in ((0.0, 0.0), (13.7, -4.2), (-250.0, 999.0)):
+        pose_uav(w, north, east, 5.0, 0.0, 0.0, 0.0)
+        assert w.camera.capture().image.shape == (size[1], size[0])

@@ -36,19 +36,19 @@ def load_calibration(path: str | Path) -> CameraCalibration:
     p = Path(path)
     if not p.is_file():
         raise VisionError(f"{p}: no such calibration file")
-    try:
+    try:  # OpenCV raises cv2.error, or SystemError wrapping it, on malformed files
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error as err:
-        raise VisionError(f"{p}: not an OpenCV calibration file ({err.msg.strip()})") from None
-    try:
-        if not fs.isOpened():
-            raise VisionError(f"{p}: cannot be read as an OpenCV FileStorage file")
-        k = fs.getNode("camera_matrix").mat()
-        dist = fs.getNode("distortion_coefficients").mat()
-        width = int(fs.getNode("image_width").real() or 0)
-        height = int(fs.getNode("image_height").real() or 0)
-    finally:
-        fs.release()
+        try:
+            if not fs.isOpened():
+                raise VisionError(f"{p}: cannot be read as an OpenCV FileStorage file")
+            k = fs.getNode("camera_matrix").mat()
+            dist = fs.getNode("distortion_coefficients").mat()
+            width = int(fs.getNode("image_width").real() or 0)
+            height = int(fs.getNode("image_height").real() or 0)
+        finally:
+            fs.release()
+    except (cv2.error, SystemError) as err:
+        raise VisionError(f"{p}: not an OpenCV calibration file ({str(err).strip()[:120]})") from None
     if k is None or k.shape != (3, 3):
         raise VisionError(f"{p}: camera_matrix must be a 3x3 matrix")
     if dist is None:

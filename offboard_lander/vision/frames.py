@@ -31,6 +31,7 @@ class Frame:
     capture_time_s: float
     image: np.ndarray  # greyscale uint8 (H, W)
     time_base: TimeBase
+    captured_monotonic_s: float | None = None  # the host's clock at capture, when the source knows it
 
 
 class FrameSource(ABC):

@@ -49,19 +49,20 @@ class Renderer:
         self.spec = spec
         self.k = intrinsics(spec)
         self.deck = deck
-        self.ground = ground
         self.rng = rng
+        self._period = ground.shape[0]
         w, h = spec.width_px, spec.height_px
         sigma = spec.noise_sigma
         self._noise = (
             [rng.normal(0, sigma, (h, w)).astype(np.int16) for _ in range(NOISE_FRAMES)] if sigma else []
         )
-        # the ground, pre-noised: the frame's background costs one copy
-        g = ground.astype(np.int16)
+        # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
+        # background then costs one copy
+        n = self._period
+        g = np.tile(ground, (math.ceil((n + h) / n), math.ceil((n + w) / n))).astype(np.int16)
         if self._noise:
             gh, gw = g.shape
-            reps = (gh // h + 1, gw // w + 1)
-            g = g + np.tile(self._noise[0], reps)[:gh, :gw]
+            g = g + np.tile(self._noise[0], (gh // h + 1, gw // w + 1))[:gh, :gw]
         self._ground_noisy = np.clip(g, 0, 255).astype(np.uint8)
 
     def _plane_homography(self, cam: CameraPose, deck: DeckPose, ppm: float) -> np.ndarray:
@@ -105,9 +106,8 @@ class Renderer:
     def background(self, cam: CameraPose) -> np.ndarray:
         """A window of the ground texture that slides as the camera moves (fixed scale)."""
         w, h = self.spec.width_px, self.spec.height_px
-        size = self.ground.shape[0] // 2
-        x = int(cam.pos_ned_m[1] * GROUND_PX_PER_M) % size
-        y = int(-cam.pos_ned_m[0] * GROUND_PX_PER_M) % size
+        x = int(cam.pos_ned_m[1] * GROUND_PX_PER_M) % self._period
+        y = int(-cam.pos_ned_m[0] * GROUND_PX_PER_M) % self._period
         return self._ground_noisy[y : y + h, x : x + w].copy()
 
     def render(

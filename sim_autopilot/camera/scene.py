@@ -90,13 +90,13 @@ def make_deck(shape: UgvShapeSpec, marker: MarkerSpec) -> DeckTexture:
 
 
 def make_ground(rng: np.random.Generator) -> np.ndarray:
-    """A grass-and-gravel-like texture, periodic (filtered in the frequency domain, so it tiles with
-    no seam), tiled twice so any window of the image size can be cut from it."""
+    """One period of a grass-and-gravel-like texture: filtered in the frequency domain, so it tiles
+    with no seam."""
     n = GROUND_SIZE_PX
     white = rng.standard_normal((n, n), dtype=np.float32)
     tex = np.fft.irfft2(np.fft.rfft2(white) * _ground_filter(n), s=(n, n))
     tex = 128 + 32 * (tex - tex.mean()) / tex.std()
-    return np.tile(np.clip(tex, 30, 220).astype(np.uint8), (2, 2))
+    return np.clip(tex, 30, 220).astype(np.uint8)
 
 
 def _ground_filter(n: int) -> np.ndarray:

@@ -5,8 +5,9 @@
     http://127.0.0.1:8090/snapshot.jpg  the latest frame
 
 Each part carries ``X-Capture-Time`` (simulation seconds, the UAV's boot clock, the time base of
-ATTITUDE.time_boot_ms) and ``X-Frame-Seq``. Frames leave the simulator ``latency_s`` after their
-capture. Slow clients get the newest frame, never a backlog.
+ATTITUDE.time_boot_ms), ``X-Frame-Seq``, and ``X-Capture-Monotonic`` (the host's monotonic clock at
+capture, for measuring the latency of a pipeline on the same machine). Frames leave the
+simulator ``latency_s`` after their capture. Slow clients get the newest frame, never a backlog.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class MjpegServer:
         self.host, self.port = host, port
         self._clients: set[asyncio.Queue] = set()
         self._server: asyncio.Server | None = None
-        self.latest: tuple[bytes, float, int] | None = None
+        self.latest: tuple[bytes, float, int, float] | None = None
         self.frames_sent = 0
 
     @property
@@ -53,9 +54,11 @@ class MjpegServer:
                 async with asyncio.timeout(2):
                     await self._server.wait_closed()
 
-    def publish(self, jpeg: bytes, capture_time_s: float, seq: int) -> None:
+    def publish(
+        self, jpeg: bytes, capture_time_s: float, seq: int, captured_monotonic_s: float = 0.0
+    ) -> None:
         """Hand a frame to every client (called when its latency has elapsed)."""
-        self.latest = (jpeg, capture_time_s, seq)
+        self.latest = (jpeg, capture_time_s, seq, captured_monotonic_s)
         for q in self._clients:
             if q.full():
                 q.get_nowait()  # drop the stale frame: clients get the newest
@@ -69,7 +72,7 @@ class MjpegServer:
             if path.startswith("/camera.mjpg"):
                 await self._stream(writer)
             elif path.startswith("/snapshot.jpg") and self.latest is not None:
-                jpeg, t, seq = self.latest
+                jpeg, t, seq, _ = self.latest
                 writer.write(_headers(200, "image/jpeg", len(jpeg), t, seq) + jpeg)
             elif path == "/":
                 writer.write(_headers(200, "text/html", len(PAGE)) + PAGE)
@@ -96,13 +99,13 @@ class MjpegServer:
                 item = await queue.get()
                 if item is None:
                     return
-                jpeg, t, seq = item
-                writer.write(
+                jpeg, t, seq, mono = item
+                head = (
                     f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n"
-                    f"X-Capture-Time: {t:.6f}\r\nX-Frame-Seq: {seq}\r\n\r\n".encode()
-                    + jpeg
-                    + b"\r\n"
+                    f"X-Capture-Time: {t:.6f}\r\nX-Frame-Seq: {seq}\r\n"
+                    f"X-Capture-Monotonic: {mono:.6f}\r\n\r\n"
                 )
+                writer.write(head.encode() + jpeg + b"\r\n")
                 async with asyncio.timeout(5):
                     await writer.drain()
                 self.frames_sent += 1

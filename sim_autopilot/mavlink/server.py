@@ -119,14 +119,12 @@ class SimServer:
         if stream is None or not world.camera.due(world.time_s) or not stream.has_clients:
             return
         frame = world.camera.capture()
-        ok, jpeg = cv2.imencode(
-            ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
-        )
+        captured_monotonic = time.monotonic()
+        quality = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
+        ok, jpeg = cv2.imencode(".jpg", frame.image, quality)
         if ok:
-            loop = asyncio.get_running_loop()
-            loop.call_later(
-                world.config.camera.latency_s, stream.publish, jpeg.tobytes(), frame.capture_time_s, frame.seq
-            )
+            args = (jpeg.tobytes(), frame.capture_time_s, frame.seq, captured_monotonic)
+            asyncio.get_running_loop().call_later(world.config.camera.latency_s, stream.publish, *args)
 
     def _send_due(self) -> None:
         t = self.world.time_s
