@@ -1,0 +1,128 @@
+"""Every parameter of the landing, in one typed, documented structure, with two named presets.
+
+``paper`` reproduces the paper faithfully: hold still while estimating, least squares over all
+samples, its gains and thresholds, the last detection as the error (no latency compensation).
+``default`` is the best this project makes. A mission file names a preset and overrides fields.
+
+Units of the paper's gains (P = 0.45, I = 0.05, D = 0.5). Eq. 4 is written per sample (I sums
+the errors, D differences successive ones). Read literally at its 30 Hz tracker rate, that is
+kp = 0.45 1/s, ki = I x 30 = 1.5 1/s^2, kd = D / 30 = 0.017 s: a loop with a damping ratio of
+about 0.18 which, flown in tests/landing_loop.py, circles the tag at +-0.8 m and never centres,
+unlike the paper's landings. Read as a standard PID on dt (what ROS PID code does), the same
+numbers, kp = 0.45 1/s, ki = 0.05 1/s^2, kd = 0.5 s, give the smooth, slow centring the paper
+reports. The ``paper`` preset uses that reading; tests/test_landing_core.py holds both facts.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+PAPER_TRACKER_HZ = 30.0
+
+
+class EstimatorKind(enum.StrEnum):
+    PAPER = "paper_least_squares"
+    KALMAN = "kalman"
+
+
+class ErrorSource(enum.StrEnum):
+    LAST_DETECTION = "last_detection"  # the paper: the latest tag position as detected
+    PREDICTED = "predicted"  # the estimate predicted to now (latency compensated)
+
+
+class PidGains(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    kp_per_s: NonNeg = 0.45
+    ki_per_s2: NonNeg = 0.05
+    kd_s: NonNeg = 0.5
+    integral_limit_m_s: NonNeg = 1.0  # anti-windup: the I term never exceeds this
+
+
+# the literal per-sample reading of the paper's gains at its 30 Hz tracker (it oscillates; see above)
+PAPER_PER_SAMPLE_AT_30_HZ = PidGains(
+    kp_per_s=0.45, ki_per_s2=0.05 * PAPER_TRACKER_HZ, kd_s=0.5 / PAPER_TRACKER_HZ
+)
+
+
+class LandingParams(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    preset: str = "default"
+    # SEARCH: fly to the UGV's reported (GPS) position, at the search altitude above its deck
+    search_altitude_m: Pos = 7.0
+    search_speed_m_s: Pos = 3.0
+    search_position_gain_per_s: Pos = 0.8
+    search_ugv_feedforward: bool = True  # add the UGV's reported velocity while approaching
+    search_timeout_s: Pos = 120.0
+    # ESTIMATE: the UGV's velocity from tag positions in local NED
+    estimator: EstimatorKind = EstimatorKind.KALMAN
+    hold_still_while_estimating: bool = False
+    converge_m_s: Pos = 0.05  # paper: successive estimates closer than this
+    kalman_converge_sigma_m_s: Pos = (
+        0.08  # Kalman: the velocity's 1-sigma under this (above its ~0.045 floor)
+    )
+    min_estimate_samples: Annotated[int, Field(ge=2)] = 8
+    estimate_timeout_s: Pos = 30.0
+    kalman_accel_sigma_m_s2: Pos = 0.4
+    kalman_meas_sigma_m: Pos = 0.03
+    fuse_ugv_velocity: bool = False  # fold in the UGV's own telemetry velocity
+    # FOLLOW and DESCEND: feedforward + PID on the horizontal error
+    pid: PidGains = PidGains(kp_per_s=0.9, ki_per_s2=0.15, kd_s=0.3)
+    error_source: ErrorSource = ErrorSource.PREDICTED
+    max_horizontal_speed_m_s: Pos = 3.0
+    vertical_gain_per_s: Pos = 1.0  # eq. 5
+    follow_descent_rate_m_s: Pos = 0.2  # the reference altitude is lowered this fast while following
+    follow_altitude_m: Pos = 3.0  # ... down to this height above the deck
+    center_threshold_m: Pos = 0.1
+    center_hold_s: NonNeg = 1.0
+    follow_timeout_s: Pos = 60.0
+    descent_speed_m_s: Pos = 0.6
+    descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this
+    # the end: contact, then PX4's land
+    touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
+    touchdown_speed_m_s: Pos = 0.3
+    contact_speed_m_s: Pos = 0.1  # |vertical speed| under this while pressing down: in contact
+    contact_hold_s: NonNeg = 0.3
+    done_timeout_s: Pos = 15.0
+    # a lost tag
+    tag_timeout_s: Pos = 0.25  # an observation older than this is not fresh
+    coast_s: NonNeg = 1.0  # fly on the estimate this long before calling the tag lost
+    blind_height_m: NonNeg = 0.35  # below this the descent goes on blind ...
+    blind_max_s: NonNeg = 2.0  # ... for at most this long
+    reacquire_climb_m_s: Pos = 1.0
+    reacquire_timeout_s: Pos = 20.0
+    max_retries: Annotated[int, Field(ge=0)] = 3
+
+
+PRESETS: dict[str, LandingParams] = {
+    "default": LandingParams(),
+    "paper": LandingParams(
+        preset="paper",
+        search_ugv_feedforward=False,
+        estimator=EstimatorKind.PAPER,
+        hold_still_while_estimating=True,
+        min_estimate_samples=5,
+        pid=PidGains(),  # P = 0.45, I = 0.05, D = 0.5
+        error_source=ErrorSource.LAST_DETECTION,
+        descent_speed_m_s=0.3,
+        descent_pause_error_m=100.0,  # the paper descends regardless
+        coast_s=0.5,
+    ),
+}
+
+
+def preset(name: str, **overrides) -> LandingParams:
+    """A named preset with field overrides, validated (pydantic ValidationError on bad values)."""
+    if name not in PRESETS:
+        raise KeyError(f"unknown landing preset {name!r}; known: {', '.join(PRESETS)}")
+    base = PRESETS[name].model_dump()
+    for key, value in overrides.items():
+        base[key] = (
+            {**base[key], **value} if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+        )
+    return LandingParams.model_validate(base)

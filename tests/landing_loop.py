@@ -1,0 +1,119 @@
+"""A synthetic closed loop for the landing core: kinematic UAV, scripted UGV, synthetic tag fixes.
+
+The UAV's velocity follows the command with a first-order lag; tags are seen at 30 Hz with noise
+and latency when the UAV is within the camera's view cone and ``visible(t)`` says so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from offboard_lander.landing.core import (
+    LandingCore,
+    LandingInputs,
+    LandingOutput,
+    Phase,
+    Request,
+    UavState,
+    UgvReport,
+)
+from offboard_lander.landing.params import LandingParams
+from offboard_lander.vision.transform import TagObservation
+
+DECK_DOWN_M = -0.39  # the deck top in the UAV's local frame (it booted on the ground at 0)
+DT = 0.01
+VIEW_HALF_ANGLE_RAD = math.radians(30)
+
+
+@dataclass
+class Loop:
+    params: LandingParams
+    ugv: Callable[[float], tuple[tuple[float, float], tuple[float, float]]]  # t -> (pos, vel)
+    visible: Callable[[float], bool] = lambda t: True
+    uav_pos: np.ndarray = field(default_factory=lambda: np.array([-10.0, 20.0, -7.0]))
+    tau_s: float = 0.3
+    noise_m: float = 0.01
+    latency_s: float = 0.035
+    seed: int = 0
+    log: list[LandingOutput] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.core = LandingCore(self.params)
+        self.vel = np.zeros(3)
+        self.rng = np.random.default_rng(self.seed)
+        self.pending: list[TagObservation] = []
+        self.landed = False
+        self.t = 0.0
+        self._next_frame = 0.0
+
+    def _tag(self, t: float) -> TagObservation | None:
+        (n, e), _ = self.ugv(t)
+        rel = np.array([n, e, DECK_DOWN_M]) - self.uav_pos
+        height = rel[2]
+        if height <= 0.05 or math.hypot(rel[0], rel[1]) > math.tan(VIEW_HALF_ANGLE_RAD) * height + 0.2:
+            return None
+        if not self.visible(t):
+            return None
+        noise = self.rng.normal(0, self.noise_m * max(height, 0.3) / 3, 3)
+        rel_seen = rel + noise
+        local = self.uav_pos + rel_seen
+        return TagObservation(t, 16, tuple(rel_seen), tuple(local), 0.1, 400 / max(height, 0.1))
+
+    def run(self, seconds: float, until: Callable[[LandingOutput], bool] | None = None) -> LandingOutput:
+        out = None
+        for _ in range(round(seconds / DT)):
+            t = self.t
+            tags = []
+            if t + 1e-9 >= self._next_frame:
+                self._next_frame += 1 / 30
+                tag = self._tag(t)
+                if tag is not None:
+                    self.pending.append(tag)
+            ready = [o for o in self.pending if o.capture_time_s + self.latency_s <= t]
+            self.pending = [o for o in self.pending if o not in ready]
+            tags = tuple(ready)
+            (n, e), (vn, ve) = self.ugv(t)
+            ugv = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
+            uav = UavState(t, tuple(self.uav_pos), tuple(self.vel), 0.0, self.landed)
+            out = self.core.step(LandingInputs(uav, ugv, tags), t)
+            self.log.append(out)
+            cmd = np.array(out.vel_ned_m_s)
+            if self.landed:
+                self.vel = np.array([vn, ve, 0.0])
+            else:
+                self.vel += (cmd - self.vel) * DT / self.tau_s
+            self.uav_pos = self.uav_pos + self.vel * DT
+            if self.uav_pos[2] >= DECK_DOWN_M and not self.landed:
+                dn, de = n - self.uav_pos[0], e - self.uav_pos[1]
+                if abs(dn) < 0.5 and abs(de) < 0.33:
+                    self.uav_pos[2] = DECK_DOWN_M
+                    self.landed = out.request is Request.LAND or self.core.phase in (
+                        Phase.TOUCHDOWN,
+                        Phase.DONE,
+                    )
+                    self.touchdown_error_m = math.hypot(dn, de)
+            if self.landed:
+                self.uav_pos[:2] += np.array([vn, ve]) * DT - self.vel[:2] * DT
+            self.t += DT
+            if until is not None and until(out):
+                break
+        return out
+
+    def phases(self) -> list[Phase]:
+        seen = []
+        for o in self.log:
+            if not seen or seen[-1] is not o.phase:
+                seen.append(o.phase)
+        return seen
+
+
+def straight(speed: float, heading_rad: float = 0.0):
+    def f(t: float):
+        return ((speed * t * math.cos(heading_rad), speed * t * math.sin(heading_rad)),
+                (speed * math.cos(heading_rad), speed * math.sin(heading_rad)))  # fmt: skip
+
+    return f
