@@ -9,6 +9,14 @@ class LinkError(LanderError):
     """The vehicle link: connection, discovery, commands that were refused or timed out."""
 
 
+class CommandRefused(LinkError):
+    """The vehicle answered a command with a refusal (its result, and PX4's STATUSTEXT if any)."""
+
+
+class ActionError(LanderError):
+    """An action could not do its job (timed out, the vehicle misbehaved, the target was lost)."""
+
+
 class ScenarioError(LanderError):
     """A scripted flight did not do what it should (with the measured figures)."""
 

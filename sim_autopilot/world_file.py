@@ -261,6 +261,17 @@ class TelemetryLoss(_Strict):
     duration_s: PositiveFloat
 
 
+class CameraOcclusion(_Strict):
+    """Something hides the deck from the camera for a while (the frames show only the ground)."""
+
+    type: Literal["camera_occlusion"]
+    at_s: NonNegFloat
+    duration_s: PositiveFloat
+
+
+Fault = Annotated[TelemetryLoss | CameraOcclusion, Field(discriminator="type")]
+
+
 class WorldConfig(_Strict):
     version: Literal[1] = 1
     seed: int = 1
@@ -271,7 +282,7 @@ class WorldConfig(_Strict):
     wind: WindSpec = WindSpec()
     telemetry: TelemetrySpec = TelemetrySpec()
     camera: CameraSpec = CameraSpec()
-    faults: list[TelemetryLoss] = []
+    faults: list[Fault] = []
 
     @field_validator("physics_hz")
     @classmethod

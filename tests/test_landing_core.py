@@ -187,12 +187,13 @@ def test_the_literal_per_sample_reading_of_the_papers_gains_never_centres():
     assert out.phase is Phase.ABORT and "not centred" in loop.core.transitions[-1].reason
 
 
-def test_lost_tag_while_following_re_acquires_instead_of_descending_blind():
+def test_tag_lost_high_up_is_re_acquired_instead_of_descending_blind():
     hidden = (12.0, 16.0)  # 4 s without the tag, high up
     loop = Loop(preset("default"), straight(0.4), visible=lambda t: not hidden[0] <= t <= hidden[1], seed=1)
     loop.run(hidden[1], until=None)
-    reasons = [(tr.new, tr.reason) for tr in loop.core.transitions]
-    assert (Phase.REACQUIRE, "tag lost while following; re-acquiring (attempt 1 of 3)") in reasons
+    lost = [tr for tr in loop.core.transitions if tr.new is Phase.REACQUIRE]
+    assert lost and lost[0].old in (Phase.FOLLOW, Phase.DESCEND), loop.core.transitions
+    assert "lost" in lost[0].reason and lost[0].reason.endswith("re-acquiring (attempt 1 of 3)")
     blind = [o for o in loop.log if hidden[0] + 0.3 < o.t_s < hidden[1]]
     assert all(o.vel_ned_m_s[2] <= 1e-9 for o in blind)  # never descends while blind up there
     out = loop.run(120, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))

@@ -140,7 +140,16 @@ class LandingCore:
 
     def _ingest(self, tag: TagObservation, t: float) -> None:
         stamp = tag.capture_time_s if self.p.error_source is ErrorSource.PREDICTED else t
-        self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1])
+        if isinstance(self.estimator, KalmanTracker):
+            p = self.p
+            sigma = (
+                p.kalman_meas_sigma_m
+                + p.kalman_meas_sigma_per_m * max(tag.rel_ned_m[2], 0.0)
+                + p.kalman_meas_sigma_off_axis * tag.horizontal_distance_m
+            )
+            self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma)
+        else:
+            self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1])
         self._deck_down_m = tag.local_ned_m[2]
         if self._last_tag is None or tag.capture_time_s > self._last_tag.capture_time_s:
             if self.p.error_source is ErrorSource.LAST_DETECTION:  # the paper's per-sample D
@@ -264,7 +273,7 @@ class LandingCore:
 
     def _on_estimate(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        if est is not None and est.converged:
+        if est is not None and est.converged and self._elapsed(t) >= p.min_estimate_s:
             v = est.vel_ne_m_s
             why = f"UGV velocity ({v[0]:+.2f}, {v[1]:+.2f}) m/s converged (+-{est.vel_sigma_m_s:.3f})"
             self._go(t, Phase.FOLLOW, f"{why} after {est.samples} samples")
@@ -321,13 +330,18 @@ class LandingCore:
                 if t - self._blind_since > p.blind_max_s:
                     self._retry(t, f"blind for {p.blind_max_s} s below {p.blind_height_m} m")
                     return self._on_reacquire(t, inputs, est)
-                return (vn, ve, p.descent_speed_m_s), Request.NONE  # the last centimetres: on the estimate
+                return (
+                    vn,
+                    ve,
+                    p.final_descent_speed_m_s,
+                ), Request.NONE  # the last centimetres: on the estimate
             if self._lost(t):
                 self._retry(t, f"tag lost at {h:.1f} m while descending" if h is not None else "tag lost")
                 return self._on_reacquire(t, inputs, est)
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
-        vz = p.descent_speed_m_s if math.hypot(*err) <= p.descent_pause_error_m else 0.0
+        speed = p.final_descent_speed_m_s if h is not None and h < p.final_height_m else p.descent_speed_m_s
+        vz = speed if math.hypot(*err) <= p.descent_pause_error_m else 0.0
         return (vn, ve, vz), Request.NONE
 
     def _on_reacquire(self, t: float, inputs: LandingInputs, est):
@@ -345,7 +359,7 @@ class LandingCore:
 
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
+        ff, _ = self._track(t, uav, est)  # keep correcting to the last centimetre
         pressing = abs(uav.vel_ned_m_s[2]) < p.contact_speed_m_s
         if uav.landed or pressing:
             self._contact_since = t if self._contact_since is None else self._contact_since

@@ -68,8 +68,11 @@ class LandingParams(BaseModel):
     )
     min_estimate_samples: Annotated[int, Field(ge=2)] = 8
     estimate_timeout_s: Pos = 30.0
-    kalman_accel_sigma_m_s2: Pos = 0.4
-    kalman_meas_sigma_m: Pos = 0.03
+    kalman_accel_sigma_m_s2: Pos = 0.25
+    kalman_meas_sigma_m: Pos = 0.005  # a tag's horizontal noise: this plus the next, times the height
+    kalman_meas_sigma_per_m: NonNeg = 0.004  # (vision figures: ~3 cm at 7 m, < 1 cm below 2 m)
+    kalman_meas_sigma_off_axis: NonNeg = 0.03  # ... plus this per m of horizontal offset (range error)
+    min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
     fuse_ugv_velocity: bool = False  # fold in the UGV's own telemetry velocity
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     pid: PidGains = PidGains(kp_per_s=0.9, ki_per_s2=0.15, kd_s=0.3)
@@ -82,6 +85,8 @@ class LandingParams(BaseModel):
     center_hold_s: NonNeg = 1.0
     follow_timeout_s: Pos = 60.0
     descent_speed_m_s: Pos = 0.6
+    final_descent_speed_m_s: Pos = 0.3  # below final_height_m
+    final_height_m: NonNeg = 1.0
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
@@ -107,9 +112,12 @@ PRESETS: dict[str, LandingParams] = {
         estimator=EstimatorKind.PAPER,
         hold_still_while_estimating=True,
         min_estimate_samples=5,
+        min_estimate_s=0.0,
         pid=PidGains(),  # P = 0.45, I = 0.05, D = 0.5
         error_source=ErrorSource.LAST_DETECTION,
         descent_speed_m_s=0.3,
+        final_descent_speed_m_s=0.3,
+        kalman_meas_sigma_per_m=0.0,
         descent_pause_error_m=100.0,  # the paper descends regardless
         coast_s=0.5,
     ),

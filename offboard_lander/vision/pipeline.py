@@ -32,16 +32,22 @@ class FrameResult:
 
 
 class VisionPipeline:
-    def __init__(self, detector: MarkerDetector, mount: CameraMount, poses: PoseHistory):
+    def __init__(
+        self, detector: MarkerDetector, mount: CameraMount, poses: PoseHistory, in_thread: bool = True
+    ):
+        """``in_thread=False`` detects inline: for virtual time, where a thread's work takes no time."""
         self.detector = detector
         self.mount = mount
         self.poses = poses
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision")
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
 
     async def process(self, frame: Frame) -> FrameResult:
         loop = asyncio.get_running_loop()
         t0 = time.perf_counter()
-        detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image)
+        if self._executor is None:
+            detections = self.detector.detect(frame.image)
+        else:
+            detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image)
         ms = (time.perf_counter() - t0) * 1000
         best = best_detection(detections)
         if best is None:
@@ -64,4 +70,5 @@ class VisionPipeline:
             yield await self.process(frame)
 
     def close(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)

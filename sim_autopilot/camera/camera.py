@@ -12,6 +12,8 @@ from ..rotation import cross3
 from .renderer import R_BODY_FROM_CAM, CameraPose, DeckPose, Renderer
 from .scene import make_deck, make_ground
 
+MAX_BLUR_PX = 25.0
+
 if TYPE_CHECKING:
     from ..world import World
 
@@ -44,6 +46,9 @@ class DownwardCamera:
         self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
         self.mount_offset_m = np.array(self.spec.mount_offset_m)
         self.period_s = 1.0 / self.spec.rate_hz
+        self._occlusions = [
+            (f.at_s, f.at_s + f.duration_s) for f in world.config.faults if f.type == "camera_occlusion"
+        ]
         self._next_s = 0.0
         self.seq = 0
 
@@ -67,7 +72,8 @@ class DownwardCamera:
         marker = np.array(w.marker_ned_m())
         u, v, depth = self.renderer.project(cam, marker)
         motion = self._image_motion_px(cam, marker, depth)
-        image = self.renderer.render(cam, deck, motion)
+        occluded = any(start <= w.time_s < end for start, end in self._occlusions)
+        image = self.renderer.background(cam) if occluded else self.renderer.render(cam, deck, motion)
         truth = FrameTruth(
             uav_pos_ned_m=tr.pos_ned_m.copy(),
             uav_rot_ned_body=tr.rot.copy(),
@@ -82,7 +88,7 @@ class DownwardCamera:
     def _image_motion_px(self, cam: CameraPose, marker: np.ndarray, depth: float) -> tuple[float, float]:
         """How far the marker's image moves during the exposure (from the relative velocity and rates)."""
         exposure = self.spec.exposure_s
-        if exposure <= 0 or depth <= 0:
+        if exposure <= 0 or depth <= 0.05:
             return 0.0, 0.0
         tr = self.world.uav_body.truth
         rel_vel = np.array(self.world.ugv_body.vel_ned_m_s) - tr.vel_ned_m_s
@@ -95,4 +101,8 @@ class DownwardCamera:
         f = self.renderer.k[0, 0]
         du = f * (v_cam[0] * p_cam[2] - p_cam[0] * v_cam[2]) / p_cam[2] ** 2
         dv = f * (v_cam[1] * p_cam[2] - p_cam[1] * v_cam[2]) / p_cam[2] ** 2
-        return float(du * exposure), float(dv * exposure)
+        mu, mv = du * exposure, dv * exposure
+        n = math.hypot(mu, mv)
+        if n > MAX_BLUR_PX:  # a marker grazing the lens or far off-screen: bounded, not absurd
+            mu, mv = mu * MAX_BLUR_PX / n, mv * MAX_BLUR_PX / n
+        return float(mu), float(mv)

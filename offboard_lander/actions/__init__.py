@@ -1,0 +1,1 @@
+"""Actions: thin async shells around pure cores, flown through the Vehicle interface."""

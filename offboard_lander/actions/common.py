@@ -1,0 +1,61 @@
+"""What every action shares: waiting on the vehicle's state with a timeout, the 100 Hz ticker."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from ..clock import Clock
+from ..errors import ActionError
+from ..vehicle.interface import Vehicle, VehicleState
+
+SETPOINT_PERIOD_S = 0.01  # 100 Hz
+STALE_TELEMETRY_S = 0.5
+
+
+async def wait_state(vehicle: Vehicle, clock: Clock, done: Callable[[VehicleState], bool], timeout_s: float,
+                     what: str, period_s: float = 0.05) -> VehicleState:  # fmt: skip
+    """Poll the vehicle's state until ``done``; ActionError naming ``what`` after ``timeout_s``."""
+    deadline = clock.now() + timeout_s
+    t = clock.now()
+    while True:
+        st = vehicle.state()
+        if done(st):
+            return st
+        if clock.now() >= deadline:
+            raise ActionError(f"{vehicle.name}: timed out after {timeout_s:.0f} s waiting for {what}")
+        t += period_s
+        await clock.sleep_until(t)
+
+
+class Ticker:
+    """Absolute deadlines (next += period); when late it skips the missed ticks, never bursts."""
+
+    def __init__(self, clock: Clock, period_s: float = SETPOINT_PERIOD_S):
+        self.clock, self.period = clock, period_s
+        self.next = clock.now()
+        self.skipped = 0
+
+    async def wait(self) -> None:
+        self.next += self.period
+        now = self.clock.now()
+        if now > self.next:
+            missed = math.floor((now - self.next) / self.period) + 1
+            self.skipped += missed
+            self.next += missed * self.period
+        await self.clock.sleep_until(self.next)
+
+
+class StaleWatch:
+    """Telemetry that stops advancing is a fault the action sees."""
+
+    def __init__(self, vehicle: Vehicle, clock: Clock, limit_s: float = STALE_TELEMETRY_S):
+        self.vehicle, self.clock, self.limit = vehicle, clock, limit_s
+        self._last_t = None
+        self._since = clock.now()
+
+    def check(self, st: VehicleState) -> None:
+        if st.t_s != self._last_t:
+            self._last_t, self._since = st.t_s, self.clock.now()
+        elif self.clock.now() - self._since > self.limit:
+            raise ActionError(f"{self.vehicle.name}: telemetry stale for more than {self.limit:.1f} s")

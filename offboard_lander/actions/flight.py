@@ -1,0 +1,64 @@
+"""takeoff and goto: PX4's takeoff, and a velocity-commanded goto (a pure function in a shell)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..clock import Clock
+from ..errors import ActionError
+from ..vehicle.interface import Vehicle
+from .common import StaleWatch, Ticker, wait_state
+
+
+async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: float) -> None:
+    await wait_state(uav, clock, lambda s: s.armable, 30.0, "the vehicle to be armable")
+    await uav.arm()
+    await uav.takeoff(altitude_m)
+    await wait_state(
+        uav, clock, lambda s: s.in_air and s.flight_mode == "HOLD" and -s.pos_ned_m[2] > altitude_m - 0.6,
+        timeout_s, f"the climb to {altitude_m} m",
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class GotoParams:
+    speed_m_s: float = 3.0
+    gain_per_s: float = 0.8
+    arrive_m: float = 0.3
+    settle_speed_m_s: float = 0.2
+
+
+def goto_velocity(pos: tuple[float, float, float], target: tuple[float, float, float], p: GotoParams):
+    """NED velocity towards ``target``: proportional, limited to the speed (3D norm)."""
+    v = [p.gain_per_s * (t - c) for t, c in zip(target, pos, strict=True)]
+    n = math.sqrt(sum(x * x for x in v))
+    if n > p.speed_m_s:
+        v = [x * p.speed_m_s / n for x in v]
+    return tuple(v)
+
+
+async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, float], timeout_s: float,
+               p: GotoParams = GotoParams()) -> None:  # fmt: skip
+    """Fly to a local NED point in offboard at 100 Hz; end in Hold there."""
+    yaw = uav.state().yaw_rad
+    await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
+    await uav.start_offboard()
+    ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+    deadline = clock.now() + timeout_s
+    try:
+        while True:
+            st = uav.state()
+            stale.check(st)
+            dist = math.dist(st.pos_ned_m, target_ned_m)
+            speed = math.sqrt(sum(v * v for v in st.vel_ned_m_s))
+            if dist < p.arrive_m and speed < p.settle_speed_m_s:
+                return
+            if clock.now() > deadline:
+                raise ActionError(
+                    f"goto {target_ned_m}: not reached within {timeout_s:.0f} s ({dist:.1f} m away)"
+                )
+            await uav.set_velocity_ned(goto_velocity(st.pos_ned_m, target_ned_m, p), yaw)
+            await ticker.wait()
+    finally:
+        await uav.stop_offboard()

@@ -1,0 +1,158 @@
+"""land_on_ugv: the async shell that feeds the landing core at 100 Hz and flies its setpoints.
+
+Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations) and the control
+loop (vehicle states + the UGV's report + new observations -> core.step -> setpoint). The UGV's
+state is asked for only while this action runs (the paper's on-demand state exchange). On any
+failure the UAV is put in Hold before the error propagates: it never flies on a stale setpoint.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import pymap3d
+
+from ..clock import Clock
+from ..errors import ActionError, FrameSourceError
+from ..landing.core import (
+    LandingCore,
+    LandingInputs,
+    LandingOutput,
+    Phase,
+    Request,
+    Transition,
+    UavState,
+    UgvReport,
+)
+from ..landing.params import LandingParams
+from ..vehicle.interface import Vehicle, VehicleState
+from ..vision.frames import FrameSource
+from ..vision.pipeline import VisionPipeline
+from ..vision.transform import TagObservation, VehiclePose
+from .common import StaleWatch, Ticker, wait_state
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class LandOnUgvConfig:
+    params: LandingParams
+    deck_height_m: float = 0.39
+    timeout_s: float = 180.0
+    landed_timeout_s: float = 20.0  # after the core hands over: PX4's land detector and disarm
+    frame_timeout_s: float = 1.0
+
+
+@dataclass
+class LandingResult:
+    started_s: float
+    ended_s: float = 0.0
+    final_phase: Phase = Phase.SEARCH
+    transitions: list[Transition] = field(default_factory=list)
+    frames: int = 0
+    observations: int = 0
+
+
+def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvReport:
+    """The UGV's GPS position as the top of its deck, in the UAV's local NED frame."""
+    h = uav.home
+    n, e, d = pymap3d.geodetic2ned(
+        ugv.position.lat_deg,
+        ugv.position.lon_deg,
+        ugv.position.alt_amsl_m,
+        h.lat_deg,
+        h.lon_deg,
+        h.alt_amsl_m,
+    )
+    return UgvReport(ugv.t_s, (float(n), float(e), float(d) - deck_height_m), ugv.vel_ned_m_s)
+
+
+def _core_state(st: VehicleState) -> UavState:
+    return UavState(st.t_s, st.pos_ned_m, st.vel_ned_m_s, st.yaw_rad, landed=st.landed_state == "ON_GROUND")
+
+
+async def land_on_ugv(
+    uav: Vehicle,
+    ugv: Vehicle,
+    camera: FrameSource,
+    vision: VisionPipeline,
+    clock: Clock,
+    cfg: LandOnUgvConfig,
+    on_tick: Callable[[LandingOutput, VehicleState, VehicleState, int], None] | None = None,
+) -> LandingResult:
+    core = LandingCore(cfg.params)
+    result = LandingResult(started_s=clock.now())
+    inbox: list[TagObservation] = []
+    detections = 0
+    done = asyncio.Event()
+
+    async def see() -> None:
+        nonlocal detections
+        async for r in vision.results(camera, cfg.frame_timeout_s):
+            result.frames += 1
+            if r.observation is not None:
+                inbox.append(r.observation)
+                result.observations += 1
+                detections += 1
+            if done.is_set():
+                return
+
+    async def fly() -> None:
+        ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+        deadline = clock.now() + cfg.timeout_s
+        first = uav.state()
+        await uav.set_velocity_ned((0.0, 0.0, 0.0), first.yaw_rad)
+        await uav.start_offboard()
+        while True:
+            st = uav.state()
+            stale.check(st)
+            vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, st.pos_ned_m))
+            ugv_st = ugv.state()
+            tags = tuple(inbox)
+            inbox.clear()
+            out = core.step(
+                LandingInputs(_core_state(st), ugv_report(st, ugv_st, cfg.deck_height_m), tags), st.t_s
+            )
+            if out.transition is not None:
+                log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
+            if on_tick is not None:
+                on_tick(out, st, ugv_st, len(tags))
+            if out.request is Request.LAND:
+                await uav.land()
+                return
+            if out.request is Request.HOLD:
+                reason = core.transitions[-1].reason if core.transitions else "aborted"
+                raise ActionError(f"landing aborted, holding at {out.height_m or 0:.1f} m: {reason}")
+            if clock.now() > deadline:
+                raise ActionError(f"landing not finished within {cfg.timeout_s:.0f} s (phase {core.phase})")
+            await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)
+            await ticker.wait()
+
+    try:
+        async with asyncio.TaskGroup() as tg:
+            eyes = tg.create_task(see())
+            await fly()
+            done.set()
+            eyes.cancel()
+    except* FrameSourceError as eg:
+        await _hold(uav)
+        raise ActionError(f"camera failed during the landing: {eg.exceptions[0]}") from None
+    except* BaseException:
+        await _hold(uav)
+        raise
+    finally:
+        result.transitions = list(core.transitions)
+        result.final_phase = core.phase
+    await wait_state(uav, clock, lambda s: not s.armed or s.landed_state == "ON_GROUND", cfg.landed_timeout_s,
+                     "the landing to be detected")  # fmt: skip
+    result.ended_s = clock.now()
+    return result
+
+
+async def _hold(uav: Vehicle) -> None:
+    with contextlib.suppress(Exception):
+        await uav.hold()

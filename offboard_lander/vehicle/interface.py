@@ -1,0 +1,59 @@
+"""The seam every action flies through: one uniform vehicle state, and the Vehicle interface.
+
+Two implementations: the MAVSDK link (real PX4 or `offboard-lander sim`) and the in-process
+vehicle of the lockstep runner (sim_autopilot.lockstep). Positions are in the vehicle's own local
+NED frame (origin at its home), global positions in WGS84; times in the vehicle's clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+
+@dataclass(frozen=True, slots=True)
+class GeoPosition:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """The paper's uniform robot state, for the UAV and the UGV alike."""
+
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    position: GeoPosition
+    home: GeoPosition
+    armed: bool
+    in_air: bool
+    landed_state: str  # ON_GROUND, IN_AIR, TAKEOFF, LANDING
+    flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RTL, MISSION ...
+    armable: bool = True
+
+
+class Vehicle(Protocol):
+    name: str
+
+    def state(self) -> VehicleState: ...
+
+    async def arm(self) -> None: ...
+
+    async def takeoff(self, altitude_m: float) -> None: ...
+
+    async def land(self) -> None: ...
+
+    async def hold(self) -> None: ...
+
+    async def start_offboard(self) -> None: ...
+
+    async def stop_offboard(self) -> None: ...
+
+    async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None: ...
+
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None: ...

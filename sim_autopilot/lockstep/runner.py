@@ -1,0 +1,141 @@
+"""Run a landing trial in lockstep: takeoff, goto, land_on_ugv, on a virtual clock, as fast as the CPU allows.
+
+The flight is the app's own code (offboard_lander.actions), through the in-process vehicle and the
+lockstep camera, with the real detector on rendered frames. The report is the simulator's
+ground truth plus the lander's phase timeline; a trial is one pure function of its inputs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass
+
+import aiotools
+
+from offboard_lander.actions.common import wait_state
+from offboard_lander.actions.flight import goto, takeoff
+from offboard_lander.actions.land_on_ugv import LandOnUgvConfig, land_on_ugv
+from offboard_lander.clock import LoopClock
+from offboard_lander.errors import LanderError
+from offboard_lander.landing.params import LandingParams
+from offboard_lander.vision.calibration import pinhole
+from offboard_lander.vision.detector import MarkerDetector
+from offboard_lander.vision.markers import MarkerTable
+from offboard_lander.vision.pipeline import VisionPipeline
+from offboard_lander.vision.transform import CameraMount, PoseHistory
+
+from ..world import World
+from ..world_file import WorldConfig
+from .camera import LockstepCamera
+from .vehicle import InProcessVehicle
+
+WORLD_STEP_S = 0.01
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    params: LandingParams
+    takeoff_altitude_m: float = 7.0
+    approach_ned_m: tuple[float, float, float] = (-10.0, 20.0, -7.0)  # the paper's first waypoint
+    max_sim_s: float = 240.0
+
+
+def _vision(world: World) -> VisionPipeline:
+    cam = world.config.camera
+    m = world.config.ugv.marker
+    sizes = {m.id: m.size_m} | ({m.nested.id: m.nested.size_m} if m.nested else {})
+    nested = {m.nested.id: m.id} if m.nested else {}
+    table = MarkerTable(m.dictionary, sizes, nested)
+    detector = MarkerDetector(table, pinhole(cam.width_px, cam.height_px, cam.hfov_deg))
+    mount = CameraMount(offset_body_m=tuple(cam.mount_offset_m))
+    return VisionPipeline(detector, mount, PoseHistory(), in_thread=False)
+
+
+async def _trial(world: World, plan: TrialPlan, timeline: list) -> dict:
+    clock = LoopClock()
+    uav, ugv = InProcessVehicle(world, "uav"), InProcessVehicle(world, "ugv")
+    camera = LockstepCamera(world)
+    vision = _vision(world)
+    outcome: dict = {"error": None}
+
+    async def world_task() -> None:
+        anchor = clock.now() - world.time_s
+        while True:
+            await clock.sleep_until(anchor + world.time_s + WORLD_STEP_S)
+            world.run_for(WORLD_STEP_S)
+            camera.capture_if_due()
+
+    def on_tick(out, st, ugv_st, n_tags) -> None:
+        if out.transition is not None:
+            timeline.append(
+                {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
+            )
+
+    async def mission() -> None:
+        await takeoff(uav, clock, plan.takeoff_altitude_m, 60.0)
+        await goto(uav, clock, plan.approach_ned_m, 60.0)
+        outcome["land_command_s"] = world.time_s
+        result = await land_on_ugv(uav, ugv, camera, vision, clock, LandOnUgvConfig(plan.params), on_tick)
+        await wait_state(uav, clock, lambda s: not s.armed, 10.0, "PX4's auto-disarm after the landing")
+        outcome["final_phase"] = str(result.final_phase)
+        outcome["frames"] = result.frames
+        outcome["observations"] = result.observations
+
+    async with asyncio.TaskGroup() as tg:
+        stepper = tg.create_task(world_task())
+        try:
+            async with asyncio.timeout(plan.max_sim_s):
+                await mission()
+        except (LanderError, TimeoutError) as err:
+            outcome["error"] = str(err) or "the trial ran out of simulated time"
+        finally:
+            stepper.cancel()
+    vision.close()
+    outcome["rendered_frames"] = camera.rendered
+    return outcome
+
+
+def run_trial(config: WorldConfig, plan: TrialPlan) -> dict:
+    """One landing, start to end, in lockstep; the ground-truth report with the lander's timeline."""
+    world = World(config)
+    timeline: list = []
+    wall0 = time.perf_counter()
+
+    async def main() -> dict:
+        with aiotools.VirtualClock().patch_loop():
+            return await _trial(world, plan, timeline)
+
+    outcome = asyncio.run(main())
+    wall = time.perf_counter() - wall0
+    report = world.recorder.report()
+    report["lander"] = {"preset": plan.params.preset, "timeline": timeline, **outcome}
+    report["lockstep"] = {
+        "wall_s": round(wall, 3),
+        "speed_x": round(world.time_s / wall, 1) if wall else None,
+    }
+    report["metrics"] = trial_metrics(report, world)
+    return report
+
+
+def trial_metrics(report: dict, world: World) -> dict:
+    """What the benchmark tabulates, from the ground truth (never from what the lander believes)."""
+    lander = report["lander"]
+    land_cmd = lander.get("land_command_s")
+    deck = [td for td in report["uav"]["touchdowns"] if land_cmd is not None and td["time_s"] >= land_cmd]
+    first = deck[0] if deck else None
+    success = bool(first and first["on_ugv_deck"]) and lander.get("error") is None
+    phases: dict[str, float] = {}
+    for e in lander["timeline"]:
+        phases.setdefault(e["phase"], e["t_s"])  # the first time each phase was entered
+    estimate_s = (
+        phases["follow"] - phases["estimate"] if {"follow", "estimate"} <= phases.keys() else math.nan
+    )
+    return {
+        "success": success,
+        "touchdown_error_m": first["marker_distance_m"] if first else math.nan,
+        "touchdown_rel_speed_m_s": first["rel_speed_m_s"] if first else math.nan,
+        "land_to_touchdown_s": (first["time_s"] - land_cmd) if first else math.nan,
+        "estimate_converge_s": estimate_s,
+    }

@@ -1,0 +1,87 @@
+"""The app's Vehicle interface over the simulator's PX4 models (what MAVSDK would see, in-process)."""
+
+from __future__ import annotations
+
+from offboard_lander.errors import CommandRefused
+from offboard_lander.vehicle.interface import GeoPosition, VehicleState
+
+from ..geo import ned_to_geo
+from ..modes import CommandResult, FlightMode
+from ..setpoints import OffboardSetpoint, SetpointFrame
+from ..world import World
+
+# FlightMode as MAVSDK's Telemetry names it
+MODE_NAMES = {
+    FlightMode.HOLD: "HOLD",
+    FlightMode.TAKEOFF: "TAKEOFF",
+    FlightMode.LAND: "LAND",
+    FlightMode.RTL: "RETURN_TO_LAUNCH",
+    FlightMode.MISSION: "MISSION",
+    FlightMode.OFFBOARD: "OFFBOARD",
+    FlightMode.POSCTL: "POSCTL",
+    FlightMode.MANUAL: "MANUAL",
+}
+
+
+class InProcessVehicle:
+    def __init__(self, world: World, which: str):
+        self.world = world
+        self.name = which
+        self.model = world.uav if which == "uav" else world.ugv
+        self.home = ned_to_geo(world.home, *self.model.origin_ned_m)
+        self.commands: list[str] = []
+
+    def state(self) -> VehicleState:
+        m = self.model
+        e = m.est
+        g = ned_to_geo(self.home, *e.pos_ned_m)
+        return VehicleState(
+            t_s=self.world.time_s,
+            pos_ned_m=tuple(float(v) for v in e.pos_ned_m),
+            vel_ned_m_s=tuple(float(v) for v in e.vel_ned_m_s),
+            roll_rad=e.roll_rad,
+            pitch_rad=e.pitch_rad,
+            yaw_rad=e.yaw_rad,
+            position=GeoPosition(g.lat_deg, g.lon_deg, g.alt_amsl_m),
+            home=GeoPosition(self.home.lat_deg, self.home.lon_deg, self.home.alt_amsl_m),
+            armed=m.armed,
+            in_air=not m.landed,
+            landed_state=m.landed_state.name,
+            flight_mode=MODE_NAMES[m.nav_mode],
+            armable=m.preflight_ok(),
+        )
+
+    def _check(self, what: str, result: CommandResult) -> None:
+        self.commands.append(what)
+        if result is not CommandResult.ACCEPTED:
+            said = self.model.outbox[-1].text if self.model.outbox else "no reason given"
+            raise CommandRefused(f"{self.name}: {what} refused ({result.name}): {said}")
+
+    async def arm(self) -> None:
+        self._check("arm", self.model.arm())
+
+    async def takeoff(self, altitude_m: float) -> None:
+        self.model.params.set("MIS_TAKEOFF_ALT", altitude_m)
+        self._check("takeoff", self.model.takeoff())
+
+    async def land(self) -> None:
+        self._check("land", self.model.land())
+
+    async def hold(self) -> None:
+        self._check("hold", self.model.set_mode(FlightMode.HOLD))
+
+    async def start_offboard(self) -> None:
+        self._check("offboard start", self.model.set_mode(FlightMode.OFFBOARD))
+
+    async def stop_offboard(self) -> None:
+        self._check("offboard stop", self.model.set_mode(FlightMode.HOLD))
+
+    async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
+        self.model.offboard_setpoint(
+            OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=tuple(vel_ned_m_s), yaw_rad=yaw_rad)
+        )
+
+    async def set_position_ned(self, pos_ned_m, yaw_rad: float) -> None:
+        self.model.offboard_setpoint(
+            OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(pos_ned_m), yaw_rad=yaw_rad)
+        )

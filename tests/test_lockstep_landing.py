@@ -1,0 +1,48 @@
+"""Landings in lockstep: the app's own actions, the real detector on rendered frames, virtual time.
+
+Ground truth comes from the simulator's report, never from what the lander believes.
+"""
+
+import pytest
+
+from offboard_lander.landing.params import preset
+from sim_autopilot.lockstep.runner import TrialPlan, run_trial
+from sim_autopilot.world_file import CameraOcclusion, bundled_world, load_world
+
+# Measured today (README): every landing on the deck, touchdown error 7-30 cm. The goal of 10 cm
+# is not met yet; this bound holds what works so a regression fails.
+TOUCHDOWN_BOUND_M = 0.35
+
+
+def trial(world: str, seed: int, **world_update) -> dict:
+    cfg = load_world(bundled_world(world)).model_copy(update={"seed": seed, **world_update})
+    return run_trial(cfg, TrialPlan(preset("default")))
+
+
+@pytest.mark.parametrize("world", ["ugv_0_0", "ugv_0_4"])
+def test_lands_on_the_deck(world):
+    report = trial(world, seed=3)
+    m = report["metrics"]
+    assert report["lander"]["error"] is None, report["lander"]["timeline"]
+    assert m["success"], report["uav"]["touchdowns"]
+    assert m["touchdown_error_m"] < TOUCHDOWN_BOUND_M
+    assert m["estimate_converge_s"] < 2.5
+    assert report["uav"]["final_armed"] is False  # PX4 finished the landing and disarmed
+    phases = [e["phase"] for e in report["lander"]["timeline"]]
+    assert phases[:2] == ["estimate", "follow"] and phases[-2:] == ["touchdown", "done"]
+
+
+def test_tag_hidden_for_2_s_while_descending_is_re_acquired_not_landed_blind():
+    clean = trial("ugv_0_4", seed=3)
+    descend = next(e["t_s"] for e in clean["lander"]["timeline"] if e["phase"] == "descend")
+    hidden = {"type": "camera_occlusion", "at_s": descend + 2.0, "duration_s": 2.0}
+    report = trial("ugv_0_4", seed=3, faults=[CameraOcclusion(**hidden)])
+    timeline = report["lander"]["timeline"]
+    reasons = [e["reason"] for e in timeline]
+    assert any(r.startswith("tag lost at") for r in reasons), timeline
+    assert any(r.endswith("re-acquired") for r in reasons), timeline
+    lost = next(e["t_s"] for e in timeline if e["phase"] == "reacquire")
+    assert descend + 2.0 < lost < descend + 4.0
+    touchdowns = report["uav"]["touchdowns"]
+    assert all(td["time_s"] > descend + 4.0 for td in touchdowns)  # no landing while it could not see
+    assert report["metrics"]["success"]
