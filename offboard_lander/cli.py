@@ -136,6 +136,53 @@ def sim(
 
 
 @main.command()
+@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--world", "world_path", type=click.Path(dir_okay=False, path_type=Path), help="World file (YAML)."
+)
+@click.option("--seed", type=int, help="Override the world's seed.")
+@click.option("--preset", "preset_name", help="Override the mission's landing preset (default, paper).")
+@click.option(
+    "--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the report."
+)
+def trial(mission_path, world_path, seed, preset_name, report_path) -> None:
+    """Fly a mission in lockstep against the simulator (virtual time, real detector on rendered frames)."""
+    from sim_autopilot.errors import SimError
+    from sim_autopilot.lockstep.runner import run_trial
+    from sim_autopilot.world_file import load_world
+
+    from .landing.params import PRESETS
+    from .mission.schema import MissionError, load_mission
+
+    try:
+        mission = load_mission(mission_path)
+        world = load_world(world_path)
+    except (MissionError, SimError) as err:
+        _fail(str(err))
+    if preset_name is not None:
+        if preset_name not in PRESETS:
+            _fail(f"--preset: unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
+        mission = mission.model_copy(
+            update={"landing": mission.landing.model_copy(update={"preset": preset_name})}
+        )
+    if seed is not None:
+        world = world.model_copy(update={"seed": seed})
+    if report_path is not None and not report_path.parent.exists():
+        _fail(f"--report: folder {report_path.parent} does not exist")
+    report = run_trial(world, mission)
+    if report_path is not None:
+        report_path.write_text(json.dumps(report, indent=2) + "\n")
+    summary = {
+        **report["metrics"],
+        "error": report["lander"]["error"],
+        "timeline": report["lander"]["timeline"],
+    }
+    summary["lockstep"] = report["lockstep"]
+    click.echo(json.dumps(summary, indent=2))
+    sys.exit(0 if report["metrics"]["success"] else EXIT_FAILED)
+
+
+@main.command()
 @click.option(
     "--report",
     "report_path",

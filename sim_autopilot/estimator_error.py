@@ -1,7 +1,9 @@
 """PX4-like estimator error: what a vehicle reports is the truth plus a slow, seeded error.
 
-Each component is a first-order Gauss-Markov process (the EKF's output is smooth, but biased for
-tens of seconds; see reference/px4-sih/summary.md). The truth is kept apart for the report.
+Each component is a first-order Gauss-Markov process seen through a low-pass filter: biased for
+tens of seconds (reference/px4-sih/summary.md) but smooth, as an EKF's output is. (A bare
+Gauss-Markov process is not differentiable: at 100 Hz its steps would read as metres per second
+of fake velocity.) The truth is kept apart for the report.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ class EstimatorErrorConfig:
     vel_horizontal_sigma_m_s: float = 0.05
     vel_vertical_sigma_m_s: float = 0.05
     correlation_time_s: float = 20.0
+    smoothing_time_s: float = 2.0
 
 
 class EstimatorError:
@@ -39,13 +42,20 @@ class EstimatorError:
         )
         if not c.enabled:
             self._sigma[:] = 0.0
-        self.error = self._rng.normal(0.0, 1.0, 6) * self._sigma  # start in the stationary state
+        # the low-pass filter takes a little variance away: give it back, so sigma is what it says
+        self._sigma_raw = self._sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)
+        self._raw = self._rng.normal(0.0, 1.0, 6) * self._sigma_raw
+        self.error = self._raw.copy()  # start in the stationary state
 
     def step(self, dt: float) -> None:
         if not self.config.enabled:
             return
-        phi = math.exp(-dt / self.config.correlation_time_s)
-        self.error = phi * self.error + math.sqrt(1 - phi * phi) * self._sigma * self._rng.normal(0.0, 1.0, 6)
+        c = self.config
+        phi = math.exp(-dt / c.correlation_time_s)
+        self._raw = phi * self._raw + math.sqrt(1 - phi * phi) * self._sigma_raw * self._rng.normal(
+            0.0, 1.0, 6
+        )
+        self.error += (self._raw - self.error) * min(dt / c.smoothing_time_s, 1.0)
 
     @property
     def pos_ned_m(self) -> np.ndarray:

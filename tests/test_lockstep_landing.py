@@ -3,20 +3,23 @@
 Ground truth comes from the simulator's report, never from what the lander believes.
 """
 
+from pathlib import Path
+
 import pytest
 
-from offboard_lander.landing.params import preset
-from sim_autopilot.lockstep.runner import TrialPlan, run_trial
+from offboard_lander.mission.schema import load_mission
+from sim_autopilot.lockstep.runner import run_trial
 from sim_autopilot.world_file import CameraOcclusion, bundled_world, load_world
 
 # Measured today (README): every landing on the deck, touchdown error 7-30 cm. The goal of 10 cm
 # is not met yet; this bound holds what works so a regression fails.
 TOUCHDOWN_BOUND_M = 0.35
+MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 
 
 def trial(world: str, seed: int, **world_update) -> dict:
     cfg = load_world(bundled_world(world)).model_copy(update={"seed": seed, **world_update})
-    return run_trial(cfg, TrialPlan(preset("default")))
+    return run_trial(cfg, load_mission(MISSION))
 
 
 @pytest.mark.parametrize("world", ["ugv_0_0", "ugv_0_4"])

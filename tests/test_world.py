@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from sim_helpers import airborne, run_until, stream, world
 
+from sim_autopilot.estimator_error import EstimatorError, EstimatorErrorConfig
 from sim_autopilot.modes import FlightMode
 from sim_autopilot.world import World
 from sim_autopilot.world_file import WorldConfig, parse_world
@@ -153,3 +154,15 @@ def test_wind_pushes_a_hovering_vehicle_until_the_integrator_catches_up():
     # SIH's 1 N/(m/s) drag in 5 m/s of wind: PX4's velocity loop tilts into it and holds still
     assert abs(w.uav_body.truth.vel_ned_m_s[1]) < 0.1
     assert w.uav_body.truth.pos_ned_m[1] > x0  # blown downwind before the integrator caught up
+
+
+def test_reported_position_error_is_smooth_like_an_ekf():
+    err = EstimatorError(EstimatorErrorConfig(pos_horizontal_sigma_m=0.3), np.random.default_rng(4))
+    samples = []
+    for _ in range(6000):  # 60 s at 100 Hz
+        err.step(0.01)
+        samples.append(err.pos_ned_m[:2].copy())
+    samples = np.array(samples)
+    fake_velocity = np.diff(samples, axis=0) / 0.01
+    assert np.abs(fake_velocity).max() < 0.2  # a bare Gauss-Markov process would read ~1 m/s here
+    assert 0.1 < samples.std() < 0.6

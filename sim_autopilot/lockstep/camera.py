@@ -10,22 +10,26 @@ from offboard_lander.vision.frames import Frame, FrameSource, TimeBase
 
 from ..world import World
 
+WATCHED_S = 1.0  # a reader within this long counts as watching
+QUEUE_FRAMES = 2  # like a real stream: the newest frames, never a backlog
+
 
 class LockstepCamera(FrameSource):
-    """Filled by the world task (``capture_if_due``); read by the app like any other camera."""
+    """Filled by the world task (``capture_if_due``) while someone reads; read like any other camera."""
 
     name = "lockstep camera"
 
     def __init__(self, world: World):
         self.world = world
         self.latency_s = world.config.camera.latency_s
-        self._queue: deque[tuple[float, Frame]] = deque()
+        self._queue: deque[tuple[float, Frame]] = deque(maxlen=QUEUE_FRAMES)
         self._new = asyncio.Event()
+        self._watched_until = -1.0
         self.rendered = 0
 
     def capture_if_due(self) -> None:
         w = self.world
-        if not w.camera.due(w.time_s):
+        if not w.camera.due(w.time_s) or w.time_s > self._watched_until:
             return
         f = w.camera.capture()
         self.rendered += 1
@@ -38,6 +42,7 @@ class LockstepCamera(FrameSource):
         pass
 
     async def read(self, timeout_s: float = 1.0) -> Frame:
+        self._watched_until = self.world.time_s + WATCHED_S
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         while not self._queue:

@@ -1,4 +1,4 @@
-"""Run a landing trial in lockstep: takeoff, goto, land_on_ugv, on a virtual clock, as fast as the CPU allows.
+"""Run a mission in lockstep (takeoff, goto, land_on_ugv) on a virtual clock, as fast as the CPU allows.
 
 The flight is the app's own code (offboard_lander.actions), through the in-process vehicle and the
 lockstep camera, with the real detector on rendered frames. The report is the simulator's
@@ -10,16 +10,14 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass
 
 import aiotools
 
 from offboard_lander.actions.common import wait_state
-from offboard_lander.actions.flight import goto, takeoff
-from offboard_lander.actions.land_on_ugv import LandOnUgvConfig, land_on_ugv
 from offboard_lander.clock import LoopClock
 from offboard_lander.errors import LanderError
-from offboard_lander.landing.params import LandingParams
+from offboard_lander.mission.run import run_mission
+from offboard_lander.mission.schema import Mission
 from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetector
 from offboard_lander.vision.markers import MarkerTable
@@ -34,12 +32,7 @@ from .vehicle import InProcessVehicle
 WORLD_STEP_S = 0.01
 
 
-@dataclass(frozen=True)
-class TrialPlan:
-    params: LandingParams
-    takeoff_altitude_m: float = 7.0
-    approach_ned_m: tuple[float, float, float] = (-10.0, 20.0, -7.0)  # the paper's first waypoint
-    max_sim_s: float = 240.0
+MAX_SIM_S = 300.0
 
 
 def _vision(world: World) -> VisionPipeline:
@@ -53,7 +46,7 @@ def _vision(world: World) -> VisionPipeline:
     return VisionPipeline(detector, mount, PoseHistory(), in_thread=False)
 
 
-async def _trial(world: World, plan: TrialPlan, timeline: list) -> dict:
+async def _trial(world: World, mission: Mission, timeline: list) -> dict:
     clock = LoopClock()
     uav, ugv = InProcessVehicle(world, "uav"), InProcessVehicle(world, "ugv")
     camera = LockstepCamera(world)
@@ -73,21 +66,23 @@ async def _trial(world: World, plan: TrialPlan, timeline: list) -> dict:
                 {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
             )
 
-    async def mission() -> None:
-        await takeoff(uav, clock, plan.takeoff_altitude_m, 60.0)
-        await goto(uav, clock, plan.approach_ned_m, 60.0)
-        outcome["land_command_s"] = world.time_s
-        result = await land_on_ugv(uav, ugv, camera, vision, clock, LandOnUgvConfig(plan.params), on_tick)
+    def on_action(i: int, act) -> None:
+        if act.action == "land_on_ugv":
+            outcome["land_command_s"] = world.time_s
+
+    async def mission_task() -> None:
+        result = await run_mission(mission, uav, ugv, camera, vision, clock, on_tick, on_action)
         await wait_state(uav, clock, lambda s: not s.armed, 10.0, "PX4's auto-disarm after the landing")
-        outcome["final_phase"] = str(result.final_phase)
-        outcome["frames"] = result.frames
-        outcome["observations"] = result.observations
+        if result is not None:
+            outcome.update(
+                final_phase=str(result.final_phase), frames=result.frames, observations=result.observations
+            )
 
     async with asyncio.TaskGroup() as tg:
         stepper = tg.create_task(world_task())
         try:
-            async with asyncio.timeout(plan.max_sim_s):
-                await mission()
+            async with asyncio.timeout(MAX_SIM_S):
+                await mission_task()
         except (LanderError, TimeoutError) as err:
             outcome["error"] = str(err) or "the trial ran out of simulated time"
         finally:
@@ -97,20 +92,25 @@ async def _trial(world: World, plan: TrialPlan, timeline: list) -> dict:
     return outcome
 
 
-def run_trial(config: WorldConfig, plan: TrialPlan) -> dict:
-    """One landing, start to end, in lockstep; the ground-truth report with the lander's timeline."""
+def run_trial(config: WorldConfig, mission: Mission) -> dict:
+    """One mission, start to end, in lockstep; the ground-truth report with the lander's timeline."""
     world = World(config)
     timeline: list = []
     wall0 = time.perf_counter()
 
     async def main() -> dict:
         with aiotools.VirtualClock().patch_loop():
-            return await _trial(world, plan, timeline)
+            return await _trial(world, mission, timeline)
 
     outcome = asyncio.run(main())
     wall = time.perf_counter() - wall0
     report = world.recorder.report()
-    report["lander"] = {"preset": plan.params.preset, "timeline": timeline, **outcome}
+    report["lander"] = {
+        "mission": mission.name,
+        "preset": mission.landing.preset,
+        "timeline": timeline,
+        **outcome,
+    }
     report["lockstep"] = {
         "wall_s": round(wall, 3),
         "speed_x": round(world.time_s / wall, 1) if wall else None,

@@ -1,0 +1,19 @@
+# The paper's run: take off, go to (-10, 20) m at the search altitude, then land on the moving UGV.
+# URLs are the simulator's defaults (`offboard-lander sim`); point them at a real PX4 to fly it.
+version: 1
+name: land
+uav:
+  connection: udpin://0.0.0.0:14540
+  system_id: 1
+  camera: http://127.0.0.1:8090/camera.mjpg
+ugv:
+  connection: udpin://0.0.0.0:14541
+  system_id: 2
+  deck_height_m: 0.39
+landing:
+  preset: default      # or: paper
+  overrides: {}        # any landing parameter, e.g. {descent_speed_m_s: 0.5}
+actions:
+  - {action: takeoff, altitude_m: 7.0, expected_s: 25}
+  - {action: goto, north_m: -10.0, east_m: 20.0, altitude_m: 7.0, expected_s: 25}
+  - {action: land_on_ugv, expected_s: 90}

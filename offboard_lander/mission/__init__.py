@@ -1,0 +1,1 @@
+"""Mission files: what each robot does, in order, with its parameters and expected durations."""

@@ -1,0 +1,94 @@
+"""Mission files (version 1) and the `trial` command."""
+
+import json
+from pathlib import Path
+
+import pytest
+from sim_helpers import run_cli
+
+from offboard_lander.mission.schema import Goto, LandOnUgv, MissionError, Takeoff, load_mission
+
+LAND = Path(__file__).parents[1] / "missions" / "land.yaml"
+GOOD = (
+    "version: 1\nactions:\n  - {action: takeoff, altitude_m: 7, expected_s: 20}\n"
+    "  - {action: land_on_ugv, expected_s: 60}\n"
+)
+BAD = {
+    "yaml syntax": ("version: 1\nactions: [\n", "not valid YAML"),
+    "not a mapping": ("- 1\n", "YAML mapping"),
+    "no version": ("actions: [{action: takeoff, expected_s: 5}]\n", "version"),
+    "wrong version": ("version: 2\nactions: [{action: takeoff, expected_s: 5}]\n", "version"),
+    "no actions": ("version: 1\nactions: []\n", "actions"),
+    "unknown action": ("version: 1\nactions: [{action: backflip, expected_s: 5}]\n", "actions.0"),
+    "missing field": (
+        "version: 1\nactions: [{action: takeoff, expected_s: 5},\n"
+        "  {action: goto, north_m: 1, expected_s: 5}]\n",
+        "east_m",
+    ),
+    "wrong type": (
+        "version: 1\nactions: [{action: takeoff, altitude_m: high, expected_s: 5}]\n",
+        "altitude_m",
+    ),
+    "out of range": (
+        "version: 1\nactions: [{action: takeoff, altitude_m: 500, expected_s: 5}]\n",
+        "altitude_m",
+    ),
+    "negative time": ("version: 1\nactions: [{action: takeoff, expected_s: -5}]\n", "expected_s"),
+    "unknown field": ("version: 1\nactions: [{action: takeoff, expected_s: 5, colour: red}]\n", "colour"),
+    "unknown preset": (
+        "version: 1\nlanding: {preset: fast}\nactions: [{action: takeoff, expected_s: 5}]\n",
+        "unknown preset",
+    ),
+    "unknown parameter": (
+        "version: 1\nlanding: {overrides: {warp: 9}}\nactions: [{action: takeoff, expected_s: 5}]\n",
+        "warp",
+    ),
+    "land not last": (
+        "version: 1\nactions: [{action: takeoff, expected_s: 5}, {action: land_on_ugv, expected_s: 5}, "
+        "{action: takeoff, expected_s: 5}]\n",
+        "last action",
+    ),
+    "no takeoff first": ("version: 1\nactions: [{action: land_on_ugv, expected_s: 5}]\n", "takeoff"),
+    "bad system id": (
+        "version: 1\nuav: {system_id: 0}\nactions: [{action: takeoff, expected_s: 5}]\n",
+        "uav.system_id",
+    ),
+}
+
+
+def test_the_shipped_mission_is_the_papers_run():
+    m = load_mission(LAND)
+    assert [type(a) for a in m.actions] == [Takeoff, Goto, LandOnUgv]
+    goto = m.actions[1]
+    assert (goto.north_m, goto.east_m, goto.altitude_m) == (-10.0, 20.0, 7.0)
+    assert m.actions[2].timeout_s == pytest.approx(90 * 1.5 + 10)  # the expected time with a margin
+    assert m.landing.params().preset == "default"
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_missions_name_the_field(tmp_path, case):
+    text, expected = BAD[case]
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    with pytest.raises(MissionError) as err:
+        load_mission(path)
+    assert str(path) in str(err.value) and expected in str(err.value)
+
+
+def test_trial_rejects_a_bad_mission_without_a_traceback(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(BAD["unknown action"][0])
+    proc = run_cli("trial", "--mission", str(path))
+    assert proc.returncode == 2 and "actions.0" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
+    report = tmp_path / "r.json"
+    proc = run_cli("trial", "--mission", str(LAND), "--seed", "3", "--report", str(report), timeout_s=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["success"] and summary["touchdown_error_m"] < 0.35
+    data = json.loads(report.read_text())
+    assert data["uav"]["touchdowns"][-1]["on_ugv_deck"]
+    assert data["lockstep"]["speed_x"] > 2.0  # much faster than real time
+    assert (tmp_path / "good.yaml").write_text(GOOD) and load_mission(tmp_path / "good.yaml")
