@@ -1,0 +1,167 @@
+"""The landing benchmark: the paper's table and beyond it, both presets on the same seeds, in lockstep.
+
+    python scripts/bench_landing.py [--seeds 20] [--rows paper|beyond|all] [--workers 2] [--out bench.json]
+
+Each trial flies missions/land.yaml (take off, go to (-10, 20) m, land on the UGV) against a world
+that only differs by the row's UGV motion or wind, with GPS noise, estimator error, camera noise,
+latency and light wind on. Every figure comes from the simulator's ground truth. One trial is one
+pure function of (row, preset, seed): the sweep moves to a cluster engine unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from tqdm import tqdm
+
+from offboard_lander.mission.schema import load_mission
+from sim_autopilot.lockstep.runner import run_trial
+from sim_autopilot.world_file import WorldConfig, parse_world
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "land.yaml"
+FAST = {"shape": {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}}
+
+
+def _straight(speed: float, **ugv) -> dict:
+    return {
+        "ugv": {"motion": {"segments": [{"type": "constant", "speed_m_s": speed, "duration_s": 3600}]}, **ugv}
+    }
+
+
+ROWS: dict[str, dict] = {
+    **{f"paper: {v:.1f} m/s north": _straight(v) for v in (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)},
+    "beyond: 2 m/s": _straight(2.0, **FAST),
+    "beyond: 3 m/s": _straight(3.0, **FAST),
+    "beyond: 1 m/s, 10 m radius turn": {
+        "ugv": {
+            "motion": {
+                "segments": [{"type": "turn", "speed_m_s": 1.0, "rate_deg_s": 5.73, "duration_s": 3600}]
+            }
+        }
+    },
+    "beyond: accelerating 0 -> 1.5 m/s": {
+        "ugv": {
+            "shape": {"max_speed_m_s": 1.5},
+            "motion": {
+                "segments": [
+                    {"type": "accelerate", "to_speed_m_s": 1.5, "accel_m_s2": 0.05},
+                    {"type": "constant", "speed_m_s": 1.5, "duration_s": 3600},
+                ]
+            },
+        }
+    },
+    "beyond: stop-and-go": {
+        "ugv": {
+            "motion": {
+                "loop": True,
+                "segments": [
+                    {"type": "constant", "speed_m_s": 0.8, "duration_s": 8},
+                    {"type": "stop", "duration_s": 4},
+                ],
+            }
+        }
+    },
+    "beyond: gusty wind 5 m/s": {**_straight(0.4), "wind": {"mean_east_m_s": 5.0, "gust_sigma_m_s": 1.5}},
+}
+
+
+def world_for(row: str, seed: int) -> WorldConfig:
+    return parse_world({"seed": seed, **ROWS[row]})
+
+
+def one_trial(row: str, preset: str, seed: int) -> dict:
+    mission = load_mission(MISSION)
+    mission = mission.model_copy(update={"landing": mission.landing.model_copy(update={"preset": preset})})
+    report = run_trial(world_for(row, seed), mission)
+    est = [e for e in report["lander"]["timeline"] if e["phase"] == "follow"]
+    extra = {"error": report["lander"]["error"], "speed_x": report["lockstep"]["speed_x"]}
+    extra["converged_reason"] = est[0]["reason"] if est else None
+    return {"row": row, "preset": preset, "seed": seed, **report["metrics"], **extra}
+
+
+def _median(values):
+    v = [x for x in values if x is not None and not math.isnan(x)]
+    return statistics.median(v) if v else math.nan
+
+
+def _p95(values):
+    v = sorted(x for x in values if x is not None and not math.isnan(x))
+    return v[min(len(v) - 1, int(0.95 * (len(v) - 1) + 0.5))] if v else math.nan
+
+
+def summarise(results: list[dict]) -> list[dict]:
+    out = []
+    for row in ROWS:
+        for preset in ("paper", "default"):
+            rs = [r for r in results if r["row"] == row and r["preset"] == preset]
+            if not rs:
+                continue
+            ok = [r for r in rs if r["success"]]
+            out.append({
+                "row": row, "preset": preset, "trials": len(rs), "success": len(ok) / len(rs),
+                "touchdown_median_m": _median([r["touchdown_error_m"] for r in ok]),
+                "touchdown_p95_m": _p95([r["touchdown_error_m"] for r in ok]),
+                "land_to_touchdown_s": _median([r["land_to_touchdown_s"] for r in ok]),
+                "estimate_s": _median([r["estimate_converge_s"] for r in rs]),
+            })  # fmt: skip
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| row | preset | trials | landed on deck | touchdown error median / p95 [m] "
+        "| land cmd -> touchdown [s] | estimate converged [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['row']} | {r['preset']} | {r['trials']} | {100 * r['success']:.0f} % | "
+            f"{r['touchdown_median_m']:.3f} / {r['touchdown_p95_m']:.3f} | {r['land_to_touchdown_s']:.1f} | "
+            f"{r['estimate_s']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--rows", choices=["paper", "beyond", "all"], default="all")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_landing.json")
+    args = p.parse_args()
+    rows = [r for r in ROWS if args.rows == "all" or r.startswith(args.rows)]
+    jobs = [
+        (row, preset, seed)
+        for row in rows
+        for preset in ("paper", "default")
+        for seed in range(1, args.seeds + 1)
+    ]
+    t0 = time.perf_counter()
+    results = []
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = [pool.submit(one_trial, *j) for j in jobs]
+        for f in tqdm(as_completed(futures), total=len(futures), desc="landings"):
+            results.append(f.result())
+    wall = time.perf_counter() - t0
+    table = summarise(results)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"results": results, "summary": table}, indent=1) + "\n")
+    cpu = platform.processor() or platform.machine()
+    print(f"\nmachine: {cpu}, {os.cpu_count()} cores")
+    print(f"{len(jobs)} trials in {wall:.0f} s with {args.workers} workers")
+    print(markdown(table))
+    print(f"\nmedian lockstep speed: {_median([r['speed_x'] for r in results]):.1f}x real time per trial")
+    print(f"results: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
