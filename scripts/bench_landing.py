@@ -134,6 +134,7 @@ def markdown(rows: list[dict]) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=101, help="held out: the gains were chosen on seeds 1-4")
     p.add_argument("--rows", choices=["paper", "beyond", "all"], default="all")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_landing.json")

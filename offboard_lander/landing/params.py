@@ -75,7 +75,9 @@ class LandingParams(BaseModel):
     min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
     fuse_ugv_velocity: bool = False  # fold in the UGV's own telemetry velocity
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
-    pid: PidGains = PidGains(kp_per_s=0.9, ki_per_s2=0.15, kd_s=0.3)
+    # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
+    # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds
+    pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=0.5, kd_s=0.4)
     error_source: ErrorSource = ErrorSource.PREDICTED
     max_horizontal_speed_m_s: Pos = 3.0
     vertical_gain_per_s: Pos = 1.0  # eq. 5
