@@ -144,7 +144,7 @@ def main() -> None:
         (row, preset, seed)
         for row in rows
         for preset in ("paper", "default")
-        for seed in range(1, args.seeds + 1)
+        for seed in range(args.first_seed, args.first_seed + args.seeds)
     ]
     t0 = time.perf_counter()
     results = []

@@ -11,9 +11,7 @@ from offboard_lander.mission.schema import load_mission
 from sim_autopilot.lockstep.runner import run_trial
 from sim_autopilot.world_file import CameraOcclusion, bundled_world, load_world
 
-# Measured today (README): every landing on the deck, touchdown error 7-30 cm. The goal of 10 cm
-# is not met yet; this bound holds what works so a regression fails.
-TOUCHDOWN_BOUND_M = 0.35
+TOUCHDOWN_BOUND_M = 0.10  # the bound for these scenarios
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 
 

@@ -87,7 +87,7 @@ def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
     proc = run_cli("trial", "--mission", str(LAND), "--seed", "3", "--report", str(report), timeout_s=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads(proc.stdout)
-    assert summary["success"] and summary["touchdown_error_m"] < 0.35
+    assert summary["success"] and summary["touchdown_error_m"] < 0.10
     data = json.loads(report.read_text())
     assert data["uav"]["touchdowns"][-1]["on_ugv_deck"]
     assert data["lockstep"]["speed_x"] > 2.0  # much faster than real time
