@@ -87,17 +87,14 @@ async def land_on_ugv(
     core = LandingCore(cfg.params)
     result = LandingResult(started_s=clock.now())
     inbox: list[TagObservation] = []
-    detections = 0
     done = asyncio.Event()
 
     async def see() -> None:
-        nonlocal detections
         async for r in vision.results(camera, cfg.frame_timeout_s):
             result.frames += 1
             if r.observation is not None:
                 inbox.append(r.observation)
                 result.observations += 1
-                detections += 1
             if done.is_set():
                 return
 

@@ -8,7 +8,6 @@ it stops offboard and commands a landing before re-raising.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import logging
 import math
@@ -18,6 +17,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
+from ..actions.common import Ticker
+from ..clock import LoopClock
 from ..vehicle.discovery import add_connections, ground_station, systems_by_id
 from ..vehicle.waits import poll_until, wait_for
 
@@ -62,18 +63,13 @@ class DemoResult:
 
 async def _fly_velocity(offboard: OffboardAsync, vel_ned_m_s: tuple[float, float, float], duration_s: float):
     """Stream one velocity setpoint at 100 Hz on absolute deadlines for ``duration_s``."""
-    loop = asyncio.get_running_loop()
-    period = 1.0 / SETPOINT_HZ
-    start = loop.time()
-    deadline = start
+    clock = LoopClock()
+    ticker = Ticker(clock, 1.0 / SETPOINT_HZ)
+    end = clock.now() + duration_s
     sp = VelocityNedYaw(vel_ned_m_s[0], vel_ned_m_s[1], vel_ned_m_s[2], 0.0)
-    while deadline - start < duration_s:
+    while clock.now() < end:
         await offboard.set_velocity_ned(sp)
-        deadline += period
-        now = loop.time()
-        if now > deadline:  # late: skip the missed slots, never burst
-            deadline += math.floor((now - deadline) / period) * period + period
-        await asyncio.sleep(deadline - loop.time())
+        await ticker.wait()
 
 
 async def _ned(telemetry: TelemetryAsync) -> tuple[float, float, float]:

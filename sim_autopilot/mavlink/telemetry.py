@@ -51,8 +51,7 @@ class TelemetryEncoder:
 
     # -- state derived as PX4 derives it --------------------------------------------------------
     def flight_mode(self) -> FlightMode:
-        m = self.model
-        return m.mode if not m.armed else m.nav_mode
+        return self.model.nav_mode  # the failsafe's mode while it is active, else the user's
 
     def system_status(self) -> int:
         m = self.model
