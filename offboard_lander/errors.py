@@ -17,10 +17,6 @@ class ActionError(LanderError):
     """An action could not do its job (timed out, the vehicle misbehaved, the target was lost)."""
 
 
-class ScenarioError(LanderError):
-    """A scripted flight did not do what it should (with the measured figures)."""
-
-
 class VisionError(LanderError):
     """The camera and the marker pipeline: sources that fail, calibration files that are wrong."""
 

@@ -14,8 +14,7 @@ import numpy as np
 from .multicopter import AttitudeCommand
 from .params import Params
 from .rotation import G_M_S2, body_z_to_matrix
-
-NAN3 = (math.nan, math.nan, math.nan)
+from .setpoints import NAN3
 
 
 @dataclass(frozen=True, slots=True)

@@ -126,9 +126,6 @@ class Px4Multicopter:
             return False
         return not (self.mode is FlightMode.OFFBOARD and not self.armed and not self._offboard_signal_ok())
 
-    def armable(self) -> bool:
-        return self.preflight_ok()
-
     def _say(self, severity: Severity, text: str) -> None:
         log.debug("px4 statustext: %s", text)
         self.outbox.append(StatusText(severity, text))
@@ -141,7 +138,7 @@ class Px4Multicopter:
     def arm(self) -> CommandResult:
         if self.armed:
             return CommandResult.ACCEPTED
-        if not self.armable():
+        if not self.preflight_ok():
             self._say(Severity.CRITICAL, DENIED_HEALTH)
             return CommandResult.TEMPORARILY_REJECTED
         self.armed = True

@@ -172,7 +172,7 @@ class LandingCore:
             return None
         return self._deck_down_m - uav.pos_ned_m[2]
 
-    def _error(self, t: float, uav: UavState, est: UgvEstimate | None) -> tuple[float, float] | None:
+    def _error(self, uav: UavState, est: UgvEstimate | None) -> tuple[float, float] | None:
         if self.p.error_source is ErrorSource.LAST_DETECTION:
             if self._last_tag is None:
                 return None
@@ -217,13 +217,13 @@ class LandingCore:
         elif request is not Request.NONE:
             self._requested = request
         tr, self._pending = self._pending, None
-        err = self._error(t_s, uav, est)
+        err = self._error(uav, est)
         return LandingOutput(
             t_s, self.phase, vel, uav.yaw_rad, request, err, self._height(uav), est, tr, self._fresh(t_s)
         )
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True):
-        err = self._error(t, uav, est) or (0.0, 0.0)
+        err = self._error(uav, est) or (0.0, 0.0)
         ff = est.vel_ne_m_s if (est is not None and feedforward) else (0.0, 0.0)
         return self.pid.step(t, err, self._error_rate(uav, est), ff), err
 
