@@ -20,6 +20,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+import cv2
 from tqdm import tqdm
 
 from offboard_lander.mission.schema import load_mission
@@ -88,6 +89,11 @@ def one_trial(row: str, preset: str, seed: int) -> dict:
     return {"row": row, "preset": preset, "seed": seed, **report["metrics"], **extra}
 
 
+def _one_thread() -> None:
+    """One trial per core: OpenCV's own threads would compete with the other workers."""
+    cv2.setNumThreads(1)
+
+
 def _median(values):
     v = [x for x in values if x is not None and not math.isnan(x)]
     return statistics.median(v) if v else math.nan
@@ -112,6 +118,7 @@ def summarise(results: list[dict]) -> list[dict]:
                 "touchdown_p95_m": _p95([r["touchdown_error_m"] for r in ok]),
                 "land_to_touchdown_s": _median([r["land_to_touchdown_s"] for r in ok]),
                 "estimate_s": _median([r["estimate_converge_s"] for r in rs]),
+                "estimate_error_m_s": _median([r["estimate_error_m_s"] for r in rs]),
             })  # fmt: skip
     return out
 
@@ -119,14 +126,14 @@ def summarise(results: list[dict]) -> list[dict]:
 def markdown(rows: list[dict]) -> str:
     lines = [
         "| row | preset | trials | landed on deck | touchdown error median / p95 [m] "
-        "| land cmd -> touchdown [s] | estimate converged [s] |",
-        "|---|---|---|---|---|---|---|",
+        "| land cmd -> touchdown [s] | estimate converged [s] | estimate error [m/s] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['row']} | {r['preset']} | {r['trials']} | {100 * r['success']:.0f} % | "
             f"{r['touchdown_median_m']:.3f} / {r['touchdown_p95_m']:.3f} | {r['land_to_touchdown_s']:.1f} | "
-            f"{r['estimate_s']:.2f} |"
+            f"{r['estimate_s']:.2f} | {r['estimate_error_m_s']:.3f} |"
         )
     return "\n".join(lines)
 
@@ -148,7 +155,7 @@ def main() -> None:
     ]
     t0 = time.perf_counter()
     results = []
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, initializer=_one_thread) as pool:
         futures = [pool.submit(one_trial, *j) for j in jobs]
         for f in tqdm(as_completed(futures), total=len(futures), desc="landings"):
             results.append(f.result())

@@ -96,7 +96,7 @@ class Multicopter:
         err = log_so3(self.truth.rot.T @ cmd.attitude_sp)
         rate_sp = self._att_gain * err
         rate_sp[2] += cmd.yaw_rate_ff_rad_s
-        return np.clip(rate_sp, -self._rate_max, self._rate_max)
+        return np.minimum(np.maximum(rate_sp, -self._rate_max), self._rate_max)  # np.clip: 2x slower
 
     def _torque_command(self, rate_sp: np.ndarray, dt: float, airborne: bool) -> np.ndarray:
         """mc_rate_control: PID on body rates, output normalized torque in [-1, 1]."""
@@ -108,8 +108,10 @@ class Multicopter:
         saturated = np.abs(out) >= 1.0
         if airborne:  # PX4 freezes the rate integrator while landed
             grow = ~saturated | (np.sign(err) != np.sign(out))
-            self._rate_int = np.clip(self._rate_int + np.where(grow, self._rate_i * err * dt, 0.0), -0.3, 0.3)
-        return np.clip(out, -1.0, 1.0)
+            self._rate_int = np.minimum(
+                np.maximum(self._rate_int + np.where(grow, self._rate_i * err * dt, 0.0), -0.3), 0.3
+            )
+        return np.minimum(np.maximum(out, -1.0), 1.0)
 
     # -- physics -----------------------------------------------------------------------------
     def step(

@@ -95,14 +95,18 @@ class World:
     def time_s(self) -> float:
         return self.tick * self.dt
 
-    def _surface_at(self, north_m: float, east_m: float) -> Surface:
+    def _surface_at(
+        self, north_m: float, east_m: float, pivot_ned_m: tuple[float, float] | None = None
+    ) -> Surface:
+        """``pivot_ned_m``: where the UGV's centre was before this tick's step (a rider turns about it)."""
         b = self.ugv_body
         if b.contains(north_m, east_m):
+            pivot_ned_m = pivot_ned_m or (b.north_m, b.east_m)
             return Surface(
                 down_m=-b.shape.height_m,
                 vel_ned_m_s=b.vel_ned_m_s,
                 yaw_rate_rad_s=b.yaw_rate_rad_s,
-                pivot_ned_m=(b.north_m, b.east_m),
+                pivot_ned_m=pivot_ned_m,
                 name="ugv_deck",
             )
         return Surface(0.0)
@@ -117,11 +121,12 @@ class World:
             self.wind.step(self.control_dt)
             self.recorder.sample(t)
         drive = self.ugv.drive
+        pivot = (self.ugv_body.north_m, self.ugv_body.east_m)
         self.ugv_body.step(self.dt, drive.speed_m_s, drive.yaw_rate_rad_s, drive.accel_m_s2)
         pos = self.uav_body.truth.pos_ned_m
         was_grounded = self.uav_body.truth.grounded
         contact = self.uav_body.step(
-            self.dt, self.uav.attitude_cmd, self.wind.ned_m_s, self._surface_at(pos[0], pos[1])
+            self.dt, self.uav.attitude_cmd, self.wind.ned_m_s, self._surface_at(pos[0], pos[1], pivot)
         )
         if contact is not None:
             self.recorder.touchdown(t + self.dt, contact)

@@ -275,7 +275,7 @@ Fault = Annotated[TelemetryLoss | CameraOcclusion, Field(discriminator="type")]
 class WorldConfig(_Strict):
     version: Literal[1] = 1
     seed: int = 1
-    physics_hz: Annotated[int, Field(ge=100, le=2000)] = 400
+    physics_hz: Annotated[int, Field(ge=100, le=2000)] = 200
     home: Home = Home()
     uav: UavSpec = UavSpec()
     ugv: UgvSpec = UgvSpec()

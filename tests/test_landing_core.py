@@ -188,9 +188,12 @@ def test_the_literal_per_sample_reading_of_the_papers_gains_never_centres():
 
 
 def test_tag_lost_high_up_is_re_acquired_instead_of_descending_blind():
-    hidden = (12.0, 16.0)  # 4 s without the tag, high up
+    hidden = [math.inf, math.inf]
     loop = Loop(preset("default"), straight(0.4), visible=lambda t: not hidden[0] <= t <= hidden[1], seed=1)
-    loop.run(hidden[1], until=None)
+    start = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW)
+    hidden[:] = [start.t_s + 0.5, start.t_s + 4.5]  # 4 s without the tag, high up
+    assert start.height_m > 3.0
+    loop.run(4.5, until=None)
     lost = [tr for tr in loop.core.transitions if tr.new is Phase.REACQUIRE]
     assert lost and lost[0].old in (Phase.FOLLOW, Phase.DESCEND), loop.core.transitions
     assert "lost" in lost[0].reason and lost[0].reason.endswith("re-acquiring (attempt 1 of 3)")

@@ -32,6 +32,7 @@ from ..landing.params import LandingParams
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
+from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
 from .common import StaleWatch, Ticker, wait_state
 
@@ -109,11 +110,11 @@ async def land_on_ugv(
             stale.check(st)
             vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, st.pos_ned_m))
             ugv_st = ugv.state()
+            report = ugv_report(st, ugv_st, cfg.deck_height_m)
+            vision.expect(TagPrediction(report.deck_ned_m, cfg.params.tag_search_radius_m))
             tags = tuple(inbox)
             inbox.clear()
-            out = core.step(
-                LandingInputs(_core_state(st), ugv_report(st, ugv_st, cfg.deck_height_m), tags), st.t_s
-            )
+            out = core.step(LandingInputs(_core_state(st), report, tags), st.t_s)
             if out.transition is not None:
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:

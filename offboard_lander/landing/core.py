@@ -120,6 +120,7 @@ class LandingCore:
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
+        self._fused_t = -math.inf
         self._pending: Transition | None = None
 
     # -- bookkeeping ------------------------------------------------------------------------------
@@ -134,6 +135,8 @@ class LandingCore:
         self._blind_since = None
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
             self.pid.reset()
+        if new is Phase.ESTIMATE:
+            self._href = None  # lowered from wherever the tag was found
 
     def _elapsed(self, t: float) -> float:
         return t - (self._phase_t0 if self._phase_t0 is not None else t)
@@ -200,13 +203,17 @@ class LandingCore:
             self._ingest(tag, t_s)
         if inputs.ugv is not None and self._deck_down_m is None:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
+        ugv = inputs.ugv
         if (
             self.p.fuse_ugv_velocity
             and isinstance(self.estimator, KalmanTracker)
-            and inputs.ugv is not None
-            and inputs.ugv.vel_ned_m_s is not None
-        ):
-            self.estimator.fuse_velocity(t_s, inputs.ugv.vel_ned_m_s[0], inputs.ugv.vel_ned_m_s[1], 0.1)
+            and ugv is not None
+            and ugv.vel_ned_m_s is not None
+            and ugv.t_s >= self._fused_t + self.p.ugv_velocity_period_s
+        ):  # its errors are correlated in time: fused at a low rate, as independent samples
+            self._fused_t = ugv.t_s
+            v = ugv.vel_ned_m_s
+            self.estimator.fuse_velocity(t_s, v[0], v[1], self.p.ugv_velocity_sigma_m_s)
         uav = inputs.uav
         est = self.estimator.estimate(t_s)
         handler = getattr(self, f"_on_{self.phase.value}")
@@ -265,7 +272,13 @@ class LandingCore:
             return (0.0, 0.0, self._vertical_to(uav, p.search_altitude_m)), Request.NONE
         dn, de = ugv.deck_ned_m[0] - uav.pos_ned_m[0], ugv.deck_ned_m[1] - uav.pos_ned_m[1]
         ff = ugv.vel_ned_m_s[:2] if (p.search_ugv_feedforward and ugv.vel_ned_m_s) else (0.0, 0.0)
-        vn, ve = p.search_position_gain_per_s * dn + ff[0], p.search_position_gain_per_s * de + ff[1]
+        # towards the UGV: P on the distance, no faster than it can stop in (sqrt(2 a d)), plus its velocity
+        d = math.hypot(dn, de)
+        speed = min(
+            p.search_speed_m_s, p.search_position_gain_per_s * d, math.sqrt(2 * p.search_decel_m_s2 * d)
+        )
+        scale = speed / d if d > 1e-6 else 0.0
+        vn, ve = dn * scale + ff[0], de * scale + ff[1]
         n = math.hypot(vn, ve)
         if n > p.search_speed_m_s:
             vn, ve = vn * p.search_speed_m_s / n, ve * p.search_speed_m_s / n
@@ -285,11 +298,27 @@ class LandingCore:
         if self._elapsed(t) > p.estimate_timeout_s:
             self._go(t, Phase.ABORT, f"velocity estimate not converged within {p.estimate_timeout_s:.0f} s")
             return self._on_abort(t, inputs, est)
-        vz = self._vertical_to(uav, p.search_altitude_m)
         if p.hold_still_while_estimating:
-            return (0.0, 0.0, vz), Request.NONE
+            return (0.0, 0.0, self._vertical_to(uav, p.search_altitude_m)), Request.NONE
         (vn, ve), _ = self._track(t, uav, est)
-        return (vn, ve, vz), Request.NONE
+        if not self._fresh(t):  # coasting: hold the height, never go down blind
+            return (vn, ve, 0.0), Request.NONE
+        (vn, ve), err = self._track(t, uav, est)
+        if not self._fresh(t):  # coasting: hold the height, never go down blind
+            return (vn, ve, 0.0), Request.NONE
+        return (vn, ve, self._vertical_to(uav, self._lower_href(t, uav, math.hypot(*err)))), Request.NONE
+
+    def _lower_href(self, t: float, uav: UavState, error_m: float) -> float:
+        """Lower the reference height at follow_descent_rate_m_s (eq. 5), down to follow_altitude_m,
+        while the horizontal error is under descent_pause_error_m (the tag stays in view)."""
+        p = self.p
+        if self._href is None:
+            h = self._height(uav)
+            self._href = min(h, p.search_altitude_m) if h is not None else p.search_altitude_m
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        if error_m <= p.descent_pause_error_m:
+            self._href = max(p.follow_altitude_m, self._href - p.follow_descent_rate_m_s * dt)
+        return self._href
 
     def _on_follow(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
@@ -300,14 +329,9 @@ class LandingCore:
             self._go(t, Phase.ABORT, f"not centred within the follow timeout ({p.follow_timeout_s:.0f} s)")
             return self._on_abort(t, inputs, est)
         (vn, ve), err = self._track(t, uav, est)
-        dt = 0.0 if self._t_prev is None else t - self._t_prev
-        h = self._height(uav)
-        if self._href is None:
-            self._href = h if h is not None else p.search_altitude_m
         if not self._fresh(t):  # coasting: hold the height, never go down blind
             return (vn, ve, 0.0), Request.NONE
-        self._href = max(p.follow_altitude_m, self._href - p.follow_descent_rate_m_s * dt)
-        vz = self._vertical_to(uav, self._href)
+        vz = self._vertical_to(uav, self._lower_href(t, uav, math.hypot(*err)))
         if math.hypot(*err) < p.center_threshold_m:
             self._centered_since = t if self._centered_since is None else self._centered_since
             if t - self._centered_since >= p.center_hold_s:
@@ -340,9 +364,16 @@ class LandingCore:
                 return self._on_reacquire(t, inputs, est)
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
-        speed = p.final_descent_speed_m_s if h is not None and h < p.final_height_m else p.descent_speed_m_s
-        vz = speed if math.hypot(*err) <= p.descent_pause_error_m else 0.0
+        vz = self._descent_speed(h) if math.hypot(*err) <= p.descent_pause_error_m else 0.0
         return (vn, ve, vz), Request.NONE
+
+    def _descent_speed(self, h: float | None) -> float:
+        """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,
+        and final_descent_speed_m_s below final_height_m. The paper's: constant."""
+        p = self.p
+        if h is None or h < p.final_height_m:
+            return p.final_descent_speed_m_s
+        return min(p.descent_speed_m_s, max(p.final_descent_speed_m_s, p.descent_gain_per_s * h))
 
     def _on_reacquire(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav

@@ -55,10 +55,14 @@ class LandingParams(BaseModel):
     preset: str = "default"
     # SEARCH: fly to the UGV's reported (GPS) position, at the search altitude above its deck
     search_altitude_m: Pos = 7.0
-    search_speed_m_s: Pos = 3.0
-    search_position_gain_per_s: Pos = 0.8
+    search_speed_m_s: Pos = 8.0
+    search_position_gain_per_s: Pos = 1.0
+    search_decel_m_s2: Pos = 2.0  # approach no faster than it can stop at this deceleration
     search_ugv_feedforward: bool = True  # add the UGV's reported velocity while approaching
     search_timeout_s: Pos = 120.0
+    # without a track, the camera searches only within this distance of the UGV's reported position
+    # (GPS error plus the marker's half-size; every 15th frame is searched whole anyway)
+    tag_search_radius_m: Pos = 3.0
     # ESTIMATE: the UGV's velocity from tag positions in local NED
     estimator: EstimatorKind = EstimatorKind.KALMAN
     hold_still_while_estimating: bool = False
@@ -73,22 +77,26 @@ class LandingParams(BaseModel):
     kalman_meas_sigma_per_m: NonNeg = 0.004  # (vision figures: ~3 cm at 7 m, < 1 cm below 2 m)
     kalman_meas_sigma_off_axis: NonNeg = 0.03  # ... plus this per m of horizontal offset (range error)
     min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
-    fuse_ugv_velocity: bool = False  # fold in the UGV's own telemetry velocity
+    fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...
+    ugv_velocity_sigma_m_s: Pos = 0.2  # ... as a measurement this noisy ...
+    ugv_velocity_period_s: Pos = 0.2  # ... at most this often
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
     # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds
     pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=0.5, kd_s=0.4)
     error_source: ErrorSource = ErrorSource.PREDICTED
-    max_horizontal_speed_m_s: Pos = 3.0
+    max_horizontal_speed_m_s: Pos = 5.0  # per axis (the paper: 3)
     vertical_gain_per_s: Pos = 1.0  # eq. 5
-    follow_descent_rate_m_s: Pos = 0.2  # the reference altitude is lowered this fast while following
+    # the reference height is lowered this fast while estimating (unless holding still) and following
+    follow_descent_rate_m_s: Pos = 0.8
     follow_altitude_m: Pos = 3.0  # ... down to this height above the deck
     center_threshold_m: Pos = 0.1
-    center_hold_s: NonNeg = 1.0
+    center_hold_s: NonNeg = 0.5
     follow_timeout_s: Pos = 60.0
-    descent_speed_m_s: Pos = 0.6
-    final_descent_speed_m_s: Pos = 0.3  # below final_height_m
-    final_height_m: NonNeg = 1.0
+    descent_speed_m_s: Pos = 1.5
+    descent_gain_per_s: Pos = 1.0  # ... slower in proportion to the height (a constant time to contact)
+    final_descent_speed_m_s: Pos = 0.4  # below final_height_m
+    final_height_m: NonNeg = 0.4
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
@@ -110,18 +118,26 @@ PRESETS: dict[str, LandingParams] = {
     "default": LandingParams(),
     "paper": LandingParams(
         preset="paper",
+        search_speed_m_s=3.0,
+        search_position_gain_per_s=0.8,
         search_ugv_feedforward=False,
         estimator=EstimatorKind.PAPER,
         hold_still_while_estimating=True,
         min_estimate_samples=5,
         min_estimate_s=0.0,
         pid=PidGains(),  # P = 0.45, I = 0.05, D = 0.5
+        max_horizontal_speed_m_s=3.0,
+        follow_descent_rate_m_s=0.2,
+        center_hold_s=1.0,
         error_source=ErrorSource.LAST_DETECTION,
-        descent_speed_m_s=0.3,
+        search_decel_m_s2=100.0,  # the paper: P control only
+        descent_speed_m_s=0.3,  # the paper: constant
         final_descent_speed_m_s=0.3,
+        final_height_m=1.0,
         kalman_meas_sigma_per_m=0.0,
         descent_pause_error_m=100.0,  # the paper descends regardless
         coast_s=0.5,
+        fuse_ugv_velocity=False,  # the paper: vision only
     ),
 }
 

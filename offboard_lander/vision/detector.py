@@ -46,6 +46,9 @@ def _parameters() -> cv2.aruco.DetectorParameters:
     # a marker inside its white border on a darker deck: OpenCV's default (0.125) groups the two
     # concentric squares and keeps the outer, undecodable one
     p.minMarkerDistanceRate = 0.05
+    # two adaptive-threshold windows (3 and 23 px) instead of OpenCV's three (3, 13, 23): 40 % less
+    # time on a textured frame, and the same detections to 8 m (tests/test_vision_accuracy.py)
+    p.adaptiveThreshWinSizeStep = 20
     return p
 
 
@@ -101,14 +104,28 @@ class MarkerDetector:
                 found[big] = outer[big] + np.array([box[0], box[1]], dtype=np.float32)
                 self.stats["nested_second_pass"] += 1
 
-    def detect(self, image: np.ndarray) -> list[MarkerDetection]:
-        """All known markers in the frame, each with its pose (camera frame)."""
+    @property
+    def tracking(self) -> bool:
+        """The next frame is searched around the last detection first."""
+        return self.roi_tracking and self._roi is not None
+
+    def detect(
+        self, image: np.ndarray, search_box: tuple[int, int, int, int] | None = None
+    ) -> list[MarkerDetection]:
+        """All known markers in the frame, each with its pose (camera frame).
+
+        Without a track, ``search_box`` (x0, y0, x1, y1) limits the search to where the tag is
+        expected (vision.prediction); by default the whole frame is searched.
+        """
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         found: dict[int, np.ndarray] = {}
-        if self.roi_tracking and self._roi is not None:
+        if self.tracking:
             found = self._detect_in(gray, self._roi)
             self.stats["roi_hit" if found else "roi_miss"] += 1
-        if not found:
+        if not found and search_box is not None:
+            found = self._detect_in(gray, search_box)
+            self.stats["predicted_box"] += 1
+        elif not found:
             found = self._detect_in(gray, None)
             self.stats["full_frame"] += 1
         self._outer_of_nested(gray, found)

@@ -1,7 +1,10 @@
 """The vision pipeline: frame -> detection (in a worker thread) -> tag position in NED.
 
 Detection never runs on the event loop, so it cannot delay the 100 Hz control loop. Each result
-says what happened to its frame: a TagObservation, or why there is none.
+says what happened to its frame: a TagObservation, or why there is none. Without a track, a
+prediction of where the tag is (``expect``: the UGV's reported position) limits the search to
+the part of the frame where it can be; every ``full_scan_every``-th frame is searched whole
+anyway, so a wrong prediction delays the acquisition but never prevents it.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ from dataclasses import dataclass
 from ..errors import FrameDecodeError
 from .detector import MarkerDetector, best_detection
 from .frames import Frame, FrameSource
+from .prediction import OUT_OF_VIEW, TagPrediction, search_box
 from .transform import CameraMount, PoseHistory, TagObservation, observe
 
 log = logging.getLogger(__name__)
 NO_POSE = "no vehicle pose at the capture time"
+OUT_OF_VIEW_REASON = "tag predicted outside the view"
+FULL_SCAN_EVERY = 15
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,7 +33,7 @@ class FrameResult:
     seq: int
     capture_time_s: float
     observation: TagObservation | None
-    reason: str  # "tag", "no marker", "no vehicle pose at the capture time", "undecodable frame"
+    reason: str  # "tag", "no marker", NO_POSE, OUT_OF_VIEW_REASON, "undecodable frame"
     detect_ms: float
 
 
@@ -40,19 +46,38 @@ class VisionPipeline:
         self.mount = mount
         self.poses = poses
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
+        self._prediction: TagPrediction | None = None
+        self._since_full_scan = 0
+
+    def expect(self, prediction: TagPrediction | None) -> None:
+        """Where the tag should be (local NED), for the frames searched without a track."""
+        self._prediction = prediction
+
+    def _search_box(self, pose):
+        """None (whole frame) unless a prediction narrows the search of an untracked frame."""
+        if self.detector.tracking or self._prediction is None or pose is None:
+            return None
+        self._since_full_scan += 1
+        if self._since_full_scan >= FULL_SCAN_EVERY:
+            self._since_full_scan = 0
+            return None
+        return search_box(self._prediction, pose, self.mount, self.detector.cal)
 
     async def process(self, frame: Frame) -> FrameResult:
         loop = asyncio.get_running_loop()
+        box = self._search_box(self.poses.at(frame.capture_time_s))
+        if box == OUT_OF_VIEW:
+            return FrameResult(frame.seq, frame.capture_time_s, None, OUT_OF_VIEW_REASON, 0.0)
         t0 = time.perf_counter()
         if self._executor is None:
-            detections = self.detector.detect(frame.image)
+            detections = self.detector.detect(frame.image, box)
         else:
-            detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image)
+            detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image, box)
         ms = (time.perf_counter() - t0) * 1000
         best = best_detection(detections)
         if best is None:
             return FrameResult(frame.seq, frame.capture_time_s, None, "no marker", ms)
-        pose = self.poses.at(frame.capture_time_s)
+        pose = self.poses.at(frame.capture_time_s)  # after the detection: the history has grown
         if pose is None:
             return FrameResult(frame.seq, frame.capture_time_s, None, NO_POSE, ms)
         obs = observe(best, pose, self.mount, frame.capture_time_s)

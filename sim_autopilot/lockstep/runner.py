@@ -61,10 +61,14 @@ async def _trial(world: World, mission: Mission, timeline: list) -> dict:
             camera.capture_if_due()
 
     def on_tick(out, st, ugv_st, n_tags) -> None:
-        if out.transition is not None:
-            timeline.append(
-                {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
-            )
+        if out.transition is None:
+            return
+        entry = {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
+        if out.transition.new == "follow" and out.estimate is not None:  # the estimate against the truth
+            true_n, true_e, _ = world.ugv_body.vel_ned_m_s
+            est_n, est_e = out.estimate.vel_ne_m_s
+            entry["estimate_error_m_s"] = round(math.hypot(est_n - true_n, est_e - true_e), 4)
+        timeline.append(entry)
 
     def on_action(i: int, act) -> None:
         if act.action == "land_on_ugv":
@@ -132,10 +136,12 @@ def trial_metrics(report: dict, world: World) -> dict:
     estimate_s = (
         phases["follow"] - phases["estimate"] if {"follow", "estimate"} <= phases.keys() else math.nan
     )
+    follow = next((e for e in lander["timeline"] if "estimate_error_m_s" in e), None)
     return {
         "success": success,
         "touchdown_error_m": first["marker_distance_m"] if first else math.nan,
         "touchdown_rel_speed_m_s": first["rel_speed_m_s"] if first else math.nan,
         "land_to_touchdown_s": (first["time_s"] - land_cmd) if first else math.nan,
         "estimate_converge_s": estimate_s,
+        "estimate_error_m_s": follow["estimate_error_m_s"] if follow else math.nan,
     }
