@@ -145,12 +145,21 @@ def sim(
 @click.option(
     "--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the report."
 )
-def trial(mission_path, world_path, seed, preset_name, report_path) -> None:
+@click.option(
+    "--log",
+    "log_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the flight log (CSV, one row per tick, with the simulator's truth).",
+)
+def trial(mission_path, world_path, seed, preset_name, report_path, log_path) -> None:
     """Fly a mission in lockstep against the simulator (virtual time, real detector on rendered frames)."""
+    import cv2
+
     from sim_autopilot.errors import SimError
     from sim_autopilot.lockstep.runner import run_trial
     from sim_autopilot.world_file import load_world
 
+    from .flightlog import FlightLogError
     from .landing.params import PRESETS
     from .mission.schema import MissionError, load_mission
 
@@ -167,9 +176,14 @@ def trial(mission_path, world_path, seed, preset_name, report_path) -> None:
         )
     if seed is not None:
         world = world.model_copy(update={"seed": seed})
-    if report_path is not None and not report_path.parent.exists():
-        _fail(f"--report: folder {report_path.parent} does not exist")
-    report = run_trial(world, mission)
+    for option, path in (("--report", report_path), ("--log", log_path)):
+        if path is not None and not path.parent.is_dir():
+            _fail(f"{option}: folder {path.parent} does not exist")
+    cv2.setNumThreads(1)  # a trial runs on one core
+    try:
+        report = run_trial(world, mission, log_path)
+    except FlightLogError as err:
+        _fail(str(err), EXIT_FAILED)
     if report_path is not None:
         report_path.write_text(json.dumps(report, indent=2) + "\n")
     summary = {

@@ -250,3 +250,51 @@ def test_estimate_timeout_and_the_estimate_lost_path():
         tags = (TagObservation(t, 16, (0.0, 0.0, 7.0), (0.0, 0.0, -0.39), 0.1, 20.0),) if k % 3 == 0 else ()
         out = core.step(LandingInputs(UavState(t, uav.pos_ned_m, uav.vel_ned_m_s), ugv, tags), t)
     assert out.phase is Phase.ABORT and "not converged within 2 s" in core.transitions[-1].reason
+
+
+def _core_in(phase: Phase, params) -> LandingCore:
+    core = LandingCore(params)
+    core.phase = phase
+    core._deck_down_m = -0.39
+    return core
+
+
+def test_the_approach_is_limited_by_what_it_can_stop_in():
+    """SEARCH flies at P x distance, but no faster than sqrt(2 a d), and adds the UGV's velocity."""
+    p = preset("default")
+    for d_m in (40.0, 8.0, 2.0, 0.5):
+        core = _core_in(Phase.SEARCH, p)
+        uav = UavState(0.0, (0.0, 0.0, -7.39), (0.0, 0.0, 0.0))
+        ugv = UgvReport(0.0, (d_m, 0.0, -0.39), (0.0, 0.0, 0.0))
+        vn, ve, _ = core.step(LandingInputs(uav, ugv), 0.0).vel_ned_m_s
+        expected = min(
+            p.search_speed_m_s, p.search_position_gain_per_s * d_m, math.sqrt(2 * p.search_decel_m_s2 * d_m)
+        )
+        assert vn == pytest.approx(expected) and ve == pytest.approx(0.0)
+    moving = UgvReport(0.0, (0.5, 0.0, -0.39), (1.0, 0.5, 0.0))
+    vn, ve, _ = _core_in(Phase.SEARCH, p).step(LandingInputs(uav, moving), 0.0).vel_ned_m_s
+    assert vn == pytest.approx(0.5 + 1.0) and ve == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_descent_speed_scales_with_height_and_the_paper_descends_at_constant_speed(name):
+    p = preset(name)
+    core = _core_in(Phase.DESCEND, p)
+    speeds = {h: core._descent_speed(h) for h in (6.0, 3.0, 1.0, 0.5, 0.2)}
+    if name == "paper":
+        assert set(speeds.values()) == {0.3}
+        return
+    assert speeds[6.0] == speeds[3.0] == p.descent_speed_m_s  # high up: the top speed
+    assert speeds[1.0] == pytest.approx(p.descent_gain_per_s * 1.0)  # a constant time to contact
+    assert speeds[0.5] == pytest.approx(max(p.final_descent_speed_m_s, p.descent_gain_per_s * 0.5))
+    assert speeds[0.2] == p.final_descent_speed_m_s  # the last centimetres: slow and steady
+
+
+def test_following_lowers_the_reference_only_while_the_error_is_small():
+    p = preset("default")
+    core = _core_in(Phase.FOLLOW, p)
+    core._t_prev, core._href = 0.0, 6.0
+    assert core._lower_href(1.0, UavState(1.0, (0, 0, -6.39), (0, 0, 0)), p.descent_pause_error_m * 2) == 6.0
+    core._t_prev = 1.0
+    lowered = core._lower_href(2.0, UavState(2.0, (0, 0, -6.39), (0, 0, 0)), 0.0)
+    assert lowered == pytest.approx(6.0 - p.follow_descent_rate_m_s)

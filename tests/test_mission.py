@@ -3,9 +3,11 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from sim_helpers import run_cli
 
+from offboard_lander.flightlog import FlightLogError, read_log
 from offboard_lander.mission.schema import Goto, LandOnUgv, MissionError, Takeoff, load_mission
 
 LAND = Path(__file__).parents[1] / "missions" / "land.yaml"
@@ -83,8 +85,11 @@ def test_trial_rejects_a_bad_mission_without_a_traceback(tmp_path):
 
 
 def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
-    report = tmp_path / "r.json"
-    proc = run_cli("trial", "--mission", str(LAND), "--seed", "3", "--report", str(report), timeout_s=300)
+    report, log = tmp_path / "r.json", tmp_path / "flight.csv"
+    proc = run_cli(
+        "trial", "--mission", str(LAND), "--seed", "3", "--report", str(report), "--log", str(log),
+        timeout_s=300,
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["success"] and summary["touchdown_error_m"] < 0.10
@@ -92,3 +97,27 @@ def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
     assert data["uav"]["touchdowns"][-1]["on_ugv_deck"]
     assert data["lockstep"]["speed_x"] > 2.0  # much faster than real time
     assert (tmp_path / "good.yaml").write_text(GOOD) and load_mission(tmp_path / "good.yaml")
+    # the flight log: one row per 100 Hz tick of the landing, the phases in order, the truth beside it
+    cols = read_log(log)
+    t = np.array(cols["t_s"], dtype=float)
+    assert np.allclose(np.diff(t), 0.01, atol=1e-3)
+    phases = list(dict.fromkeys(cols["phase"]))
+    assert phases == ["search", "estimate", "follow", "descend", "touchdown", "done"]
+    reasons = [r for r in cols["transition"] if r]
+    assert reasons == [e["reason"] for e in data["lander"]["timeline"]]
+    follow = np.array(cols["phase"]) == "follow"
+    est_vn = np.array(cols["est_vn_m_s"])[follow].astype(float)
+    true_vn = np.array(cols["true_ugv_vn_m_s"])[follow].astype(float)
+    assert np.median(np.abs(est_vn - true_vn)) < 0.15
+
+
+def test_trial_refuses_a_log_in_a_missing_folder(tmp_path):
+    proc = run_cli("trial", "--mission", str(LAND), "--log", str(tmp_path / "nowhere" / "f.csv"))
+    assert proc.returncode == 2 and "--log" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_read_log_rejects_a_file_that_is_not_a_flight_log(tmp_path):
+    path = tmp_path / "x.csv"
+    path.write_text("a,b\n1,2\n")
+    with pytest.raises(FlightLogError, match="not a flight log"):
+        read_log(path)

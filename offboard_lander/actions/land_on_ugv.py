@@ -83,7 +83,7 @@ async def land_on_ugv(
     vision: VisionPipeline,
     clock: Clock,
     cfg: LandOnUgvConfig,
-    on_tick: Callable[[LandingOutput, VehicleState, VehicleState, int], None] | None = None,
+    on_tick: Callable[[LandingOutput, LandingInputs], None] | None = None,
 ) -> LandingResult:
     core = LandingCore(cfg.params)
     result = LandingResult(started_s=clock.now())
@@ -114,11 +114,12 @@ async def land_on_ugv(
             vision.expect(TagPrediction(report.deck_ned_m, cfg.params.tag_search_radius_m))
             tags = tuple(inbox)
             inbox.clear()
-            out = core.step(LandingInputs(_core_state(st), report, tags), st.t_s)
+            inputs = LandingInputs(_core_state(st), report, tags)
+            out = core.step(inputs, st.t_s)
             if out.transition is not None:
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:
-                on_tick(out, st, ugv_st, len(tags))
+                on_tick(out, inputs)
             if out.request is Request.LAND:
                 await uav.land()
                 return

@@ -8,14 +8,17 @@ ground truth plus the lander's phase timeline; a trial is one pure function of i
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import time
+from pathlib import Path
 
 import aiotools
 
 from offboard_lander.actions.common import wait_state
 from offboard_lander.clock import LoopClock
 from offboard_lander.errors import LanderError
+from offboard_lander.flightlog import FlightLog
 from offboard_lander.mission.run import run_mission
 from offboard_lander.mission.schema import Mission
 from offboard_lander.vision.calibration import pinhole
@@ -46,7 +49,22 @@ def _vision(world: World) -> VisionPipeline:
     return VisionPipeline(detector, mount, PoseHistory(), in_thread=False)
 
 
-async def _trial(world: World, mission: Mission, timeline: list) -> dict:
+TRUTH_COLUMNS = (
+    "true_uav_n_m", "true_uav_e_m", "true_uav_d_m",
+    "true_marker_n_m", "true_marker_e_m", "true_marker_d_m", "true_ugv_vn_m_s", "true_ugv_ve_m_s",
+)  # fmt: skip
+
+
+def truth_columns(world: World) -> dict[str, float]:
+    """The simulator's ground truth for a flight log row, in the UAV's local NED frame."""
+    origin = world.uav.origin_ned_m
+    uav = world.uav_body.truth.pos_ned_m - origin
+    marker = [m - o for m, o in zip(world.marker_ned_m(), origin, strict=True)]
+    vn, ve, _ = world.ugv_body.vel_ned_m_s
+    return dict(zip(TRUTH_COLUMNS, (*uav, *marker, vn, ve), strict=True))
+
+
+async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog | None) -> dict:
     clock = LoopClock()
     uav, ugv = InProcessVehicle(world, "uav"), InProcessVehicle(world, "ugv")
     camera = LockstepCamera(world)
@@ -60,7 +78,9 @@ async def _trial(world: World, mission: Mission, timeline: list) -> dict:
             world.run_for(WORLD_STEP_S)
             camera.capture_if_due()
 
-    def on_tick(out, st, ugv_st, n_tags) -> None:
+    def on_tick(out, inputs) -> None:
+        if log is not None:
+            log.write(out, inputs, truth_columns(world))
         if out.transition is None:
             return
         entry = {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
@@ -96,15 +116,18 @@ async def _trial(world: World, mission: Mission, timeline: list) -> dict:
     return outcome
 
 
-def run_trial(config: WorldConfig, mission: Mission) -> dict:
-    """One mission, start to end, in lockstep; the ground-truth report with the lander's timeline."""
+def run_trial(config: WorldConfig, mission: Mission, log_path: Path | None = None) -> dict:
+    """One mission, start to end, in lockstep; the ground-truth report with the lander's timeline.
+
+    ``log_path``: also write the flight log (offboard_lander.flightlog) with the truth columns."""
     world = World(config)
     timeline: list = []
     wall0 = time.perf_counter()
 
     async def main() -> dict:
-        with aiotools.VirtualClock().patch_loop():
-            return await _trial(world, mission, timeline)
+        with aiotools.VirtualClock().patch_loop(), contextlib.ExitStack() as stack:
+            log = stack.enter_context(FlightLog(log_path, TRUTH_COLUMNS)) if log_path else None
+            return await _trial(world, mission, timeline, log)
 
     outcome = asyncio.run(main())
     wall = time.perf_counter() - wall0

@@ -1,0 +1,69 @@
+"""The search region predicted from the UGV's reported position: right where the tag is, empty when
+it is out of view, and never able to blind the lander (the periodic whole-frame scan)."""
+
+from __future__ import annotations
+
+import numpy as np
+from vision_helpers import camera_world, detector, pose_uav
+
+from offboard_lander.vision.calibration import pinhole
+from offboard_lander.vision.frames import Frame, TimeBase
+from offboard_lander.vision.pipeline import FULL_SCAN_EVERY, OUT_OF_VIEW_REASON, VisionPipeline
+from offboard_lander.vision.prediction import OUT_OF_VIEW, WHOLE_FRAME, TagPrediction, project_ned, search_box
+from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose
+
+CAL = pinhole()
+MOUNT = CameraMount()
+
+
+def _pose(n=0.0, e=0.0, d=-7.0, roll=0.0, pitch=0.0, yaw=0.0) -> VehiclePose:
+    return VehiclePose(0.0, roll, pitch, yaw, (n, e, d))
+
+
+def test_a_point_straight_below_projects_to_the_image_centre_and_north_is_image_up():
+    uv = project_ned(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), _pose(d=-7.1), MOUNT, CAL)
+    centre, north, east = uv
+    assert np.allclose(centre, (320, 240), atol=1.0)  # the 0.1 m mount offset is below the reference
+    assert north[1] < centre[1] and abs(north[0] - centre[0]) < 1e-6  # forward (north at yaw 0) is up
+    assert east[0] > centre[0] and abs(east[1] - centre[1]) < 1e-6  # right is east
+
+
+def test_the_box_holds_the_prediction_and_shrinks_with_the_radius():
+    pose = _pose(n=-3.0, e=1.0, roll=0.05, pitch=-0.1, yaw=0.7)
+    tag = (0.0, 0.0, 0.0)
+    small = search_box(TagPrediction(tag, 1.0), pose, MOUNT, CAL)
+    big = search_box(TagPrediction(tag, 2.5), pose, MOUNT, CAL)
+    (u, v) = project_ned(np.array([tag]), pose, MOUNT, CAL)[0]
+    for box in (small, big):
+        assert box not in (WHOLE_FRAME, OUT_OF_VIEW)
+        assert box[0] <= u <= box[2] and box[1] <= v <= box[3]
+    assert (small[2] - small[0]) * (small[3] - small[1]) < (big[2] - big[0]) * (big[3] - big[1])
+
+
+def test_a_ugv_far_outside_the_view_gives_an_empty_region_and_one_behind_the_lens_the_whole_frame():
+    assert search_box(TagPrediction((40.0, 0.0, 0.0), 3.0), _pose(), MOUNT, CAL) == OUT_OF_VIEW
+    above = search_box(TagPrediction((0.0, 0.0, -20.0), 3.0), _pose(), MOUNT, CAL)  # above the camera
+    assert above is WHOLE_FRAME
+
+
+async def test_a_wrong_prediction_delays_but_never_prevents_the_acquisition():
+    """The UGV reports itself 40 m away while its tag is right below: the region is empty, so only the
+    periodic whole-frame scans look, and the first of them finds the tag."""
+    w = camera_world()
+    poses = PoseHistory()
+    pipeline = VisionPipeline(detector(), MOUNT, poses, in_thread=False)
+    pipeline.expect(TagPrediction((40.0, 0.0, 0.0), 3.0))
+    reasons = []
+    for k in range(2 * FULL_SCAN_EVERY):
+        t = 5.0 + k / 30
+        pose_uav(w, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0)
+        w.tick = round(t * w.physics_hz)
+        f = w.camera.capture()
+        for dt in (-0.02, 0.0, 0.02):
+            poses.add(VehiclePose(t + dt, 0.0, 0.0, 0.0, tuple(f.truth.uav_pos_ned_m)))
+        r = await pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+        reasons.append(r.reason)
+    first = reasons.index("tag")
+    assert reasons[:first] == [OUT_OF_VIEW_REASON] * first and first == FULL_SCAN_EVERY - 1
+    assert set(reasons[first:]) == {"tag"}  # then the track carries it, whatever the prediction says
+    assert pipeline.detector.stats["full_frame"] == 1
