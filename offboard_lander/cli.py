@@ -19,8 +19,11 @@ from . import __version__
 from .errors import LanderError
 from .vehicle.mavsdk_log import route_mavsdk_logs
 
-EXIT_BAD_INPUT = 2
-EXIT_FAILED = 1
+EXIT_FAILED = 1  # the mission or the landing failed (the reason is printed)
+EXIT_BAD_INPUT = 2  # a bad argument, URL or world file: nothing connected, nothing armed
+EXIT_BAD_MISSION = 3  # a bad mission file: nothing connected, nothing armed
+EXIT_ABORTED = 4  # aborted by an online command (the UAV held and landed)
+EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM (offboard stopped, landing commanded)
 
 log = logging.getLogger("offboard_lander")
 
@@ -165,15 +168,16 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
 
     try:
         mission = load_mission(mission_path)
+    except MissionError as err:
+        _fail(str(err), EXIT_BAD_MISSION)
+    try:
         world = load_world(world_path)
-    except (MissionError, SimError) as err:
+    except SimError as err:
         _fail(str(err))
     if preset_name is not None:
         if preset_name not in PRESETS:
             _fail(f"--preset: unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
-        mission = mission.model_copy(
-            update={"landing": mission.landing.model_copy(update={"preset": preset_name})}
-        )
+        mission = mission.with_preset(preset_name)
     if seed is not None:
         world = world.model_copy(update={"seed": seed})
     for option, path in (("--report", report_path), ("--log", log_path)):

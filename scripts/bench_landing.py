@@ -81,7 +81,7 @@ def world_for(row: str, seed: int) -> WorldConfig:
 
 def one_trial(row: str, preset: str, seed: int) -> dict:
     mission = load_mission(MISSION)
-    mission = mission.model_copy(update={"landing": mission.landing.model_copy(update={"preset": preset})})
+    mission = mission.with_preset(preset)
     report = run_trial(world_for(row, seed), mission)
     est = [e for e in report["lander"]["timeline"] if e["phase"] == "follow"]
     extra = {"error": report["lander"]["error"], "speed_x": report["lockstep"]["speed_x"]}

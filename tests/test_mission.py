@@ -7,63 +7,63 @@ import numpy as np
 import pytest
 from sim_helpers import run_cli
 
+from offboard_lander.cli import EXIT_BAD_MISSION
 from offboard_lander.flightlog import FlightLogError, read_log
 from offboard_lander.mission.schema import Goto, LandOnUgv, MissionError, Takeoff, load_mission
 
 LAND = Path(__file__).parents[1] / "missions" / "land.yaml"
 GOOD = (
-    "version: 1\nactions:\n  - {action: takeoff, altitude_m: 7, expected_s: 20}\n"
-    "  - {action: land_on_ugv, expected_s: 60}\n"
+    "version: 1\nuav:\n  actions:\n    - {action: takeoff, altitude_m: 7, expected_s: 20}\n"
+    "    - {action: land_on_ugv, expected_s: 60}\n"
 )
+T = "{action: takeoff, expected_s: 5}"
+
+
+def uav(actions: str, extra: str = "") -> str:
+    return f"version: 1\n{extra}uav: {{actions: [{actions}]}}\n"
+
+
 BAD = {
-    "yaml syntax": ("version: 1\nactions: [\n", "not valid YAML"),
+    "yaml syntax": ("version: 1\nuav: [\n", "not valid YAML"),
     "not a mapping": ("- 1\n", "YAML mapping"),
-    "no version": ("actions: [{action: takeoff, expected_s: 5}]\n", "version"),
-    "wrong version": ("version: 2\nactions: [{action: takeoff, expected_s: 5}]\n", "version"),
-    "no actions": ("version: 1\nactions: []\n", "actions"),
-    "unknown action": ("version: 1\nactions: [{action: backflip, expected_s: 5}]\n", "actions.0"),
-    "missing field": (
-        "version: 1\nactions: [{action: takeoff, expected_s: 5},\n"
-        "  {action: goto, north_m: 1, expected_s: 5}]\n",
-        "east_m",
+    "no version": (f"uav: {{actions: [{T}]}}\n", "version"),
+    "wrong version": (uav(T).replace("version: 1", "version: 2"), "version"),
+    "no actions": ("version: 1\nuav: {actions: []}\n", "no actions"),
+    "top-level actions": (f"version: 1\nactions: [{T}]\n", "uav.actions or ugv.actions"),
+    "unknown robot": (f"version: 1\ndrone2: {{actions: [{T}]}}\n", "unknown robot or section 'drone2'"),
+    "unknown action": (uav("{action: backflip, expected_s: 5}"), "uav.actions.0"),
+    "ugv action on the uav": (
+        uav("{action: ugv_drive, speed_m_s: 1, duration_s: 5, expected_s: 5}"),
+        "uav.actions.0",
     ),
-    "wrong type": (
-        "version: 1\nactions: [{action: takeoff, altitude_m: high, expected_s: 5}]\n",
-        "altitude_m",
+    "missing field": (uav(f"{T}, {{action: goto, north_m: 1, altitude_m: 5, expected_s: 5}}"), "east_m"),
+    "wrong type": (uav("{action: takeoff, altitude_m: high, expected_s: 5}"), "altitude_m"),
+    "out of range": (uav("{action: takeoff, altitude_m: 500, expected_s: 5}"), "altitude_m"),
+    "negative time": (uav("{action: takeoff, expected_s: -5}"), "expected_s"),
+    "unknown field": (uav("{action: takeoff, expected_s: 5, colour: red}"), "colour"),
+    "unknown preset": (uav(T, "landing: {preset: fast}\n"), "unknown preset"),
+    "unknown parameter": (uav(T, "landing: {overrides: {warp: 9}}\n"), "warp"),
+    "parameter out of range": (
+        uav(T, "landing: {overrides: {descent_speed_m_s: -1}}\n"),
+        "descent_speed_m_s",
     ),
-    "out of range": (
-        "version: 1\nactions: [{action: takeoff, altitude_m: 500, expected_s: 5}]\n",
-        "altitude_m",
-    ),
-    "negative time": ("version: 1\nactions: [{action: takeoff, expected_s: -5}]\n", "expected_s"),
-    "unknown field": ("version: 1\nactions: [{action: takeoff, expected_s: 5, colour: red}]\n", "colour"),
-    "unknown preset": (
-        "version: 1\nlanding: {preset: fast}\nactions: [{action: takeoff, expected_s: 5}]\n",
-        "unknown preset",
-    ),
-    "unknown parameter": (
-        "version: 1\nlanding: {overrides: {warp: 9}}\nactions: [{action: takeoff, expected_s: 5}]\n",
-        "warp",
-    ),
-    "land not last": (
-        "version: 1\nactions: [{action: takeoff, expected_s: 5}, {action: land_on_ugv, expected_s: 5}, "
-        "{action: takeoff, expected_s: 5}]\n",
-        "last action",
-    ),
-    "no takeoff first": ("version: 1\nactions: [{action: land_on_ugv, expected_s: 5}]\n", "takeoff"),
-    "bad system id": (
-        "version: 1\nuav: {system_id: 0}\nactions: [{action: takeoff, expected_s: 5}]\n",
-        "uav.system_id",
+    "land not last": (uav(f"{T}, {{action: land_on_ugv, expected_s: 5}}, {T}"), "last action"),
+    "no takeoff first": (uav("{action: land_on_ugv, expected_s: 5}"), "takeoff"),
+    "bad system id": ("version: 1\nuav: {system_id: 0, actions: [" + T + "]}\n", "uav.system_id"),
+    "bad emergency": ("version: 1\nuav: {emergency: pray, actions: [" + T + "]}\n", "uav.emergency"),
+    "bad ugv speed": (
+        "version: 1\nugv: {actions: [{action: ugv_drive, speed_m_s: 50, duration_s: 5, expected_s: 5}]}\n",
+        "ugv.actions.0.ugv_drive.speed_m_s",
     ),
 }
 
 
 def test_the_shipped_mission_is_the_papers_run():
     m = load_mission(LAND)
-    assert [type(a) for a in m.actions] == [Takeoff, Goto, LandOnUgv]
-    goto = m.actions[1]
+    assert [type(a) for a in m.uav.actions] == [Takeoff, Goto, LandOnUgv] and not m.ugv.actions
+    goto = m.uav.actions[1]
     assert (goto.north_m, goto.east_m, goto.altitude_m) == (-10.0, 20.0, 7.0)
-    assert m.actions[2].timeout_s == pytest.approx(90 * 1.5 + 10)  # the expected time with a margin
+    assert m.uav.actions[2].timeout_s == pytest.approx(60 * 1.5 + 10)  # the expected time with a margin
     assert m.landing.params().preset == "default"
 
 
@@ -81,7 +81,9 @@ def test_trial_rejects_a_bad_mission_without_a_traceback(tmp_path):
     path = tmp_path / "m.yaml"
     path.write_text(BAD["unknown action"][0])
     proc = run_cli("trial", "--mission", str(path))
-    assert proc.returncode == 2 and "actions.0" in proc.stderr and "Traceback" not in proc.stderr
+    assert (
+        proc.returncode == EXIT_BAD_MISSION and "actions.0" in proc.stderr and "Traceback" not in proc.stderr
+    )
 
 
 def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):

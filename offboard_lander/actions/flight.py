@@ -62,3 +62,33 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
             await ticker.wait()
     finally:
         await uav.stop_offboard()
+
+
+async def hold(uav: Vehicle, clock: Clock, duration_s: float) -> None:
+    """PX4's Hold (position hold) for a while; the telemetry must stay fresh."""
+    await uav.hold()
+    stale = StaleWatch(uav, clock)
+    end = clock.now() + duration_s
+    while clock.now() < end:
+        stale.check(uav.state())
+        await clock.sleep_until(min(end, clock.now() + 0.1))
+
+
+async def land(uav: Vehicle, clock: Clock, timeout_s: float) -> None:
+    """PX4's Land here; done when it is on the ground (PX4 disarms on its own)."""
+    await uav.land()
+    await wait_state(
+        uav, clock, lambda s: s.landed_state == "ON_GROUND" or not s.armed, timeout_s, "the landing"
+    )
+
+
+async def return_home(uav: Vehicle, clock: Clock, timeout_s: float) -> None:
+    """PX4's Return: climb, fly home, land; done when it is on the ground."""
+    await uav.return_to_launch()
+    await wait_state(
+        uav,
+        clock,
+        lambda s: s.landed_state == "ON_GROUND" or not s.armed,
+        timeout_s,
+        "the return and landing",
+    )

@@ -30,7 +30,7 @@ from ..landing.core import (
 )
 from ..landing.params import LandingParams
 from ..vehicle.interface import Vehicle, VehicleState
-from ..vision.frames import FrameSource
+from ..vision.frames import FrameSource, LocalTimeFrames
 from ..vision.pipeline import VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
@@ -91,7 +91,8 @@ async def land_on_ugv(
     done = asyncio.Event()
 
     async def see() -> None:
-        async for r in vision.results(camera, cfg.frame_timeout_s):
+        frames = LocalTimeFrames(camera, uav.local_time)  # stamped on the state's clock
+        async for r in vision.results(frames, cfg.frame_timeout_s):
             result.frames += 1
             if r.observation is not None:
                 inbox.append(r.observation)

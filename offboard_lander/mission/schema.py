@@ -1,15 +1,26 @@
 """The mission file (YAML, version 1), parsed once into typed values; a bad file names the field.
 
     version: 1
-    uav: {connection: udpin://0.0.0.0:14540, system_id: 1, camera: http://127.0.0.1:8090/camera.mjpg}
-    ugv: {connection: udpin://0.0.0.0:14541, system_id: 2, deck_height_m: 0.39}
+    name: land
+    uav:
+      connection: udpin://0.0.0.0:14540
+      system_id: 1
+      camera: {url: http://127.0.0.1:8090/camera.mjpg, latency_s: 0.03}
+      emergency: hold_then_land          # or: return
+      actions:
+        - {action: takeoff, altitude_m: 7.0, expected_s: 25}
+        - {action: goto, north_m: -10.0, east_m: 20.0, altitude_m: 7.0, expected_s: 25}
+        - {action: land_on_ugv, expected_s: 90}
+    ugv:
+      connection: udpin://0.0.0.0:14541
+      system_id: 2
+      deck_height_m: 0.39
+      actions: []                        # e.g. {action: ugv_drive, speed_m_s: 0.5, ...}
+    marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, nested: {id: 3, size_m: 0.06}}
     landing: {preset: default, overrides: {descent_speed_m_s: 0.5}}
-    actions:
-      - {action: takeoff, altitude_m: 7.0, expected_s: 25}
-      - {action: goto, north_m: -10.0, east_m: 20.0, altitude_m: 7.0, expected_s: 25}
-      - {action: land_on_ugv, expected_s: 90}
 
-An action's ``expected_s`` is the paper's "estimated time": with a margin it is its timeout.
+Each robot runs its own actions in order, both robots at once. An action's ``expected_s`` is the
+paper's "estimated time": with a margin it is its timeout.
 """
 
 from __future__ import annotations
@@ -24,8 +35,11 @@ from ..errors import LanderError
 from ..landing.params import PRESETS, LandingParams, preset
 
 Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Altitude = Annotated[float, Field(gt=0.5, le=100)]
 TIMEOUT_MARGIN = 1.5
 TIMEOUT_EXTRA_S = 10.0
+ROBOTS = ("uav", "ugv")
 
 
 class MissionError(LanderError):
@@ -36,17 +50,115 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class UavLink(_Strict):
+# -- actions ---------------------------------------------------------------------------------------
+class _Action(_Strict):
+    expected_s: Pos
+
+    @property
+    def timeout_s(self) -> float:
+        return self.expected_s * TIMEOUT_MARGIN + TIMEOUT_EXTRA_S
+
+
+class Takeoff(_Action):
+    action: Literal["takeoff"]
+    altitude_m: Altitude = 7.0
+
+
+class Goto(_Action):
+    """To a local NED point (north_m, east_m) or a global one (lat_deg, lon_deg); altitude above home."""
+
+    action: Literal["goto"]
+    north_m: float | None = None
+    east_m: float | None = None
+    lat_deg: Annotated[float, Field(ge=-90, le=90)] | None = None
+    lon_deg: Annotated[float, Field(ge=-180, le=180)] | None = None
+    altitude_m: Altitude
+    speed_m_s: Annotated[float, Field(gt=0, le=12)] = 3.0
+
+    @model_validator(mode="after")
+    def _one_kind_of_point(self) -> Goto:
+        given = [v is not None for v in (self.north_m, self.east_m, self.lat_deg, self.lon_deg)]
+        if given not in ([True, True, False, False], [False, False, True, True]):
+            raise ValueError("give either north_m and east_m, or lat_deg and lon_deg")
+        return self
+
+
+class Hold(_Action):
+    action: Literal["hold"]
+    duration_s: Pos
+
+
+class Land(_Action):
+    action: Literal["land"]
+
+
+class Return(_Action):
+    action: Literal["return"]
+
+
+class LandOnUgv(_Action):
+    action: Literal["land_on_ugv"]
+
+
+class UgvDrive(_Action):
+    """Drive at a constant velocity (heading from north, clockwise) for a time, then stop."""
+
+    action: Literal["ugv_drive"]
+    speed_m_s: Annotated[float, Field(ge=0, le=5)]
+    heading_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
+    duration_s: Pos
+
+
+class UgvGoto(_Action):
+    action: Literal["ugv_goto"]
+    north_m: float
+    east_m: float
+    speed_m_s: Annotated[float, Field(gt=0, le=5)] = 1.0
+
+
+UavAction = Annotated[Takeoff | Goto | Hold | Land | Return | LandOnUgv, Field(discriminator="action")]
+UgvAction = Annotated[UgvDrive | UgvGoto, Field(discriminator="action")]
+FLYING = ("goto", "hold", "land", "return", "land_on_ugv")
+
+
+# -- robots, camera, marker, landing ----------------------------------------------------------------
+class Camera(_Strict):
+    """The UAV's downward camera: where its frames come from and its geometry."""
+
+    url: str = "http://127.0.0.1:8090/camera.mjpg"  # or a device, a file, a folder, a pipeline
+    latency_s: NonNeg = 0.03  # for cameras that stamp nothing: capture -> reception
+    calibration: Path | None = None  # OpenCV calibration file; without it, a pinhole of:
+    width_px: Annotated[int, Field(ge=64, le=8192)] = 640
+    height_px: Annotated[int, Field(ge=48, le=8192)] = 480
+    hfov_deg: Annotated[float, Field(gt=10, lt=170)] = 82.0
+    mount_offset_m: tuple[float, float, float] = (0.0, 0.0, -0.10)  # body FRD from the reference point
+
+
+class Uav(_Strict):
     connection: str = "udpin://0.0.0.0:14540"
     system_id: Annotated[int, Field(ge=1, le=255)] = 1
-    camera: str = "http://127.0.0.1:8090/camera.mjpg"
-    camera_latency_s: Annotated[float, Field(ge=0)] = 0.03  # for cameras that stamp nothing
+    camera: Camera = Camera()
+    emergency: Literal["hold_then_land", "return"] = "hold_then_land"
+    actions: list[UavAction] = []
 
 
-class UgvLink(_Strict):
+class Ugv(_Strict):
     connection: str = "udpin://0.0.0.0:14541"
     system_id: Annotated[int, Field(ge=1, le=255)] = 2
     deck_height_m: Pos = 0.39
+    actions: list[UgvAction] = []
+
+
+class NestedMarker(_Strict):
+    id: Annotated[int, Field(ge=0)] = 3
+    size_m: Pos = 0.06
+
+
+class Marker(_Strict):
+    dictionary: str = "DICT_4X4_50"
+    id: Annotated[int, Field(ge=0)] = 16
+    size_m: Pos = 0.4
+    nested: NestedMarker | None = NestedMarker()
 
 
 class Landing(_Strict):
@@ -60,66 +172,70 @@ class Landing(_Strict):
         unknown = set(self.overrides) - set(LandingParams.model_fields)
         if unknown:
             raise ValueError(f"unknown landing parameter(s): {', '.join(sorted(unknown))}")
+        try:
+            self.params()
+        except ValidationError as err:
+            raise ValueError(f"overrides: {err.errors()[0]['loc'][0]}: {err.errors()[0]['msg']}") from None
         return self
 
     def params(self) -> LandingParams:
         return preset(self.preset, **self.overrides)
 
 
-class _Action(_Strict):
-    expected_s: Pos
-
-    @property
-    def timeout_s(self) -> float:
-        return self.expected_s * TIMEOUT_MARGIN + TIMEOUT_EXTRA_S
-
-
-class Takeoff(_Action):
-    action: Literal["takeoff"]
-    altitude_m: Annotated[float, Field(gt=0.5, le=100)] = 7.0
-
-
-class Goto(_Action):
-    action: Literal["goto"]
-    north_m: float
-    east_m: float
-    altitude_m: Annotated[float, Field(gt=0.5, le=100)]
-    speed_m_s: Annotated[float, Field(gt=0, le=12)] = 3.0
-
-
-class LandOnUgv(_Action):
-    action: Literal["land_on_ugv"]
-
-
-Action = Annotated[Takeoff | Goto | LandOnUgv, Field(discriminator="action")]
-
-
 class Mission(_Strict):
     version: Literal[1]
     name: str = "mission"
-    uav: UavLink = UavLink()
-    ugv: UgvLink = UgvLink()
+    uav: Uav = Uav()
+    ugv: Ugv = Ugv()
+    marker: Marker = Marker()
     landing: Landing = Landing()
-    actions: Annotated[list[Action], Field(min_length=1)]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data):
+        if isinstance(data, dict):
+            if "actions" in data:
+                raise ValueError("actions belong to a robot: uav.actions or ugv.actions")
+            known = {"version", "name", "marker", "landing", *ROBOTS}
+            unknown = [k for k in data if k not in known]
+            if unknown:
+                raise ValueError(
+                    f"unknown robot or section {unknown[0]!r}; known: {', '.join(sorted(known))}"
+                )
+        return data
 
     @model_validator(mode="after")
-    def _lands_last(self) -> Mission:
-        kinds = [a.action for a in self.actions]
+    def _order(self) -> Mission:
+        if not self.uav.actions and not self.ugv.actions:
+            raise ValueError("no actions: give uav.actions or ugv.actions")
+        kinds = [a.action for a in self.uav.actions]
         if kinds.count("land_on_ugv") > 1 or ("land_on_ugv" in kinds and kinds[-1] != "land_on_ugv"):
-            raise ValueError("land_on_ugv can only be the last action")
-        if kinds[0] != "takeoff" and any(k in ("goto", "land_on_ugv") for k in kinds):
-            raise ValueError("the first action must be takeoff before goto or land_on_ugv")
+            raise ValueError("uav.actions: land_on_ugv can only be the last action")
+        if kinds and kinds[0] != "takeoff" and any(k in FLYING for k in kinds):
+            raise ValueError("uav.actions: the first action must be takeoff")
         return self
+
+    def with_preset(self, name: str) -> Mission:
+        return self.model_copy(update={"landing": self.landing.model_copy(update={"preset": name})})
 
 
 def _explain(source: str, err: ValidationError) -> str:
     lines = [f"{source}: invalid mission file"]
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-")) or "(top level)"
         got = e.get("input")
         shown = "" if isinstance(got, dict | list) or got is None else f" (got {got!r})"
         lines.append(f"  {loc}: {e['msg'].removeprefix('Value error, ')}{shown}")
     return "\n".join(lines)
+
+
+def parse_mission(data: object, source: str = "mission") -> Mission:
+    if not isinstance(data, dict):
+        raise MissionError(f"{source}: a mission file is a YAML mapping")
+    try:
+        return Mission.model_validate(data)
+    except ValidationError as err:
+        raise MissionError(_explain(source, err)) from None
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -130,9 +246,11 @@ def load_mission(path: str | Path) -> Mission:
         raise MissionError(f"{p}: cannot read the mission file: {err.strerror}") from None
     except yaml.YAMLError as err:
         raise MissionError(f"{p}: not valid YAML: {err}") from None
-    if not isinstance(data, dict):
-        raise MissionError(f"{p}: a mission file is a YAML mapping")
-    try:
-        return Mission.model_validate(data)
-    except ValidationError as err:
-        raise MissionError(_explain(str(p), err)) from None
+    except UnicodeDecodeError:
+        raise MissionError(f"{p}: not a text file") from None
+    mission = parse_mission(data, str(p))
+    cal = mission.uav.camera.calibration
+    if cal is not None and not cal.is_absolute():  # relative to the mission file
+        camera = mission.uav.camera.model_copy(update={"calibration": p.parent / cal})
+        mission = mission.model_copy(update={"uav": mission.uav.model_copy(update={"camera": camera})})
+    return mission

@@ -7,6 +7,7 @@ NED frame (origin at its home), global positions in WGS84; times in the vehicle'
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -33,8 +34,9 @@ class VehicleState:
     armed: bool
     in_air: bool
     landed_state: str  # ON_GROUND, IN_AIR, TAKEOFF, LANDING
-    flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RTL, MISSION ...
-    armable: bool = True
+    flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RETURN_TO_LAUNCH, MISSION ...
+    armable: bool = True  # and its position estimates are healthy
+    battery_pct: float = math.nan
 
 
 class Vehicle(Protocol):
@@ -57,3 +59,9 @@ class Vehicle(Protocol):
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None: ...
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None: ...
+
+    async def return_to_launch(self) -> None: ...
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        """A time on the vehicle's clock (frames it stamped) on the clock of ``state().t_s``."""
+        ...

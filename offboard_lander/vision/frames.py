@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,3 +54,26 @@ class FrameSource(ABC):
 
     @abstractmethod
     async def close(self) -> None: ...
+
+
+class LocalTimeFrames(FrameSource):
+    """Frames stamped on the vehicle's clock, restamped on the local one (``to_local``).
+
+    Host-stamped frames already are on the local clock (the asyncio loop's, time.monotonic)."""
+
+    def __init__(self, source: FrameSource, to_local):
+        self.source = source
+        self.to_local = to_local
+        self.name = source.name
+
+    async def open(self) -> None:
+        await self.source.open()
+
+    async def read(self, timeout_s: float = 1.0) -> Frame:
+        f = await self.source.read(timeout_s)
+        if f.time_base is not TimeBase.VEHICLE:
+            return f
+        return replace(f, capture_time_s=self.to_local(f.capture_time_s))
+
+    async def close(self) -> None:
+        await self.source.close()

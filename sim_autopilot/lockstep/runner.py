@@ -19,7 +19,7 @@ from offboard_lander.actions.common import wait_state
 from offboard_lander.clock import LoopClock
 from offboard_lander.errors import LanderError
 from offboard_lander.flightlog import FlightLog
-from offboard_lander.mission.run import run_mission
+from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import Mission
 from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetector
@@ -90,16 +90,21 @@ async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog 
             entry["estimate_error_m_s"] = round(math.hypot(est_n - true_n, est_e - true_e), 4)
         timeline.append(entry)
 
-    def on_action(i: int, act) -> None:
+    def on_action(robot: str, act) -> None:
         if act.action == "land_on_ugv":
             outcome["land_command_s"] = world.time_s
 
     async def mission_task() -> None:
-        result = await run_mission(mission, uav, ugv, camera, vision, clock, on_tick, on_action)
+        vehicles = {"uav": uav, "ugv": ugv}
+        manager = MissionManager(mission, vehicles, clock, Vision(camera, vision), on_tick, on_action)
+        result = await manager.run()
+        if result.outcome is not Outcome.COMPLETED:
+            raise LanderError(f"{result.outcome}: {result.reason}")
         await wait_state(uav, clock, lambda s: not s.armed, 10.0, "PX4's auto-disarm after the landing")
-        if result is not None:
+        if result.landing is not None:
+            landing = result.landing
             outcome.update(
-                final_phase=str(result.final_phase), frames=result.frames, observations=result.observations
+                final_phase=str(landing.final_phase), frames=landing.frames, observations=landing.observations
             )
 
     async with asyncio.TaskGroup() as tg:

@@ -81,6 +81,12 @@ class InProcessVehicle:
             OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=tuple(vel_ned_m_s), yaw_rad=yaw_rad)
         )
 
+    async def return_to_launch(self) -> None:
+        self._check("return", self.model.return_to_launch())
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        return t_vehicle_s  # one clock: the world's
+
     async def set_position_ned(self, pos_ned_m, yaw_rad: float) -> None:
         self.model.offboard_setpoint(
             OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(pos_ned_m), yaw_rad=yaw_rad)

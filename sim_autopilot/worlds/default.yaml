@@ -3,7 +3,7 @@
 # north at 0.4 m/s from 3 s after the UAV lifts off.
 version: 1
 seed: 1
-physics_hz: 400
+physics_hz: 200           # PX4 SIH runs its physics at 250 Hz
 home: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
 uav:
   airframe: x500            # or sih-quadx (PX4's SIH airframe 10040)

@@ -1,0 +1,277 @@
+"""The MissionManager: each robot's actions in order (both robots at once), with the emergency
+behaviour on any failure, and the online commands (abort, emergency land, pause/resume, replace).
+
+- An action that fails, times out or is interrupted ends the run: the emergency behaviour runs
+  for every robot (the UAV: hold, then land, or return if the mission says so; the UGV: stop),
+  and the result says why, with an outcome the CLI turns into an exit code.
+- ``pause`` interrupts the current actions (the UAV holds, the UGV stops); ``resume`` runs the
+  interrupted actions again from their start. ``replace`` interrupts the same way and then runs
+  the new mission's actions instead of what was left.
+The same code runs for ``fly`` (MAVSDK vehicles, real time) and ``trial`` (in-process, lockstep).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import pymap3d
+
+from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
+from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv
+from ..actions.ugv import ugv_drive, ugv_goto
+from ..clock import Clock
+from ..errors import LanderError
+from ..vehicle.interface import Vehicle
+from ..vision.frames import FrameSource
+from ..vision.pipeline import VisionPipeline
+from . import schema as s
+
+log = logging.getLogger(__name__)
+
+EMERGENCY_HOLD_S = 1.0
+EMERGENCY_LAND_TIMEOUT_S = 90.0
+
+
+class Outcome(enum.StrEnum):
+    COMPLETED = "completed"
+    FAILED = "failed"  # an action failed or timed out
+    ABORTED = "aborted"  # by an online command
+    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
+
+
+@dataclass
+class MissionResult:
+    outcome: Outcome = Outcome.COMPLETED
+    reason: str = ""
+    done: list[str] = field(default_factory=list)  # "uav: takeoff", ... in completion order
+    landing: LandingResult | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Vision:
+    """What land_on_ugv needs besides the vehicles: the camera and the marker pipeline."""
+
+    camera: FrameSource
+    pipeline: VisionPipeline
+
+
+class _Interrupt(Exception):
+    """The current actions were interrupted by a command (pause, replace, abort, land)."""
+
+
+class MissionManager:
+    def __init__(
+        self,
+        mission: s.Mission,
+        vehicles: dict[str, Vehicle],
+        clock: Clock,
+        vision: Vision | None = None,
+        on_tick: Callable | None = None,
+        on_action: Callable[[str, object], None] | None = None,
+    ):
+        self.mission = mission
+        self.vehicles = vehicles
+        self.clock = clock
+        self.vision = vision
+        self.on_tick = on_tick
+        self.on_action = on_action
+        self.result = MissionResult()
+        self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
+        self._current: dict[str, asyncio.Task] = {}
+        self._running = asyncio.Event()
+        self._running.set()
+        self._stop: tuple[Outcome, str, str] | None = None  # (outcome, reason, "land" | emergency)
+
+    # -- online commands (called from the command channel; they never block) -------------------
+    def command(self, name: str, mission: s.Mission | None = None) -> str:
+        if self._stop is not None:
+            raise LanderError(f"the mission is already ending ({self._stop[1]})")
+        if name in ("abort", "land"):
+            why = "aborted by command" if name == "abort" else "emergency land by command"
+            self._stop = (Outcome.ABORTED, why, "land" if name == "land" else "emergency")
+            self._interrupt()
+            self._running.set()
+            return why
+        if name == "pause":
+            if not self._running.is_set():
+                raise LanderError("already paused")
+            self._running.clear()
+            self._interrupt()
+            return "paused: the UAV holds, the UGV stops; 'resume' runs the interrupted actions again"
+        if name == "resume":
+            if self._running.is_set():
+                raise LanderError("not paused")
+            self._running.set()
+            return "resumed"
+        if name == "replace":
+            if mission is None:
+                raise LanderError("replace needs a mission")
+            self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
+            self.mission = self.mission.model_copy(update={"landing": mission.landing})
+            self._interrupt()
+            n = len(mission.uav.actions) + len(mission.ugv.actions)
+            return f"replaced the remaining actions with {n} from {mission.name!r}"
+        raise LanderError(f"unknown command {name!r}")
+
+    def _interrupt(self) -> None:
+        for task in self._current.values():
+            task.cancel(msg="interrupted")
+
+    # -- running ----------------------------------------------------------------------------------
+    async def run(self) -> MissionResult:
+        try:
+            async with asyncio.TaskGroup() as tg:
+                for robot in ("uav", "ugv"):
+                    tg.create_task(self._robot(robot))
+        except asyncio.CancelledError:
+            self.result.outcome, self.result.reason = Outcome.INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)"
+            log.warning("interrupted: stopping offboard and landing")
+            await asyncio.shield(self._emergency("emergency", wait=False))
+            raise
+        except BaseExceptionGroup as eg:
+            failures = eg.subgroup(LanderError)
+            if failures is None:
+                raise
+            err = _first(failures)
+            self.result.outcome, self.result.reason = Outcome.FAILED, str(err)
+            log.error("mission failed: %s", err)
+            await self._emergency("emergency")
+            return self.result
+        if self._stop is not None:
+            self.result.outcome, self.result.reason, how = self._stop
+            await self._emergency(how)
+        return self.result
+
+    async def _robot(self, robot: str) -> None:
+        while self._stop is None and self._queues[robot]:
+            await self._running.wait()  # paused: wait for resume (or an abort, which sets it too)
+            if self._stop is not None:
+                return
+            act = self._queues[robot][0]
+            if self.on_action is not None:
+                self.on_action(robot, act)
+            task = asyncio.create_task(self._timed(robot, act), name=f"{robot} {act.action}")
+            self._current[robot] = task
+            try:
+                await task
+            except asyncio.CancelledError:
+                if asyncio.current_task().cancelling():  # the run itself is being cancelled
+                    task.cancel()
+                    raise
+                log.info("%s: %s interrupted", robot, act.action)
+                if self._stop is None:
+                    await self._stand_still(robot)
+                continue  # paused: run it again on resume; replaced: the queue is new
+            finally:
+                self._current.pop(robot, None)
+            if self._queues[robot] and self._queues[robot][0] is act:
+                self._queues[robot].popleft()
+            self.result.done.append(f"{robot}: {act.action}")
+
+    async def _timed(self, robot: str, act) -> None:
+        try:
+            async with asyncio.timeout(act.timeout_s):
+                await self._act(robot, act)
+        except TimeoutError:
+            raise s.MissionError(
+                f"{robot}: {act.action} took longer than its timeout ({act.timeout_s:.0f} s = "
+                f"expected_s {act.expected_s:g} x {s.TIMEOUT_MARGIN} + {s.TIMEOUT_EXTRA_S:.0f} s)"
+            ) from None
+
+    async def _act(self, robot: str, act) -> None:
+        v, clock, t = self.vehicles[robot], self.clock, act.timeout_s
+        match act:
+            case s.Takeoff():
+                await takeoff(v, clock, act.altitude_m, t)
+            case s.Goto():
+                await goto(v, clock, self._goto_target(v, act), t, GotoParams(speed_m_s=act.speed_m_s))
+            case s.Hold():
+                await hold(v, clock, act.duration_s)
+            case s.Land():
+                await land(v, clock, t)
+            case s.Return():
+                await return_home(v, clock, t)
+            case s.LandOnUgv():
+                if self.vision is None:
+                    raise LanderError("land_on_ugv needs a camera: give uav.camera or --camera")
+                cfg = LandOnUgvConfig(self.mission.landing.params(), self.mission.ugv.deck_height_m, t)
+                ugv = self.vehicles["ugv"]
+                vis = self.vision
+                self.result.landing = await land_on_ugv(
+                    v, ugv, vis.camera, vis.pipeline, clock, cfg, self.on_tick
+                )
+            case s.UgvDrive():
+                await ugv_drive(v, clock, act.speed_m_s, act.heading_deg, act.duration_s)
+            case s.UgvGoto():
+                await ugv_goto(v, clock, (act.north_m, act.east_m), act.speed_m_s, t)
+
+    @staticmethod
+    def _goto_target(v: Vehicle, act: s.Goto) -> tuple[float, float, float]:
+        if act.north_m is not None:
+            return act.north_m, act.east_m, -act.altitude_m
+        h = v.state().home
+        n, e, _ = pymap3d.geodetic2ned(
+            act.lat_deg, act.lon_deg, h.alt_amsl_m, h.lat_deg, h.lon_deg, h.alt_amsl_m
+        )
+        return float(n), float(e), -act.altitude_m
+
+    # -- safety -----------------------------------------------------------------------------------
+    async def _stand_still(self, robot: str) -> None:
+        """After an interruption: the UAV holds where it is (if flying), the UGV stops."""
+        v = self.vehicles[robot]
+        with contextlib.suppress(LanderError):
+            st = v.state()
+            if robot == "ugv" or st.in_air:
+                await v.hold()
+
+    async def _emergency(self, how: str, wait: bool = True) -> None:
+        """The UGV stops; the UAV, if flying: hold then land (or return), or land at once.
+        ``wait``: until it is on the ground (not on Ctrl-C: PX4 lands it by itself)."""
+        uav, ugv = self.vehicles["uav"], self.vehicles["ugv"]
+        with contextlib.suppress(LanderError):
+            if self.mission.ugv.actions or "ugv" in self._current:
+                await ugv.hold()
+        try:
+            if not uav.state().in_air:
+                return
+            if how == "land":
+                await uav.land()
+            elif self.mission.uav.emergency == "return":
+                await uav.return_to_launch()
+            else:
+                await uav.hold()
+                await self.clock.sleep_until(self.clock.now() + EMERGENCY_HOLD_S)
+                await uav.land()
+            log.warning(
+                "emergency: the UAV is %s",
+                "returning" if self.mission.uav.emergency == "return" else "landing",
+            )
+            if wait:
+                await _until_landed(uav, self.clock)
+        except LanderError as err:
+            log.error("emergency behaviour failed: %s", err)
+            self.result.reason += f"; and the emergency behaviour failed: {err}"
+
+
+async def _until_landed(uav: Vehicle, clock: Clock) -> None:
+    deadline = clock.now() + EMERGENCY_LAND_TIMEOUT_S
+    while clock.now() < deadline:
+        st = uav.state()
+        if not st.in_air or not st.armed or not math.isfinite(st.pos_ned_m[2]):
+            return
+        await clock.sleep_until(clock.now() + 0.1)
+    raise LanderError(f"the UAV did not land within {EMERGENCY_LAND_TIMEOUT_S:.0f} s")
+
+
+def _first(group: BaseExceptionGroup) -> BaseException:
+    err: BaseException = group
+    while isinstance(err, BaseExceptionGroup):
+        err = err.exceptions[0]
+    return err

@@ -1,0 +1,148 @@
+"""The Vehicle interface over MAVSDK 4: the state node, and the command manager.
+
+The command manager hides MAVSDK's pitfalls (DESIGN.md):
+- a command call that is abandoned while it waits for its ack hangs the teardown: every command
+  runs as its own task, shielded from the caller's cancellation, and ``close`` lets the ones in
+  flight finish (MAVSDK times them out itself) before the connection goes away;
+- MAVSDK's offboard plugin re-sends the last setpoint on its own and stops silently when no
+  heartbeat shows OFFBOARD: ``start_offboard`` waits until the vehicle reports OFFBOARD, or
+  fails saying so. The actions stream their own setpoints at 100 Hz on absolute deadlines.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable
+
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from ..clock import Clock
+from ..errors import CommandRefused, LinkError
+from .discovery import add_connections, check_url, ground_station, systems_by_id
+from .interface import VehicleState
+from .state_node import StateNode
+
+log = logging.getLogger(__name__)
+
+COMMAND_TIMEOUT_S = 10.0  # MAVSDK retries and times out a command itself well inside this
+MODE_TIMEOUT_S = 3.0
+TEARDOWN_TIMEOUT_S = 5.0
+
+
+class MavsdkVehicle:
+    def __init__(self, name: str, system, clock: Clock):
+        self.name = name
+        self.clock = clock
+        self.node = StateNode(name, TelemetryAsync(system), clock)
+        self._action = ActionAsync(system)
+        self._offboard = OffboardAsync(system)
+        self._in_flight: set[asyncio.Task] = set()
+        self.commands: list[str] = []
+
+    # -- state ------------------------------------------------------------------------------------
+    def state(self) -> VehicleState:
+        return self.node.state()
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        return self.node.local_time(t_vehicle_s)
+
+    # -- commands ---------------------------------------------------------------------------------
+    async def _command(self, what: str, call: Callable[[], Awaitable]) -> None:
+        self.commands.append(what)
+        task = asyncio.create_task(asyncio.wait_for(call(), COMMAND_TIMEOUT_S), name=f"{self.name} {what}")
+        self._in_flight.add(task)
+        task.add_done_callback(self._in_flight.discard)
+        try:
+            await asyncio.shield(task)
+        except (ActionError, OffboardError) as err:
+            said = self.node.last_status_text(self.clock.now() - 2.0)
+            raise CommandRefused(
+                f"{self.name}: {what} refused ({err.result.name})" + (f": {said}" if said else "")
+            ) from None
+        except TimeoutError:
+            raise LinkError(f"{self.name}: no answer to {what} within {COMMAND_TIMEOUT_S:.0f} s") from None
+
+    async def _wait_mode(self, mode: str, what: str) -> None:
+        deadline = self.clock.now() + MODE_TIMEOUT_S
+        while self.node.state().flight_mode != mode:
+            if self.clock.now() > deadline:
+                got = self.node.state().flight_mode
+                raise CommandRefused(
+                    f"{self.name}: {what}: still {got} after {MODE_TIMEOUT_S:.0f} s, not {mode}"
+                )
+            await self.clock.sleep_until(self.clock.now() + 0.02)
+
+    async def arm(self) -> None:
+        await self._command("arm", self._action.arm)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        await self._command("set takeoff altitude", lambda: self._action.set_takeoff_altitude(altitude_m))
+        await self._command("takeoff", self._action.takeoff)
+
+    async def land(self) -> None:
+        await self._command("land", self._action.land)
+
+    async def hold(self) -> None:
+        await self._command("hold", self._action.hold)
+
+    async def return_to_launch(self) -> None:
+        await self._command("return", self._action.return_to_launch)
+
+    async def start_offboard(self) -> None:
+        await self._command("offboard start", self._offboard.start)
+        await self._wait_mode("OFFBOARD", "offboard start")
+
+    async def stop_offboard(self) -> None:
+        await self._command("offboard stop", self._offboard.stop)
+
+    async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
+        vn, ve, vd = vel_ned_m_s
+        await self._offboard.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad)))
+
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        n, e, d = pos_ned_m
+        await self._offboard.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+
+    async def close(self) -> None:
+        """Let the commands in flight finish before the connection is torn down."""
+        if self._in_flight:
+            await asyncio.wait(list(self._in_flight), timeout=TEARDOWN_TIMEOUT_S)
+
+
+@contextlib.asynccontextmanager
+async def connect_vehicles(
+    robots: dict[str, tuple[str, int]], clock: Clock, timeout_s: float = 30.0
+) -> AsyncIterator[dict[str, MavsdkVehicle]]:
+    """``{name: (connection URL, system id)}`` -> connected vehicles, their state nodes running.
+
+    LinkError when a URL is malformed or cannot be opened, or a system does not show up (with a
+    position, a global position and a home) within ``timeout_s``."""
+    urls = list(dict.fromkeys(url for url, _ in robots.values()))
+    for url in urls:
+        check_url(url)
+    async with ground_station() as mavsdk:
+        await add_connections(mavsdk, urls)
+        systems = await systems_by_id(mavsdk, {sid for _, sid in robots.values()}, timeout_s)
+        vehicles = {name: MavsdkVehicle(name, systems[sid], clock) for name, (_, sid) in robots.items()}
+        nodes = [asyncio.create_task(v.node.run(), name=f"{name} state") for name, v in vehicles.items()]
+        try:
+            deadline = clock.now() + timeout_s
+            while not all(v.node.ready for v in vehicles.values()):
+                if clock.now() > deadline:
+                    waiting = [n for n, v in vehicles.items() if not v.node.ready]
+                    raise LinkError(
+                        f"no position and home from {', '.join(waiting)} within {timeout_s:.0f} s"
+                    )
+                await clock.sleep_until(clock.now() + 0.05)
+            yield vehicles
+        finally:
+            for v in vehicles.values():
+                await v.close()
+            for task in nodes:
+                task.cancel()
+            await asyncio.gather(*nodes, return_exceptions=True)

@@ -1,0 +1,165 @@
+"""The robot state node: MAVSDK telemetry subscriptions folded into one uniform VehicleState.
+
+One task per subscription (MAVSDK reports changes only, so each stream keeps its latest value);
+``state()`` assembles them without waiting. The state's ``t_s`` is the local clock when the last
+position and velocity arrived, so a vehicle that falls silent has a state that stops advancing:
+the actions' StaleWatch sees it. Vehicle timestamps (ATTITUDE's boot time) give the map from the
+vehicle's clock to the local one that frames stamped by the vehicle need (``local_time``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections import deque
+
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from ..clock import Clock
+from ..errors import LinkError
+from .interface import GeoPosition, VehicleState
+
+log = logging.getLogger(__name__)
+
+STATE_RATE_HZ = 100.0
+OFFSET_WINDOW = 200  # attitude samples: the smallest (receipt - stamp) of these is the clock offset
+
+
+class StateNode:
+    def __init__(self, name: str, telemetry: TelemetryAsync, clock: Clock):
+        self.name = name
+        self.tel = telemetry
+        self.clock = clock
+        self._t: float | None = None
+        self._pos = (math.nan,) * 3
+        self._vel = (math.nan,) * 3
+        self._att = (0.0, 0.0, 0.0)
+        self._geo: GeoPosition | None = None
+        self._home: GeoPosition | None = None
+        self._armed = False
+        self._in_air = False
+        self._landed = "UNKNOWN"
+        self._mode = "UNKNOWN"
+        self._armable = False
+        self._health_ok = False
+        self._battery_pct = math.nan
+        self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
+        self._texts: deque[tuple[float, str]] = deque(maxlen=20)
+        self.updates = 0
+
+    # -- the subscriptions ------------------------------------------------------------------------
+    async def run(self) -> None:
+        """Until cancelled: ask for 100 Hz position and attitude, then follow every stream."""
+        for set_rate in (self.tel.set_rate_position_velocity_ned, self.tel.set_rate_attitude_euler):
+            with contextlib.suppress(Exception):  # a vehicle that refuses keeps its own rate
+                await asyncio.wait_for(set_rate(STATE_RATE_HZ), 3.0)
+        async with asyncio.TaskGroup() as tg:
+            for follow in (
+                self._position_velocity, self._attitude, self._position, self._home_position,
+                self._armed_state, self._in_air_state, self._landed_state, self._flight_mode,
+                self._health, self._battery, self._status_text,
+            ):  # fmt: skip
+                tg.create_task(self._keep(follow))
+
+    async def _keep(self, follow) -> None:
+        """A stream that fails is logged and followed again: one bad message must not end the node."""
+        while True:
+            try:
+                await follow()
+            except Exception as err:  # MAVSDK raises plain errors from its callbacks
+                log.warning(
+                    "%s: telemetry stream %s failed (%s); following it again", self.name, follow.__name__, err
+                )
+            await self.clock.sleep_until(self.clock.now() + 1.0)
+
+    async def _position_velocity(self) -> None:
+        async for pv in self.tel.subscribe_position_velocity_ned():
+            p, v = pv.position, pv.velocity
+            self._pos = (p.north_m, p.east_m, p.down_m)
+            self._vel = (v.north_m_s, v.east_m_s, v.down_m_s)
+            self._t = self.clock.now()
+            self.updates += 1
+
+    async def _attitude(self) -> None:
+        async for a in self.tel.subscribe_attitude_euler():
+            self._att = (math.radians(a.roll_deg), math.radians(a.pitch_deg), math.radians(a.yaw_deg))
+            if a.timestamp_us:
+                self._offsets.append(self.clock.now() - a.timestamp_us / 1e6)
+
+    async def _position(self) -> None:
+        async for p in self.tel.subscribe_position():
+            self._geo = GeoPosition(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+
+    async def _home_position(self) -> None:
+        async for p in self.tel.subscribe_home():
+            self._home = GeoPosition(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+
+    async def _armed_state(self) -> None:
+        async for armed in self.tel.subscribe_armed():
+            self._armed = bool(armed)
+
+    async def _in_air_state(self) -> None:
+        async for in_air in self.tel.subscribe_in_air():
+            self._in_air = bool(in_air)
+
+    async def _landed_state(self) -> None:
+        async for s in self.tel.subscribe_landed_state():
+            self._landed = s.name
+
+    async def _flight_mode(self) -> None:
+        async for m in self.tel.subscribe_flight_mode():
+            self._mode = m.name  # an IntEnum: str() would print a number
+
+    async def _health(self) -> None:
+        async for h in self.tel.subscribe_health():
+            self._armable = bool(h.is_armable)
+            self._health_ok = bool(
+                h.is_local_position_ok and h.is_global_position_ok and h.is_home_position_ok
+            )
+
+    async def _battery(self) -> None:
+        async for b in self.tel.subscribe_battery():
+            self._battery_pct = float(b.remaining_percent)
+
+    async def _status_text(self) -> None:
+        async for st in self.tel.subscribe_status_text():
+            self._texts.append((self.clock.now(), st.text))
+            log.info("%s says: %s", self.name, st.text)
+
+    # -- reading ----------------------------------------------------------------------------------
+    @property
+    def ready(self) -> bool:
+        return self._t is not None and self._geo is not None and self._home is not None
+
+    def state(self) -> VehicleState:
+        if not self.ready:
+            raise LinkError(f"{self.name}: no position, global position and home from the vehicle yet")
+        return VehicleState(
+            t_s=self._t,
+            pos_ned_m=self._pos,
+            vel_ned_m_s=self._vel,
+            roll_rad=self._att[0],
+            pitch_rad=self._att[1],
+            yaw_rad=self._att[2],
+            position=self._geo,
+            home=self._home,
+            armed=self._armed,
+            in_air=self._in_air,
+            landed_state=self._landed,
+            flight_mode=self._mode,
+            armable=self._armable and self._health_ok,
+            battery_pct=self._battery_pct,
+        )
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        """A time on the vehicle's boot clock, on the local clock (the least-delayed attitude sample)."""
+        if not self._offsets:
+            raise LinkError(f"{self.name}: no timestamped attitude yet to map the vehicle's clock")
+        return t_vehicle_s + min(self._offsets)
+
+    def last_status_text(self, since_s: float) -> str | None:
+        """The vehicle's latest STATUSTEXT received after ``since_s`` (why it refused, usually)."""
+        recent = [text for t, text in self._texts if t >= since_s]
+        return recent[-1] if recent else None
