@@ -200,24 +200,134 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
     sys.exit(0 if report["metrics"]["success"] else EXIT_FAILED)
 
 
+OUTCOME_EXIT = {
+    "completed": 0,
+    "failed": EXIT_FAILED,
+    "aborted": EXIT_ABORTED,
+    "interrupted": EXIT_INTERRUPTED,
+}
+
+
+def _load_mission_or_exit(path: Path):
+    from .mission.schema import MissionError, load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as err:
+        _fail(str(err), EXIT_BAD_MISSION)
+
+
+def _run_cancellable(coro):
+    """Run ``coro``; Ctrl-C or SIGTERM cancels it (its own handlers land the vehicle), exit 130."""
+    import signal
+
+    async def main():
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)
+        return await coro
+
+    try:
+        return asyncio.run(main())
+    except (asyncio.CancelledError, KeyboardInterrupt):
+        _fail("interrupted: offboard stopped, landing commanded", EXIT_INTERRUPTED)
+
+
+@main.command()
+@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--connection", help="The UAV's MAVSDK URL (default: the mission's), e.g. udpin://0.0.0.0:14540."
+)
+@click.option("--ugv", "ugv_url", help="The UGV's MAVSDK URL (default: the mission's).")
+@click.option(
+    "--camera", help="The camera: an MJPEG URL, a device, a file, a folder (default: the mission's)."
+)
+@click.option(
+    "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
+)
+@click.option(
+    "--command-port", default=14600, show_default=True, type=click.IntRange(0, 65535),
+    help="Loopback port for online commands (`offboard-lander command`); 0 for none.",
+)  # fmt: skip
+def fly(mission_path, connection, ugv_url, camera, log_path, command_port) -> None:
+    """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
+    from .errors import FrameSourceError
+    from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
+
+    mission = _load_mission_or_exit(mission_path)
+    try:
+        mission = with_links(mission, connection, ugv_url, camera)
+        if needs_camera(mission):
+            camera_source(mission)  # a specification that cannot be a camera fails here
+    except (LanderError, FrameSourceError) as err:
+        _fail(str(err))
+    if log_path is not None and not log_path.parent.is_dir():
+        _fail(f"--log: folder {log_path.parent} does not exist")
+    opts = FlyOptions(log_path=log_path, command_port=command_port or None)
+    try:
+        result = _run_cancellable(fly_mission(mission, opts, click.echo))
+    except LanderError as err:
+        _fail(str(err), EXIT_FAILED)
+    click.echo(f"mission {result.outcome}: {result.reason or 'every action done'}")
+    sys.exit(OUTCOME_EXIT[result.outcome])
+
+
+@main.command()
+@click.argument("what", type=click.Choice(["abort", "land", "pause", "resume", "replace", "status"]))
+@click.argument("mission_path", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--port", default=14600, show_default=True, type=PORT, help="The command port of the running fly."
+)
+def command(what, mission_path, port) -> None:
+    """Send an online command to a running `fly` on this machine (replace needs a mission file)."""
+    from .mission.commands import CommandError, send_command
+
+    request: dict = {"command": what}
+    if what == "replace":
+        if mission_path is None:
+            _fail("replace needs a mission file: offboard-lander command replace NEW.yaml")
+        _load_mission_or_exit(mission_path)  # refuse a bad file here, before it reaches the flight
+        request["mission"] = str(mission_path.resolve())
+    elif mission_path is not None:
+        _fail(f"{what} takes no mission file")
+    try:
+        reply = asyncio.run(send_command(port, request))
+    except CommandError as err:
+        _fail(str(err), EXIT_FAILED)
+    if not reply.get("ok"):
+        _fail(f"refused: {reply.get('error')}", EXIT_FAILED)
+    click.echo(reply.get("reply", "ok"))
+
+
 @main.command()
 @click.option(
     "--report",
     "report_path",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Also write the simulator's report here.",
+    help="Also write the simulator's ground-truth report here.",
 )
-@click.option("--uav-port", default=14540, show_default=True, type=PORT)
-@click.option("--ugv-port", default=14541, show_default=True, type=PORT)
-def demo(report_path, uav_port, ugv_port) -> None:
-    """Start the simulator and fly a short demo flight against it over MAVLink."""
-    from .demo import run_demo
+@click.option(
+    "--mission", "mission_path", type=click.Path(dir_okay=False, path_type=Path),
+    help="The mission to fly (default: missions/land.yaml).",
+)  # fmt: skip
+@click.option(
+    "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
+)
+def demo(report_path, mission_path, log_path) -> None:
+    """Start the simulator and fly missions/land.yaml against it over MAVLink; the outcome from its truth."""
+    from .demo import LAND_MISSION, run_demo
 
+    mission = _load_mission_or_exit(mission_path or LAND_MISSION)
+    for option, path in (("--report", report_path), ("--log", log_path)):
+        if path is not None and not path.parent.is_dir():
+            _fail(f"{option}: folder {path.parent} does not exist")
     try:
-        outcome = asyncio.run(run_demo(uav_port, ugv_port, report_path))
+        outcome = _run_cancellable(run_demo(mission, report_path, log_path, click.echo))
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(json.dumps(outcome, indent=2))
+    sys.exit(0 if outcome["landed on the UGV's deck"] else EXIT_FAILED)
 
 
 if __name__ == "__main__":

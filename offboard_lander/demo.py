@@ -1,38 +1,49 @@
-"""`offboard-lander demo`: the simulator and a short flight against it, in one command.
+"""`offboard-lander demo`: the simulator, and missions/land.yaml flown against it over MAVLink.
 
-The outcome comes from the simulator's ground-truth report, beside what the flight measured
-from the vehicle's own telemetry.
+The very path of `fly` (MAVSDK, the camera stream, real time); the outcome comes from the
+simulator's ground-truth report, never from what the lander believes about itself.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
-import logging
+from collections.abc import Callable
 from pathlib import Path
 
-from .scenarios.demo_flight import demo_flight
-from .sim_process import SimProcess
+from .fly import FlyOptions, fly_mission, with_links
+from .mission.schema import Mission
+from .sim_process import SimProcess, free_udp_port
 
-log = logging.getLogger(__name__)
+LAND_MISSION = Path(__file__).resolve().parents[1] / "missions" / "land.yaml"
 
 
-async def run_demo(uav_port: int, ugv_port: int, report_path: Path | None = None) -> dict:
-    async with SimProcess(uav_port, ugv_port) as sim:
-        flight = await demo_flight(sim.uav_url, sim.ugv_url)
+async def run_demo(
+    mission: Mission, report_path: Path | None, log_path: Path | None, echo: Callable[[str], None]
+) -> dict:
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        echo(f"simulator up: UAV {sim.uav_url}, UGV {sim.ugv_url}, camera {sim.camera_url}")
+        flown = with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url)
+        result = await fly_mission(flown, FlyOptions(log_path=log_path), echo)
         await sim.stop()
         report = sim.report or {}
-        if report_path is not None and report:
-            await asyncio.to_thread(report_path.write_text, json.dumps(report, indent=2) + "\n")
+    if report_path is not None and report:
+        await asyncio.to_thread(report_path.write_text, json.dumps(report, indent=2) + "\n")
+    return outcome(result.outcome, result.reason, report)
+
+
+def outcome(mission_outcome: str, reason: str, report: dict) -> dict:
     uav = report.get("uav", {})
     touchdowns = uav.get("touchdowns", [])
+    last = touchdowns[-1] if touchdowns else {}
+    liftoff = (uav.get("liftoffs_s") or [None])[0]
     return {
-        "flight (vehicle telemetry)": flight.as_dict(),
-        "simulator ground truth": {
-            "max_height_m": uav.get("trajectory", {}).get("max_height_m"),
-            "touchdowns": len(touchdowns),
-            "last_touchdown": touchdowns[-1] if touchdowns else None,
-            "final_armed": uav.get("final_armed"),
-            "ugv_distance_driven_m": report.get("ugv", {}).get("distance_driven_m"),
-        },
+        "mission": f"{mission_outcome}{': ' + reason if reason else ''}",
+        "landed on the UGV's deck": bool(last.get("on_ugv_deck")),
+        "touchdown error (m)": last.get("marker_distance_m"),
+        "touchdown relative speed (m/s)": last.get("rel_speed_m_s"),
+        "flight time, liftoff to touchdown (s)": (
+            round(last["time_s"] - liftoff, 2) if last and liftoff is not None else None
+        ),
+        "UGV distance driven (m)": report.get("ugv", {}).get("distance_driven_m"),
     }

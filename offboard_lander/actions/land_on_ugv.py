@@ -1,6 +1,7 @@
 """land_on_ugv: the async shell that feeds the landing core at 100 Hz and flies its setpoints.
 
-Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations) and the control
+Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations; the camera is opened
+for the landing and closed after it) and the control
 loop (vehicle states + the UGV's report + new observations -> core.step -> setpoint). The UGV's
 state is asked for only while this action runs (the paper's on-demand state exchange). On any
 failure the UAV is put in Hold before the error propagates: it never flies on a stale setpoint.
@@ -91,14 +92,14 @@ async def land_on_ugv(
     done = asyncio.Event()
 
     async def see() -> None:
-        frames = LocalTimeFrames(camera, uav.local_time)  # stamped on the state's clock
-        async for r in vision.results(frames, cfg.frame_timeout_s):
-            result.frames += 1
-            if r.observation is not None:
-                inbox.append(r.observation)
-                result.observations += 1
-            if done.is_set():
-                return
+        async with LocalTimeFrames(camera, uav.local_time) as frames:  # stamped on the state's clock
+            async for r in vision.results(frames, cfg.frame_timeout_s):
+                result.frames += 1
+                if r.observation is not None:
+                    inbox.append(r.observation)
+                    result.observations += 1
+                if done.is_set():
+                    return
 
     async def fly() -> None:
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)

@@ -120,6 +120,15 @@ class MissionManager:
             return f"replaced the remaining actions with {n} from {mission.name!r}"
         raise LanderError(f"unknown command {name!r}")
 
+    def status(self) -> str:
+        parts = []
+        for robot, queue in self._queues.items():
+            task = self._current.get(robot)
+            now = queue[0].action if task is not None and queue else "idle"
+            parts.append(f"{robot}: {now}, {max(len(queue) - (task is not None), 0)} more")
+        state = "paused" if not self._running.is_set() else "ending" if self._stop else "running"
+        return f"{state}; " + "; ".join(parts)
+
     def _interrupt(self) -> None:
         for task in self._current.values():
             task.cancel(msg="interrupted")
@@ -202,7 +211,9 @@ class MissionManager:
                 if self.vision is None:
                     raise LanderError("land_on_ugv needs a camera: give uav.camera or --camera")
                 cfg = LandOnUgvConfig(self.mission.landing.params(), self.mission.ugv.deck_height_m, t)
-                ugv = self.vehicles["ugv"]
+                ugv = self.vehicles.get("ugv")
+                if ugv is None:
+                    raise LanderError("land_on_ugv needs the UGV's link: give ugv.connection or --ugv")
                 vis = self.vision
                 self.result.landing = await land_on_ugv(
                     v, ugv, vis.camera, vis.pipeline, clock, cfg, self.on_tick
@@ -234,9 +245,9 @@ class MissionManager:
     async def _emergency(self, how: str, wait: bool = True) -> None:
         """The UGV stops; the UAV, if flying: hold then land (or return), or land at once.
         ``wait``: until it is on the ground (not on Ctrl-C: PX4 lands it by itself)."""
-        uav, ugv = self.vehicles["uav"], self.vehicles["ugv"]
+        uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         with contextlib.suppress(LanderError):
-            if self.mission.ugv.actions or "ugv" in self._current:
+            if ugv is not None and (self.mission.ugv.actions or "ugv" in self._current):
                 await ugv.hold()
         try:
             if not uav.state().in_air:

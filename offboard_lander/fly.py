@@ -1,0 +1,153 @@
+"""`offboard-lander fly`: a mission against real vehicles (PX4, or `offboard-lander sim`) over MAVSDK.
+
+Everything that can be checked is checked before anything connects (the mission file, the URLs,
+the camera specification, the log's folder); the camera is opened before anything arms. The run
+is the MissionManager's, with the online command channel beside it and a flight log of every tick.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .clock import LoopClock
+from .flightlog import FlightLog
+from .landing.core import LandingInputs, LandingOutput
+from .mission.commands import CommandServer
+from .mission.manager import MissionManager, MissionResult, Vision
+from .mission.schema import Mission
+from .vehicle.discovery import check_url
+from .vehicle.mavsdk_vehicle import connect_vehicles
+from .vision.calibration import load_calibration, pinhole
+from .vision.detector import MarkerDetector
+from .vision.frames import FrameSource
+from .vision.markers import MarkerTable
+from .vision.open_source import open_frame_source
+from .vision.pipeline import VisionPipeline
+from .vision.transform import CameraMount, PoseHistory
+
+log = logging.getLogger(__name__)
+
+CONNECT_TIMEOUT_S = 30.0
+STATUS_PERIOD_S = 1.0
+CAMERA_CHECK_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class FlyOptions:
+    log_path: Path | None = None
+    command_port: int | None = None  # None: no command channel
+    connect_timeout_s: float = CONNECT_TIMEOUT_S
+
+
+def with_links(mission: Mission, connection: str | None, ugv: str | None, camera: str | None) -> Mission:
+    """The mission with the command line's URLs in place of its own (each checked: LinkError)."""
+    uav_update: dict = {}
+    if connection:
+        uav_update["connection"] = connection
+    if camera:
+        uav_update["camera"] = mission.uav.camera.model_copy(update={"url": camera})
+    m = mission.model_copy(update={"uav": mission.uav.model_copy(update=uav_update)})
+    if ugv:
+        m = m.model_copy(update={"ugv": m.ugv.model_copy(update={"connection": ugv})})
+    check_url(m.uav.connection)
+    if needs_ugv(m):
+        check_url(m.ugv.connection)
+    return m
+
+
+def needs_ugv(m: Mission) -> bool:
+    return bool(m.ugv.actions) or any(a.action == "land_on_ugv" for a in m.uav.actions)
+
+
+def needs_camera(m: Mission) -> bool:
+    return any(a.action == "land_on_ugv" for a in m.uav.actions)
+
+
+def camera_source(m: Mission) -> FrameSource:
+    """The camera the mission names (FrameSourceError for a specification that cannot be one)."""
+    return open_frame_source(m.uav.camera.url, latency_s=m.uav.camera.latency_s)
+
+
+def vision_pipeline(m: Mission) -> VisionPipeline:
+    cam, mk = m.uav.camera, m.marker
+    cal = (
+        load_calibration(cam.calibration)
+        if cam.calibration
+        else pinhole(cam.width_px, cam.height_px, cam.hfov_deg)
+    )
+    sizes = {mk.id: mk.size_m} | ({mk.nested.id: mk.nested.size_m} if mk.nested else {})
+    table = MarkerTable(mk.dictionary, sizes, {mk.nested.id: mk.id} if mk.nested else {})
+    return VisionPipeline(
+        MarkerDetector(table, cal), CameraMount(offset_body_m=cam.mount_offset_m), PoseHistory()
+    )
+
+
+class LiveStatus:
+    """One line a second while landing: phase, height, error, the estimate."""
+
+    def __init__(self, echo: Callable[[str], None]):
+        self.echo = echo
+        self._next = -1.0
+
+    def __call__(self, out: LandingOutput, inputs: LandingInputs) -> None:
+        if out.transition is not None:
+            self.echo(
+                f"[{out.t_s:8.2f}] {out.transition.old} -> {out.transition.new}: {out.transition.reason}"
+            )
+        if out.t_s < self._next:
+            return
+        self._next = out.t_s + STATUS_PERIOD_S
+        h = f"{out.height_m:5.2f} m" if out.height_m is not None else "  ?  "
+        err = (
+            f"{(out.error_ne_m[0] ** 2 + out.error_ne_m[1] ** 2) ** 0.5:5.2f} m"
+            if out.error_ne_m
+            else "  ?  "
+        )
+        est = out.estimate
+        e = f"UGV ({est.vel_ne_m_s[0]:+.2f}, {est.vel_ne_m_s[1]:+.2f}) m/s" if est else "UGV ?"
+        tag = "tag" if out.tag_fresh else "no tag"
+        self.echo(f"[{out.t_s:8.2f}] {out.phase:<10} height {h}  error {err}  {e}  {tag}")
+
+
+async def fly_mission(
+    mission: Mission, opts: FlyOptions, echo: Callable[[str], None] = log.info
+) -> MissionResult:
+    clock = LoopClock()
+    robots = {"uav": (mission.uav.connection, mission.uav.system_id)}
+    if needs_ugv(mission):
+        robots["ugv"] = (mission.ugv.connection, mission.ugv.system_id)
+    camera = camera_source(mission) if needs_camera(mission) else None
+    vision = vision_pipeline(mission) if camera is not None else None
+    status = LiveStatus(echo)
+    async with contextlib.AsyncExitStack() as stack:
+        flight_log = stack.enter_context(FlightLog(opts.log_path)) if opts.log_path else None
+
+        def on_tick(out: LandingOutput, inputs: LandingInputs) -> None:
+            status(out, inputs)
+            if flight_log is not None:
+                flight_log.write(out, inputs)
+
+        echo(f"connecting: {', '.join(f'{n} {u} (system {i})' for n, (u, i) in robots.items())}")
+        vehicles = await stack.enter_async_context(connect_vehicles(robots, clock, opts.connect_timeout_s))
+        echo("connected")
+        if camera is not None:  # it must deliver before anything arms; land_on_ugv opens it again
+            async with camera:
+                frame = await camera.read(CAMERA_CHECK_TIMEOUT_S)
+            stack.callback(vision.close)
+            echo(f"camera: {camera.name}, {frame.image.shape[1]}x{frame.image.shape[0]}")
+        manager = MissionManager(
+            mission,
+            vehicles,
+            clock,
+            Vision(camera, vision) if camera is not None else None,
+            on_tick,
+            lambda robot, act: echo(f"{robot}: {act.action}"),
+        )
+        if opts.command_port is not None:
+            server = await stack.enter_async_context(CommandServer(manager, opts.command_port))
+            echo(f"commands on 127.0.0.1:{server.port}")
+        return await manager.run()
