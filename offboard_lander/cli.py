@@ -314,20 +314,36 @@ def command(what, mission_path, port) -> None:
 @click.option(
     "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
 )
-def demo(report_path, mission_path, log_path) -> None:
+@click.option(
+    "--world", "world_path", type=click.Path(dir_okay=False, path_type=Path),
+    help="The simulator's world file (default: the paper's, UGV north at 0.4 m/s).",
+)  # fmt: skip
+def demo(report_path, mission_path, log_path, world_path) -> None:
     """Start the simulator and fly missions/land.yaml against it over MAVLink; the outcome from its truth."""
+    from sim_autopilot.errors import SimError
+    from sim_autopilot.world_file import load_world
+
     from .demo import LAND_MISSION, run_demo
+    from .fly import needs_camera
 
     mission = _load_mission_or_exit(mission_path or LAND_MISSION)
     for option, path in (("--report", report_path), ("--log", log_path)):
         if path is not None and not path.parent.is_dir():
             _fail(f"{option}: folder {path.parent} does not exist")
+    if world_path is not None:
+        try:
+            load_world(world_path)  # a bad world file fails here, not in the simulator's process
+        except SimError as err:
+            _fail(str(err))
     try:
-        outcome = _run_cancellable(run_demo(mission, report_path, log_path, click.echo))
+        outcome = _run_cancellable(run_demo(mission, report_path, log_path, world_path, click.echo))
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(json.dumps(outcome, indent=2))
-    sys.exit(0 if outcome["landed on the UGV's deck"] else EXIT_FAILED)
+    ok = outcome["mission"] == "completed" and (
+        outcome["landed on the UGV's deck"] or not needs_camera(mission)
+    )
+    sys.exit(0 if ok else EXIT_FAILED)
 
 
 if __name__ == "__main__":

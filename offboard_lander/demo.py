@@ -19,9 +19,13 @@ LAND_MISSION = Path(__file__).resolve().parents[1] / "missions" / "land.yaml"
 
 
 async def run_demo(
-    mission: Mission, report_path: Path | None, log_path: Path | None, echo: Callable[[str], None]
+    mission: Mission,
+    report_path: Path | None,
+    log_path: Path | None,
+    world_path: Path | None,
+    echo: Callable[[str], None],
 ) -> dict:
-    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+    async with SimProcess(free_udp_port(), free_udp_port(), world=world_path) as sim:
         echo(f"simulator up: UAV {sim.uav_url}, UGV {sim.ugv_url}, camera {sim.camera_url}")
         flown = with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url)
         result = await fly_mission(flown, FlyOptions(log_path=log_path), echo)

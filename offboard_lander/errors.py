@@ -27,3 +27,11 @@ class FrameSourceError(VisionError):
 
 class FrameDecodeError(VisionError):
     """A frame arrived but could not be decoded; the source itself may go on."""
+
+
+def first_error(group: BaseExceptionGroup) -> BaseException:
+    """The first leaf of a (nested) exception group: the error a TaskGroup's failure is about."""
+    err: BaseException = group
+    while isinstance(err, BaseExceptionGroup):
+        err = err.exceptions[0]
+    return err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 
@@ -9,23 +10,41 @@ from ..clock import Clock
 from ..errors import ActionError
 from ..vehicle.interface import Vehicle, VehicleState
 
+log = logging.getLogger(__name__)
+
 SETPOINT_PERIOD_S = 0.01  # 100 Hz
+DISARM_WAIT_S = 10.0
 STALE_TELEMETRY_S = 0.5
 
 
 async def wait_state(vehicle: Vehicle, clock: Clock, done: Callable[[VehicleState], bool], timeout_s: float,
                      what: str, period_s: float = 0.05) -> VehicleState:  # fmt: skip
-    """Poll the vehicle's state until ``done``; ActionError naming ``what`` after ``timeout_s``."""
+    """Poll the vehicle's state until ``done``; ActionError naming ``what`` after ``timeout_s``, or
+    as soon as the telemetry goes stale."""
     deadline = clock.now() + timeout_s
     t = clock.now()
+    stale = StaleWatch(vehicle, clock)
     while True:
         st = vehicle.state()
         if done(st):
             return st
+        stale.check(st)
         if clock.now() >= deadline:
             raise ActionError(f"{vehicle.name}: timed out after {timeout_s:.0f} s waiting for {what}")
         t += period_s
         await clock.sleep_until(t)
+
+
+async def landed_and_disarmed(vehicle: Vehicle, clock: Clock, timeout_s: float, what: str) -> None:
+    """On the ground (ActionError after ``timeout_s``), then PX4's auto-disarm (COM_DISARM_LAND, about
+    2 s; a vehicle configured not to disarm is left armed on the ground, with a warning)."""
+    await wait_state(vehicle, clock, lambda s: s.landed_state == "ON_GROUND" or not s.armed, timeout_s, what)
+    try:
+        await wait_state(vehicle, clock, lambda s: not s.armed, DISARM_WAIT_S, "the auto-disarm")
+    except ActionError:
+        log.warning(
+            "%s: landed but still armed after %.0f s (COM_DISARM_LAND off?)", vehicle.name, DISARM_WAIT_S
+        )
 
 
 class Ticker:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from ..clock import Clock
 from ..errors import ActionError
 from ..vehicle.interface import Vehicle
-from .common import StaleWatch, Ticker, wait_state
+from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state
 
 
 async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: float) -> None:
@@ -75,20 +75,12 @@ async def hold(uav: Vehicle, clock: Clock, duration_s: float) -> None:
 
 
 async def land(uav: Vehicle, clock: Clock, timeout_s: float) -> None:
-    """PX4's Land here; done when it is on the ground (PX4 disarms on its own)."""
+    """PX4's Land here; done when it is on the ground and PX4 has disarmed."""
     await uav.land()
-    await wait_state(
-        uav, clock, lambda s: s.landed_state == "ON_GROUND" or not s.armed, timeout_s, "the landing"
-    )
+    await landed_and_disarmed(uav, clock, timeout_s, "the landing")
 
 
 async def return_home(uav: Vehicle, clock: Clock, timeout_s: float) -> None:
-    """PX4's Return: climb, fly home, land; done when it is on the ground."""
+    """PX4's Return: climb, fly home, land; done when it is on the ground and disarmed."""
     await uav.return_to_launch()
-    await wait_state(
-        uav,
-        clock,
-        lambda s: s.landed_state == "ON_GROUND" or not s.armed,
-        timeout_s,
-        "the return and landing",
-    )
+    await landed_and_disarmed(uav, clock, timeout_s, "the return and landing")

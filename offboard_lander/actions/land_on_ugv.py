@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import pymap3d
 
 from ..clock import Clock
-from ..errors import ActionError, FrameSourceError
+from ..errors import ActionError, FrameSourceError, LanderError, first_error
 from ..landing.core import (
     LandingCore,
     LandingInputs,
@@ -35,7 +35,7 @@ from ..vision.frames import FrameSource, LocalTimeFrames
 from ..vision.pipeline import VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
-from .common import StaleWatch, Ticker, wait_state
+from .common import StaleWatch, Ticker, landed_and_disarmed
 
 log = logging.getLogger(__name__)
 
@@ -139,17 +139,22 @@ async def land_on_ugv(
             await fly()
             done.set()
             eyes.cancel()
-    except* FrameSourceError as eg:
+    except BaseExceptionGroup as eg:  # a task failed: hold, then the one error that says why
         await _hold(uav)
-        raise ActionError(f"camera failed during the landing: {eg.exceptions[0]}") from None
-    except* BaseException:
+        camera_failure = eg.subgroup(FrameSourceError)
+        if camera_failure is not None:
+            raise ActionError(f"camera failed during the landing: {first_error(camera_failure)}") from None
+        failure = eg.subgroup(LanderError)
+        if failure is not None:
+            raise first_error(failure) from None
+        raise
+    except BaseException:  # cancelled (an interruption, Ctrl-C) or a timeout: hold, and let it through
         await _hold(uav)
         raise
     finally:
         result.transitions = list(core.transitions)
         result.final_phase = core.phase
-    await wait_state(uav, clock, lambda s: not s.armed or s.landed_state == "ON_GROUND", cfg.landed_timeout_s,
-                     "the landing to be detected")  # fmt: skip
+    await landed_and_disarmed(uav, clock, cfg.landed_timeout_s, "the landing to be detected")
     result.ended_s = clock.now()
     return result
 

@@ -23,11 +23,12 @@ from dataclasses import dataclass, field
 
 import pymap3d
 
+from ..actions.common import landed_and_disarmed
 from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
 from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
-from ..errors import LanderError
+from ..errors import LanderError, first_error
 from ..vehicle.interface import Vehicle
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
@@ -148,7 +149,7 @@ class MissionManager:
             failures = eg.subgroup(LanderError)
             if failures is None:
                 raise
-            err = _first(failures)
+            err = first_error(failures)
             self.result.outcome, self.result.reason = Outcome.FAILED, str(err)
             log.error("mission failed: %s", err)
             await self._emergency("emergency")
@@ -265,7 +266,8 @@ class MissionManager:
                 "returning" if self.mission.uav.emergency == "return" else "landing",
             )
             if wait:
-                await _until_landed(uav, self.clock)
+                await _until_landed(uav, self.clock)  # through a telemetry outage if need be
+                await landed_and_disarmed(uav, self.clock, EMERGENCY_LAND_TIMEOUT_S, "the emergency landing")
         except LanderError as err:
             log.error("emergency behaviour failed: %s", err)
             self.result.reason += f"; and the emergency behaviour failed: {err}"
@@ -279,10 +281,3 @@ async def _until_landed(uav: Vehicle, clock: Clock) -> None:
             return
         await clock.sleep_until(clock.now() + 0.1)
     raise LanderError(f"the UAV did not land within {EMERGENCY_LAND_TIMEOUT_S:.0f} s")
-
-
-def _first(group: BaseExceptionGroup) -> BaseException:
-    err: BaseException = group
-    while isinstance(err, BaseExceptionGroup):
-        err = err.exceptions[0]
-    return err

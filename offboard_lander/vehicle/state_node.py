@@ -47,6 +47,7 @@ class StateNode:
         self._battery_pct = math.nan
         self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
         self._texts: deque[tuple[float, str]] = deque(maxlen=20)
+        self._heard: set[str] = set()
         self.updates = 0
 
     # -- the subscriptions ------------------------------------------------------------------------
@@ -99,22 +100,27 @@ class StateNode:
     async def _armed_state(self) -> None:
         async for armed in self.tel.subscribe_armed():
             self._armed = bool(armed)
+            self._heard.add("armed")
 
     async def _in_air_state(self) -> None:
         async for in_air in self.tel.subscribe_in_air():
             self._in_air = bool(in_air)
+            self._heard.add("in_air")
 
     async def _landed_state(self) -> None:
         async for s in self.tel.subscribe_landed_state():
             self._landed = s.name
+            self._heard.add("landed")
 
     async def _flight_mode(self) -> None:
         async for m in self.tel.subscribe_flight_mode():
             self._mode = m.name  # an IntEnum: str() would print a number
+            self._heard.add("mode")
 
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():
             self._armable = bool(h.is_armable)
+            self._heard.add("health")
             self._health_ok = bool(
                 h.is_local_position_ok and h.is_global_position_ok and h.is_home_position_ok
             )
@@ -131,7 +137,13 @@ class StateNode:
     # -- reading ----------------------------------------------------------------------------------
     @property
     def ready(self) -> bool:
-        return self._t is not None and self._geo is not None and self._home is not None
+        """Every part of the state has been heard at least once (no defaults pass for facts)."""
+        return (
+            self._t is not None
+            and self._geo is not None
+            and self._home is not None
+            and self._heard >= {"armed", "in_air", "landed", "mode", "health"}
+        )
 
     def state(self) -> VehicleState:
         if not self.ready:

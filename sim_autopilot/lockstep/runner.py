@@ -15,7 +15,6 @@ from pathlib import Path
 
 import aiotools
 
-from offboard_lander.actions.common import wait_state
 from offboard_lander.clock import LoopClock
 from offboard_lander.errors import LanderError
 from offboard_lander.flightlog import FlightLog
@@ -100,7 +99,6 @@ async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog 
         result = await manager.run()
         if result.outcome is not Outcome.COMPLETED:
             raise LanderError(f"{result.outcome}: {result.reason}")
-        await wait_state(uav, clock, lambda s: not s.armed, 10.0, "PX4's auto-disarm after the landing")
         if result.landing is not None:
             landing = result.landing
             outcome.update(

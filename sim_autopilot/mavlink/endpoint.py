@@ -224,6 +224,8 @@ class VehicleEndpoint:
 
     def _command(self, msg, is_int: bool, t_s: float) -> list[bytes]:
         cmd = msg.command
+        entry = mavlink.enums["MAV_CMD"].get(cmd)
+        self.stats.counters[f"command {entry.name if entry else cmd}"] += 1  # what the vehicle was asked
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if is_int:
             x, y, z = msg.x / 1e7, msg.y / 1e7, msg.z

@@ -81,6 +81,11 @@ class SimServer:
                 TelemetryEncoder(model, sysid, mav_type, world.home, model.origin_ned_m, boot),
                 rates,
                 record_setpoints,
+                blackouts_s=tuple(
+                    (f.at_s, f.at_s + f.duration_s)
+                    for f in world.config.faults
+                    if f.type == "telemetry_loss" and f.vehicle == name
+                ),
             )
             for name, (model, sysid, mav_type) in vehicles.items()
         }

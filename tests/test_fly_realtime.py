@@ -1,0 +1,221 @@
+"""`offboard-lander fly` and `demo` over real MAVLink against `offboard-lander sim`, in real time.
+
+Each scenario runs the CLI in its own process against its own simulator on free ports; outcomes
+come from the simulator's ground-truth report. Scenarios that do not interfere run at once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+
+from offboard_lander.actions.common import wait_state
+from offboard_lander.cli import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_BAD_MISSION, EXIT_FAILED, EXIT_INTERRUPTED
+from offboard_lander.clock import LoopClock
+from offboard_lander.mission.commands import send_command
+from offboard_lander.sim_process import SimProcess, free_tcp_port, free_udp_port
+from offboard_lander.vehicle.mavsdk_vehicle import connect_vehicles
+
+pytestmark = pytest.mark.realtime
+
+ROOT = Path(__file__).parents[1]
+MISSIONS = ROOT / "missions"
+WORLDS = ROOT / "sim_autopilot" / "worlds"
+ARM = "command MAV_CMD_COMPONENT_ARM_DISARM"
+LAND = "command MAV_CMD_NAV_LAND"
+
+
+async def cli(*args: str, timeout_s: float = 150.0) -> tuple[int, str, str]:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "offboard_lander", *args,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        out, err = await asyncio.wait_for(proc.communicate(), timeout_s)
+    except TimeoutError:
+        proc.kill()
+        await proc.wait()
+        raise
+    return proc.returncode, out.decode(), err.decode()
+
+
+async def wait_disarmed(sim: SimProcess, timeout_s: float = 60.0) -> None:
+    """Listen on the UAV's port (free again once fly has exited) until PX4 has landed and disarmed."""
+    clock = LoopClock()
+    async with connect_vehicles({"uav": (sim.uav_url, 1)}, clock) as v:
+        await wait_state(v["uav"], clock, lambda s: not s.armed, timeout_s, "the UAV to land and disarm")
+
+
+def outcome_of(stdout: str) -> dict:
+    return json.loads(stdout[stdout.rindex("\n{") + 1 :])
+
+
+async def demo(tmp: Path, name: str, *args: str) -> tuple[int, dict, dict]:
+    report = tmp / f"{name}.json"
+    rc, out, err = await cli("demo", "--report", str(report), *args)
+    assert "Traceback" not in err, err
+    return rc, outcome_of(out), json.loads(report.read_text())
+
+
+class Flight:
+    """A `fly` process against a running simulator, its output read line by line."""
+
+    def __init__(self, sim: SimProcess, mission: Path, *extra: str):
+        self.port = free_tcp_port()
+        self.args = [
+            "fly", "--mission", str(mission), "--connection", sim.uav_url, "--ugv", sim.ugv_url,
+            "--camera", sim.camera_url, "--command-port", str(self.port), *extra,
+        ]  # fmt: skip
+        self.lines: list[str] = []
+        self.proc: asyncio.subprocess.Process | None = None
+
+    async def start(self) -> Flight:
+        self.proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "offboard_lander", *self.args,
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+        )  # fmt: skip
+        return self
+
+    async def wait_for(self, text: str, timeout_s: float = 90.0) -> str:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                line = (await self.proc.stdout.readline()).decode()
+                if not line:
+                    raise AssertionError(f"fly ended before {text!r}:\n" + "".join(self.lines))
+                self.lines.append(line)
+                if text in line:
+                    return line
+
+    async def finish(self, timeout_s: float = 120.0) -> int:
+        async with asyncio.timeout(timeout_s):
+            rest = await self.proc.stdout.read()
+        self.lines.append(rest.decode())
+        return await self.proc.wait()
+
+    @property
+    def output(self) -> str:
+        return "".join(self.lines)
+
+
+# -- landing on the moving UGV -----------------------------------------------------------------------
+async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s(tmp_path):
+    speeds = {"0.0": "ugv_0_0.yaml", "0.4": "ugv_0_4.yaml", "1.0": "ugv_1_0.yaml"}
+    runs = await asyncio.gather(
+        *(demo(tmp_path, f"v{v}", "--world", str(WORLDS / w)) for v, w in speeds.items())
+    )
+    for speed, (rc, outcome, report) in zip(speeds, runs, strict=True):
+        last = report["uav"]["touchdowns"][-1]  # the truth
+        assert rc == 0 and outcome["mission"] == "completed", (speed, outcome)
+        assert last["on_ugv_deck"] and last["marker_distance_m"] <= 0.15, (speed, last)
+        assert report["uav"]["final_armed"] is False
+
+
+# -- the other missions ------------------------------------------------------------------------------
+async def test_takeoff_land_completes_and_the_ugv_mission_drives_the_ugv(tmp_path):
+    (rc1, plain, rep1), (rc2, driven, rep2) = await asyncio.gather(
+        demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml")),
+        demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
+             "--world", str(WORLDS / "ugv_driven.yaml")),
+    )  # fmt: skip
+    assert rc1 == 0 and plain["mission"] == "completed", plain
+    assert rep1["uav"]["trajectory"]["max_height_m"] > 6.0 and rep1["uav"]["final_armed"] is False
+    assert rc2 == 0 and driven["mission"] == "completed" and driven["landed on the UGV's deck"], driven
+    assert rep2["ugv"]["distance_driven_m"] > 5.0  # the world's UGV has no script: the mission drove it
+
+
+# -- bad input: nothing connects, nothing arms ---------------------------------------------------------
+BAD_MISSIONS = {
+    "syntax": "version: 1\nuav: [\n",
+    "not a mapping": "- takeoff\n",
+    "no version": "uav: {actions: [{action: takeoff, expected_s: 5}]}\n",
+    "unknown action": "version: 1\nuav: {actions: [{action: loop, expected_s: 5}]}\n",
+    "unknown robot": "version: 1\nboat: {actions: []}\n",
+    "missing field": "version: 1\nuav: {actions: [{action: takeoff}]}\n",
+    "wrong type": "version: 1\nuav: {actions: [{action: takeoff, altitude_m: high, expected_s: 5}]}\n",
+    "out of range": "version: 1\nuav: {actions: [{action: takeoff, altitude_m: 900, expected_s: 5}]}\n",
+    "unknown field": "version: 1\nuav: {actions: [{action: takeoff, expected_s: 5, speed: 3}]}\n",
+    "land not last": "version: 1\nuav: {actions: [{action: takeoff, expected_s: 5}, "
+    "{action: land_on_ugv, expected_s: 9}, {action: land, expected_s: 9}]}\n",
+    "no takeoff": "version: 1\nuav: {actions: [{action: goto, north_m: 1, east_m: 1, altitude_m: 5, "
+    "expected_s: 9}]}\n",
+    "bad preset": "version: 1\nlanding: {preset: yolo}\nuav: {actions: [{action: takeoff, expected_s: 5}]}\n",
+}
+
+
+async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_path):
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        runs = []
+        for name, text in BAD_MISSIONS.items():
+            path = tmp_path / f"{name.replace(' ', '_')}.yaml"
+            path.write_text(text)
+            runs.append(cli("fly", "--mission", str(path), "--connection", sim.uav_url, timeout_s=60))
+        bad_url = cli(
+            "fly", "--mission", str(MISSIONS / "land.yaml"), "--connection", "udpin://nowhere", timeout_s=60
+        )
+        bad_camera = cli(
+            "fly", "--mission", str(MISSIONS / "land.yaml"), "--connection", sim.uav_url,
+            "--ugv", sim.ugv_url, "--camera", str(tmp_path / "no-such-camera.mp4"), timeout_s=60,
+        )  # fmt: skip
+        results = await asyncio.gather(*runs, bad_url, bad_camera)
+        await sim.stop()
+    for name, (rc, _, err) in zip(BAD_MISSIONS, results, strict=False):
+        assert rc == EXIT_BAD_MISSION and "error:" in err and "Traceback" not in err, (name, rc, err)
+    for rc, _, err in results[len(BAD_MISSIONS) :]:
+        assert rc == EXIT_BAD_INPUT and "Traceback" not in err, err
+    assert "port" in results[-2][2] and "no-such-camera" in results[-1][2]
+    assert ARM not in sim.report["links"]["uav"]["counters"]  # the simulator saw no arm command
+    assert sim.report["uav"]["liftoffs_s"] == []
+
+
+# -- failures in flight ---------------------------------------------------------------------------------
+async def test_online_abort_during_follow_holds_and_lands():
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        await fly.wait_for("-> follow")
+        refused = await send_command(fly.port, {"command": "fly to the moon"})
+        status = await send_command(fly.port, {"command": "status"})
+        reply = await send_command(fly.port, {"command": "abort"})
+        rc = await fly.finish()
+        await sim.stop()
+    assert refused["ok"] is False and "command" in refused["error"]
+    assert status["ok"] and status["reply"].startswith("running")  # the refusal changed nothing
+    assert reply["ok"] and "aborted" in reply["reply"]
+    assert rc == EXIT_ABORTED and "mission aborted" in fly.output, fly.output
+    counters = sim.report["links"]["uav"]["counters"]
+    assert counters.get(LAND, 0) >= 1 and sim.report["uav"]["touchdowns"], counters
+    assert "-> descend" not in fly.output  # it did not go on landing on the UGV
+
+
+async def test_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
+    world = tmp_path / "loss.yaml"
+    world.write_text(
+        "version: 1\nfaults: [{type: telemetry_loss, vehicle: uav, at_s: 20.0, duration_s: 3.0}]\n"
+    )
+    async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
+        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        rc = await fly.finish(timeout_s=150)
+        await sim.stop()
+    assert rc == EXIT_FAILED and "telemetry stale" in fly.output, fly.output
+    assert "emergency" in fly.output
+    report = sim.report
+    assert report["uav"]["touchdowns"] and report["uav"]["final_armed"] is False
+    assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
+
+
+async def test_ctrl_c_during_descent_stops_offboard_and_lands():
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        await fly.wait_for("-> descend")
+        fly.proc.send_signal(signal.SIGINT)
+        rc = await fly.finish(timeout_s=30)
+        await wait_disarmed(sim)  # PX4 (the simulator) lands on its own once commanded
+        await sim.stop()
+    assert rc == EXIT_INTERRUPTED and "interrupted" in fly.output, fly.output
+    report = sim.report
+    assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
+    assert report["uav"]["final_mode"] != "OFFBOARD" and report["uav"]["touchdowns"]
