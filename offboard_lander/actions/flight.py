@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -10,8 +11,15 @@ from ..errors import ActionError
 from ..vehicle.interface import Vehicle
 from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state
 
+log = logging.getLogger(__name__)
+
 
 async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: float) -> None:
+    """PX4's takeoff to ``altitude_m``, ending in Hold there. Already in the air (a mission that
+    replaced another in flight): nothing to do."""
+    if uav.state().in_air:
+        log.info("%s: already in the air, no takeoff", uav.name)
+        return
     await wait_state(uav, clock, lambda s: s.armable, 30.0, "the vehicle to be armable")
     await uav.arm()
     await uav.takeoff(altitude_m)

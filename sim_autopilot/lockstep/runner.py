@@ -11,6 +11,8 @@ import asyncio
 import contextlib
 import math
 import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import aiotools
@@ -63,19 +65,49 @@ def truth_columns(world: World) -> dict[str, float]:
     return dict(zip(TRUTH_COLUMNS, (*uav, *marker, vn, ve), strict=True))
 
 
-async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog | None) -> dict:
+@dataclass
+class Lockstep:
+    """The in-process vehicles, camera and vision of a world, the world stepping beside them."""
+
+    world: World
+    clock: LoopClock
+    vehicles: dict[str, InProcessVehicle]
+    camera: LockstepCamera
+    vision: VisionPipeline
+
+
+@contextlib.asynccontextmanager
+async def lockstep(world: World) -> AsyncIterator[Lockstep]:
+    """Run inside a virtual-time loop (aiotools.VirtualClock): the world advances whenever all wait."""
     clock = LoopClock()
-    uav, ugv = InProcessVehicle(world, "uav"), InProcessVehicle(world, "ugv")
-    camera = LockstepCamera(world)
-    vision = _vision(world)
-    outcome: dict = {"error": None}
+    ls = Lockstep(
+        world,
+        clock,
+        {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
+        LockstepCamera(world),
+        _vision(world),
+    )
 
     async def world_task() -> None:
         anchor = clock.now() - world.time_s
         while True:
             await clock.sleep_until(anchor + world.time_s + WORLD_STEP_S)
             world.run_for(WORLD_STEP_S)
-            camera.capture_if_due()
+            ls.camera.capture_if_due()
+
+    stepper = asyncio.create_task(world_task())
+    try:
+        yield ls
+    finally:
+        stepper.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await stepper
+        ls.vision.close()
+
+
+async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog | None) -> dict:
+    world, clock = ls.world, ls.clock
+    outcome: dict = {"error": None}
 
     def on_tick(out, inputs) -> None:
         if log is not None:
@@ -94,8 +126,9 @@ async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog 
             outcome["land_command_s"] = world.time_s
 
     async def mission_task() -> None:
-        vehicles = {"uav": uav, "ugv": ugv}
-        manager = MissionManager(mission, vehicles, clock, Vision(camera, vision), on_tick, on_action)
+        manager = MissionManager(
+            mission, ls.vehicles, clock, Vision(ls.camera, ls.vision), on_tick, on_action
+        )
         result = await manager.run()
         if result.outcome is not Outcome.COMPLETED:
             raise LanderError(f"{result.outcome}: {result.reason}")
@@ -105,17 +138,12 @@ async def _trial(world: World, mission: Mission, timeline: list, log: FlightLog 
                 final_phase=str(landing.final_phase), frames=landing.frames, observations=landing.observations
             )
 
-    async with asyncio.TaskGroup() as tg:
-        stepper = tg.create_task(world_task())
-        try:
-            async with asyncio.timeout(MAX_SIM_S):
-                await mission_task()
-        except (LanderError, TimeoutError) as err:
-            outcome["error"] = str(err) or "the trial ran out of simulated time"
-        finally:
-            stepper.cancel()
-    vision.close()
-    outcome["rendered_frames"] = camera.rendered
+    try:
+        async with asyncio.timeout(MAX_SIM_S):
+            await mission_task()
+    except (LanderError, TimeoutError) as err:
+        outcome["error"] = str(err) or "the trial ran out of simulated time"
+    outcome["rendered_frames"] = ls.camera.rendered
     return outcome
 
 
@@ -128,9 +156,11 @@ def run_trial(config: WorldConfig, mission: Mission, log_path: Path | None = Non
     wall0 = time.perf_counter()
 
     async def main() -> dict:
-        with aiotools.VirtualClock().patch_loop(), contextlib.ExitStack() as stack:
-            log = stack.enter_context(FlightLog(log_path, TRUTH_COLUMNS)) if log_path else None
-            return await _trial(world, mission, timeline, log)
+        with aiotools.VirtualClock().patch_loop():
+            async with contextlib.AsyncExitStack() as stack:
+                log = stack.enter_context(FlightLog(log_path, TRUTH_COLUMNS)) if log_path else None
+                ls = await stack.enter_async_context(lockstep(world))
+                return await _trial(ls, mission, timeline, log)
 
     outcome = asyncio.run(main())
     wall = time.perf_counter() - wall0

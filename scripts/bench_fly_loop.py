@@ -1,0 +1,88 @@
+"""Benchmark: the 100 Hz landing loop of `fly` while vision runs in the same process, over MAVLink.
+
+Flies missions/land.yaml against `offboard-lander sim` in real time (the app's own MAVSDK link,
+camera stream and detector), --runs times. The simulator records when each setpoint arrives
+(host clock); the flight log gives the land_on_ugv window and, for every tick that used a new
+tag observation, the frame's capture time. Prints, over the landing phase only:
+- the setpoint rate and the p50/p99/max period as the simulator received them;
+- capture -> setpoint latency: from the frame's exposure to the setpoint computed from it.
+
+    python scripts/bench_fly_loop.py [--runs 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import platform
+import statistics
+import tempfile
+from pathlib import Path
+
+from offboard_lander.flightlog import read_log
+from offboard_lander.fly import FlyOptions, fly_mission, with_links
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.sim_process import SimProcess, free_udp_port
+from sim_autopilot.mavlink.server import stream_stats
+
+LAND = Path(__file__).resolve().parents[1] / "missions" / "land.yaml"
+
+
+async def one_run(folder: Path, k: int) -> dict:
+    log = folder / f"run{k}.csv"
+    async with SimProcess(free_udp_port(), free_udp_port(), extra=["--record-setpoints"]) as sim:
+        mission = with_links(load_mission(LAND), sim.uav_url, sim.ugv_url, sim.camera_url)
+        result = await fly_mission(mission, FlyOptions(log_path=log), echo=lambda line: None)
+        await sim.stop()
+    cols = read_log(log)
+    t = [float(x) for x in cols["t_s"]]
+    rx = [x for x in sim.report["links"]["uav"]["setpoint_rx_monotonic_s"] if t[0] <= x <= t[-1]]
+    latency_ms = [
+        1000 * (float(ts) - float(cap))
+        for ts, cap, n in zip(cols["t_s"], cols["tag_capture_s"], cols["tags"], strict=True)
+        if cap and int(n) > 0
+    ]
+    last = sim.report["uav"]["touchdowns"][-1]
+    return {
+        "outcome": str(result.outcome),
+        "on_deck": last["on_ugv_deck"],
+        "touchdown_error_m": last["marker_distance_m"],
+        "stream": stream_stats(rx),
+        "latency_ms": latency_ms,
+        "sim_cpu_percent": sim.report["realtime"]["cpu_percent"],
+        "sim_overruns": sim.report["realtime"]["overruns"],
+    }
+
+
+def _pct(values: list[float], q: float) -> float:
+    v = sorted(values)
+    return v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))]
+
+
+async def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=3)
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = [await one_run(Path(tmp), k) for k in range(args.runs)]
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print("| run | landed on deck | touchdown error [m] | setpoint rate [Hz] | period p50 / p99 / max [ms] "
+          "| capture -> setpoint p50 / p95 [ms] |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for k, r in enumerate(runs):
+        s, lat = r["stream"], r["latency_ms"]
+        print(
+            f"| {k + 1} | {r['on_deck']} | {r['touchdown_error_m']:.3f} | {s['rate_hz']:.1f} | "
+            f"{s['period_p50_ms']:.1f} / {s['period_p99_ms']:.1f} / {s['period_max_ms']:.1f} | "
+            f"{statistics.median(lat):.1f} / {_pct(lat, 0.95):.1f} |"
+        )
+    lat = [x for r in runs for x in r["latency_ms"]]
+    print(
+        f"\nall runs: capture -> setpoint median {statistics.median(lat):.1f} ms, "
+        f"p95 {_pct(lat, 0.95):.1f} ms"
+    )
+
+
+if __name__ == "__main__":
+    asyncio.run(main())
