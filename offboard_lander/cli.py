@@ -10,10 +10,12 @@ import asyncio
 import ipaddress
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
 import click
+import yaml
 
 from . import __version__
 from .errors import LanderError
@@ -344,6 +346,94 @@ def demo(report_path, mission_path, log_path, world_path) -> None:
         outcome["landed on the UGV's deck"] or not needs_camera(mission)
     )
     sys.exit(0 if ok else EXIT_FAILED)
+
+
+def _speeds(value: str) -> list[float] | None:
+    if value.strip() == "world":
+        return None
+    try:
+        speeds = [float(x) for x in value.split(",") if x.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: a comma-separated list of speeds in m/s, or 'world'") from None
+    if not speeds or any(not 0 <= v <= 5 for v in speeds):
+        raise click.BadParameter(f"{value!r}: speeds between 0 and 5 m/s")
+    return speeds
+
+
+@main.command()
+@click.option("--mission", "mission_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="The mission whose landing is tuned (default: missions/land.yaml).")  # fmt: skip
+@click.option("--world", "world_paths", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="World file(s) to land in (default: the paper's world). Repeat for several.")  # fmt: skip
+@click.option("--speeds", default="0,0.4,1.0", show_default=True,
+              help="UGV speeds north (m/s) per world, or 'world': the worlds' own motion.")  # fmt: skip
+@click.option(
+    "--seeds", default=2, show_default=True, type=click.IntRange(1, 1000), help="Seeds per scenario."
+)
+@click.option("--held-out", default=3, show_default=True, type=click.IntRange(0, 1000),
+              help="Seeds (not tuned on) to compare the start and the best on.")  # fmt: skip
+@click.option("--budget", default=30, show_default=True, type=click.IntRange(1, 100000), help="Candidates.")
+@click.option("--workers", default=os.cpu_count() or 1, show_default=True, type=click.IntRange(1, 256))
+@click.option("--seed", "sampler_seed", default=0, show_default=True, type=int, help="The optimiser's seed.")
+@click.option("--vertical", is_flag=True, help="Also tune the vertical gain and the descent rate.")
+@click.option("--out", "out_path", default="gains.yaml", show_default=True,
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="The YAML snippet (a mission's landing section); all candidates: OUT.json.")  # fmt: skip
+def tune(
+    mission_path, world_paths, speeds, seeds, held_out, budget, workers, sampler_seed, vertical, out_path
+):
+    """Tune the landing gains over lockstep landings (Optuna TPE, from the paper's gains)."""
+    from sim_autopilot.errors import SimError
+    from sim_autopilot.lockstep.runner import scenario_trial
+    from sim_autopilot.world_file import load_world
+
+    from .demo import LAND_MISSION
+    from .tuning.run import run_tuning
+
+    mission = _load_mission_or_exit(mission_path or LAND_MISSION)
+    try:
+        speed_list = _speeds(speeds)
+    except click.BadParameter as err:
+        _fail(f"--speeds: {err.message}")
+    worlds = []
+    for path in world_paths:
+        try:
+            load_world(path)
+            worlds.append(yaml.safe_load(path.read_text()))
+        except SimError as err:
+            _fail(str(err))
+    if not out_path.parent.is_dir():
+        _fail(f"--out: folder {out_path.parent} does not exist")
+    run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, workers, sampler_seed, vertical,
+               out_path, scenario_trial, click.echo)  # fmt: skip
+
+
+@main.command()
+@click.argument("log_path", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="The PNG to write (default: beside the input, .png).")  # fmt: skip
+@click.option("--bench", "bench_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Plot a landing benchmark result (scripts/bench_landing.py) instead.")  # fmt: skip
+def plot(log_path, out_path, bench_path) -> None:
+    """Plot a flight log (positions and phases, the estimate, the error, the commands), or --bench."""
+    if (log_path is None) == (bench_path is None):
+        _fail("give a flight log, or --bench RESULT.json")
+    source = bench_path or log_path
+    if not source.is_file():
+        _fail(f"{source}: no such file")
+    out = out_path or source.with_suffix(".png")
+    if not out.parent.is_dir():
+        _fail(f"--out: folder {out.parent} does not exist")
+    from .flightlog import FlightLogError
+    from .plot import plot_bench, plot_flight
+
+    try:
+        plot_bench(source, out) if bench_path else plot_flight(source, out)
+    except FlightLogError as err:
+        _fail(str(err))
+    except (KeyError, ValueError) as err:  # json/number parsing of a file that is not what it claims
+        _fail(f"{source}: not a {'benchmark result' if bench_path else 'flight log'} ({err})")
+    click.echo(f"wrote {out}")
 
 
 if __name__ == "__main__":

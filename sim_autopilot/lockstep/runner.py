@@ -20,8 +20,10 @@ import aiotools
 from offboard_lander.clock import LoopClock
 from offboard_lander.errors import LanderError
 from offboard_lander.flightlog import FlightLog
+from offboard_lander.landing.core import Phase
 from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import Mission
+from offboard_lander.tuning.metrics import overshoot_m, settling_time_s
 from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetector
 from offboard_lander.vision.markers import MarkerTable
@@ -29,7 +31,7 @@ from offboard_lander.vision.pipeline import VisionPipeline
 from offboard_lander.vision.transform import CameraMount, PoseHistory
 
 from ..world import World
-from ..world_file import WorldConfig
+from ..world_file import WorldConfig, parse_world
 from .camera import LockstepCamera
 from .vehicle import InProcessVehicle
 
@@ -37,6 +39,7 @@ WORLD_STEP_S = 0.01
 
 
 MAX_SIM_S = 300.0
+TRACKED = (Phase.ESTIMATE, Phase.FOLLOW, Phase.DESCEND)
 
 
 def _vision(world: World) -> VisionPipeline:
@@ -109,9 +112,16 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
     world, clock = ls.world, ls.clock
     outcome: dict = {"error": None}
 
+    trace: tuple[list, list] = ([], [])  # the true horizontal error from the first sighting to touchdown
+
     def on_tick(out, inputs) -> None:
         if log is not None:
             log.write(out, inputs, truth_columns(world))
+        if out.phase in TRACKED:
+            mn, me, _ = world.marker_ned_m()
+            un, ue, _ = world.uav_body.truth.pos_ned_m
+            trace[0].append(out.t_s)
+            trace[1].append((mn - un, me - ue))
         if out.transition is None:
             return
         entry = {"t_s": round(out.t_s, 3), "phase": str(out.transition.new), "reason": out.transition.reason}
@@ -144,6 +154,8 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
     except (LanderError, TimeoutError) as err:
         outcome["error"] = str(err) or "the trial ran out of simulated time"
     outcome["rendered_frames"] = ls.camera.rendered
+    outcome["settling_time_s"] = settling_time_s(*trace)
+    outcome["overshoot_m"] = overshoot_m(trace[1])
     return outcome
 
 
@@ -200,4 +212,12 @@ def trial_metrics(report: dict, world: World) -> dict:
         "land_to_touchdown_s": (first["time_s"] - land_cmd) if first else math.nan,
         "estimate_converge_s": estimate_s,
         "estimate_error_m_s": follow["estimate_error_m_s"] if follow else math.nan,
+        "settling_time_s": lander.get("settling_time_s", math.nan),
+        "overshoot_m": lander.get("overshoot_m", math.nan),
     }
+
+
+def scenario_trial(world_data: dict, mission: Mission, seed: int) -> dict:
+    """One landing as a pure function of (world, mission, seed): its metrics (for tuning sweeps)."""
+    report = run_trial(parse_world({**world_data, "seed": seed}), mission)
+    return {**report["metrics"], "error": report["lander"]["error"], "seed": seed}

@@ -1,0 +1,1 @@
+"""Gain tuning over lockstep landings: the paper's metrics, the objective, the optimiser."""

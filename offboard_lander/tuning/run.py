@@ -1,0 +1,106 @@
+"""`offboard-lander tune`: scenarios from worlds x speeds, the search in a process pool with a
+progress bar, the held-out comparison, and the outputs (a YAML landing section, a JSON record)."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import logging
+import math
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import cv2
+import yaml
+from tqdm import tqdm
+
+from ..mission.schema import Mission
+from .search import Candidate, Tuner, landing_overrides
+
+log = logging.getLogger(__name__)
+
+HELD_OUT_FIRST_SEED = 1000
+
+
+def scenarios(worlds: list[dict], speeds: list[float] | None) -> list[dict]:
+    """Each world as it is (speeds None), or with its UGV driving north at each speed."""
+    if speeds is None:
+        return worlds
+    out = []
+    for w in worlds:
+        for v in speeds:
+            ugv = dict(w.get("ugv", {}))
+            motion = {**ugv.get("motion", {})} if isinstance(ugv.get("motion"), dict) else {}
+            motion["segments"] = [{"type": "constant", "speed_m_s": v, "duration_s": 3600}]
+            out.append({**w, "ugv": {**ugv, "motion": motion}})
+    return out
+
+
+def _one_thread() -> None:
+    cv2.setNumThreads(1)  # one trial per core
+
+
+def _clean(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def run_tuning(
+    mission: Mission, worlds: list[dict], speeds: list[float] | None, seeds: int, held_out: int, budget: int,
+    workers: int, sampler_seed: int, vertical: bool, out_path: Path, trial_fn: Callable,
+    echo: Callable[[str], None],
+) -> tuple[Candidate, Candidate]:  # fmt: skip
+    scen = scenarios(worlds, speeds)
+    echo(f"tuning on {len(scen)} scenario(s) x {seeds} seed(s), {budget} candidates, {workers} workers")
+    with ProcessPoolExecutor(workers, initializer=_one_thread) as pool:
+        tuner = Tuner(mission, scen, list(range(1, seeds + 1)), trial_fn, pool, sampler_seed, vertical)
+        with tqdm(total=budget, desc="candidates") as bar:
+
+            def progress(cand: Candidate, best: Candidate) -> None:
+                bar.update(1)
+                bar.set_postfix(score=f"{cand.score:.3f}", best=f"{best.score:.3f}")
+
+            result = tuner.run(budget, progress)
+        held = list(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + held_out))
+        start_held = tuner.evaluate(result.start.params, held)[0] if held else math.nan
+        best_held = tuner.evaluate(result.best.params, held)[0] if held else math.nan
+    s, b = result.start, result.best
+    echo(f"start (the paper's gains) {s.params}: score {s.score:.3f}; held-out {start_held:.3f}")
+    echo(f"best #{b.number} {_rounded(b.params)}: score {b.score:.3f}; held-out {best_held:.3f}")
+    _write(out_path, mission, result, seeds, scen, held, start_held, best_held)
+    echo(f"wrote {out_path} and {out_path.with_suffix('.json')}")
+    return s, b
+
+
+def _rounded(params: dict[str, float]) -> dict[str, float]:
+    return {k: round(v, 4) for k, v in params.items()}
+
+
+def _write(out_path, mission, result, seeds, scen, held, start_held, best_held) -> None:
+    b = result.best
+    head = (
+        f"# offboard-lander tune, {datetime.date.today()}: best of {len(result.history)} candidates on "
+        f"{len(scen)} scenario(s) x {seeds} seed(s)\n"
+        f"# score {b.score:.3f} (the paper's gains: {result.start.score:.3f}); "
+        f"held-out seeds {held[0] if held else '-'}..{held[-1] if held else '-'}: "
+        f"{best_held:.3f} (paper's: {start_held:.3f}). Lower is better.\n"
+        "# Paste as the mission file's landing section.\n"
+    )
+    overrides = landing_overrides(mission, _rounded(b.params))
+    body = yaml.safe_dump(
+        {"landing": {"preset": mission.landing.preset, "overrides": overrides}}, sort_keys=False
+    )
+    out_path.write_text(head + body)
+    record = {
+        "interrupted": result.interrupted,
+        "scenarios": scen,
+        "seeds": seeds,
+        "held_out": {"seeds": held, "start": _clean(start_held), "best": _clean(best_held)},
+        "best": b.number,
+        "candidates": [
+            {"number": c.number, "params": c.params, "score": c.score,
+             "trials": [{k: _clean(v) for k, v in t.items()} for t in c.trials]}
+            for c in result.history
+        ],
+    }  # fmt: skip
+    out_path.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
