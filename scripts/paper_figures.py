@@ -20,13 +20,13 @@ import cv2
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from offboard_lander.flightlog import read_log  # noqa: E402
-from offboard_lander.mission.schema import load_mission  # noqa: E402
-from offboard_lander.plot import plot_flight  # noqa: E402
-from sim_autopilot.lockstep.runner import run_trial  # noqa: E402
-from sim_autopilot.world_file import parse_world  # noqa: E402
+from offboard_lander.flightlog import read_log
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.plot import plot_flight
+from sim_autopilot.lockstep.runner import run_trial
+from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
