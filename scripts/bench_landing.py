@@ -82,7 +82,11 @@ def world_for(row: str, seed: int) -> WorldConfig:
 def one_trial(row: str, preset: str, seed: int) -> dict:
     mission = load_mission(MISSION)
     mission = mission.with_preset(preset)
-    report = run_trial(world_for(row, seed), mission)
+    try:
+        report = run_trial(world_for(row, seed), mission)
+    except Exception as err:  # a crash is a failed landing in the table, not a lost benchmark
+        return {"row": row, "preset": preset, "seed": seed, "success": False, "error": f"crash: {err!r}",
+                "speed_x": math.nan}  # fmt: skip
     est = [e for e in report["lander"]["timeline"] if e["phase"] == "follow"]
     extra = {"error": report["lander"]["error"], "speed_x": report["lockstep"]["speed_x"]}
     extra["converged_reason"] = est[0]["reason"] if est else None
@@ -117,8 +121,8 @@ def summarise(results: list[dict]) -> list[dict]:
                 "touchdown_median_m": _median([r["touchdown_error_m"] for r in ok]),
                 "touchdown_p95_m": _p95([r["touchdown_error_m"] for r in ok]),
                 "land_to_touchdown_s": _median([r["land_to_touchdown_s"] for r in ok]),
-                "estimate_s": _median([r["estimate_converge_s"] for r in rs]),
-                "estimate_error_m_s": _median([r["estimate_error_m_s"] for r in rs]),
+                "estimate_s": _median([r.get("estimate_converge_s", math.nan) for r in rs]),
+                "estimate_error_m_s": _median([r.get("estimate_error_m_s", math.nan) for r in rs]),
             })  # fmt: skip
     return out
 
