@@ -404,8 +404,11 @@ def tune(
             _fail(str(err))
     if not out_path.parent.is_dir():
         _fail(f"--out: folder {out_path.parent} does not exist")
-    run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, workers, sampler_seed, vertical,
-               out_path, scenario_trial, click.echo)  # fmt: skip
+    try:
+        run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, workers, sampler_seed,
+                   vertical, out_path, scenario_trial, click.echo)  # fmt: skip
+    except KeyboardInterrupt:
+        _fail("interrupted before any candidate was scored: nothing written", EXIT_INTERRUPTED)
 
 
 @main.command()

@@ -40,10 +40,11 @@ def test_the_box_holds_the_prediction_and_shrinks_with_the_radius():
     assert (small[2] - small[0]) * (small[3] - small[1]) < (big[2] - big[0]) * (big[3] - big[1])
 
 
-def test_a_ugv_far_outside_the_view_gives_an_empty_region_and_one_behind_the_lens_the_whole_frame():
+def test_a_ugv_far_outside_the_view_gives_an_empty_region_and_one_around_the_camera_the_whole_frame():
     assert search_box(TagPrediction((40.0, 0.0, 0.0), 3.0), _pose(), MOUNT, CAL) == OUT_OF_VIEW
-    above = search_box(TagPrediction((0.0, 0.0, -20.0), 3.0), _pose(), MOUNT, CAL)  # above the camera
-    assert above is WHOLE_FRAME
+    assert search_box(TagPrediction((0.0, 0.0, -20.0), 3.0), _pose(), MOUNT, CAL) == OUT_OF_VIEW  # above
+    low = _pose(d=-0.5, pitch=-0.9)  # 0.5 m up and steeply tilted: part of the disc behind the lens
+    assert search_box(TagPrediction((0.0, 0.0, 0.0), 3.0), low, MOUNT, CAL) is WHOLE_FRAME
 
 
 async def test_a_wrong_prediction_delays_but_never_prevents_the_acquisition():
@@ -67,3 +68,15 @@ async def test_a_wrong_prediction_delays_but_never_prevents_the_acquisition():
     assert reasons[:first] == [OUT_OF_VIEW_REASON] * first and first == FULL_SCAN_EVERY - 1
     assert set(reasons[first:]) == {"tag"}  # then the track carries it, whatever the prediction says
     assert pipeline.detector.stats["full_frame"] == 1
+
+
+def test_a_steep_tilt_far_from_the_ugv_is_out_of_view_not_a_whole_frame_search():
+    """Accelerating hard towards a UGV 25 m ahead, the camera looks back: part of the GPS disc is
+    behind the lens, yet all of it is far outside the view, so nothing is searched."""
+    pitched = _pose(pitch=-0.7)  # nose down 40 deg: the downward camera looks backwards
+    for ahead_m in (25.0, 12.0, 8.0):
+        assert search_box(TagPrediction((ahead_m, 0.0, 0.0), 3.0), pitched, MOUNT, CAL) == OUT_OF_VIEW
+    below = search_box(TagPrediction((0.0, 0.0, 0.0), 3.0), pitched, MOUNT, CAL)
+    assert below not in (OUT_OF_VIEW, WHOLE_FRAME) and below[1] == 0  # right below: the top of the frame
+    nose_up = search_box(TagPrediction((12.0, 0.0, 0.0), 3.0), _pose(pitch=0.7), MOUNT, CAL)
+    assert nose_up not in (OUT_OF_VIEW, WHOLE_FRAME)  # braking, it looks ahead: 12 m ahead is in view

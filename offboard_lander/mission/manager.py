@@ -63,10 +63,6 @@ class Vision:
     pipeline: VisionPipeline
 
 
-class _Interrupt(Exception):
-    """The current actions were interrupted by a command (pause, replace, abort, land)."""
-
-
 class MissionManager:
     def __init__(
         self,

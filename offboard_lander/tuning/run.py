@@ -61,7 +61,8 @@ def run_tuning(
                 bar.set_postfix(score=f"{cand.score:.3f}", best=f"{best.score:.3f}")
 
             result = tuner.run(budget, progress)
-        held = list(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + held_out))
+        # after a Ctrl-C the workers are gone too: keep what was found, skip the held-out runs
+        held = [] if result.interrupted else list(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + held_out))
         start_held = tuner.evaluate(result.start.params, held)[0] if held else math.nan
         best_held = tuner.evaluate(result.best.params, held)[0] if held else math.nan
     s, b = result.start, result.best

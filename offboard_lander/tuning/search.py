@@ -12,7 +12,7 @@ import logging
 import math
 import statistics
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import BrokenExecutor, Executor
 from dataclasses import dataclass, field
 
 import optuna
@@ -133,7 +133,7 @@ class Tuner:
                     best = cand
                 if progress is not None:
                     progress(cand, best)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, BrokenExecutor):  # Ctrl-C reaches the workers as well
             interrupted = True
             log.warning("interrupted: keeping the best of %d candidates", len(history))
         if not history:

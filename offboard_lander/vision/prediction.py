@@ -33,17 +33,32 @@ WHOLE_FRAME: Box | None = None
 OUT_OF_VIEW: Box = (0, 0, 0, 0)
 
 
+def in_camera(points_ned_m: np.ndarray, pose: VehiclePose, mount: CameraMount) -> np.ndarray:
+    """Local NED points (N, 3) in OpenCV's camera frame (x right, y down, z out of the lens)."""
+    r_ned_body = ned_from_body(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
+    rel_body = (points_ned_m - np.asarray(pose.pos_ned_m)) @ r_ned_body  # R^T (p - x) per row
+    return (rel_body - np.asarray(mount.offset_body_m)) @ mount.r_body_cam
+
+
 def project_ned(
     points_ned_m: np.ndarray, pose: VehiclePose, mount: CameraMount, cal: CameraCalibration
 ) -> np.ndarray | None:
     """Pixel coordinates (N, 2) of local NED points, or None if any lies behind the lens."""
-    r_ned_body = ned_from_body(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
-    rel_body = (points_ned_m - np.asarray(pose.pos_ned_m)) @ r_ned_body  # R^T (p - x) per row
-    cam = (rel_body - np.asarray(mount.offset_body_m)) @ mount.r_body_cam
+    cam = in_camera(points_ned_m, pose, mount)
     if (cam[:, 2] <= 0.05).any():
         return None
-    uv = (cam[:, :2] / cam[:, 2:3]) @ cal.camera_matrix[:2, :2].T + cal.camera_matrix[:2, 2]
-    return uv
+    return (cam[:, :2] / cam[:, 2:3]) @ cal.camera_matrix[:2, :2].T + cal.camera_matrix[:2, 2]
+
+
+def _outside_the_view_cone(prediction: TagPrediction, pose, mount, cal) -> bool:
+    """The whole disc lies further off the optical axis than the frame's corners reach."""
+    v = in_camera(np.array([prediction.local_ned_m]), pose, mount)[0]
+    dist = float(np.linalg.norm(v))
+    if dist <= prediction.radius_m:
+        return False  # the camera is inside the disc's sphere: it may be anywhere
+    off_axis = math.acos(max(-1.0, min(1.0, v[2] / dist)))
+    half_diagonal = math.atan(math.hypot(cal.width_px / 2, cal.height_px / 2) / cal.fx)
+    return off_axis - math.asin(prediction.radius_m / dist) > half_diagonal
 
 
 def search_box(
@@ -56,8 +71,8 @@ def search_box(
         [n + prediction.radius_m * np.cos(a), e + prediction.radius_m * np.sin(a), np.full_like(a, d)]
     )
     uv = project_ned(ring, pose, mount, cal)
-    if uv is None:
-        return WHOLE_FRAME
+    if uv is None:  # part of the disc is behind the lens (a steep tilt, far away)
+        return OUT_OF_VIEW if _outside_the_view_cone(prediction, pose, mount, cal) else WHOLE_FRAME
     x0, y0 = np.floor(uv.min(axis=0)).astype(int)
     x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
     x0, y0 = max(int(x0), 0), max(int(y0), 0)
