@@ -233,7 +233,7 @@ def _run_cancellable(coro):
     try:
         return asyncio.run(main())
     except (asyncio.CancelledError, KeyboardInterrupt):
-        _fail("interrupted: offboard stopped, landing commanded", EXIT_INTERRUPTED)
+        _fail("interrupted (a flying UAV: offboard stopped, hold then land commanded)", EXIT_INTERRUPTED)
 
 
 @main.command()

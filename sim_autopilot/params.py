@@ -105,6 +105,7 @@ class Params:
     ):
         self._specs = {s.name: s for s in specs}
         self._values = {s.name: float(s.default) for s in specs}
+        self.version = 0  # counts the changes: a cache of derived values checks it
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -127,3 +128,4 @@ class Params:
         if self._specs[name].type is ParamType.INT32:
             value = float(round(value))
         self._values[name] = float(value)
+        self.version += 1

@@ -48,6 +48,19 @@ class PositionController:
     _prev_vel: np.ndarray | None = None
     last_vel_sp: np.ndarray = field(default_factory=lambda: np.zeros(3))
     last_acc_sp: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _gains_version: int = -1
+    _gain_cache: tuple = ()
+
+    def _gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position P and velocity P, I, D per axis, rebuilt only when a parameter changed."""
+        p = self.params
+        if self._gains_version != p.version:
+            self._gains_version = p.version
+            self._gain_cache = tuple(
+                np.array([p[f"MPC_XY_{k}"], p[f"MPC_XY_{k}"], p[f"MPC_Z_{k}"]])
+                for k in ("P", "VEL_P_ACC", "VEL_I_ACC", "VEL_D_ACC")
+            )
+        return self._gain_cache
 
     def reset(self) -> None:
         self.vel_int[:] = 0.0
@@ -71,10 +84,10 @@ class PositionController:
             self.vel_dot_filt += a * (raw - self.vel_dot_filt)
         self._prev_vel = vel_ned_m_s.copy()
 
+        gain_pos, gain_p, gain_i, gain_d = self._gains()
         # position loop -> velocity setpoint (feedforward added per axis where set)
         pos_sp = np.array(sp.pos_ned_m, dtype=float)
         vel_ff = np.array(sp.vel_ned_m_s, dtype=float)
-        gain_pos = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
         vel_sp = np.where(np.isnan(pos_sp), vel_ff, gain_pos * (pos_sp - pos_ned_m) + _nan_to_zero(vel_ff))
         # constrain: horizontal norm, then vertical up/down
         xy = vel_sp[:2]
@@ -86,9 +99,6 @@ class PositionController:
             vel_sp[2] = min(max(vel_sp[2], -limits.up_m_s), limits.down_m_s)
 
         # velocity loop -> acceleration setpoint
-        gain_p = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
-        gain_i = np.array([p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]])
-        gain_d = np.array([p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"]])
         vel_err = vel_sp - vel_ned_m_s
         acc_sp = gain_p * vel_err + self.vel_int - gain_d * self.vel_dot_filt
         acc_ff = np.array(sp.acc_ned_m_s2, dtype=float)

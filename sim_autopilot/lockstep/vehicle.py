@@ -30,8 +30,17 @@ class InProcessVehicle:
         self.model = world.uav if which == "uav" else world.ugv
         self.home = ned_to_geo(world.home, *self.model.origin_ned_m)
         self.commands: list[str] = []
+        self._cached: tuple[int, VehicleState] | None = None
 
     def state(self) -> VehicleState:
+        """What the vehicle reports now (the same object within one world tick)."""
+        if self._cached is not None and self._cached[0] == self.world.tick:
+            return self._cached[1]
+        state = self._state()
+        self._cached = (self.world.tick, state)
+        return state
+
+    def _state(self) -> VehicleState:
         m = self.model
         e = m.est
         g = ned_to_geo(self.home, *e.pos_ned_m)
