@@ -18,18 +18,35 @@ import os
 import platform
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 from offboard_lander.flightlog import read_log
 from offboard_lander.fly import FlyOptions, fly_mission, with_links
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.sim_process import SimProcess, free_udp_port
+from offboard_lander.vehicle.mavsdk_vehicle import MavsdkVehicle
 from sim_autopilot.mavlink.server import stream_stats
 
 LAND = Path(__file__).resolve().parents[1] / "missions" / "land.yaml"
 
 
+SENT: list[float] = []  # the app's own send times (host clock), every setpoint of the run
+
+
+def _record_sends() -> None:
+    """Wrap the MAVSDK vehicle's velocity setpoint to note when the app sends each one."""
+    original = MavsdkVehicle.set_velocity_ned
+
+    async def timed(self, vel_ned_m_s, yaw_rad):
+        SENT.append(time.monotonic())
+        await original(self, vel_ned_m_s, yaw_rad)
+
+    MavsdkVehicle.set_velocity_ned = timed
+
+
 async def one_run(folder: Path, k: int) -> dict:
+    SENT.clear()
     log = folder / f"run{k}.csv"
     async with SimProcess(free_udp_port(), free_udp_port(), extra=["--record-setpoints"]) as sim:
         mission = with_links(load_mission(LAND), sim.uav_url, sim.ugv_url, sim.camera_url)
@@ -38,6 +55,7 @@ async def one_run(folder: Path, k: int) -> dict:
     cols = read_log(log)
     t = [float(x) for x in cols["t_s"]]
     rx = [x for x in sim.report["links"]["uav"]["setpoint_rx_monotonic_s"] if t[0] <= x <= t[-1]]
+    sent = [x for x in SENT if t[0] <= x <= t[-1]]
     latency_ms = [
         1000 * (float(ts) - float(cap))
         for ts, cap, n in zip(cols["t_s"], cols["tag_capture_s"], cols["tags"], strict=True)
@@ -49,6 +67,7 @@ async def one_run(folder: Path, k: int) -> dict:
         "on_deck": last["on_ugv_deck"],
         "touchdown_error_m": last["marker_distance_m"],
         "stream": stream_stats(rx),
+        "sent": stream_stats(sent),
         "latency_ms": latency_ms,
         "sim_cpu_percent": sim.report["realtime"]["cpu_percent"],
         "sim_overruns": sim.report["realtime"]["overruns"],
@@ -64,19 +83,21 @@ async def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=3)
     args = p.parse_args()
+    _record_sends()
     with tempfile.TemporaryDirectory() as tmp:
         runs = [await one_run(Path(tmp), k) for k in range(args.runs)]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
-    print("| run | landed on deck | touchdown error [m] | setpoint rate [Hz] | period p50 / p99 / max [ms] "
-          "| capture -> setpoint p50 / p95 [ms] |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+    print("| run | landed on deck | touchdown error [m] | where | setpoint rate [Hz] "
+          "| period p50 / p99 / max [ms] | capture -> setpoint p50 / p95 [ms] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for k, r in enumerate(runs):
-        s, lat = r["stream"], r["latency_ms"]
-        print(
-            f"| {k + 1} | {r['on_deck']} | {r['touchdown_error_m']:.3f} | {s['rate_hz']:.1f} | "
-            f"{s['period_p50_ms']:.1f} / {s['period_p99_ms']:.1f} / {s['period_max_ms']:.1f} | "
-            f"{statistics.median(lat):.1f} / {_pct(lat, 0.95):.1f} |"
-        )
+        lat = r["latency_ms"]
+        for where, s in (("sent by the app", r["sent"]), ("at the simulator", r["stream"])):
+            print(
+                f"| {k + 1} | {r['on_deck']} | {r['touchdown_error_m']:.3f} | {where} | {s['rate_hz']:.1f} | "
+                f"{s['period_p50_ms']:.1f} / {s['period_p99_ms']:.1f} / {s['period_max_ms']:.1f} | "
+                f"{statistics.median(lat):.1f} / {_pct(lat, 0.95):.1f} |"
+            )
     lat = [x for r in runs for x in r["latency_ms"]]
     print(
         f"\nall runs: capture -> setpoint median {statistics.median(lat):.1f} ms, "

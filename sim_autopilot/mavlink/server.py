@@ -14,6 +14,7 @@ import json
 import logging
 import statistics
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,6 +92,7 @@ class SimServer:
         }
         self._links: dict[str, list[tuple[asyncio.DatagramTransport, tuple]]] = {}
         self.camera_stream = MjpegServer(ports.bind_host, ports.camera) if ports.camera is not None else None
+        self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jpeg")
         self.overruns = 0
         self.cpu_s = 0.0
         self.wall_s = 0.0
@@ -112,6 +114,7 @@ class SimServer:
                 self._links[name].append((transport, target))
 
     async def _close(self) -> None:
+        self._encoder.shutdown(wait=False, cancel_futures=True)
         for links in self._links.values():
             for transport, _ in links:
                 transport.close()
@@ -119,17 +122,27 @@ class SimServer:
             await self.camera_stream.close()
 
     def _camera_tick(self) -> None:
-        """Capture when a frame is due and someone watches; publish it after the capture latency."""
+        """Capture when a frame is due and someone watches; publish it after the capture latency.
+
+        The frame is rendered at its tick; its JPEG encoding (a few ms) runs in a worker thread, so
+        that the loop keeps receiving (and stamping) the vehicles' messages on time."""
         world, stream = self.world, self.camera_stream
         if stream is None or not world.camera.due(world.time_s) or not stream.has_clients:
             return
         frame = world.camera.capture()
         captured_monotonic = time.monotonic()
+        loop = asyncio.get_running_loop()
         quality = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
-        ok, jpeg = cv2.imencode(".jpg", frame.image, quality)
-        if ok:
-            args = (jpeg.tobytes(), frame.capture_time_s, frame.seq, captured_monotonic)
-            asyncio.get_running_loop().call_later(world.config.camera.latency_s, stream.publish, *args)
+        publish_at = loop.time() + world.config.camera.latency_s
+        encoding = loop.run_in_executor(self._encoder, cv2.imencode, ".jpg", frame.image, quality)
+
+        def publish(done: asyncio.Future) -> None:
+            ok, jpeg = done.result()
+            if ok:
+                args = (jpeg.tobytes(), frame.capture_time_s, frame.seq, captured_monotonic)
+                loop.call_at(max(publish_at, loop.time()), stream.publish, *args)
+
+        encoding.add_done_callback(publish)
 
     def _send_due(self) -> None:
         t = self.world.time_s
