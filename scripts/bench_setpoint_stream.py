@@ -89,7 +89,7 @@ async def main(seconds: float) -> None:
             f"{st['period_p99_ms']:.2f} | {st['period_max_ms']:.2f} |"
         )
     print(f"\nclient deadlines skipped (late by a whole period): {client['skipped']}\n")
-    print("| simulator (real time, 400 Hz physics, two vehicles) | CPU [% of one core] | overruns |")
+    print("| simulator (real time, 200 Hz physics, two vehicles) | CPU [% of one core] | overruns |")
     print("|---|---|---|")
     idle_s = idle.get("wall_s", 0)
     print(f"| idle, no client, {idle_s:.0f} s | {idle.get('cpu_percent')} | {idle.get('overruns')} |")

@@ -60,7 +60,12 @@ def figure4(logs: dict[tuple[str, float], Path], out: Path) -> None:
             conv = next((float(cols["t_s"][i]) - t0 for i in rows if cols["est_converged"][i] == "1"), None)
             if conv is not None:
                 ax.axvline(conv, color=colour, ls=":", lw=0.8)
-        ax.set(title=f"{preset} preset", xlabel="time since the tag was first seen [s]", xlim=(0, 12))
+        ax.set(
+            title=f"{preset} preset",
+            xlabel="time since the tag was first seen [s]",
+            xlim=(0, 12),
+            ylim=(-0.4, 1.4),
+        )
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("estimated UGV velocity north [m/s]")
     axes[1].legend(title="UGV speed (dashed: true; dotted: converged)", fontsize=8)
