@@ -254,15 +254,15 @@ def _run_cancellable(coro):
 )  # fmt: skip
 def fly(mission_path, connection, ugv_url, camera, log_path, command_port) -> None:
     """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
-    from .errors import FrameSourceError
-    from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
+    from .fly import FlyOptions, camera_source, fly_mission, needs_camera, vision_pipeline, with_links
 
     mission = _load_mission_or_exit(mission_path)
     try:
         mission = with_links(mission, connection, ugv_url, camera)
         if needs_camera(mission):
-            camera_source(mission)  # a specification that cannot be a camera fails here
-    except (LanderError, FrameSourceError) as err:
+            camera_source(mission)  # a specification that cannot be a camera fails here,
+            vision_pipeline(mission).close()  # and so do a bad calibration file and marker table
+    except LanderError as err:
         _fail(str(err))
     if log_path is not None and not log_path.parent.is_dir():
         _fail(f"--log: folder {log_path.parent} does not exist")

@@ -123,3 +123,14 @@ def test_read_log_rejects_a_file_that_is_not_a_flight_log(tmp_path):
     path.write_text("a,b\n1,2\n")
     with pytest.raises(FlightLogError, match="not a flight log"):
         read_log(path)
+
+
+def test_fly_refuses_a_bad_calibration_file_before_connecting(tmp_path):
+    cal = tmp_path / "cal.yaml"
+    cal.write_text("not a calibration")
+    text = LAND.read_text().replace("latency_s: 0.03}", f"latency_s: 0.03, calibration: {cal}}}")
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    proc = run_cli("fly", "--mission", str(path), "--connection", "udpin://127.0.0.1:9")
+    assert proc.returncode == 2 and "cal.yaml" in proc.stderr and "Traceback" not in proc.stderr
+    assert "connecting" not in proc.stdout
