@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,7 +35,7 @@ class FrameTruth:
 class SimFrame:
     seq: int
     capture_time_s: float  # simulation time = the UAV's boot time, like ATTITUDE.time_boot_ms
-    image: np.ndarray  # greyscale uint8
+    image: np.ndarray | None  # greyscale uint8 (None in a snapshot not rendered yet)
     truth: FrameTruth
 
 
@@ -64,6 +65,13 @@ class DownwardCamera:
         return CameraPose(tr.pos_ned_m + tr.rot @ self.mount_offset_m, tr.rot @ R_BODY_FROM_CAM)
 
     def capture(self) -> SimFrame:
+        """A frame of the world as it is now."""
+        frame, render = self.snapshot()
+        return replace(frame, image=render())
+
+    def snapshot(self) -> tuple[SimFrame, Callable[[], np.ndarray]]:
+        """The world as the camera sees it now, and the rendering of it to call later (possibly on
+        another thread: it reads only the snapshot; one rendering at a time)."""
         w = self.world
         tr = w.uav_body.truth
         b = w.ugv_body
@@ -73,7 +81,10 @@ class DownwardCamera:
         u, v, depth = self.renderer.project(cam, marker)
         motion = self._image_motion_px(cam, marker, depth)
         occluded = any(start <= w.time_s < end for start, end in self._occlusions)
-        image = self.renderer.background(cam) if occluded else self.renderer.render(cam, deck, motion)
+
+        def render() -> np.ndarray:
+            return self.renderer.background(cam) if occluded else self.renderer.render(cam, deck, motion)
+
         truth = FrameTruth(
             uav_pos_ned_m=tr.pos_ned_m.copy(),
             uav_rot_ned_body=tr.rot.copy(),
@@ -83,7 +94,7 @@ class DownwardCamera:
             marker_px=(u, v) if depth > 0 else None,
         )
         self.seq += 1
-        return SimFrame(self.seq, w.time_s, image, truth)
+        return SimFrame(self.seq, w.time_s, None, truth), render
 
     def _image_motion_px(self, cam: CameraPose, marker: np.ndarray, depth: float) -> tuple[float, float]:
         """How far the marker's image moves during the exposure (from the relative velocity and rates)."""

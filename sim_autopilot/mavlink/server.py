@@ -124,17 +124,18 @@ class SimServer:
     def _camera_tick(self) -> None:
         """Capture when a frame is due and someone watches; publish it after the capture latency.
 
-        The frame is rendered at its tick; its JPEG encoding (a few ms) runs in a worker thread, so
-        that the loop keeps receiving (and stamping) the vehicles' messages on time."""
+        The world is snapshotted at its tick; the rendering and the JPEG encoding (a few ms) run in
+        a worker thread, so that the loop keeps receiving (and stamping) the vehicles' messages on
+        time."""
         world, stream = self.world, self.camera_stream
         if stream is None or not world.camera.due(world.time_s) or not stream.has_clients:
             return
-        frame = world.camera.capture()
+        frame, render = world.camera.snapshot()
         captured_monotonic = time.monotonic()
         loop = asyncio.get_running_loop()
         quality = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
         publish_at = loop.time() + world.config.camera.latency_s
-        encoding = loop.run_in_executor(self._encoder, cv2.imencode, ".jpg", frame.image, quality)
+        encoding = loop.run_in_executor(self._encoder, lambda: cv2.imencode(".jpg", render(), quality))
 
         def publish(done: asyncio.Future) -> None:
             ok, jpeg = done.result()
