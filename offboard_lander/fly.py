@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,11 +103,7 @@ class LiveStatus:
             return
         self._next = out.t_s + STATUS_PERIOD_S
         h = f"{out.height_m:5.2f} m" if out.height_m is not None else "  ?  "
-        err = (
-            f"{(out.error_ne_m[0] ** 2 + out.error_ne_m[1] ** 2) ** 0.5:5.2f} m"
-            if out.error_ne_m
-            else "  ?  "
-        )
+        err = f"{math.hypot(*out.error_ne_m):5.2f} m" if out.error_ne_m else "  ?  "
         est = out.estimate
         e = f"UGV ({est.vel_ne_m_s[0]:+.2f}, {est.vel_ne_m_s[1]:+.2f}) m/s" if est else "UGV ?"
         tag = "tag" if out.tag_fresh else "no tag"

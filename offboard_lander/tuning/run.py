@@ -31,8 +31,10 @@ def scenarios(worlds: list[dict], speeds: list[float] | None) -> list[dict]:
     for w in worlds:
         for v in speeds:
             ugv = dict(w.get("ugv", {}))
-            motion = {**ugv.get("motion", {})} if isinstance(ugv.get("motion"), dict) else {}
-            motion["segments"] = [{"type": "constant", "speed_m_s": v, "duration_s": 3600}]
+            motion = {
+                **(ugv.get("motion") or {}),
+                "segments": [{"type": "constant", "speed_m_s": v, "duration_s": 3600}],
+            }
             out.append({**w, "ugv": {**ugv, "motion": motion}})
     return out
 
