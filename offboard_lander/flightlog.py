@@ -76,7 +76,6 @@ class FlightLog:
     _file: IO[str] | None = None
     _writer: csv.DictWriter | None = None
     _last_flush_s: float = -math.inf
-    rows: int = 0
 
     def __enter__(self) -> FlightLog:
         try:
@@ -92,7 +91,6 @@ class FlightLog:
         if extra:
             row.update({k: _f(v) for k, v in extra.items()})
         self._writer.writerow(row)
-        self.rows += 1
         if out.t_s - self._last_flush_s >= 1.0:
             self._file.flush()
             self._last_flush_s = out.t_s

@@ -42,7 +42,6 @@ class MavsdkVehicle:
         self._action = ActionAsync(system)
         self._offboard = OffboardAsync(system)
         self._in_flight: set[asyncio.Task] = set()
-        self.commands: list[str] = []
 
     # -- state ------------------------------------------------------------------------------------
     def state(self) -> VehicleState:
@@ -53,7 +52,6 @@ class MavsdkVehicle:
 
     # -- commands ---------------------------------------------------------------------------------
     async def _command(self, what: str, call: Callable[[], Awaitable]) -> None:
-        self.commands.append(what)
         task = asyncio.create_task(asyncio.wait_for(call(), COMMAND_TIMEOUT_S), name=f"{self.name} {what}")
         self._in_flight.add(task)
         task.add_done_callback(self._in_flight.discard)

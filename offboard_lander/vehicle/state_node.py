@@ -48,7 +48,6 @@ class StateNode:
         self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
         self._texts: deque[tuple[float, str]] = deque(maxlen=20)
         self._heard: set[str] = set()
-        self.updates = 0
 
     # -- the subscriptions ------------------------------------------------------------------------
     async def run(self) -> None:
@@ -81,7 +80,6 @@ class StateNode:
             self._pos = (p.north_m, p.east_m, p.down_m)
             self._vel = (v.north_m_s, v.east_m_s, v.down_m_s)
             self._t = self.clock.now()
-            self.updates += 1
 
     async def _attitude(self) -> None:
         async for a in self.tel.subscribe_attitude_euler():
