@@ -4,7 +4,8 @@ Flies missions/land.yaml against `offboard-lander sim` in real time (the app's o
 camera stream and detector), --runs times. The simulator records when each setpoint arrives
 (host clock); the flight log gives the land_on_ugv window and, for every tick that used a new
 tag observation, the frame's capture time. Prints, over the landing phase only:
-- the setpoint rate and the p50/p99/max period as the simulator received them;
+- the setpoint rate and the p50/p99/max period as the app sent them, as they arrived at the
+  simulator's socket (stamped by the kernel on arrival, Linux) and as the simulator's loop read them;
 - capture -> setpoint latency: from the frame's exposure to the setpoint computed from it.
 
     python scripts/bench_fly_loop.py [--runs 3]
@@ -54,7 +55,9 @@ async def one_run(folder: Path, k: int) -> dict:
         await sim.stop()
     cols = read_log(log)
     t = [float(x) for x in cols["t_s"]]
-    rx = [x for x in sim.report["links"]["uav"]["setpoint_rx_monotonic_s"] if t[0] <= x <= t[-1]]
+    link = sim.report["links"]["uav"]
+    rx = [x for x in link["setpoint_rx_monotonic_s"] if t[0] <= x <= t[-1]]
+    read = [x for x in link["setpoint_read_monotonic_s"] if t[0] <= x <= t[-1]]
     sent = [x for x in SENT if t[0] <= x <= t[-1]]
     latency_ms = [
         1000 * (float(ts) - float(cap))
@@ -67,6 +70,8 @@ async def one_run(folder: Path, k: int) -> dict:
         "on_deck": last["on_ugv_deck"],
         "touchdown_error_m": last["marker_distance_m"],
         "stream": stream_stats(rx),
+        "read": stream_stats(read),
+        "stamps": link["setpoint_arrival_stamps"],
         "sent": stream_stats(sent),
         "latency_ms": latency_ms,
         "sim_cpu_percent": sim.report["realtime"]["cpu_percent"],
@@ -92,7 +97,12 @@ async def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for k, r in enumerate(runs):
         lat = r["latency_ms"]
-        for where, s in (("sent by the app", r["sent"]), ("at the simulator", r["stream"])):
+        rows = (
+            ("sent by the app", r["sent"]),
+            (f"arrived at the simulator ({r['stamps']} stamp)", r["stream"]),
+            ("read by the simulator's loop", r["read"]),
+        )
+        for where, s in rows:
             print(
                 f"| {k + 1} | {r['on_deck']} | {r['touchdown_error_m']:.3f} | {where} | {s['rate_hz']:.1f} | "
                 f"{s['period_p50_ms']:.1f} / {s['period_p99_ms']:.1f} / {s['period_max_ms']:.1f} | "

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .noise import Normals
+
 
 @dataclass(frozen=True, slots=True)
 class EstimatorErrorConfig:
@@ -32,7 +34,6 @@ class EstimatorError:
 
     def __init__(self, config: EstimatorErrorConfig, rng: np.random.Generator):
         self.config = config
-        self._rng = rng
         c = config
         self._sigma = np.array(
             [c.pos_horizontal_sigma_m] * 2
@@ -44,18 +45,25 @@ class EstimatorError:
             self._sigma[:] = 0.0
         # the low-pass filter takes a little variance away: give it back, so sigma is what it says
         self._sigma_raw = self._sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)
-        self._raw = self._rng.normal(0.0, 1.0, 6) * self._sigma_raw
-        self.error = self._raw.copy()  # start in the stationary state
+        self._raw = (rng.normal(0.0, 1.0, 6) * self._sigma_raw).tolist()
+        self.error = np.array(self._raw)  # start in the stationary state
+        self._normals = Normals(rng, 6)
 
     def step(self, dt: float) -> None:
         if not self.config.enabled:
             return
         c = self.config
         phi = math.exp(-dt / c.correlation_time_s)
-        self._raw = phi * self._raw + math.sqrt(1 - phi * phi) * self._sigma_raw * self._rng.normal(
-            0.0, 1.0, 6
+        drive = math.sqrt(1 - phi * phi)
+        smooth = min(dt / c.smoothing_time_s, 1.0)
+        noise = self._normals.next()
+        self._raw = [
+            phi * r + drive * s * n
+            for r, s, n in zip(self._raw, self._sigma_raw.tolist(), noise, strict=True)
+        ]
+        self.error = np.array(
+            [e + (r - e) * smooth for e, r in zip(self.error.tolist(), self._raw, strict=True)]
         )
-        self.error += (self._raw - self.error) * min(dt / c.smoothing_time_s, 1.0)
 
     @property
     def pos_ned_m(self) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .airframes import Airframe
 from .params import Params
-from .rotation import G_M_S2, cross3, exp_so3, log_so3
+from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, mat_t_mul
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,7 +44,7 @@ class Contact:
 class AttitudeCommand:
     """What the position controller asks of the attitude loop: an attitude and a collective thrust."""
 
-    attitude_sp: np.ndarray  # 3x3, body -> NED
+    attitude_flat: Mat3  # the attitude setpoint, body -> NED, row-major
     thrust_norm: float  # 0..1 of the airframe's total thrust
     yaw_rate_ff_rad_s: float = 0.0
 
@@ -69,49 +69,46 @@ class Multicopter:
         self.truth = MulticopterTruth(pos_ned_m=np.array(pos_ned_m, dtype=float))
         self.truth.rot = exp_so3(np.array([0.0, 0.0, yaw_rad]))
         self.truth.surface = Surface(float(pos_ned_m[2]))
-        self._inertia = np.array(frame.inertia_kg_m2)
-        self._torque_max = np.array(frame.torque_max_nm)
         self._thrust_act = 0.0
-        self._torque_act = np.zeros(3)
-        self._rate_int = np.zeros(3)
-        self._prev_rate = np.zeros(3)
-        self._att_gain = np.zeros(3)
-        self._rate_p = np.zeros(3)
-        self._rate_i = np.zeros(3)
-        self._rate_d = np.zeros(3)
-        self._rate_max = np.zeros(3)
+        self._torque_act: Vec3 = (0.0, 0.0, 0.0)
+        self._rate_int: Vec3 = (0.0, 0.0, 0.0)
+        self._prev_rate: Vec3 = (0.0, 0.0, 0.0)
         self.reload_params()
 
     def reload_params(self) -> None:
         p = self.params
-        self._att_gain = np.array([p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]])
-        self._rate_p = np.array([p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"]])
-        self._rate_i = np.array([p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"]])
-        self._rate_d = np.array([p["MC_ROLLRATE_D"], p["MC_PITCHRATE_D"], 0.0])
-        self._rate_max = np.radians([p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"]])
+        self._att_gain = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
+        self._rate_p = (p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"])
+        self._rate_i = (p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"])
+        self._rate_d = (p["MC_ROLLRATE_D"], p["MC_PITCHRATE_D"], 0.0)
+        self._rate_max = tuple(
+            math.radians(p[k]) for k in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+        )
 
-    # -- controllers -------------------------------------------------------------------------
-    def _rate_setpoint(self, cmd: AttitudeCommand) -> np.ndarray:
+    # -- controllers (plain floats: numpy costs more than the arithmetic on 3-vectors) ----------
+    def _rate_setpoint(self, rot: Mat3, cmd: AttitudeCommand) -> Vec3:
         """mc_att_control: rotation error -> body rate setpoint (tilt first, yaw weighted)."""
-        err = log_so3(self.truth.rot.T @ cmd.attitude_sp)
-        rate_sp = self._att_gain * err
-        rate_sp[2] += cmd.yaw_rate_ff_rad_s
-        return np.minimum(np.maximum(rate_sp, -self._rate_max), self._rate_max)  # np.clip: 2x slower
+        ex, ey, ez = log_so3_flat(mat_t_mul(rot, cmd.attitude_flat))
+        (kx, ky, kz), (mx, my, mz) = self._att_gain, self._rate_max
+        return (
+            min(max(kx * ex, -mx), mx),
+            min(max(ky * ey, -my), my),
+            min(max(kz * ez + cmd.yaw_rate_ff_rad_s, -mz), mz),
+        )
 
-    def _torque_command(self, rate_sp: np.ndarray, dt: float, airborne: bool) -> np.ndarray:
+    def _torque_command(self, rate: Vec3, rate_sp: Vec3, dt: float, airborne: bool) -> Vec3:
         """mc_rate_control: PID on body rates, output normalized torque in [-1, 1]."""
-        rate = self.truth.rate_body_rad_s
-        rate_dot = (rate - self._prev_rate) / dt
-        self._prev_rate = rate.copy()
-        err = rate_sp - rate
-        out = self._rate_p * err + self._rate_int - self._rate_d * rate_dot
-        saturated = np.abs(out) >= 1.0
-        if airborne:  # PX4 freezes the rate integrator while landed
-            grow = ~saturated | (np.sign(err) != np.sign(out))
-            self._rate_int = np.minimum(
-                np.maximum(self._rate_int + np.where(grow, self._rate_i * err * dt, 0.0), -0.3), 0.3
-            )
-        return np.minimum(np.maximum(out, -1.0), 1.0)
+        out3, int3 = [0.0, 0.0, 0.0], list(self._rate_int)
+        for i in (0, 1, 2):
+            err = rate_sp[i] - rate[i]
+            out = self._rate_p[i] * err + int3[i] - self._rate_d[i] * (rate[i] - self._prev_rate[i]) / dt
+            # PX4 freezes the rate integrator while landed, and while saturated in the error's direction
+            if airborne and (-1.0 < out < 1.0 or (err > 0) != (out > 0) or (err < 0) != (out < 0)):
+                int3[i] = min(max(int3[i] + self._rate_i[i] * err * dt, -0.3), 0.3)
+            out3[i] = min(max(out, -1.0), 1.0)
+        self._prev_rate = rate
+        self._rate_int = tuple(int3)
+        return out3[0], out3[1], out3[2]
 
     # -- physics -----------------------------------------------------------------------------
     def step(
@@ -123,42 +120,59 @@ class Multicopter:
     ) -> Contact | None:
         """Advance the truth by dt. ``cmd`` None means disarmed (motors stopped)."""
         tr = self.truth
-        tau = self.frame.motor_time_constant_s
-        alpha = dt / (tau + dt)
+        fr = self.frame
+        rot = tuple(tr.rot.ravel().tolist())
+        rate = tuple(tr.rate_body_rad_s.tolist())
+        alpha = dt / (fr.motor_time_constant_s + dt)
         if cmd is None:
-            thrust_sp, torque_sp = 0.0, np.zeros(3)
-            self._rate_int[:] = 0.0
+            thrust_sp, (tx, ty, tz) = 0.0, (0.0, 0.0, 0.0)
+            self._rate_int = (0.0, 0.0, 0.0)
         else:
             thrust_sp = min(max(cmd.thrust_norm, 0.0), 1.0)
-            torque_sp = self._torque_command(self._rate_setpoint(cmd), dt, not tr.grounded)
+            tx, ty, tz = self._torque_command(rate, self._rate_setpoint(rot, cmd), dt, not tr.grounded)
         self._thrust_act += alpha * (thrust_sp - self._thrust_act)
-        self._torque_act += alpha * (torque_sp - self._torque_act)
+        ax, ay, az = self._torque_act
+        ax, ay, az = ax + alpha * (tx - ax), ay + alpha * (ty - ay), az + alpha * (tz - az)
+        self._torque_act = (ax, ay, az)
 
-        m = self.frame.mass_kg
-        body_z = tr.rot[:, 2]
-        thrust_n = self._thrust_act * self.frame.thrust_max_n
-        v_air = tr.vel_ned_m_s - wind_ned_m_s
-        speed_air = math.sqrt(float(v_air @ v_air))
-        drag = -(self.frame.drag_linear_n_per_m_s + self.frame.drag_quadratic_n_per_m2_s2 * speed_air) * v_air
-        force = -thrust_n * body_z + drag + np.array([0.0, 0.0, m * G_M_S2])
-        acc = force / m
+        m = fr.mass_kg
+        thrust_n = self._thrust_act * fr.thrust_max_n
+        vn, ve, vd = tr.vel_ned_m_s.tolist()
+        wn, we, wd = wind_ned_m_s.tolist()
+        an, ae, ad = vn - wn, ve - we, vd - wd  # airspeed
+        drag_k = fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * math.sqrt(
+            an * an + ae * ae + ad * ad
+        )
+        acc = (
+            (-thrust_n * rot[2] - drag_k * an) / m,
+            (-thrust_n * rot[5] - drag_k * ae) / m,
+            (-thrust_n * rot[8] - drag_k * ad) / m + G_M_S2,
+        )
 
-        if tr.grounded and surface.down_m > tr.pos_ned_m[2] + 0.02:
+        pn, pe, pd = tr.pos_ned_m.tolist()
+        if tr.grounded and surface.down_m > pd + 0.02:
             tr.grounded = False  # the surface went away from under the vehicle (off the deck's edge)
         if tr.grounded:
-            return self._step_grounded(dt, acc, surface)
-        torque = self._torque_act * self._torque_max
-        w = tr.rate_body_rad_s
-        w_dot = (torque - cross3(w, self._inertia * w)) / self._inertia
-        tr.rate_body_rad_s = w + w_dot * dt
-        tr.rot = tr.rot @ exp_so3(tr.rate_body_rad_s * dt)
-        tr.acc_ned_m_s2 = acc
-        tr.vel_ned_m_s = tr.vel_ned_m_s + acc * dt
-        tr.pos_ned_m = tr.pos_ned_m + tr.vel_ned_m_s * dt
-        if tr.pos_ned_m[2] >= surface.down_m and tr.vel_ned_m_s[2] >= 0.0:
-            rel = tuple(float(v) for v in tr.vel_ned_m_s - np.array(surface.vel_ned_m_s))
+            return self._step_grounded(dt, np.array(acc), surface)
+        (ix, iy, iz), (qx, qy, qz), (wx, wy, wz) = fr.inertia_kg_m2, fr.torque_max_nm, rate
+        hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
+        gx, gy, gz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
+        wx, wy, wz = (
+            wx + (ax * qx - gx) / ix * dt,
+            wy + (ay * qy - gy) / iy * dt,
+            wz + (az * qz - gz) / iz * dt,
+        )
+        tr.rate_body_rad_s = np.array((wx, wy, wz))
+        tr.rot = np.array(mat_mul(rot, exp_so3_flat((wx * dt, wy * dt, wz * dt)))).reshape(3, 3)
+        vn, ve, vd = vn + acc[0] * dt, ve + acc[1] * dt, vd + acc[2] * dt
+        pn, pe, pd = pn + vn * dt, pe + ve * dt, pd + vd * dt
+        tr.acc_ned_m_s2 = np.array(acc)
+        tr.vel_ned_m_s = np.array((vn, ve, vd))
+        tr.pos_ned_m = np.array((pn, pe, pd))
+        if pd >= surface.down_m and vd >= 0.0:
+            sn, se, sd = surface.vel_ned_m_s
             self._settle_on(surface)
-            return Contact(surface=surface, rel_vel_ned_m_s=rel)
+            return Contact(surface=surface, rel_vel_ned_m_s=(vn - sn, ve - se, vd - sd))
         tr.surface = surface
         return None
 

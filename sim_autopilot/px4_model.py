@@ -292,7 +292,9 @@ class Px4Multicopter:
         self.position_target = sp
         pressing = self.mode is FlightMode.TAKEOFF and sp is not None
         if sp is None or (self.detector.landed and not (pressing or self._wants_takeoff(sp))):
-            self.attitude_cmd = AttitudeCommand(self.body.truth.rot.copy(), 0.0)  # idle on the ground
+            self.attitude_cmd = AttitudeCommand(
+                tuple(self.body.truth.rot.ravel().tolist()), 0.0
+            )  # idle on the ground
             self.controller.reset()
             return
         est = self.est

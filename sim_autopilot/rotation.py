@@ -8,6 +8,9 @@ import numpy as np
 
 G_M_S2 = 9.80665
 
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # 3x3, row-major
+
 
 def euler_to_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
@@ -70,17 +73,67 @@ def log_so3(r: np.ndarray) -> np.ndarray:
     return (angle / (2 * math.sin(angle))) * v
 
 
-def body_z_to_matrix(body_z_ned: np.ndarray, yaw_rad: float) -> np.ndarray:
+def body_z_to_flat(body_z_ned: Vec3, yaw_rad: float) -> Mat3:
     """PX4's bodyzToAttitude: the attitude whose body z axis is ``body_z_ned`` with the given yaw."""
-    z = body_z_ned / np.linalg.norm(body_z_ned)
-    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x = cross3(y_c, z)
-    if z[2] < 0:  # upside down: keep the heading meaningful
-        x = -x
-    x /= np.linalg.norm(x)
-    y = cross3(z, x)
-    return np.column_stack((x, y, z))
+    z0, z1, z2 = body_z_ned
+    n = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    z0, z1, z2 = z0 / n, z1 / n, z2 / n
+    yc0, yc1 = -math.sin(yaw_rad), math.cos(yaw_rad)
+    x0, x1, x2 = yc1 * z2, -yc0 * z2, yc0 * z1 - yc1 * z0  # y_c x z
+    if z2 < 0:  # upside down: keep the heading meaningful
+        x0, x1, x2 = -x0, -x1, -x2
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0  # z x x
+    return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
 def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2 * math.pi) - math.pi
+
+
+# -- the same on plain floats, for the physics' inner loop (numpy's per-call cost dwarfs 3x3 math) --
+def mat_mul(a: Mat3, b: Mat3) -> Mat3:
+    """a @ b."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (
+        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
+    )  # fmt: skip
+
+
+def mat_t_mul(a: Mat3, b: Mat3) -> Mat3:
+    """a.T @ b."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (
+        a0 * b0 + a3 * b3 + a6 * b6, a0 * b1 + a3 * b4 + a6 * b7, a0 * b2 + a3 * b5 + a6 * b8,
+        a1 * b0 + a4 * b3 + a7 * b6, a1 * b1 + a4 * b4 + a7 * b7, a1 * b2 + a4 * b5 + a7 * b8,
+        a2 * b0 + a5 * b3 + a8 * b6, a2 * b1 + a5 * b4 + a8 * b7, a2 * b2 + a5 * b5 + a8 * b8,
+    )  # fmt: skip
+
+
+def exp_so3_flat(w: Vec3) -> Mat3:
+    """exp_so3 on floats."""
+    x, y, z = w
+    angle_sq = x * x + y * y + z * z
+    angle = math.sqrt(angle_sq)
+    if angle < 1e-9:
+        return (1.0, -z, y, z, 1.0, -x, -y, x, 1.0)
+    a = math.sin(angle) / angle
+    b = (1 - math.cos(angle)) / angle_sq
+    return (
+        1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z,
+        a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z,
+        -a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y),
+    )  # fmt: skip
+
+
+def log_so3_flat(r: Mat3) -> Vec3:
+    """log_so3 on floats."""
+    cos_angle = max(-1.0, min(1.0, (r[0] + r[4] + r[8] - 1) / 2))
+    angle = math.acos(cos_angle)
+    k = 0.5 if angle < 1e-6 else angle / (2 * math.sin(angle))
+    return k * (r[7] - r[5]), k * (r[2] - r[6]), k * (r[3] - r[1])

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from .noise import Normals
+
 
 class Wind:
     def __init__(
@@ -18,15 +20,20 @@ class Wind:
         self.mean = np.array(mean_ned_m_s, dtype=float)
         self.sigma = np.array([gust_sigma_m_s, gust_sigma_m_s, 0.3 * gust_sigma_m_s])
         self.tau = gust_time_s
-        self._rng = rng
         self.gust = rng.normal(0.0, 1.0, 3) * self.sigma
+        self.ned_m_s = self.mean + self.gust
+        self._normals = Normals(rng, 3)
 
     def step(self, dt: float) -> None:
         if not self.sigma.any():
             return
         phi = math.exp(-dt / self.tau)
-        self.gust = phi * self.gust + math.sqrt(1 - phi * phi) * self.sigma * self._rng.normal(0.0, 1.0, 3)
-
-    @property
-    def ned_m_s(self) -> np.ndarray:
-        return self.mean + self.gust
+        drive = math.sqrt(1 - phi * phi)
+        noise = self._normals.next()
+        self.gust = np.array(
+            [
+                phi * g + drive * s * n
+                for g, s, n in zip(self.gust.tolist(), self.sigma.tolist(), noise, strict=True)
+            ]
+        )
+        self.ned_m_s = self.mean + self.gust

@@ -4,6 +4,7 @@ import asyncio
 import json
 import math
 import random
+import sys
 import time
 
 import pytest
@@ -204,3 +205,25 @@ async def test_sigterm_stops_the_simulator_and_writes_its_report():
     report = json.loads(sim.report_path.read_text())
     assert report["sim_time_s"] > 0.9
     await sim.stop()
+
+
+async def test_setpoint_arrivals_are_stamped_by_the_kernel_and_match_the_send_times():
+    sent = []
+    async with (
+        SimProcess(free_udp_port(), free_udp_port(), extra=["--record-setpoints"]) as sim,
+        MavClient(sim.uav_port) as c,
+    ):
+        await c.wait("HEARTBEAT")  # the simulator knows where to answer
+        for _ in range(20):
+            sent.append(time.monotonic())
+            c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0x09C7, *[0] * 11))
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.2)
+        await sim.stop()
+    link = sim.report["links"]["uav"]
+    assert link["setpoint_arrival_stamps"] == ("kernel" if sys.platform == "linux" else "loop")
+    arrived, read = link["setpoint_rx_monotonic_s"], link["setpoint_read_monotonic_s"]
+    assert len(arrived) == len(read) == 20
+    for t_sent, t_arrived, t_read in zip(sent, arrived, read, strict=True):
+        assert t_sent - 0.001 <= t_arrived <= t_read + 1e-6  # the same clock as the sender's
+        assert t_arrived - t_sent < 0.05

@@ -118,6 +118,9 @@ async def land_on_ugv(
             inbox.clear()
             inputs = LandingInputs(_core_state(st), report, tags)
             out = core.step(inputs, st.t_s)
+            in_time = clock.now() <= deadline
+            if out.request is Request.NONE and in_time:  # on the tick; the bookkeeping after it
+                await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)
             if out.transition is not None:
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:
@@ -128,9 +131,8 @@ async def land_on_ugv(
             if out.request is Request.HOLD:
                 reason = core.transitions[-1].reason if core.transitions else "aborted"
                 raise ActionError(f"landing aborted, holding at {out.height_m or 0:.1f} m: {reason}")
-            if clock.now() > deadline:
+            if not in_time:
                 raise ActionError(f"landing not finished within {cfg.timeout_s:.0f} s (phase {core.phase})")
-            await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)
             await ticker.wait()
 
     try:

@@ -41,6 +41,10 @@ class MavsdkVehicle:
         self.node = StateNode(name, TelemetryAsync(system), clock)
         self._action = ActionAsync(system)
         self._offboard = OffboardAsync(system)
+        # the blocking plugin under the wrapper: a setpoint call only stores the setpoint and sends
+        # one datagram (microseconds), so it runs on the loop, on its deadline. The wrapper's hop
+        # through the default executor added milliseconds of jitter to the 100 Hz stream.
+        self._setpoints = self._offboard._plugin
         self._in_flight: set[asyncio.Task] = set()
 
     # -- state ------------------------------------------------------------------------------------
@@ -100,11 +104,11 @@ class MavsdkVehicle:
 
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         vn, ve, vd = vel_ned_m_s
-        await self._offboard.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad)))
+        self._setpoints.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         n, e, d = pos_ned_m
-        await self._offboard.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        self._setpoints.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def close(self) -> None:
         """Let the commands in flight finish before the connection is torn down."""

@@ -12,7 +12,10 @@ import asyncio
 import itertools
 import json
 import logging
+import socket
 import statistics
+import struct
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -52,22 +55,60 @@ def stream_stats(arrivals_s: list[float]) -> dict:
     }
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, server: SimServer, endpoint: VehicleEndpoint):
-        self.server = server
+SO_TIMESTAMPNS = 35  # Linux (asm-generic/socket.h); Python's socket module does not name it
+
+
+def _kernel_stamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram on arrival (Linux); False where it cannot."""
+    if sys.platform != "linux":
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+class _Link:
+    """One vehicle's UDP socket. Each datagram is stamped by the kernel when it arrives, so the
+    setpoint stream's timing is the sender's, not the moment this loop got round to reading it."""
+
+    def __init__(self, endpoint: VehicleEndpoint, world: World, bind_host: str):
         self.endpoint = endpoint
-        self.transport: asyncio.DatagramTransport | None = None
+        self.world = world
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.bind((bind_host, 0))
+        self.kernel_stamps = _kernel_stamps(self.sock)
+        asyncio.get_running_loop().add_reader(self.sock.fileno(), self._readable)
 
-    def connection_made(self, transport) -> None:
-        self.transport = transport
+    def _readable(self) -> None:
+        while True:
+            try:
+                data, ancillary, _, addr = self.sock.recvmsg(65535, 64)
+            except BlockingIOError:
+                return
+            except OSError:  # e.g. ICMP port unreachable while no client listens
+                self.endpoint.stats.counters["socket_errors"] += 1
+                return  # the socket stays readable if more is queued
+            read = time.monotonic()
+            arrived = read
+            for level, kind, payload in ancillary:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
+                    sec, nsec = struct.unpack("qq", payload[:16])  # CLOCK_REALTIME
+                    arrived = read - (time.time() - (sec + nsec * 1e-9))
+            for reply in self.endpoint.receive(data, self.world.time_s, min(arrived, read), read):
+                self.sendto(reply, addr)
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        replies = self.endpoint.receive(data, self.server.world.time_s, time.monotonic())
-        for r in replies:
-            self.transport.sendto(r, addr)
+    def sendto(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:  # a full buffer or nobody listening: UDP drops it, as the network would
+            self.endpoint.stats.counters["socket_errors"] += 1
 
-    def error_received(self, exc) -> None:  # e.g. ICMP port unreachable while no client listens
-        self.endpoint.stats.counters["socket_errors"] += 1
+    def close(self) -> None:
+        asyncio.get_running_loop().remove_reader(self.sock.fileno())
+        self.sock.close()
 
 
 class SimServer:
@@ -90,7 +131,7 @@ class SimServer:
             )
             for name, (model, sysid, mav_type) in vehicles.items()
         }
-        self._links: dict[str, list[tuple[asyncio.DatagramTransport, tuple]]] = {}
+        self._links: dict[str, list[tuple[_Link, tuple]]] = {}
         self.camera_stream = MjpegServer(ports.bind_host, ports.camera) if ports.camera is not None else None
         self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jpeg")
         self.overruns = 0
@@ -99,7 +140,6 @@ class SimServer:
         self.ready = asyncio.Event()
 
     async def _open(self) -> None:
-        loop = asyncio.get_running_loop()
         p = self.ports
         if self.camera_stream is not None:
             _ = self.world.camera  # build the scene now, not on the first tick of the paced loop
@@ -108,16 +148,13 @@ class SimServer:
             targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
             self._links[name] = []
             for target in targets:
-                transport, _ = await loop.create_datagram_endpoint(
-                    lambda n=name: _Protocol(self, self.endpoints[n]), local_addr=(p.bind_host, 0)
-                )
-                self._links[name].append((transport, target))
+                self._links[name].append((_Link(self.endpoints[name], self.world, p.bind_host), target))
 
     async def _close(self) -> None:
         self._encoder.shutdown(wait=False, cancel_futures=True)
         for links in self._links.values():
-            for transport, _ in links:
-                transport.close()
+            for link, _ in links:
+                link.close()
         if self.camera_stream is not None:
             await self.camera_stream.close()
 
@@ -151,9 +188,9 @@ class SimServer:
             out = ep.due(t)
             if not out:
                 continue
-            for transport, target in self._links[name]:
+            for link, target in self._links[name]:
                 for data in out:
-                    transport.sendto(data, target)
+                    link.sendto(data, target)
 
     async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None) -> None:
         """Run in real time until ``duration_s`` of simulation time has passed or ``stop`` is set."""
@@ -189,10 +226,14 @@ class SimServer:
         links = {}
         for name, ep in self.endpoints.items():
             info = {"counters": dict(sorted(ep.stats.counters.items()))}
-            rx = ep.stats.setpoint_rx_s
+            rx, read = ep.stats.setpoint_rx_s, ep.stats.setpoint_read_s
             if len(rx) > 2:
-                info["setpoint_stream"] = stream_stats(rx)
+                stamps = all(link.kernel_stamps for link, _ in self._links.get(name, []))
+                info["setpoint_arrival_stamps"] = "kernel" if stamps else "loop"
+                info["setpoint_stream"] = stream_stats(rx)  # as it arrived
+                info["setpoint_stream_read"] = stream_stats(read)  # as the simulator's loop read it
                 info["setpoint_rx_monotonic_s"] = [round(t, 6) for t in rx]
+                info["setpoint_read_monotonic_s"] = [round(t, 6) for t in read]
             links[name] = info
         rep["links"] = links
         if self.camera_stream is not None:
