@@ -26,7 +26,7 @@ class LoopClock:
         await asyncio.sleep(max(t_s - self.now(), 0.0))
 
 
-PRECISE_LAST_S = 0.003  # the last stretch before a deadline, slept precisely (the loop blocked)
+PRECISE_LAST_S = 0.0015  # the last stretch before a deadline (epoll rounds up to 1 ms), slept precisely
 
 
 class RealTimeClock(LoopClock):
