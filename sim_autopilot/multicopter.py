@@ -14,7 +14,7 @@ import numpy as np
 
 from .airframes import Airframe
 from .params import Params
-from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, mat_t_mul
+from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, transpose
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +88,7 @@ class Multicopter:
     # -- controllers (plain floats: numpy costs more than the arithmetic on 3-vectors) ----------
     def _rate_setpoint(self, rot: Mat3, cmd: AttitudeCommand) -> Vec3:
         """mc_att_control: rotation error -> body rate setpoint (tilt first, yaw weighted)."""
-        ex, ey, ez = log_so3_flat(mat_t_mul(rot, cmd.attitude_flat))
+        ex, ey, ez = log_so3_flat(mat_mul(transpose(rot), cmd.attitude_flat))
         (kx, ky, kz), (mx, my, mz) = self._att_gain, self._rate_max
         return (
             min(max(kx * ex, -mx), mx),
@@ -131,9 +131,9 @@ class Multicopter:
             thrust_sp = min(max(cmd.thrust_norm, 0.0), 1.0)
             tx, ty, tz = self._torque_command(rate, self._rate_setpoint(rot, cmd), dt, not tr.grounded)
         self._thrust_act += alpha * (thrust_sp - self._thrust_act)
-        ax, ay, az = self._torque_act
-        ax, ay, az = ax + alpha * (tx - ax), ay + alpha * (ty - ay), az + alpha * (tz - az)
-        self._torque_act = (ax, ay, az)
+        ux, uy, uz = self._torque_act  # normalized torque, after the motors' lag
+        ux, uy, uz = ux + alpha * (tx - ux), uy + alpha * (ty - uy), uz + alpha * (tz - uz)
+        self._torque_act = (ux, uy, uz)
 
         m = fr.mass_kg
         thrust_n = self._thrust_act * fr.thrust_max_n
@@ -158,9 +158,9 @@ class Multicopter:
         hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
         gx, gy, gz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
         wx, wy, wz = (
-            wx + (ax * qx - gx) / ix * dt,
-            wy + (ay * qy - gy) / iy * dt,
-            wz + (az * qz - gz) / iz * dt,
+            wx + (ux * qx - gx) / ix * dt,
+            wy + (uy * qy - gy) / iy * dt,
+            wz + (uz * qz - gz) / iz * dt,
         )
         tr.rate_body_rad_s = np.array((wx, wy, wz))
         tr.rot = np.array(mat_mul(rot, exp_so3_flat((wx * dt, wy * dt, wz * dt)))).reshape(3, 3)

@@ -63,16 +63,6 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + (math.sin(angle) / angle) * k + ((1 - math.cos(angle)) / angle**2) * (k @ k)
 
 
-def log_so3(r: np.ndarray) -> np.ndarray:
-    """Rotation vector of the rotation matrix r."""
-    cos_angle = max(-1.0, min(1.0, (r[0, 0] + r[1, 1] + r[2, 2] - 1) / 2))
-    angle = math.acos(cos_angle)
-    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    if angle < 1e-6:
-        return 0.5 * v
-    return (angle / (2 * math.sin(angle))) * v
-
-
 def body_z_to_flat(body_z_ned: Vec3, yaw_rad: float) -> Mat3:
     """PX4's bodyzToAttitude: the attitude whose body z axis is ``body_z_ned`` with the given yaw."""
     z0, z1, z2 = body_z_ned
@@ -104,15 +94,8 @@ def mat_mul(a: Mat3, b: Mat3) -> Mat3:
     )  # fmt: skip
 
 
-def mat_t_mul(a: Mat3, b: Mat3) -> Mat3:
-    """a.T @ b."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
-    return (
-        a0 * b0 + a3 * b3 + a6 * b6, a0 * b1 + a3 * b4 + a6 * b7, a0 * b2 + a3 * b5 + a6 * b8,
-        a1 * b0 + a4 * b3 + a7 * b6, a1 * b1 + a4 * b4 + a7 * b7, a1 * b2 + a4 * b5 + a7 * b8,
-        a2 * b0 + a5 * b3 + a8 * b6, a2 * b1 + a5 * b4 + a8 * b7, a2 * b2 + a5 * b5 + a8 * b8,
-    )  # fmt: skip
+def transpose(a: Mat3) -> Mat3:
+    return a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8]
 
 
 def exp_so3_flat(w: Vec3) -> Mat3:
@@ -132,7 +115,7 @@ def exp_so3_flat(w: Vec3) -> Mat3:
 
 
 def log_so3_flat(r: Mat3) -> Vec3:
-    """log_so3 on floats."""
+    """Rotation vector of the rotation matrix r."""
     cos_angle = max(-1.0, min(1.0, (r[0] + r[4] + r[8] - 1) / 2))
     angle = math.acos(cos_angle)
     k = 0.5 if angle < 1e-6 else angle / (2 * math.sin(angle))

@@ -13,10 +13,9 @@ from sim_autopilot.rotation import (
     euler_to_matrix,
     exp_so3,
     exp_so3_flat,
-    log_so3,
     log_so3_flat,
     mat_mul,
-    mat_t_mul,
+    transpose,
 )
 
 RNG = np.random.default_rng(7)
@@ -31,7 +30,7 @@ def _flat(m: np.ndarray) -> tuple:
 def test_products_match_numpy(k):
     a, b = ROTATIONS[k], ROTATIONS[k + 1]
     np.testing.assert_allclose(mat_mul(_flat(a), _flat(b)), (a @ b).ravel(), atol=1e-15)
-    np.testing.assert_allclose(mat_t_mul(_flat(a), _flat(b)), (a.T @ b).ravel(), atol=1e-15)
+    np.testing.assert_allclose(mat_mul(transpose(_flat(a)), _flat(b)), (a.T @ b).ravel(), atol=1e-15)
 
 
 @pytest.mark.parametrize("scale", [0.0, 1e-12, 1e-3, 0.5, 3.0])
@@ -40,7 +39,6 @@ def test_exp_and_log_match_numpy_from_zero_to_large_angles(scale):
     w = w / np.linalg.norm(w) * scale
     np.testing.assert_allclose(exp_so3_flat(tuple(w)), exp_so3(w).ravel(), atol=1e-14)
     r = exp_so3(w)
-    np.testing.assert_allclose(log_so3_flat(_flat(r)), log_so3(r), atol=1e-12)
     np.testing.assert_allclose(log_so3_flat(_flat(r)), w, atol=1e-7)
 
 
