@@ -122,6 +122,38 @@ def test_pause_resume_replace_and_emergency_land_commands():
     assert not world.uav.armed and abs(world.uav_body.truth.pos_ned_m[1] - 8.0) < 1.0  # landed there
 
 
+def test_replace_gives_new_actions_to_a_robot_whose_own_list_had_finished():
+    m = mission(
+        TAKEOFF,
+        {"action": "hold", "duration_s": 60, "expected_s": 60},
+        ugv=[{"action": "ugv_drive", "speed_m_s": 0.5, "heading_deg": 0, "duration_s": 2, "expected_s": 2}],
+    )
+    new = mission(
+        TAKEOFF,  # skipped: in the air already
+        {"action": "land", "expected_s": 20},
+        ugv=[{"action": "ugv_goto", "north_m": 5.0, "east_m": 3.0, "speed_m_s": 1.0, "expected_s": 20}],
+    )
+
+    async def body(ls):
+        manager = manager_for(ls, m)
+        run = asyncio.create_task(manager.run())
+        clock = ls.clock
+        while "ugv: ugv_drive" not in manager.result.done:  # the UGV's own list is done
+            await clock.sleep_until(clock.now() + 0.1)
+        await clock.sleep_until(clock.now() + 2.0)
+        manager.command("replace", new)
+        return await run
+
+    result, world = run_lockstep(
+        {"ugv": {"motion": None}, "uav": {"start": {"on_ugv": False, "north_m": -3}}}, body
+    )
+    assert result.outcome is Outcome.COMPLETED, result.reason
+    assert "ugv: ugv_goto" in result.done and "uav: land" in result.done
+    assert world.ugv_body.north_m == pytest.approx(5.0, abs=0.6)  # the truth: it drove there
+    assert world.ugv_body.east_m == pytest.approx(3.0, abs=0.6)
+    assert not world.uav.armed
+
+
 def test_the_command_parser_refuses_malformed_requests_and_changes_nothing(tmp_path):
     calls = []
 

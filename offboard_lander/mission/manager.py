@@ -6,7 +6,8 @@ behaviour on any failure, and the online commands (abort, emergency land, pause/
   and the result says why, with an outcome the CLI turns into an exit code.
 - ``pause`` interrupts the current actions (the UAV holds, the UGV stops); ``resume`` runs the
   interrupted actions again from their start. ``replace`` interrupts the same way and then runs
-  the new mission's actions instead of what was left.
+  the new mission's actions instead of what was left, for both robots (a robot whose own list had
+  finished waits for the other, so it takes new actions too).
 The same code runs for ``fly`` (MAVSDK vehicles, real time) and ``trial`` (in-process, lockstep).
 """
 
@@ -84,6 +85,7 @@ class MissionManager:
         self._current: dict[str, asyncio.Task] = {}
         self._running = asyncio.Event()
         self._running.set()
+        self._changed = asyncio.Event()  # a replace or a stop: robots waiting for work look again
         self._stop: tuple[Outcome, str, str] | None = None  # (outcome, reason, "land" | emergency)
 
     # -- online commands (called from the command channel; they never block) -------------------
@@ -95,6 +97,7 @@ class MissionManager:
             self._stop = (Outcome.ABORTED, why, "land" if name == "land" else "emergency")
             self._interrupt()
             self._running.set()
+            self._changed.set()
             return why
         if name == "pause":
             if not self._running.is_set():
@@ -111,8 +114,10 @@ class MissionManager:
             if mission is None:
                 raise LanderError("replace needs a mission")
             self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
-            self.mission = self.mission.model_copy(update={"landing": mission.landing})
+            ugv = self.mission.ugv.model_copy(update={"actions": mission.ugv.actions})
+            self.mission = self.mission.model_copy(update={"landing": mission.landing, "ugv": ugv})
             self._interrupt()
+            self._changed.set()  # a robot whose own list had finished gets the new one too
             n = len(mission.uav.actions) + len(mission.ugv.actions)
             return f"replaced the remaining actions with {n} from {mission.name!r}"
         raise LanderError(f"unknown command {name!r}")
@@ -156,7 +161,14 @@ class MissionManager:
         return self.result
 
     async def _robot(self, robot: str) -> None:
-        while self._stop is None and self._queues[robot]:
+        while self._stop is None:
+            if not self._queues[robot]:  # done; but a replace may bring more while the other runs
+                if not self._current and not any(self._queues.values()):
+                    self._changed.set()  # the whole mission is done: the other robot sees it too
+                    return
+                self._changed.clear()
+                await self._changed.wait()
+                continue
             await self._running.wait()  # paused: wait for resume (or an abort, which sets it too)
             if self._stop is not None:
                 return
