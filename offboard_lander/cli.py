@@ -167,6 +167,7 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
     from .flightlog import FlightLogError
     from .landing.params import PRESETS
     from .mission.schema import MissionError, load_mission
+    from .mission.vision import vision_pipeline
 
     try:
         mission = load_mission(mission_path)
@@ -185,6 +186,10 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
     for option, path in (("--report", report_path), ("--log", log_path)):
         if path is not None and not path.parent.is_dir():
             _fail(f"{option}: folder {path.parent} does not exist")
+    try:
+        vision_pipeline(mission, in_thread=False)  # a bad calibration file or marker table fails here
+    except LanderError as err:
+        _fail(str(err))
     cv2.setNumThreads(1)  # a trial runs on one core
     try:
         report = run_trial(world, mission, log_path)
@@ -254,7 +259,8 @@ def _run_cancellable(coro):
 )  # fmt: skip
 def fly(mission_path, connection, ugv_url, camera, log_path, command_port) -> None:
     """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
-    from .fly import FlyOptions, camera_source, fly_mission, needs_camera, vision_pipeline, with_links
+    from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
+    from .mission.vision import vision_pipeline
 
     mission = _load_mission_or_exit(mission_path)
     try:

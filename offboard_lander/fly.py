@@ -20,15 +20,11 @@ from .landing.core import LandingInputs, LandingOutput
 from .mission.commands import CommandServer
 from .mission.manager import MissionManager, MissionResult, Vision
 from .mission.schema import Mission
+from .mission.vision import vision_pipeline
 from .vehicle.discovery import check_url
 from .vehicle.mavsdk_vehicle import connect_vehicles
-from .vision.calibration import load_calibration, pinhole
-from .vision.detector import MarkerDetector
 from .vision.frames import FrameSource
-from .vision.markers import MarkerTable
 from .vision.open_source import open_frame_source
-from .vision.pipeline import VisionPipeline
-from .vision.transform import CameraMount, PoseHistory
 
 log = logging.getLogger(__name__)
 
@@ -71,20 +67,6 @@ def needs_camera(m: Mission) -> bool:
 def camera_source(m: Mission) -> FrameSource:
     """The camera the mission names (FrameSourceError for a specification that cannot be one)."""
     return open_frame_source(m.uav.camera.url, latency_s=m.uav.camera.latency_s)
-
-
-def vision_pipeline(m: Mission) -> VisionPipeline:
-    cam, mk = m.uav.camera, m.marker
-    cal = (
-        load_calibration(cam.calibration)
-        if cam.calibration
-        else pinhole(cam.width_px, cam.height_px, cam.hfov_deg)
-    )
-    sizes = {mk.id: mk.size_m} | ({mk.nested.id: mk.nested.size_m} if mk.nested else {})
-    table = MarkerTable(mk.dictionary, sizes, {mk.nested.id: mk.id} if mk.nested else {})
-    return VisionPipeline(
-        MarkerDetector(table, cal), CameraMount(offset_body_m=cam.mount_offset_m), PoseHistory()
-    )
 
 
 class LiveStatus:

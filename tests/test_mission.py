@@ -125,12 +125,23 @@ def test_read_log_rejects_a_file_that_is_not_a_flight_log(tmp_path):
         read_log(path)
 
 
-def test_fly_refuses_a_bad_calibration_file_before_connecting(tmp_path):
+def _mission_with_bad_calibration(tmp_path) -> str:
     cal = tmp_path / "cal.yaml"
     cal.write_text("not a calibration")
     text = LAND.read_text().replace("latency_s: 0.03}", f"latency_s: 0.03, calibration: {cal}}}")
     path = tmp_path / "m.yaml"
     path.write_text(text)
-    proc = run_cli("fly", "--mission", str(path), "--connection", "udpin://127.0.0.1:9")
+    return str(path)
+
+
+def test_fly_refuses_a_bad_calibration_file_before_connecting(tmp_path):
+    proc = run_cli(
+        "fly", "--mission", _mission_with_bad_calibration(tmp_path), "--connection", "udpin://127.0.0.1:9"
+    )
     assert proc.returncode == 2 and "cal.yaml" in proc.stderr and "Traceback" not in proc.stderr
     assert "connecting" not in proc.stdout
+
+
+def test_trial_builds_the_missions_vision_and_refuses_a_bad_calibration_file(tmp_path):
+    proc = run_cli("trial", "--mission", _mission_with_bad_calibration(tmp_path))
+    assert proc.returncode == 2 and "cal.yaml" in proc.stderr and "Traceback" not in proc.stderr

@@ -31,7 +31,7 @@ def run_lockstep(world_data: dict, body):
 
     async def main():
         with aiotools.VirtualClock().patch_loop():
-            async with lockstep(world) as ls:
+            async with lockstep(world, mission(TAKEOFF)) as ls:  # the default camera and marker
                 return await body(ls)
 
     return asyncio.run(main()), world

@@ -23,12 +23,9 @@ from offboard_lander.flightlog import FlightLog
 from offboard_lander.landing.core import Phase
 from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import Mission
+from offboard_lander.mission.vision import vision_pipeline
 from offboard_lander.tuning.metrics import overshoot_m, settling_time_s
-from offboard_lander.vision.calibration import pinhole
-from offboard_lander.vision.detector import MarkerDetector
-from offboard_lander.vision.markers import MarkerTable
 from offboard_lander.vision.pipeline import VisionPipeline
-from offboard_lander.vision.transform import CameraMount, PoseHistory
 
 from ..world import World
 from ..world_file import WorldConfig, parse_world
@@ -40,17 +37,6 @@ WORLD_STEP_S = 0.01
 
 MAX_SIM_S = 300.0
 TRACKED = (Phase.ESTIMATE, Phase.FOLLOW, Phase.DESCEND)
-
-
-def _vision(world: World) -> VisionPipeline:
-    cam = world.config.camera
-    m = world.config.ugv.marker
-    sizes = {m.id: m.size_m} | ({m.nested.id: m.nested.size_m} if m.nested else {})
-    nested = {m.nested.id: m.id} if m.nested else {}
-    table = MarkerTable(m.dictionary, sizes, nested)
-    detector = MarkerDetector(table, pinhole(cam.width_px, cam.height_px, cam.hfov_deg))
-    mount = CameraMount(offset_body_m=tuple(cam.mount_offset_m))
-    return VisionPipeline(detector, mount, PoseHistory(), in_thread=False)
 
 
 TRUTH_COLUMNS = (
@@ -80,15 +66,17 @@ class Lockstep:
 
 
 @contextlib.asynccontextmanager
-async def lockstep(world: World) -> AsyncIterator[Lockstep]:
-    """Run inside a virtual-time loop (aiotools.VirtualClock): the world advances whenever all wait."""
+async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
+    """Run inside a virtual-time loop (aiotools.VirtualClock): the world advances whenever all wait.
+
+    The vision pipeline is the mission's (its camera and marker), as ``fly`` builds it."""
     clock = LoopClock()
     ls = Lockstep(
         world,
         clock,
         {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
         LockstepCamera(world),
-        _vision(world),
+        vision_pipeline(mission, in_thread=False),
     )
 
     async def world_task() -> None:
@@ -171,7 +159,7 @@ def run_trial(config: WorldConfig, mission: Mission, log_path: Path | None = Non
         with aiotools.VirtualClock().patch_loop():
             async with contextlib.AsyncExitStack() as stack:
                 log = stack.enter_context(FlightLog(log_path, TRUTH_COLUMNS)) if log_path else None
-                ls = await stack.enter_async_context(lockstep(world))
+                ls = await stack.enter_async_context(lockstep(world, mission))
                 return await _trial(ls, mission, timeline, log)
 
     outcome = asyncio.run(main())

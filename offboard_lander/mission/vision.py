@@ -1,0 +1,27 @@
+"""The vision pipeline a mission describes: its camera's geometry (or calibration file) and its
+marker table. ``fly`` and ``trial`` both build it from here, so a trial checks the mission's camera
+settings too."""
+
+from __future__ import annotations
+
+from ..vision.calibration import load_calibration, pinhole
+from ..vision.detector import MarkerDetector
+from ..vision.markers import MarkerTable
+from ..vision.pipeline import VisionPipeline
+from ..vision.transform import CameraMount, PoseHistory
+from .schema import Mission
+
+
+def vision_pipeline(m: Mission, in_thread: bool = True) -> VisionPipeline:
+    """``in_thread=False`` for virtual time (VisionPipeline)."""
+    cam, mk = m.uav.camera, m.marker
+    cal = (
+        load_calibration(cam.calibration)
+        if cam.calibration
+        else pinhole(cam.width_px, cam.height_px, cam.hfov_deg)
+    )
+    sizes = {mk.id: mk.size_m} | ({mk.nested.id: mk.nested.size_m} if mk.nested else {})
+    table = MarkerTable(mk.dictionary, sizes, {mk.nested.id: mk.id} if mk.nested else {})
+    return VisionPipeline(
+        MarkerDetector(table, cal), CameraMount(offset_body_m=cam.mount_offset_m), PoseHistory(), in_thread
+    )
