@@ -5,6 +5,8 @@ PlotJuggler open it directly; blank cells where a value is unknown (no tag this 
 Columns: time and phase; the UAV's state (local NED); the UGV as reported (the UAV's local NED);
 the tags seen this tick; the estimate; the horizontal error and height; the setpoint and any
 request; the transition's reason. Extra columns (a simulator's ground truth) are appended by name.
+The landing's ticks fill them all; the other actions' ticks (phase: the action's name, such as
+takeoff or goto) fill the time, phase and states.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from pathlib import Path
 from typing import IO
 
 from .errors import LanderError
-from .landing.core import LandingInputs, LandingOutput
+from .landing.core import LandingInputs, LandingOutput, UgvReport
+from .vehicle.interface import VehicleState
 
 COLUMNS = (
     "t_s", "phase",
@@ -67,6 +70,18 @@ def tick_row(out: LandingOutput, inputs: LandingInputs) -> dict[str, str]:
     return row
 
 
+def state_row(phase: str, uav: VehicleState, ugv: UgvReport | None) -> dict[str, str]:
+    """One tick outside the landing (``phase``: the action, e.g. takeoff, goto): the states only."""
+    row = {"t_s": _f(uav.t_s, 3), "phase": phase, "uav_yaw_rad": _f(uav.yaw_rad)}
+    for i, axis in enumerate("ned"):
+        row[f"uav_{axis}_m"] = _f(uav.pos_ned_m[i])
+        row[f"uav_v{axis}_m_s"] = _f(uav.vel_ned_m_s[i])
+        row[f"ugv_{axis}_m"] = _f(ugv.deck_ned_m[i]) if ugv else ""
+    for i, axis in enumerate("ne"):
+        row[f"ugv_v{axis}_m_s"] = _f(ugv.vel_ned_m_s[i]) if ugv and ugv.vel_ned_m_s else ""
+    return row
+
+
 @dataclass
 class FlightLog:
     """Writes rows as they come (flushed every second of flight), so a crash keeps the log."""
@@ -76,6 +91,7 @@ class FlightLog:
     _file: IO[str] | None = None
     _writer: csv.DictWriter | None = None
     _last_flush_s: float = -math.inf
+    _last_t_s: float = -math.inf
 
     def __enter__(self) -> FlightLog:
         try:
@@ -87,13 +103,24 @@ class FlightLog:
         return self
 
     def write(self, out: LandingOutput, inputs: LandingInputs, extra: dict[str, float] | None = None) -> None:
-        row = tick_row(out, inputs)
+        """A landing tick."""
+        self._emit(out.t_s, tick_row(out, inputs), extra)
+
+    def write_state(
+        self, phase: str, uav: VehicleState, ugv: UgvReport | None, extra: dict[str, float] | None = None
+    ) -> None:
+        """A tick of any other action (state_row); none while the state is not newer than the log."""
+        if uav.t_s > self._last_t_s:
+            self._emit(uav.t_s, state_row(phase, uav, ugv), extra)
+
+    def _emit(self, t_s: float, row: dict[str, str], extra: dict[str, float] | None) -> None:
         if extra:
             row.update({k: _f(v) for k, v in extra.items()})
         self._writer.writerow(row)
-        if out.t_s - self._last_flush_s >= 1.0:
+        self._last_t_s = max(self._last_t_s, t_s)
+        if t_s - self._last_flush_s >= 1.0:
             self._file.flush()
-            self._last_flush_s = out.t_s
+            self._last_flush_s = t_s
 
     def __exit__(self, *exc) -> None:
         if self._file is not None:

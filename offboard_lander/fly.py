@@ -125,6 +125,7 @@ async def fly_mission(
             Vision(camera, vision) if camera is not None else None,
             on_tick,
             lambda robot, act: echo(f"{robot}: {act.action}"),
+            flight_log.write_state if flight_log is not None else None,
         )
         if opts.command_port is not None:
             server = await stack.enter_async_context(CommandServer(manager, opts.command_port))

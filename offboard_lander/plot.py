@@ -36,11 +36,13 @@ def _floats(col: list[str]) -> list[float]:
 
 
 def _shade(ax, t: list[float], phases: list[str]) -> None:
+    """The landing's phases; the other actions' ticks (takeoff, goto ...) stay unshaded."""
     start = 0
     for i in range(1, len(phases) + 1):
         if i == len(phases) or phases[i] != phases[start]:
-            ax.axvspan(t[start], t[min(i, len(t) - 1)], color=PHASE_COLOURS.get(phases[start], "#f4f4f4"),
-                       alpha=0.6, lw=0, label=phases[start])  # fmt: skip
+            if phases[start] in PHASE_COLOURS:
+                ax.axvspan(t[start], t[min(i, len(t) - 1)], color=PHASE_COLOURS[phases[start]],
+                           alpha=0.6, lw=0, label=phases[start])  # fmt: skip
             start = i
 
 
@@ -83,7 +85,7 @@ def plot_flight(log_path: str | Path, out_path: str | Path) -> plt.Figure:
     for axis, style in (("n", "-"), ("e", "--"), ("d", ":")):
         cmd.plot(t, _floats(cols[f"sp_v{axis}_m_s"]), style, label=f"v{axis}")
     cmd.set_ylabel("[m/s]")
-    cmd.set_xlabel("time since the landing started [s]")
+    cmd.set_xlabel("time since the log started [s]")
     for i, ax in enumerate(axes):
         handles, labels = ax.get_legend_handles_labels()
         seen = dict(zip(labels, handles, strict=True))  # one entry per phase, in the top panel only

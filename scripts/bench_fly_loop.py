@@ -24,6 +24,7 @@ from pathlib import Path
 
 from offboard_lander.flightlog import read_log
 from offboard_lander.fly import FlyOptions, fly_mission, with_links
+from offboard_lander.landing.core import Phase
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.mavsdk_vehicle import MavsdkVehicle
@@ -54,7 +55,8 @@ async def one_run(folder: Path, k: int) -> dict:
         result = await fly_mission(mission, FlyOptions(log_path=log), echo=lambda line: None)
         await sim.stop()
     cols = read_log(log)
-    t = [float(x) for x in cols["t_s"]]
+    landing = {str(p) for p in Phase}  # the log covers the whole flight; the window is the landing's
+    t = [float(x) for x, phase in zip(cols["t_s"], cols["phase"], strict=True) if phase in landing]
     link = sim.report["links"]["uav"]
     rx = [x for x in link["setpoint_rx_monotonic_s"] if t[0] <= x <= t[-1]]
     read = [x for x in link["setpoint_read_monotonic_s"] if t[0] <= x <= t[-1]]

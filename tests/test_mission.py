@@ -99,12 +99,16 @@ def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
     assert data["uav"]["touchdowns"][-1]["on_ugv_deck"]
     assert data["lockstep"]["speed_x"] > 2.0  # much faster than real time
     assert (tmp_path / "good.yaml").write_text(GOOD) and load_mission(tmp_path / "good.yaml")
-    # the flight log: one row per 100 Hz tick of the landing, the phases in order, the truth beside it
+    # the flight log: one row per 100 Hz tick of the whole flight, the actions and then the landing's
+    # phases in order, the truth beside them
     cols = read_log(log)
     t = np.array(cols["t_s"], dtype=float)
-    assert np.allclose(np.diff(t), 0.01, atol=1e-3)
-    phases = list(dict.fromkeys(cols["phase"]))
-    assert phases == ["search", "estimate", "follow", "descend", "touchdown", "done"]
+    assert np.all(np.diff(t) >= 0) and np.median(np.diff(t)) == pytest.approx(0.01, abs=1e-3)
+    assert np.max(np.diff(t)) < 0.025 and len(t) > 0.98 * (t[-1] - t[0]) / 0.01  # no holes
+    phases = [p for p in dict.fromkeys(cols["phase"]) if p != "idle"]
+    assert phases == ["takeoff", "goto", "search", "estimate", "follow", "descend", "touchdown", "done"]
+    climbing = np.array(cols["phase"]) == "takeoff"
+    assert -float(np.array(cols["true_uav_d_m"])[climbing].astype(float).min()) > 6.0  # up to about 7 m
     reasons = [r for r in cols["transition"] if r]
     assert reasons == [e["reason"] for e in data["lander"]["timeline"]]
     follow = np.array(cols["phase"]) == "follow"

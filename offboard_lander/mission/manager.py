@@ -24,13 +24,14 @@ from dataclasses import dataclass, field
 
 import pymap3d
 
-from ..actions.common import landed_and_disarmed
+from ..actions.common import Ticker, landed_and_disarmed
 from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
-from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv
+from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, ugv_report
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, first_error
-from ..vehicle.interface import Vehicle
+from ..landing.core import UgvReport
+from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
 from . import schema as s
@@ -73,13 +74,18 @@ class MissionManager:
         vision: Vision | None = None,
         on_tick: Callable | None = None,
         on_action: Callable[[str, object], None] | None = None,
+        on_state: Callable[[str, VehicleState, UgvReport | None], None] | None = None,
     ):
+        """``on_tick``: every tick of the landing (its output and inputs); ``on_state``: every
+        control tick outside it (the UAV's activity, its state, the UGV's report), for the log."""
         self.mission = mission
         self.vehicles = vehicles
         self.clock = clock
         self.vision = vision
         self.on_tick = on_tick
         self.on_action = on_action
+        self.on_state = on_state
+        self._in_emergency = False
         self.result = MissionResult()
         self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
         self._current: dict[str, asyncio.Task] = {}
@@ -137,6 +143,31 @@ class MissionManager:
 
     # -- running ----------------------------------------------------------------------------------
     async def run(self) -> MissionResult:
+        recorder = asyncio.create_task(self._record()) if self.on_state is not None else None
+        try:
+            return await self._run()
+        finally:
+            if recorder is not None:
+                recorder.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await recorder
+
+    async def _record(self) -> None:
+        """Every control tick outside the landing (which reports its own): the states, to on_state."""
+        ticker, deck_m = Ticker(self.clock), self.mission.ugv.deck_height_m
+        uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
+        while True:
+            queue = self._queues["uav"]
+            doing = queue[0].action if "uav" in self._current and queue else "idle"
+            if self._in_emergency:
+                doing = "emergency"
+            if doing != "land_on_ugv":
+                with contextlib.suppress(LanderError):
+                    st = uav.state()
+                    self.on_state(doing, st, ugv_report(st, ugv.state(), deck_m) if ugv is not None else None)
+            await ticker.wait()
+
+    async def _run(self) -> MissionResult:
         try:
             async with asyncio.TaskGroup() as tg:
                 for robot in ("uav", "ugv"):
@@ -254,6 +285,7 @@ class MissionManager:
     async def _emergency(self, how: str, wait: bool = True) -> None:
         """The UGV stops; the UAV, if flying: hold then land (or return), or land at once.
         ``wait``: until it is on the ground (not on Ctrl-C: PX4 lands it by itself)."""
+        self._in_emergency = True
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         with contextlib.suppress(LanderError):
             if ugv is not None and (self.mission.ugv.actions or "ugv" in self._current):

@@ -124,8 +124,17 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
             outcome["land_command_s"] = world.time_s
 
     async def mission_task() -> None:
+        def on_state(doing: str, uav, ugv) -> None:
+            log.write_state(doing, uav, ugv, truth_columns(world))
+
         manager = MissionManager(
-            mission, ls.vehicles, clock, Vision(ls.camera, ls.vision), on_tick, on_action
+            mission,
+            ls.vehicles,
+            clock,
+            Vision(ls.camera, ls.vision),
+            on_tick,
+            on_action,
+            on_state if log is not None else None,
         )
         result = await manager.run()
         if result.outcome is not Outcome.COMPLETED:
