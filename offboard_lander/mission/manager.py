@@ -131,11 +131,15 @@ class MissionManager:
     def status(self) -> str:
         parts = []
         for robot, queue in self._queues.items():
-            task = self._current.get(robot)
-            now = queue[0].action if task is not None and queue else "idle"
-            parts.append(f"{robot}: {now}, {max(len(queue) - (task is not None), 0)} more")
+            busy = robot in self._current
+            parts.append(f"{robot}: {self._doing(robot)}, {max(len(queue) - busy, 0)} more")
         state = "paused" if not self._running.is_set() else "ending" if self._stop else "running"
         return f"{state}; " + "; ".join(parts)
+
+    def _doing(self, robot: str) -> str:
+        """The action the robot is running, or idle."""
+        queue = self._queues[robot]
+        return queue[0].action if robot in self._current and queue else "idle"
 
     def _interrupt(self) -> None:
         for task in self._current.values():
@@ -157,10 +161,7 @@ class MissionManager:
         ticker, deck_m = Ticker(self.clock), self.mission.ugv.deck_height_m
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         while True:
-            queue = self._queues["uav"]
-            doing = queue[0].action if "uav" in self._current and queue else "idle"
-            if self._in_emergency:
-                doing = "emergency"
+            doing = "emergency" if self._in_emergency else self._doing("uav")
             if doing != "land_on_ugv":
                 with contextlib.suppress(LanderError):
                     st = uav.state()

@@ -114,7 +114,6 @@ class VehicleEndpoint:
         self.record_setpoints = record_setpoints
         self._hb_key = None
         self.blackouts_s = blackouts_s  # (start, end) of telemetry losses, simulation time
-        self._arrival = (0.0, 0.0)  # the datagram being handled: (arrived, read), host clock
 
     # -- outgoing -------------------------------------------------------------------------------
     def due(self, t_s: float) -> list[bytes]:
@@ -147,7 +146,7 @@ class VehicleEndpoint:
         """Handle one datagram; return the replies (acks, requested messages) for its sender.
 
         ``host_time_s``: when it arrived; ``read_time_s``: when it was read (default: on arrival)."""
-        self._arrival = (host_time_s, host_time_s if read_time_s is None else read_time_s)
+        arrival = (host_time_s, host_time_s if read_time_s is None else read_time_s)
         c = self.stats.counters
         c["datagrams"] += 1
         parser = mavlink.MAVLink(None)
@@ -170,7 +169,7 @@ class VehicleEndpoint:
                 c["wrong_target"] += 1
                 continue
             try:
-                replies.extend(self._dispatch(kind, msg, t_s))
+                replies.extend(self._dispatch(kind, msg, t_s, arrival))
             except (ValueError, OverflowError, TypeError, struct.error) as err:
                 c["rejected"] += 1
                 log.debug("rejected %s: %s", kind, err)
@@ -182,7 +181,7 @@ class VehicleEndpoint:
         comp = getattr(msg, "target_component", 0)
         return comp in (0, AUTOPILOT_COMPONENT)
 
-    def _dispatch(self, kind: str, msg, t_s: float) -> list[bytes]:
+    def _dispatch(self, kind: str, msg, t_s: float, arrival: tuple[float, float]) -> list[bytes]:
         c = self.stats.counters
         c[f"rx_{kind}"] += 1
         if kind == "HEARTBEAT":
@@ -194,8 +193,8 @@ class VehicleEndpoint:
                 return []
             self.model.offboard_setpoint(sp)
             if self.record_setpoints:
-                self.stats.setpoint_rx_s.append(self._arrival[0])
-                self.stats.setpoint_read_s.append(self._arrival[1])
+                self.stats.setpoint_rx_s.append(arrival[0])
+                self.stats.setpoint_read_s.append(arrival[1])
             return []
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, kind == "COMMAND_INT", t_s)
