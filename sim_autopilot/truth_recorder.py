@@ -120,5 +120,9 @@ class TruthRecorder:
                 "final_armed": w.uav.armed,
                 "final_mode": str(w.uav.nav_mode),
             },
-            "ugv": {"trajectory": self.ugv.as_dict(), "distance_driven_m": round(w.ugv_body.distance_m, 3)},
+            "ugv": {
+                "trajectory": self.ugv.as_dict(),
+                "distance_driven_m": round(w.ugv_body.distance_m, 3),
+                "final_mode": str(w.ugv.nav_mode),
+            },
         }

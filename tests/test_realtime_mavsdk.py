@@ -5,8 +5,10 @@ import math
 
 import pytest
 
+from offboard_lander.clock import LoopClock
 from offboard_lander.scenarios.demo_flight import DemoPlan, demo_flight
 from offboard_lander.sim_process import SimProcess, free_udp_port
+from offboard_lander.vehicle.mavsdk_vehicle import connect_vehicles
 
 pytestmark = pytest.mark.realtime
 
@@ -40,3 +42,19 @@ async def test_mavsdk_discovers_both_systems_flies_offboard_legs_lands_and_disar
     assert driven == pytest.approx(expected, abs=0.3)
     assert result.ugv_moved_m == pytest.approx(driven - 0.4 * 1.5, abs=3.0)  # GPS noise ~1 m
     assert report["realtime"]["overruns"] == 0
+
+
+async def test_offboard_starts_although_a_heartbeat_dropped_the_setpoint_set_before_it():
+    """MAVSDK forgets a setpoint set before ``start()`` when a heartbeat without OFFBOARD comes in
+    between (its 3 s grace period runs from the last ``start()``); CI once lost a flight to that race."""
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        clock = LoopClock()
+        async with connect_vehicles({"ugv": (sim.ugv_url, 2)}, clock) as vehicles:
+            ugv = vehicles["ugv"]
+            await ugv.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+            await asyncio.sleep(4.5)  # past the grace period; heartbeats come at 1 Hz
+            await ugv.start_offboard()
+            assert ugv.state().flight_mode == "OFFBOARD"
+            await ugv.hold()
+        await sim.stop()
+    assert sim.report["ugv"]["final_mode"] == "AUTO.LOITER"  # PX4 names Hold so

@@ -7,6 +7,9 @@ The command manager hides MAVSDK's pitfalls (DESIGN.md):
 - MAVSDK's offboard plugin re-sends the last setpoint on its own and stops silently when no
   heartbeat shows OFFBOARD: ``start_offboard`` waits until the vehicle reports OFFBOARD, or
   fails saying so. The actions stream their own setpoints at 100 Hz on absolute deadlines.
+- that same check also forgets a setpoint set *before* ``start()`` (its 3 s grace period runs
+  from the last ``start()``): a heartbeat arriving between the two makes ``start()`` fail with
+  NO_SETPOINT_SET. ``start_offboard`` sets the last setpoint again in the same call, just before.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ class MavsdkVehicle:
         # one datagram (microseconds), so it runs on the loop, on its deadline. The wrapper's hop
         # through the default executor added milliseconds of jitter to the 100 Hz stream.
         self._setpoints = self._offboard._plugin
+        self._last_setpoint: tuple[Callable[[object], object], object] | None = None
         self._in_flight: set[asyncio.Task] = set()
 
     # -- state ------------------------------------------------------------------------------------
@@ -96,7 +100,16 @@ class MavsdkVehicle:
         await self._command("return", self._action.return_to_launch)
 
     async def start_offboard(self) -> None:
-        await self._command("offboard start", self._offboard.start)
+        if self._last_setpoint is None:
+            raise CommandRefused(f"{self.name}: offboard start refused: no setpoint was set before it")
+        send, setpoint = self._last_setpoint
+
+        def start() -> None:
+            send(setpoint)  # MAVSDK may have dropped it on a heartbeat since (see the module doc)
+            self._setpoints.start()
+
+        loop = asyncio.get_running_loop()
+        await self._command("offboard start", lambda: loop.run_in_executor(None, start))
         await self._wait_mode("OFFBOARD", "offboard start")
 
     async def stop_offboard(self) -> None:
@@ -104,11 +117,15 @@ class MavsdkVehicle:
 
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         vn, ve, vd = vel_ned_m_s
-        self._setpoints.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad)))
+        setpoint = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
+        self._setpoints.set_velocity_ned(setpoint)
+        self._last_setpoint = (self._setpoints.set_velocity_ned, setpoint)
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         n, e, d = pos_ned_m
-        self._setpoints.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        setpoint = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
+        self._setpoints.set_position_ned(setpoint)
+        self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
 
     async def close(self) -> None:
         """Let the commands in flight finish before the connection is torn down."""
