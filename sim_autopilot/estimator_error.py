@@ -44,26 +44,27 @@ class EstimatorError:
         if not c.enabled:
             self._sigma[:] = 0.0
         # the low-pass filter takes a little variance away: give it back, so sigma is what it says
-        self._sigma_raw = self._sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)
+        self._sigma_raw = (self._sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)).tolist()
         self._raw = (rng.normal(0.0, 1.0, 6) * self._sigma_raw).tolist()
-        self.error = np.array(self._raw)  # start in the stationary state
+        self._error = list(self._raw)  # start in the stationary state
+        self.error = np.array(self._error)
         self._normals = Normals(rng, 6)
+        self._dt: float | None = None  # the step's constants, for the last dt (always the same)
 
     def step(self, dt: float) -> None:
         if not self.config.enabled:
             return
-        c = self.config
-        phi = math.exp(-dt / c.correlation_time_s)
-        drive = math.sqrt(1 - phi * phi)
-        smooth = min(dt / c.smoothing_time_s, 1.0)
+        if dt != self._dt:
+            c = self.config
+            phi = math.exp(-dt / c.correlation_time_s)
+            drive = math.sqrt(1 - phi * phi)
+            self._dt, self._phi, self._smooth = dt, phi, min(dt / c.smoothing_time_s, 1.0)
+            self._drive_sigma = [drive * s for s in self._sigma_raw]
+        phi, smooth = self._phi, self._smooth
         noise = self._normals.next()
-        self._raw = [
-            phi * r + drive * s * n
-            for r, s, n in zip(self._raw, self._sigma_raw.tolist(), noise, strict=True)
-        ]
-        self.error = np.array(
-            [e + (r - e) * smooth for e, r in zip(self.error.tolist(), self._raw, strict=True)]
-        )
+        self._raw = [phi * r + ds * n for r, ds, n in zip(self._raw, self._drive_sigma, noise, strict=True)]
+        self._error = [e + (r - e) * smooth for e, r in zip(self._error, self._raw, strict=True)]
+        self.error = np.array(self._error)
 
     @property
     def pos_ned_m(self) -> np.ndarray:

@@ -115,7 +115,7 @@ class Multicopter:
         self,
         dt: float,
         cmd: AttitudeCommand | None,
-        wind_ned_m_s: np.ndarray,
+        wind_ned_m_s: tuple[float, float, float],
         surface: Surface,
     ) -> Contact | None:
         """Advance the truth by dt. ``cmd`` None means disarmed (motors stopped)."""
@@ -138,7 +138,7 @@ class Multicopter:
         m = fr.mass_kg
         thrust_n = self._thrust_act * fr.thrust_max_n
         vn, ve, vd = tr.vel_ned_m_s.tolist()
-        wn, we, wd = wind_ned_m_s.tolist()
+        wn, we, wd = wind_ned_m_s
         an, ae, ad = vn - wn, ve - we, vd - wd  # airspeed
         drag_k = fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * math.sqrt(
             an * an + ae * ae + ad * ad

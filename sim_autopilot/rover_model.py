@@ -126,11 +126,12 @@ class Px4Rover:
     # -- the control tick ---------------------------------------------------------------------
     def _estimate(self) -> EstimatedState:
         b = self.body
+        en, ee, _, evn, eve, _ = self.estimator_error.error.tolist()  # a rover reports no vertical error
+        on, oe, od = self.origin_ned_m.tolist()
+        vn, ve, _ = b.vel_ned_m_s
         return EstimatedState(
-            pos_ned_m=np.array([b.north_m, b.east_m, 0.0])
-            - self.origin_ned_m
-            + self.estimator_error.pos_ned_m * [1, 1, 0],
-            vel_ned_m_s=np.array(b.vel_ned_m_s) + self.estimator_error.vel_ned_m_s * [1, 1, 0],
+            pos_ned_m=np.array((b.north_m - on + en, b.east_m - oe + ee, -od)),
+            vel_ned_m_s=np.array((vn + evn, ve + eve, 0.0)),
             roll_rad=0.0,
             pitch_rad=0.0,
             yaw_rad=b.heading_rad,

@@ -17,23 +17,21 @@ class Wind:
         gust_time_s: float,
         rng: np.random.Generator,
     ):
-        self.mean = np.array(mean_ned_m_s, dtype=float)
-        self.sigma = np.array([gust_sigma_m_s, gust_sigma_m_s, 0.3 * gust_sigma_m_s])
+        self.mean = tuple(float(v) for v in mean_ned_m_s)
+        self.sigma = (gust_sigma_m_s, gust_sigma_m_s, 0.3 * gust_sigma_m_s)
         self.tau = gust_time_s
-        self.gust = rng.normal(0.0, 1.0, 3) * self.sigma
-        self.ned_m_s = self.mean + self.gust
+        self.gust = (rng.normal(0.0, 1.0, 3) * self.sigma).tolist()
+        self.ned_m_s = self._total()
         self._normals = Normals(rng, 3)
 
+    def _total(self) -> tuple[float, float, float]:
+        return tuple(m + g for m, g in zip(self.mean, self.gust, strict=True))
+
     def step(self, dt: float) -> None:
-        if not self.sigma.any():
+        if not any(self.sigma):
             return
         phi = math.exp(-dt / self.tau)
         drive = math.sqrt(1 - phi * phi)
         noise = self._normals.next()
-        self.gust = np.array(
-            [
-                phi * g + drive * s * n
-                for g, s, n in zip(self.gust.tolist(), self.sigma.tolist(), noise, strict=True)
-            ]
-        )
-        self.ned_m_s = self.mean + self.gust
+        self.gust = [phi * g + drive * s * n for g, s, n in zip(self.gust, self.sigma, noise, strict=True)]
+        self.ned_m_s = self._total()

@@ -26,6 +26,7 @@ from .wind import Wind
 from .world_file import WorldConfig
 
 CONTROL_HZ = 100
+GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is not
 
 
 class World:
@@ -109,7 +110,7 @@ class World:
                 pivot_ned_m=pivot_ned_m,
                 name="ugv_deck",
             )
-        return Surface(0.0)
+        return GROUND
 
     def step(self) -> None:
         """Advance one physics tick."""

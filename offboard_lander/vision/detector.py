@@ -1,7 +1,10 @@
 """ArUco detection with region-of-interest tracking, nested markers, and metric pose.
 
 - ROI tracking: the next frame is searched around the last detection first (much cheaper than a
-  full frame); when nothing is found there the full frame is searched.
+  full frame); when nothing is found there the full frame is searched. A region is searched for
+  markers of the same least size in pixels as the full frame is: OpenCV's minimum perimeter is a
+  fraction of the image searched, so a small crop would otherwise chase every speck of ground
+  texture (it made a 140 px crop cost 40 % of a whole frame).
 - Nested markers: OpenCV reports one marker of a nested pair (the inner one, even when it is a
   few pixels wide). When an inner marker is found, it is painted white and its region searched
   again, which yields the outer marker too (its central cells are white by design).
@@ -27,6 +30,7 @@ log = logging.getLogger(__name__)
 ROI_GROWTH = 1.6  # the search region around the last marker, in units of its half-size ...
 ROI_MARGIN_PX = 24  # ... plus this many pixels
 EDGE_PX = 2.0  # a marker with a corner this close to the image edge is only partly visible
+MIN_PERIMETER_RATE = 0.03  # OpenCV's default: of the larger side of the frame, in a crop as well
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +61,8 @@ class MarkerDetector:
         self.table = table
         self.cal = calibration
         self.roi_tracking = roi_tracking
-        self._aruco = cv2.aruco.ArucoDetector(table.aruco_dictionary(), _parameters())
+        self._params = _parameters()
+        self._aruco = cv2.aruco.ArucoDetector(table.aruco_dictionary(), self._params)
         self._roi: tuple[int, int, int, int] | None = None
         self.stats: Counter = Counter()
 
@@ -68,6 +73,10 @@ class MarkerDetector:
     def _detect_in(self, gray: np.ndarray, box: tuple[int, int, int, int] | None) -> dict[int, np.ndarray]:
         x0, y0 = (box[0], box[1]) if box else (0, 0)
         img = gray[box[1] : box[3], box[0] : box[2]] if box else gray
+        rate = MIN_PERIMETER_RATE * max(gray.shape) / max(img.shape)
+        if rate != self._params.minMarkerPerimeterRate:
+            self._params.minMarkerPerimeterRate = rate
+            self._aruco.setDetectorParameters(self._params)
         corners, ids, _ = self._aruco.detectMarkers(img)
         found: dict[int, np.ndarray] = {}
         if ids is None:
@@ -94,9 +103,13 @@ class MarkerDetector:
                 continue
             c = found[small]
             ratio = self.table.sizes_m[big] / self.table.sizes_m[small]
+            centre = c.mean(axis=0)
+            outer_corners = centre + (c - centre) * ratio
+            h, w = gray.shape[:2]
+            if (outer_corners < -EDGE_PX).any() or (outer_corners > (w - 1 + EDGE_PX, h - 1 + EDGE_PX)).any():
+                continue  # the outer marker reaches out of the image: OpenCV cannot find it there
             box = self._box_around(c, ratio * 1.25, gray.shape)
             patch = gray[box[1] : box[3], box[0] : box[2]].copy()
-            centre = c.mean(axis=0)
             quiet = (centre + (c - centre) * 1.5 - (box[0], box[1])).astype(np.int32)
             cv2.fillConvexPoly(patch, quiet, 255)
             outer = self._detect_in(patch, None)

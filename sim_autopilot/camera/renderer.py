@@ -21,6 +21,7 @@ from .scene import GROUND_PX_PER_M, DeckTexture
 # the image's right is the body's right, the image's up is the body's forward
 R_BODY_FROM_CAM = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 NOISE_FRAMES = 8
+NOISE_SHIFT_PX = 64
 
 
 def intrinsics(spec: CameraSpec) -> np.ndarray:
@@ -53,9 +54,13 @@ class Renderer:
         self._period = ground.shape[0]
         w, h = spec.width_px, spec.height_px
         sigma = spec.noise_sigma
-        self._noise = (
-            [rng.normal(0, sigma, (h, w)).astype(np.int16) for _ in range(NOISE_FRAMES)] if sigma else []
-        )
+        # NOISE_FRAMES frames of sensor noise, each a window of one field at its own offset (one
+        # draw instead of eight: every frame's noise is still i.i.d. per pixel)
+        field = (
+            rng.standard_normal((h + NOISE_SHIFT_PX, w + NOISE_SHIFT_PX), dtype=np.float32) * sigma
+        ).astype(np.int16)
+        offsets = rng.integers(0, NOISE_SHIFT_PX + 1, (NOISE_FRAMES, 2)).tolist()
+        self._noise = [field[dy : dy + h, dx : dx + w] for dy, dx in offsets] if sigma else []
         # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
         # background then costs one copy
         n = self._period

@@ -8,6 +8,7 @@ the full-resolution level. The deck's texture axes: columns to the UGV's right, 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -94,14 +95,16 @@ def make_ground(rng: np.random.Generator) -> np.ndarray:
     with no seam."""
     n = GROUND_SIZE_PX
     white = rng.standard_normal((n, n), dtype=np.float32)
-    tex = np.fft.irfft2(np.fft.rfft2(white) * _ground_filter(n), s=(n, n))
+    spectrum = cv2.dft(white, flags=cv2.DFT_COMPLEX_OUTPUT) * _ground_filter(n)
+    tex = cv2.idft(spectrum, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
     tex = 128 + 32 * (tex - tex.mean()) / tex.std()
     return np.clip(tex, 30, 220).astype(np.uint8)
 
 
+@functools.cache
 def _ground_filter(n: int) -> np.ndarray:
-    """Soft blobs plus some fine grain (the shape of the ground's spatial spectrum)."""
-    fy = np.fft.fftfreq(n)[:, None]
-    fx = np.fft.rfftfreq(n)[None, :]
-    radius = np.hypot(fy, fx)
-    return np.exp(-((radius / 0.02) ** 2)) + 0.15 * (radius < 0.25)
+    """Soft blobs plus some fine grain (the shape of the ground's spatial spectrum), (n, n, 1)."""
+    f = np.fft.fftfreq(n)
+    radius = np.hypot(f[:, None], f[None, :])
+    gain = np.exp(-((radius / 0.02) ** 2)) + 0.15 * (radius < 0.25)
+    return gain.astype(np.float32)[:, :, None]
