@@ -15,8 +15,6 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import pymap3d
-
 from ..clock import Clock
 from ..errors import ActionError, FrameSourceError, LanderError, first_error
 from ..landing.core import (
@@ -30,6 +28,7 @@ from ..landing.core import (
     UgvReport,
 )
 from ..landing.params import LandingParams
+from ..vehicle.geo import local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource, LocalTimeFrames
 from ..vision.pipeline import VisionPipeline
@@ -61,16 +60,9 @@ class LandingResult:
 
 def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvReport:
     """The UGV's GPS position as the top of its deck, in the UAV's local NED frame."""
-    h = uav.home
-    n, e, d = pymap3d.geodetic2ned(
-        ugv.position.lat_deg,
-        ugv.position.lon_deg,
-        ugv.position.alt_amsl_m,
-        h.lat_deg,
-        h.lon_deg,
-        h.alt_amsl_m,
-    )
-    return UgvReport(ugv.t_s, (float(n), float(e), float(d) - deck_height_m), ugv.vel_ned_m_s)
+    p = ugv.position
+    n, e, d = local_ned_m(uav.home, p.lat_deg, p.lon_deg, p.alt_amsl_m)
+    return UgvReport(ugv.t_s, (n, e, d - deck_height_m), ugv.vel_ned_m_s)
 
 
 def _core_state(st: VehicleState) -> UavState:

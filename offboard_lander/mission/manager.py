@@ -22,8 +22,6 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import pymap3d
-
 from ..actions.common import Ticker, landed_and_disarmed
 from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
 from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, ugv_report
@@ -31,6 +29,7 @@ from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, first_error
 from ..landing.core import UgvReport
+from ..vehicle.geo import local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
@@ -269,10 +268,8 @@ class MissionManager:
         if act.north_m is not None:
             return act.north_m, act.east_m, -act.altitude_m
         h = v.state().home
-        n, e, _ = pymap3d.geodetic2ned(
-            act.lat_deg, act.lon_deg, h.alt_amsl_m, h.lat_deg, h.lon_deg, h.alt_amsl_m
-        )
-        return float(n), float(e), -act.altitude_m
+        n, e, _ = local_ned_m(h, act.lat_deg, act.lon_deg, h.alt_amsl_m)
+        return n, e, -act.altitude_m
 
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:

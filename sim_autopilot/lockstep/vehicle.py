@@ -29,6 +29,7 @@ class InProcessVehicle:
         self.name = which
         self.model = world.uav if which == "uav" else world.ugv
         self.home = ned_to_geo(world.home, *self.model.origin_ned_m)
+        self._home = GeoPosition(self.home.lat_deg, self.home.lon_deg, self.home.alt_amsl_m)
         self.commands: list[str] = []
         self._cached: tuple[int, VehicleState] | None = None
 
@@ -46,13 +47,13 @@ class InProcessVehicle:
         g = ned_to_geo(self.home, *e.pos_ned_m)
         return VehicleState(
             t_s=self.world.time_s,
-            pos_ned_m=tuple(float(v) for v in e.pos_ned_m),
-            vel_ned_m_s=tuple(float(v) for v in e.vel_ned_m_s),
+            pos_ned_m=tuple(e.pos_ned_m.tolist()),
+            vel_ned_m_s=tuple(e.vel_ned_m_s.tolist()),
             roll_rad=e.roll_rad,
             pitch_rad=e.pitch_rad,
             yaw_rad=e.yaw_rad,
             position=GeoPosition(g.lat_deg, g.lon_deg, g.alt_amsl_m),
-            home=GeoPosition(self.home.lat_deg, self.home.lon_deg, self.home.alt_amsl_m),
+            home=self._home,
             armed=m.armed,
             in_air=not m.landed,
             landed_state=m.landed_state.name,
