@@ -18,6 +18,7 @@ import click
 import yaml
 
 from . import __version__
+from .clock import run_realtime
 from .errors import LanderError
 from .vehicle.mavsdk_log import route_mavsdk_logs
 
@@ -131,7 +132,7 @@ def sim(
         sys.stdout.flush()
 
     try:
-        report = asyncio.run(serve(config, ports, duration, report_path, record_setpoints, ready))
+        report = run_realtime(serve(config, ports, duration, report_path, record_setpoints, ready))
     except OSError as err:
         _fail(f"cannot open the simulator's sockets: {err.strerror or err}", EXIT_FAILED)
     except SimError as err:
@@ -236,7 +237,7 @@ def _run_cancellable(coro):
         return await coro
 
     try:
-        return asyncio.run(main())
+        return run_realtime(main())
     except (asyncio.CancelledError, KeyboardInterrupt):
         _fail("interrupted (a flying UAV: offboard stopped, hold then land commanded)", EXIT_INTERRUPTED)
 

@@ -2,14 +2,22 @@
 
 ``LoopClock`` reads the running asyncio loop's clock, so the very same code runs in real time
 (``fly``) and in virtual time (``trial``, where the loop's clock jumps whenever every task waits).
-``RealTimeClock`` is the same clock with deadlines kept to a fraction of a millisecond, for ``fly``.
+
+In real time the loop's timers must keep 100 Hz deadlines. asyncio's default loop on Linux waits
+in epoll, which takes whole milliseconds and rounds up: every timer fired up to 1 ms late, and a
+100 Hz setpoint period jittered by a millisecond. ``run_realtime`` runs a loop that waits in
+select(2) instead, whose timeout has microseconds: the timers fire a fraction of a millisecond
+after their deadline, and nothing has to block the loop to get there.
 """
 
 from __future__ import annotations
 
 import asyncio
-import time
-from typing import Protocol
+import selectors
+from collections.abc import Coroutine
+from typing import Protocol, TypeVar
+
+T = TypeVar("T")
 
 
 class Clock(Protocol):
@@ -26,17 +34,13 @@ class LoopClock:
         await asyncio.sleep(max(t_s - self.now(), 0.0))
 
 
-PRECISE_LAST_S = 0.0015  # the last stretch before a deadline (epoll rounds up to 1 ms), slept precisely
+def realtime_loop() -> asyncio.AbstractEventLoop:
+    """An event loop whose timers have microsecond resolution (select's; file descriptors below
+    1024, which a process with a handful of sockets keeps)."""
+    return asyncio.SelectorEventLoop(selectors.SelectSelector())
 
 
-class RealTimeClock(LoopClock):
-    """The loop's timers wake up to 1 ms late (epoll's resolution, rounded up), which made the
-    100 Hz setpoint period jitter by a millisecond: wait on the loop until just before the
-    deadline, then sleep the rest precisely (blocking the loop for at most PRECISE_LAST_S, while
-    other threads run). Real time only: in virtual time the loop's clock is not the wall's."""
-
-    async def sleep_until(self, t_s: float) -> None:
-        await asyncio.sleep(max(t_s - self.now() - PRECISE_LAST_S, 0.0))  # always yields to the loop
-        rest_s = t_s - self.now()
-        if rest_s > 0:
-            time.sleep(rest_s)  # noqa: ASYNC251 -- deliberate: a bounded, precise block
+def run_realtime(coro: Coroutine[object, object, T]) -> T:
+    """``asyncio.run`` on a ``realtime_loop``: for everything that keeps real-time deadlines."""
+    with asyncio.Runner(loop_factory=realtime_loop) as runner:
+        return runner.run(coro)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .clock import RealTimeClock
+from .clock import LoopClock
 from .flightlog import FlightLog
 from .landing.core import LandingInputs, LandingOutput
 from .mission.commands import CommandServer
@@ -95,7 +95,7 @@ class LiveStatus:
 async def fly_mission(
     mission: Mission, opts: FlyOptions, echo: Callable[[str], None] = log.info
 ) -> MissionResult:
-    clock = RealTimeClock()
+    clock = LoopClock()  # on run_realtime's loop (the CLI's): its timers keep the 100 Hz deadlines
     robots = {"uav": (mission.uav.connection, mission.uav.system_id)}
     if needs_ugv(mission):
         robots["ugv"] = (mission.ugv.connection, mission.ugv.system_id)

@@ -14,7 +14,6 @@ tag observation, the frame's capture time. Prints, over the landing phase only:
 from __future__ import annotations
 
 import argparse
-import asyncio
 import os
 import platform
 import statistics
@@ -22,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from offboard_lander.clock import run_realtime
 from offboard_lander.flightlog import read_log
 from offboard_lander.fly import FlyOptions, fly_mission, with_links
 from offboard_lander.landing.core import Phase
@@ -118,4 +118,4 @@ async def main() -> None:
 
 
 if __name__ == "__main__":
-    asyncio.run(main())
+    run_realtime(main())  # the loop `fly` runs on

@@ -1,39 +1,52 @@
-"""The real-time clock keeps deadlines precisely and still lets the loop run while it waits."""
+"""The real-time loop: deadlines are never kept early, and waiting never blocks the loop."""
 
 from __future__ import annotations
 
 import asyncio
+import selectors
 
-from offboard_lander.clock import PRECISE_LAST_S, RealTimeClock
+from offboard_lander.clock import LoopClock, realtime_loop, run_realtime
 
 
-async def test_sleep_until_never_returns_before_the_deadline_and_lets_others_run():
-    clock = RealTimeClock()
-    ticks = 0
-
-    async def other() -> None:
-        nonlocal ticks
-        while True:
-            ticks += 1
-            await asyncio.sleep(0.001)
-
-    task = asyncio.create_task(other())
+def test_run_realtime_waits_in_select_not_epoll():
+    """select(2) takes a timeout in microseconds; epoll rounds it up to whole milliseconds."""
+    loop = realtime_loop()
     try:
-        for k in range(20):
-            deadline = clock.now() + 0.01 + 0.001 * (k % 3)
-            await clock.sleep_until(deadline)
-            assert clock.now() >= deadline
+        assert isinstance(loop._selector, selectors.SelectSelector)
     finally:
-        task.cancel()
-    assert ticks >= 20  # the loop ran the other task during the waits
+        loop.close()
 
 
-async def test_a_deadline_in_the_past_or_near_still_yields():
-    clock = RealTimeClock()
-    ran = asyncio.Event()
-    asyncio.get_running_loop().call_soon(ran.set)
-    await clock.sleep_until(clock.now() - 1.0)
-    assert ran.is_set()
-    deadline = clock.now() + PRECISE_LAST_S / 2
-    await clock.sleep_until(deadline)
-    assert clock.now() >= deadline
+def test_deadlines_are_never_early_and_other_tasks_run_meanwhile():
+    async def main() -> tuple[list[float], int]:
+        clock, ticks, early = LoopClock(), 0, []
+
+        async def other() -> None:
+            nonlocal ticks
+            while True:
+                ticks += 1
+                await asyncio.sleep(0.001)
+
+        task = asyncio.create_task(other())
+        try:
+            for k in range(20):
+                deadline = clock.now() + 0.004 + 0.0003 * k  # sub-millisecond steps
+                await clock.sleep_until(deadline)
+                early.append(deadline - clock.now())
+        finally:
+            task.cancel()
+        return early, ticks
+
+    early, ticks = run_realtime(main())
+    assert max(early) <= 0.0
+    assert ticks >= 20  # the other task ran during every wait
+
+
+def test_a_deadline_in_the_past_still_yields_to_the_loop():
+    async def main() -> bool:
+        clock, ran = LoopClock(), asyncio.Event()
+        asyncio.get_running_loop().call_soon(ran.set)
+        await clock.sleep_until(clock.now() - 1.0)
+        return ran.is_set()
+
+    assert run_realtime(main())
