@@ -161,7 +161,9 @@ class MissionManager:
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         while True:
             doing = "emergency" if self._in_emergency else self._doing("uav")
-            if doing != "land_on_ugv":
+            if doing == "land_on_ugv":  # it reports its own ticks: sleep until it has ended
+                await asyncio.wait([self._current["uav"]])
+            else:
                 with contextlib.suppress(LanderError):
                     st = uav.state()
                     self.on_state(doing, st, ugv_report(st, ugv.state(), deck_m) if ugv is not None else None)
