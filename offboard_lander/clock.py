@@ -7,13 +7,16 @@ In real time the loop's timers must keep 100 Hz deadlines. asyncio's default loo
 in epoll, which takes whole milliseconds and rounds up: every timer fired up to 1 ms late, and a
 100 Hz setpoint period jittered by a millisecond. ``run_realtime`` runs a loop that waits in
 select(2) instead, whose timeout has microseconds: the timers fire a fraction of a millisecond
-after their deadline, and nothing has to block the loop to get there.
+after their deadline, and nothing has to block the loop to get there. It also makes other threads
+(detection, frame decoding, MAVSDK's callbacks) hand the GIL back to the loop within 1 ms instead
+of Python's default 5 ms, when the loop wakes while one of them runs Python code.
 """
 
 from __future__ import annotations
 
 import asyncio
 import selectors
+import sys
 from collections.abc import Coroutine
 from typing import Protocol, TypeVar
 
@@ -40,7 +43,15 @@ def realtime_loop() -> asyncio.AbstractEventLoop:
     return asyncio.SelectorEventLoop(selectors.SelectSelector())
 
 
+GIL_SWITCH_INTERVAL_S = 0.001  # how long a thread running Python may keep the loop waiting
+
+
 def run_realtime(coro: Coroutine[object, object, T]) -> T:
     """``asyncio.run`` on a ``realtime_loop``: for everything that keeps real-time deadlines."""
-    with asyncio.Runner(loop_factory=realtime_loop) as runner:
-        return runner.run(coro)
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    try:
+        with asyncio.Runner(loop_factory=realtime_loop) as runner:
+            return runner.run(coro)
+    finally:
+        sys.setswitchinterval(before)

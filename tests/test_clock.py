@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import selectors
+import sys
 
-from offboard_lander.clock import LoopClock, realtime_loop, run_realtime
+from offboard_lander.clock import GIL_SWITCH_INTERVAL_S, LoopClock, realtime_loop, run_realtime
 
 
 def test_run_realtime_waits_in_select_not_epoll():
@@ -50,3 +51,12 @@ def test_a_deadline_in_the_past_still_yields_to_the_loop():
         return ran.is_set()
 
     assert run_realtime(main())
+
+
+def test_threads_hand_the_gil_back_within_a_millisecond_while_it_runs():
+    async def main() -> float:
+        return sys.getswitchinterval()
+
+    before = sys.getswitchinterval()
+    assert run_realtime(main()) == GIL_SWITCH_INTERVAL_S <= 0.001
+    assert sys.getswitchinterval() == before  # restored afterwards

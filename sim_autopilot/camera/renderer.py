@@ -54,13 +54,13 @@ class Renderer:
         self._period = ground.shape[0]
         w, h = spec.width_px, spec.height_px
         sigma = spec.noise_sigma
-        # NOISE_FRAMES frames of sensor noise, each a window of one field at its own offset (one
-        # draw instead of eight: every frame's noise is still i.i.d. per pixel)
-        field = (
-            rng.standard_normal((h + NOISE_SHIFT_PX, w + NOISE_SHIFT_PX), dtype=np.float32) * sigma
-        ).astype(np.int16)
-        offsets = rng.integers(0, NOISE_SHIFT_PX + 1, (NOISE_FRAMES, 2)).tolist()
-        self._noise = [field[dy : dy + h, dx : dx + w] for dy, dx in offsets] if sigma else []
+        # NOISE_FRAMES frames of sensor noise, windows of one field at their own offsets (one draw
+        # instead of eight: each frame's noise is i.i.d. per pixel, the frames shifted copies)
+        self._noise: list[np.ndarray] = []
+        if sigma:
+            field = rng.standard_normal((h + NOISE_SHIFT_PX, w + NOISE_SHIFT_PX), dtype=np.float32) * sigma
+            offsets = rng.integers(0, NOISE_SHIFT_PX + 1, (NOISE_FRAMES, 2)).tolist()
+            self._noise = [field[dy : dy + h, dx : dx + w].astype(np.int16) for dy, dx in offsets]
         # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
         # background then costs one copy
         n = self._period
