@@ -14,7 +14,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 from ..actions.common import Ticker
@@ -138,8 +138,16 @@ async def demo_flight(uav_url: str, ugv_url: str | None = None, plan: DemoPlan =
 
 
 async def _offboard_legs(plan: DemoPlan, tel: TelemetryAsync, offboard: OffboardAsync, result: DemoResult):
-    await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-    await offboard.start()
+    # MAVSDK forgets a setpoint set before start() when a heartbeat without OFFBOARD comes in
+    # between, and start() fails with NO_SETPOINT_SET: set it again and retry
+    for attempt in range(3):
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        try:
+            await offboard.start()
+            break
+        except OffboardError as err:
+            if err.result.name != "NO_SETPOINT_SET" or attempt == 2:
+                raise
     mode = await poll_until(tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 5.0, "OFFBOARD")
     result.modes_seen.append(mode.name)
     v = plan.leg_speed_m_s
