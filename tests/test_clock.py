@@ -39,7 +39,7 @@ def test_deadlines_are_never_early_and_other_tasks_run_meanwhile():
         return early, ticks
 
     early, ticks = run_realtime(main())
-    assert max(early) <= 0.0
+    assert max(early) <= 1e-6  # never early (beyond asyncio's own float rounding and 1 ns resolution)
     assert ticks >= 20  # the other task ran during every wait
 
 
