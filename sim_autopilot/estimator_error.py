@@ -35,16 +35,16 @@ class EstimatorError:
     def __init__(self, config: EstimatorErrorConfig, rng: np.random.Generator):
         self.config = config
         c = config
-        self._sigma = np.array(
+        sigma = np.array(
             [c.pos_horizontal_sigma_m] * 2
             + [c.pos_vertical_sigma_m]
             + [c.vel_horizontal_sigma_m_s] * 2
             + [c.vel_vertical_sigma_m_s]
         )
         if not c.enabled:
-            self._sigma[:] = 0.0
+            sigma[:] = 0.0
         # the low-pass filter takes a little variance away: give it back, so sigma is what it says
-        self._sigma_raw = (self._sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)).tolist()
+        self._sigma_raw = (sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)).tolist()
         self._raw = (rng.normal(0.0, 1.0, 6) * self._sigma_raw).tolist()
         self._error = list(self._raw)  # start in the stationary state
         self.error = np.array(self._error)
