@@ -225,7 +225,7 @@ def _load_mission_or_exit(path: Path):
         _fail(str(err), EXIT_BAD_MISSION)
 
 
-def _run_cancellable(coro):
+def _run_cancellable(coro, realtime_priority: bool = True):
     """Run ``coro``; Ctrl-C or SIGTERM cancels it (its own handlers land the vehicle), exit 130."""
     import signal
 
@@ -237,7 +237,7 @@ def _run_cancellable(coro):
         return await coro
 
     try:
-        return run_realtime(main())
+        return run_realtime(main(), realtime_priority)
     except (asyncio.CancelledError, KeyboardInterrupt):
         _fail("interrupted (a flying UAV: offboard stopped, hold then land commanded)", EXIT_INTERRUPTED)
 
@@ -258,7 +258,11 @@ def _run_cancellable(coro):
     "--command-port", default=14600, show_default=True, type=click.IntRange(0, 65535),
     help="Loopback port for online commands (`offboard-lander command`); 0 for none.",
 )  # fmt: skip
-def fly(mission_path, connection, ugv_url, camera, log_path, command_port) -> None:
+@click.option(
+    "--normal-priority", is_flag=True,
+    help="Keep the setpoint path at normal priority (default: SCHED_FIFO where permitted).",
+)  # fmt: skip
+def fly(mission_path, connection, ugv_url, camera, log_path, command_port, normal_priority) -> None:
     """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
     from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
     from .mission.vision import vision_pipeline
@@ -273,9 +277,11 @@ def fly(mission_path, connection, ugv_url, camera, log_path, command_port) -> No
         _fail(str(err))
     if log_path is not None and not log_path.parent.is_dir():
         _fail(f"--log: folder {log_path.parent} does not exist")
-    opts = FlyOptions(log_path=log_path, command_port=command_port or None)
+    opts = FlyOptions(
+        log_path=log_path, command_port=command_port or None, realtime_priority=not normal_priority
+    )
     try:
-        result = _run_cancellable(fly_mission(mission, opts, click.echo))
+        result = _run_cancellable(fly_mission(mission, opts, click.echo), opts.realtime_priority)
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(f"mission {result.outcome}: {result.reason or 'every action done'}")

@@ -9,7 +9,9 @@ in epoll, which takes whole milliseconds and rounds up: every timer fired up to 
 select(2) instead, whose timeout has microseconds: the timers fire a fraction of a millisecond
 after their deadline, and nothing has to block the loop to get there. It also makes other threads
 (detection, frame decoding, MAVSDK's callbacks) hand the GIL back to the loop within 1 ms instead
-of Python's default 5 ms, when the loop wakes while one of them runs Python code.
+of Python's default 5 ms, when the loop wakes while one of them runs Python code. With
+``realtime_priority`` its thread runs under SCHED_FIFO where the process may (``sched``), so that
+the wait is not behind other work for a core.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import selectors
 import sys
 from collections.abc import Coroutine
 from typing import Protocol, TypeVar
+
+from .sched import make_normal, make_realtime
 
 T = TypeVar("T")
 
@@ -46,12 +50,16 @@ def realtime_loop() -> asyncio.AbstractEventLoop:
 GIL_SWITCH_INTERVAL_S = 0.001  # how long a thread running Python may keep the loop waiting
 
 
-def run_realtime(coro: Coroutine[object, object, T]) -> T:
-    """``asyncio.run`` on a ``realtime_loop``: for everything that keeps real-time deadlines."""
+def run_realtime(coro: Coroutine[object, object, T], realtime_priority: bool = False) -> T:
+    """``asyncio.run`` on a ``realtime_loop``: for everything that keeps real-time deadlines.
+    ``realtime_priority``: the loop's thread under SCHED_FIFO while it runs (for `fly`)."""
     before = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    elevated = realtime_priority and make_realtime(0, "the control loop")
     try:
         with asyncio.Runner(loop_factory=realtime_loop) as runner:
             return runner.run(coro)
     finally:
         sys.setswitchinterval(before)
+        if elevated:
+            make_normal(0)

@@ -21,6 +21,7 @@ from .mission.commands import CommandServer
 from .mission.manager import MissionManager, MissionResult, Vision
 from .mission.schema import Mission
 from .mission.vision import vision_pipeline
+from .sched import is_realtime
 from .vehicle.discovery import check_url
 from .vehicle.mavsdk_vehicle import connect_vehicles
 from .vision.frames import FrameSource
@@ -38,6 +39,7 @@ class FlyOptions:
     log_path: Path | None = None
     command_port: int | None = None  # None: no command channel
     connect_timeout_s: float = CONNECT_TIMEOUT_S
+    realtime_priority: bool = True  # MAVSDK's threads under SCHED_FIFO where permitted (``sched``)
 
 
 def with_links(mission: Mission, connection: str | None, ugv: str | None, camera: str | None) -> Mission:
@@ -111,8 +113,10 @@ async def fly_mission(
                 flight_log.write(out, inputs)
 
         echo(f"connecting: {', '.join(f'{n} {u} (system {i})' for n, (u, i) in robots.items())}")
-        vehicles = await stack.enter_async_context(connect_vehicles(robots, clock, opts.connect_timeout_s))
-        echo("connected")
+        vehicles = await stack.enter_async_context(
+            connect_vehicles(robots, clock, opts.connect_timeout_s, opts.realtime_priority)
+        )
+        echo(f"connected; the control loop runs at {'real-time' if is_realtime() else 'normal'} priority")
         if camera is not None:  # it must deliver before anything arms; land_on_ugv opens it again
             async with camera:
                 frame = await camera.read(CAMERA_CHECK_TIMEOUT_S)

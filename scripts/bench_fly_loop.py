@@ -7,8 +7,10 @@ tag observation, the frame's capture time. Prints, over the landing phase only:
 - the setpoint rate and the p50/p99/max period as the app sent them, as they arrived at the
   simulator's socket (stamped by the kernel on arrival, Linux) and as the simulator's loop read them;
 - capture -> setpoint latency: from the frame's exposure to the setpoint computed from it.
+As `fly` does, it runs the control loop's thread and MAVSDK's under SCHED_FIFO where permitted;
+--normal-priority leaves them at normal priority, for comparison.
 
-    python scripts/bench_fly_loop.py [--runs 3]
+    python scripts/bench_fly_loop.py [--runs 3] [--normal-priority]
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from offboard_lander.flightlog import read_log
 from offboard_lander.fly import FlyOptions, fly_mission, with_links
 from offboard_lander.landing.core import Phase
 from offboard_lander.mission.schema import load_mission
+from offboard_lander.sched import is_realtime
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.mavsdk_vehicle import MavsdkVehicle
 from sim_autopilot.mavlink.server import stream_stats
@@ -47,12 +50,13 @@ def _record_sends() -> None:
     MavsdkVehicle.set_velocity_ned = timed
 
 
-async def one_run(folder: Path, k: int) -> dict:
+async def one_run(folder: Path, k: int, realtime_priority: bool) -> dict:
     SENT.clear()
     log = folder / f"run{k}.csv"
     async with SimProcess(free_udp_port(), free_udp_port(), extra=["--record-setpoints"]) as sim:
         mission = with_links(load_mission(LAND), sim.uav_url, sim.ugv_url, sim.camera_url)
-        result = await fly_mission(mission, FlyOptions(log_path=log), echo=lambda line: None)
+        opts = FlyOptions(log_path=log, realtime_priority=realtime_priority)
+        result = await fly_mission(mission, opts, echo=lambda line: None)
         await sim.stop()
     cols = read_log(log)
     landing = {str(p) for p in Phase}  # the log covers the whole flight; the window is the landing's
@@ -86,14 +90,12 @@ def _pct(values: list[float], q: float) -> float:
     return v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))]
 
 
-async def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=3)
-    args = p.parse_args()
+async def main(args: argparse.Namespace) -> None:
     _record_sends()
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [await one_run(Path(tmp), k) for k in range(args.runs)]
+        runs = [await one_run(Path(tmp), k, not args.normal_priority) for k in range(args.runs)]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print(f"control loop at {'real-time (SCHED_FIFO)' if is_realtime() else 'normal'} priority")
     print("| run | landed on deck | touchdown error [m] | where | setpoint rate [Hz] "
           "| period p50 / p99 / max [ms] | capture -> setpoint p50 / p95 [ms] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
@@ -118,4 +120,8 @@ async def main() -> None:
 
 
 if __name__ == "__main__":
-    run_realtime(main())  # the loop `fly` runs on
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--normal-priority", action="store_true")
+    args = p.parse_args()
+    run_realtime(main(args), realtime_priority=not args.normal_priority)  # the loop `fly` runs on

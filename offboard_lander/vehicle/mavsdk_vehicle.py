@@ -26,6 +26,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from ..clock import Clock
 from ..errors import CommandRefused, LinkError
+from ..sched import make_realtime_since, native_threads
 from .discovery import add_connections, check_url, ground_station, systems_by_id
 from .interface import VehicleState
 from .state_node import StateNode
@@ -135,18 +136,22 @@ class MavsdkVehicle:
 
 @contextlib.asynccontextmanager
 async def connect_vehicles(
-    robots: dict[str, tuple[str, int]], clock: Clock, timeout_s: float = 30.0
+    robots: dict[str, tuple[str, int]], clock: Clock, timeout_s: float = 30.0, realtime_priority: bool = True
 ) -> AsyncIterator[dict[str, MavsdkVehicle]]:
     """``{name: (connection URL, system id)}`` -> connected vehicles, their state nodes running.
 
     LinkError when a URL is malformed or cannot be opened, or a system does not show up (with a
-    position, a global position and a home) within ``timeout_s``."""
+    position, a global position and a home) within ``timeout_s``. With ``realtime_priority``,
+    MAVSDK's threads, which send the setpoints, run under SCHED_FIFO where permitted (``sched``)."""
     urls = list(dict.fromkeys(url for url, _ in robots.values()))
     for url in urls:
         check_url(url)
+    threads_before = native_threads()
     async with ground_station() as mavsdk:
         await add_connections(mavsdk, urls)
         systems = await systems_by_id(mavsdk, {sid for _, sid in robots.values()}, timeout_s)
+        if realtime_priority:
+            make_realtime_since(threads_before, "MAVSDK's threads")
         vehicles = {name: MavsdkVehicle(name, systems[sid], clock) for name, (_, sid) in robots.items()}
         nodes = [asyncio.create_task(v.node.run(), name=f"{name} state") for name, v in vehicles.items()]
         try:
