@@ -38,8 +38,8 @@ def make_realtime(tid: int = 0, what: str = "the control loop") -> bool:
         return False
     except (OSError, AttributeError) as err:  # AttributeError: not Linux
         log.warning(
-            "%s stay(s) at normal priority (%s): the setpoint stream may jitter on a busy "
-            "machine; run as root or give the interpreter CAP_SYS_NICE",
+            "%s: normal priority, not real-time (%s); the setpoint stream may jitter on a busy "
+            "machine: run as root or give the interpreter CAP_SYS_NICE",
             what, err,
         )  # fmt: skip
         return False
