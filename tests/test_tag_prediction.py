@@ -80,3 +80,26 @@ def test_a_steep_tilt_far_from_the_ugv_is_out_of_view_not_a_whole_frame_search()
     assert below not in (OUT_OF_VIEW, WHOLE_FRAME) and below[1] == 0  # right below: the top of the frame
     nose_up = search_box(TagPrediction((12.0, 0.0, 0.0), 3.0), _pose(pitch=0.7), MOUNT, CAL)
     assert nose_up not in (OUT_OF_VIEW, WHOLE_FRAME)  # braking, it looks ahead: 12 m ahead is in view
+
+
+async def test_a_track_that_misses_searches_the_predicted_region_not_the_whole_frame():
+    """The UAV jumps 1.5 m between frames: the tag leaves the track's region, and the predicted region
+    (a tenth of the cost of the whole frame) finds it again."""
+    w = camera_world()
+    poses = PoseHistory()
+    pipeline = VisionPipeline(detector(), MOUNT, poses, in_thread=False)
+    deck_ned = tuple(w.marker_ned_m())
+    pipeline.expect(TagPrediction(deck_ned, 2.0))
+    reasons = []
+    for k, east in enumerate((0.0, 1.5)):
+        t = 5.0 + k / 30
+        pose_uav(w, 0.0, east, 5.0, 0.0, 0.0, 0.0)
+        w.tick = round(t * w.physics_hz)
+        f = w.camera.capture()
+        for dt in (-0.02, 0.0, 0.02):
+            poses.add(VehiclePose(t + dt, 0.0, 0.0, 0.0, tuple(f.truth.uav_pos_ned_m)))
+        r = await pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+        reasons.append(r.reason)
+    stats = pipeline.detector.stats
+    assert reasons == ["tag", "tag"]
+    assert stats["roi_miss"] == 1 and stats["predicted_box"] == 2 and stats["full_frame"] == 0

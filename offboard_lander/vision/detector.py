@@ -127,20 +127,21 @@ class MarkerDetector:
     ) -> list[MarkerDetection]:
         """All known markers in the frame, each with its pose (camera frame).
 
-        Without a track, ``search_box`` (x0, y0, x1, y1) limits the search to where the tag is
-        expected (vision.prediction); by default the whole frame is searched.
+        The region around the last detection is searched first. Without one, or when it misses,
+        ``search_box`` (x0, y0, x1, y1) limits the search to where the tag is expected
+        (vision.prediction), and an empty box means nowhere; by default the whole frame is searched.
         """
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         found: dict[int, np.ndarray] = {}
         if self.tracking:
             found = self._detect_in(gray, self._roi)
             self.stats["roi_hit" if found else "roi_miss"] += 1
-        if not found and search_box is not None:
-            found = self._detect_in(gray, search_box)
-            self.stats["predicted_box"] += 1
-        elif not found:
+        if not found and search_box is None:
             found = self._detect_in(gray, None)
             self.stats["full_frame"] += 1
+        elif not found and search_box[2] > search_box[0] and search_box[3] > search_box[1]:
+            found = self._detect_in(gray, search_box)
+            self.stats["predicted_box"] += 1
         self._outer_of_nested(gray, found)
         detections = [self._pose(mid, c, gray.shape) for mid, c in found.items()]
         detections = [d for d in detections if d is not None]

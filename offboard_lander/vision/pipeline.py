@@ -1,10 +1,11 @@
 """The vision pipeline: frame -> detection (in a worker thread) -> tag position in NED.
 
 Detection never runs on the event loop, so it cannot delay the 100 Hz control loop. Each result
-says what happened to its frame: a TagObservation, or why there is none. Without a track, a
-prediction of where the tag is (``expect``: the UGV's reported position) limits the search to
-the part of the frame where it can be; every ``full_scan_every``-th frame is searched whole
-anyway, so a wrong prediction delays the acquisition but never prevents it.
+says what happened to its frame: a TagObservation, or why there is none. A prediction of where
+the tag is (``expect``: the UGV's reported position) limits the search to the part of the frame
+where it can be: without a track, and when the track's own region misses (rather than the whole
+frame, which costs ten times more). Every ``FULL_SCAN_EVERY``-th frame without a track is searched
+whole anyway, so a wrong prediction delays the acquisition but never prevents it.
 """
 
 from __future__ import annotations
@@ -54,19 +55,21 @@ class VisionPipeline:
         self._prediction = prediction
 
     def _search_box(self, pose):
-        """None (whole frame) unless a prediction narrows the search of an untracked frame."""
-        if self.detector.tracking or self._prediction is None or pose is None:
+        """Where to search without a track (or when the track's region misses): the prediction's
+        box, OUT_OF_VIEW, or None (the whole frame: no prediction, or the periodic full scan)."""
+        if self._prediction is None or pose is None:
             return None
-        self._since_full_scan += 1
-        if self._since_full_scan >= FULL_SCAN_EVERY:
-            self._since_full_scan = 0
-            return None
+        if not self.detector.tracking:
+            self._since_full_scan += 1
+            if self._since_full_scan >= FULL_SCAN_EVERY:
+                self._since_full_scan = 0
+                return None
         return search_box(self._prediction, pose, self.mount, self.detector.cal)
 
     async def process(self, frame: Frame) -> FrameResult:
         loop = asyncio.get_running_loop()
         box = self._search_box(self.poses.at(frame.capture_time_s))
-        if box == OUT_OF_VIEW:
+        if box == OUT_OF_VIEW and not self.detector.tracking:  # a track is searched all the same
             return FrameResult(frame.seq, frame.capture_time_s, None, OUT_OF_VIEW_REASON, 0.0)
         t0 = time.perf_counter()
         if self._executor is None:
