@@ -13,7 +13,7 @@ vision thread and the executor's threads stay normal, and so does a child proces
 
 It needs CAP_SYS_NICE (root, ``setcap cap_sys_nice+ep`` on the interpreter, or an ``rtprio``
 limit in /etc/security/limits.conf) and Linux; without them everything runs at normal priority,
-said once in the log.
+and the log says so.
 """
 
 from __future__ import annotations

@@ -74,7 +74,8 @@ class Px4Multicopter:
         self.mode = FlightMode.HOLD  # the user's intention
         self.failsafe = False
         self.detector = LandDetector()
-        # PX4's local frame starts where it booted; home is its origin
+        # PX4's local frame starts where it booted (the EKF origin, GPS_GLOBAL_ORIGIN); home is
+        # where it armed last, in that frame (HOME_POSITION), and starts at the origin
         self.origin_ned_m = body.truth.pos_ned_m.copy()
         self.home_ned_m = np.zeros(3)
         self.controller = PositionController(params, frame.hover_thrust)
@@ -142,6 +143,7 @@ class Px4Multicopter:
             self._say(Severity.CRITICAL, DENIED_HEALTH)
             return CommandResult.TEMPORARILY_REJECTED
         self.armed = True
+        self.home_ned_m = self.est.pos_ned_m.copy()  # PX4 sets home on arming, where it is
         self._armed_at_s = self._t
         self._took_off_since_arm = False
         self.controller.reset()

@@ -70,6 +70,7 @@ class Px4Rover:
             return CommandResult.TEMPORARILY_REJECTED
         if not self.armed:
             self.armed = True
+            self.home_ned_m = self.est.pos_ned_m.copy()  # PX4 sets home on arming, where it is
             self._say(Severity.INFO, "Armed by external command")
         return CommandResult.ACCEPTED
 

@@ -167,3 +167,21 @@ def test_a_telemetry_loss_fault_silences_the_vehicle_for_its_duration():
             silent.append(w.time_s)
     assert silent[0] == pytest.approx(2.0, abs=0.011) and silent[-1] == pytest.approx(4.99, abs=0.011)
     assert len(silent) == pytest.approx(300, abs=2)  # nothing at all for 3 s, then the streams resume
+
+
+def test_home_moves_to_where_the_vehicle_arms_while_the_origin_stays_where_it_booted():
+    """As PX4: HOME_POSITION (global, and x/y/z in the local frame) is set on arming;
+    GPS_GLOBAL_ORIGIN, the local frame's origin, does not move."""
+    w, ep = endpoint()
+    ack, origin = send(ep, w, cmd(512, 49))
+    assert ack.result == 0 and origin.get_type() == "GPS_GLOBAL_ORIGIN"
+    w.run_for(w.uav.ready_after_s + 0.1)
+    w.uav_body.truth.pos_ned_m[:2] = (8.0, 3.0)  # carried there since it booted
+    w.run_for(0.1)
+    assert w.uav.arm().name == "ACCEPTED"
+    _, home = send(ep, w, cmd(512, 242))
+    assert (home.x, home.y) == pytest.approx((8.0, 3.0), abs=0.01)
+    _, origin_now = send(ep, w, cmd(512, 49))
+    assert (origin_now.latitude, origin_now.longitude) == (origin.latitude, origin.longitude)
+    north_m = (home.latitude - origin.latitude) * 1e-7 * math.pi / 180 * 6371000
+    assert north_m == pytest.approx(8.0, abs=0.02)  # the global home is the local one, projected

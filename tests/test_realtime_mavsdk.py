@@ -44,13 +44,17 @@ async def test_mavsdk_discovers_both_systems_flies_offboard_legs_lands_and_disar
     assert report["realtime"]["overruns"] == 0
 
 
-async def test_offboard_starts_although_a_heartbeat_dropped_the_setpoint_set_before_it():
+async def test_offboard_starts_although_a_heartbeat_dropped_the_setpoint_set_before_it(caplog):
     """MAVSDK forgets a setpoint set before ``start()`` when a heartbeat without OFFBOARD comes in
-    between (its 3 s grace period runs from the last ``start()``); CI once lost a flight to that race."""
+    between (its 3 s grace period runs from the last ``start()``); CI once lost a flight to that race.
+    Also: the link learns the local frame's origin from GPS_GLOBAL_ORIGIN (no stand-in)."""
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         clock = LoopClock()
         async with connect_vehicles({"ugv": (sim.ugv_url, 2)}, clock) as vehicles:
             ugv = vehicles["ugv"]
+            st = ugv.state()
+            assert st.origin == st.home  # before any arming, PX4's home is at the origin
+            assert "GPS_GLOBAL_ORIGIN" not in caplog.text  # it answered: no stand-in
             await ugv.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
             await asyncio.sleep(4.5)  # past the grace period; heartbeats come at 1 Hz
             await ugv.start_offboard()

@@ -61,7 +61,7 @@ class LandingResult:
 def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvReport:
     """The UGV's GPS position as the top of its deck, in the UAV's local NED frame."""
     p = ugv.position
-    n, e, d = local_ned_m(uav.home, p.lat_deg, p.lon_deg, p.alt_amsl_m)
+    n, e, d = local_ned_m(uav.origin, p.lat_deg, p.lon_deg, p.alt_amsl_m)
     return UgvReport(ugv.t_s, (n, e, d - deck_height_m), ugv.vel_ned_m_s)
 
 

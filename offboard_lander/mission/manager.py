@@ -269,8 +269,8 @@ class MissionManager:
     def _goto_target(v: Vehicle, act: s.Goto) -> tuple[float, float, float]:
         if act.north_m is not None:
             return act.north_m, act.east_m, -act.altitude_m
-        h = v.state().home
-        n, e, _ = local_ned_m(h, act.lat_deg, act.lon_deg, h.alt_amsl_m)
+        o = v.state().origin
+        n, e, _ = local_ned_m(o, act.lat_deg, act.lon_deg, o.alt_amsl_m)
         return n, e, -act.altitude_m
 
     # -- safety -----------------------------------------------------------------------------------

@@ -2,7 +2,9 @@
 
 Two implementations: the MAVSDK link (real PX4 or `offboard-lander sim`) and the in-process
 vehicle of the lockstep runner (sim_autopilot.lockstep). Positions are in the vehicle's own local
-NED frame (origin at its home), global positions in WGS84; times in the vehicle's clock.
+NED frame, whose origin is ``origin`` (PX4's EKF origin, GPS_GLOBAL_ORIGIN: where the estimator
+started, not where the vehicle last armed, which is ``home``); global positions in WGS84; times in
+the vehicle's clock.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ class VehicleState:
     pitch_rad: float
     yaw_rad: float
     position: GeoPosition
-    home: GeoPosition
+    home: GeoPosition  # where it armed last (PX4 moves it on every arming)
+    origin: GeoPosition  # of the local frame: project a global position from here into it
     armed: bool
     in_air: bool
     landed_state: str  # ON_GROUND, IN_AIR, TAKEOFF, LANDING

@@ -141,8 +141,9 @@ async def connect_vehicles(
     """``{name: (connection URL, system id)}`` -> connected vehicles, their state nodes running.
 
     LinkError when a URL is malformed or cannot be opened, or a system does not show up (with a
-    position, a global position and a home) within ``timeout_s``. With ``realtime_priority``,
-    MAVSDK's threads, which send the setpoints, run under SCHED_FIFO where permitted (``sched``)."""
+    position, a global position, a home and its local frame's origin) within ``timeout_s``. With
+    ``realtime_priority``, MAVSDK's threads, which send the setpoints, run under SCHED_FIFO where
+    permitted (``sched``)."""
     urls = list(dict.fromkeys(url for url, _ in robots.values()))
     for url in urls:
         check_url(url)
@@ -160,7 +161,7 @@ async def connect_vehicles(
                 if clock.now() > deadline:
                     waiting = [n for n, v in vehicles.items() if not v.node.ready]
                     raise LinkError(
-                        f"no position and home from {', '.join(waiting)} within {timeout_s:.0f} s"
+                        f"no position, home and origin from {', '.join(waiting)} within {timeout_s:.0f} s"
                     )
                 await clock.sleep_until(clock.now() + 0.05)
             yield vehicles

@@ -5,6 +5,11 @@ One task per subscription (MAVSDK reports changes only, so each stream keeps its
 position and velocity arrived, so a vehicle that falls silent has a state that stops advancing:
 the actions' StaleWatch sees it. Vehicle timestamps (ATTITUDE's boot time) give the map from the
 vehicle's clock to the local one that frames stamped by the vehicle need (``local_time``).
+
+The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
+home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
+the home is metres from the origin. A vehicle that does not answer gets the first home it
+reported instead, and the log says so.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import logging
 import math
 from collections import deque
 
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from ..clock import Clock
 from ..errors import LinkError
@@ -25,6 +30,8 @@ log = logging.getLogger(__name__)
 
 STATE_RATE_HZ = 100.0
 OFFSET_WINDOW = 200  # attitude samples: the smallest (receipt - stamp) of these is the clock offset
+ORIGIN_TRIES = 3
+ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 
 
 class StateNode:
@@ -38,6 +45,8 @@ class StateNode:
         self._att = (0.0, 0.0, 0.0)
         self._geo: GeoPosition | None = None
         self._home: GeoPosition | None = None
+        self._first_home: GeoPosition | None = None
+        self._origin: GeoPosition | None = None
         self._armed = False
         self._in_air = False
         self._landed = "UNKNOWN"
@@ -56,6 +65,7 @@ class StateNode:
             with contextlib.suppress(Exception):  # a vehicle that refuses keeps its own rate
                 await asyncio.wait_for(set_rate(STATE_RATE_HZ), 3.0)
         async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._ask_origin())
             for follow in (
                 self._position_velocity, self._attitude, self._position, self._home_position,
                 self._armed_state, self._in_air_state, self._landed_state, self._flight_mode,
@@ -94,6 +104,26 @@ class StateNode:
     async def _home_position(self) -> None:
         async for p in self.tel.subscribe_home():
             self._home = GeoPosition(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+            self._first_home = self._first_home or self._home
+
+    async def _ask_origin(self) -> None:
+        for _ in range(ORIGIN_TRIES):
+            try:
+                o = await asyncio.wait_for(self.tel.get_gps_global_origin(), ORIGIN_TIMEOUT_S)
+            except (TelemetryError, TimeoutError, RuntimeError) as err:  # RuntimeError: MAVSDK's plain
+                log.info("%s: no GPS_GLOBAL_ORIGIN yet (%s)", self.name, err)
+                continue
+            self._origin = GeoPosition(o.latitude_deg, o.longitude_deg, o.altitude_m)
+            return
+        while self._first_home is None:
+            await self.clock.sleep_until(self.clock.now() + 0.1)
+        self._origin = self._first_home
+        log.warning(
+            "%s: the vehicle does not report its local frame's origin (GPS_GLOBAL_ORIGIN): the first "
+            "home it reported stands in, so GPS positions in its local frame may be off by as much "
+            "as home is from the EKF origin",
+            self.name,
+        )
 
     async def _armed_state(self) -> None:
         async for armed in self.tel.subscribe_armed():
@@ -140,12 +170,15 @@ class StateNode:
             self._t is not None
             and self._geo is not None
             and self._home is not None
+            and self._origin is not None
             and self._heard >= {"armed", "in_air", "landed", "mode", "health"}
         )
 
     def state(self) -> VehicleState:
         if not self.ready:
-            raise LinkError(f"{self.name}: no position, global position and home from the vehicle yet")
+            raise LinkError(
+                f"{self.name}: no position, global position, home and origin from the vehicle yet"
+            )
         return VehicleState(
             t_s=self._t,
             pos_ned_m=self._pos,
@@ -155,6 +188,7 @@ class StateNode:
             yaw_rad=self._att[2],
             position=self._geo,
             home=self._home,
+            origin=self._origin,
             armed=self._armed,
             in_air=self._in_air,
             landed_state=self._landed,

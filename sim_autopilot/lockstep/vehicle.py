@@ -28,10 +28,11 @@ class InProcessVehicle:
         self.world = world
         self.name = which
         self.model = world.uav if which == "uav" else world.ugv
-        self.home = ned_to_geo(world.home, *self.model.origin_ned_m)
-        self._home = GeoPosition(self.home.lat_deg, self.home.lon_deg, self.home.alt_amsl_m)
+        self.origin = ned_to_geo(world.home, *self.model.origin_ned_m)  # of its local frame
+        self._origin = GeoPosition(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_amsl_m)
         self.commands: list[str] = []
         self._cached: tuple[int, VehicleState] | None = None
+        self._home: tuple[tuple[float, ...], GeoPosition] | None = None  # moves on arming only
 
     def state(self) -> VehicleState:
         """What the vehicle reports now (the same object within one world tick)."""
@@ -44,7 +45,7 @@ class InProcessVehicle:
     def _state(self) -> VehicleState:
         m = self.model
         e = m.est
-        g = ned_to_geo(self.home, *e.pos_ned_m)
+        g = ned_to_geo(self.origin, *e.pos_ned_m)
         return VehicleState(
             t_s=self.world.time_s,
             pos_ned_m=tuple(e.pos_ned_m.tolist()),
@@ -53,13 +54,21 @@ class InProcessVehicle:
             pitch_rad=e.pitch_rad,
             yaw_rad=e.yaw_rad,
             position=GeoPosition(g.lat_deg, g.lon_deg, g.alt_amsl_m),
-            home=self._home,
+            home=self._home_position(),
+            origin=self._origin,
             armed=m.armed,
             in_air=not m.landed,
             landed_state=m.landed_state.name,
             flight_mode=MODE_NAMES[m.nav_mode],
             armable=m.preflight_ok(),
         )
+
+    def _home_position(self) -> GeoPosition:
+        key = tuple(self.model.home_ned_m.tolist())
+        if self._home is None or self._home[0] != key:
+            h = ned_to_geo(self.origin, *key)
+            self._home = (key, GeoPosition(h.lat_deg, h.lon_deg, h.alt_amsl_m))
+        return self._home[1]
 
     def _check(self, what: str, result: CommandResult) -> None:
         self.commands.append(what)

@@ -245,7 +245,7 @@ class VehicleEndpoint:
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             result = model.arm() if p[0] == 1 else model.disarm(force=p[1] == FORCE_DISARM_MAGIC)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            result = model.takeoff(z, self.enc.home.alt_amsl_m)
+            result = model.takeoff(z, self.enc.home().alt_amsl_m)
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = model.land()
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -278,8 +278,8 @@ class VehicleEndpoint:
         if math.isnan(lat) or math.isnan(lon):
             n, e = cur[0], cur[1]
         else:
-            n, e, _ = geo_to_ned(self.enc.home, lat, lon, 0.0)
-        d = cur[2] if math.isnan(alt) else self.enc.home.alt_amsl_m - alt
+            n, e, _ = geo_to_ned(self.enc.origin, lat, lon, 0.0)
+        d = cur[2] if math.isnan(alt) else self.enc.origin.alt_amsl_m - alt
         yaw = math.nan if math.isnan(yaw_deg) else math.radians(yaw_deg)
         return self.model.goto((n, e, d), yaw)
 

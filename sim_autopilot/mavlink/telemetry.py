@@ -35,14 +35,15 @@ class TelemetryEncoder:
     """Encodes one emulated system's messages (own MAVLink encoder, so its own sequence numbers)."""
 
     def __init__(
-        self, model, sysid: int, vehicle_type: int, home: GeoPoint, origin_ned_m, boot_unix_s: float
+        self, model, sysid: int, vehicle_type: int, world_ref: GeoPoint, origin_ned_m, boot_unix_s: float
     ):
         self.model = model
         self.sysid = sysid
         self.vehicle_type = vehicle_type
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
-        # the vehicle's local frame starts at its boot point: its home
-        self.home = ned_to_geo(home, *origin_ned_m)
+        # the vehicle's local frame starts at its boot point (PX4's EKF origin); its home is where
+        # it armed last, in that frame (model.home_ned_m)
+        self.origin = ned_to_geo(world_ref, *origin_ned_m)
         self._boot_unix_s = boot_unix_s
         self._statustext_id = 0
 
@@ -106,7 +107,7 @@ class TelemetryEncoder:
 
     def _geo(self):
         e = self.model.est
-        return ned_to_geo(self.home, *e.pos_ned_m)
+        return ned_to_geo(self.origin, *e.pos_ned_m)
 
     def gps_raw_int(self, t_s: float):
         g = self._geo()
@@ -143,7 +144,8 @@ class TelemetryEncoder:
         v = e.vel_ned_m_s
         return self.mav.global_position_int_encode(
             int(t_s * 1000), int(g.lat_deg * 1e7), int(g.lon_deg * 1e7), int(g.alt_amsl_m * 1000),
-            int(-e.pos_ned_m[2] * 1000), int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg,
+            int((self.model.home_ned_m[2] - e.pos_ned_m[2]) * 1000),  # relative_alt: above home
+            int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg,
         )  # fmt: skip
 
     def vfr_hud(self, t_s: float):
@@ -169,7 +171,7 @@ class TelemetryEncoder:
 
     def altitude(self, t_s: float):
         e = self.model.est
-        amsl = self.home.alt_amsl_m - e.pos_ned_m[2]
+        amsl = self.origin.alt_amsl_m - e.pos_ned_m[2]
         return self.mav.altitude_encode(
             int(t_s * 1e6), amsl, amsl, -e.pos_ned_m[2], -e.pos_ned_m[2], e.dist_bottom_m, e.dist_bottom_m
         )
@@ -189,12 +191,21 @@ class TelemetryEncoder:
             0, 1, 1, 32767, cells, -100, 0, -1, self.battery_remaining(t_s), 0, 1, [0, 0, 0, 0], 0, 0
         )
 
+    def home(self) -> GeoPoint:
+        return ned_to_geo(self.origin, *self.model.home_ned_m)
+
     def home_position(self, t_s: float):
-        h = self.home
+        h, (x, y, z) = self.home(), self.model.home_ned_m.tolist()
         return self.mav.home_position_encode(
-            int(h.lat_deg * 1e7), int(h.lon_deg * 1e7), int(h.alt_amsl_m * 1000), 0.0, 0.0, 0.0,
+            int(h.lat_deg * 1e7), int(h.lon_deg * 1e7), int(h.alt_amsl_m * 1000), x, y, z,
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t_s * 1e6),
         )  # fmt: skip
+
+    def gps_global_origin(self, t_s: float):
+        o = self.origin
+        return self.mav.gps_global_origin_encode(
+            int(o.lat_deg * 1e7), int(o.lon_deg * 1e7), int(o.alt_amsl_m * 1000), int(t_s * 1e6)
+        )
 
     def extended_sys_state(self, t_s: float):
         return self.mav.extended_sys_state_encode(0, int(self.model.landed_state))
@@ -240,8 +251,12 @@ STREAMS = {
     "ESTIMATOR_STATUS": TelemetryEncoder.estimator_status,
 }
 MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in STREAMS}
-REQUESTABLE = {**MESSAGE_IDS, "AUTOPILOT_VERSION": mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-REQUEST_BUILDERS = {**STREAMS, "AUTOPILOT_VERSION": TelemetryEncoder.autopilot_version}
+ON_REQUEST = {  # sent when asked for (REQUEST_MESSAGE), not streamed
+    "AUTOPILOT_VERSION": TelemetryEncoder.autopilot_version,
+    "GPS_GLOBAL_ORIGIN": TelemetryEncoder.gps_global_origin,
+}
+REQUESTABLE = {**MESSAGE_IDS, **{n: getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in ON_REQUEST}}
+REQUEST_BUILDERS = {**STREAMS, **ON_REQUEST}
 
 
 def unix_now_s() -> float:
