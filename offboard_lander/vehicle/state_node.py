@@ -110,7 +110,7 @@ class StateNode:
         for _ in range(ORIGIN_TRIES):
             try:
                 o = await asyncio.wait_for(self.tel.get_gps_global_origin(), ORIGIN_TIMEOUT_S)
-            except (TelemetryError, TimeoutError, RuntimeError) as err:  # RuntimeError: MAVSDK's plain
+            except (TelemetryError, TimeoutError, RuntimeError) as err:  # MAVSDK raises plain ones too
                 log.info("%s: no GPS_GLOBAL_ORIGIN yet (%s)", self.name, err)
                 continue
             self._origin = GeoPosition(o.latitude_deg, o.longitude_deg, o.altitude_m)
