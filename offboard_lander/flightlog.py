@@ -6,7 +6,7 @@ Columns: time and phase; the UAV's state (local NED); the UGV as reported (the U
 the tags seen this tick; the estimate; the horizontal error and height; the setpoint and any
 request; the transition's reason. Extra columns (a simulator's ground truth) are appended by name.
 The landing's ticks fill them all; the other actions' ticks (phase: the action's name, such as
-takeoff or goto) fill the time, phase and states.
+takeoff or goto) fill the time, phase and states, and the velocity setpoint while in OFFBOARD.
 """
 
 from __future__ import annotations
@@ -70,13 +70,17 @@ def tick_row(out: LandingOutput, inputs: LandingInputs) -> dict[str, str]:
     return row
 
 
-def state_row(phase: str, uav: VehicleState, ugv: UgvReport | None) -> dict[str, str]:
-    """One tick outside the landing (``phase``: the action, e.g. takeoff, goto): the states only."""
+def state_row(
+    phase: str, uav: VehicleState, ugv: UgvReport | None, sp_ned_m_s: tuple[float, float, float] | None
+) -> dict[str, str]:
+    """One tick outside the landing (``phase``: the action, e.g. takeoff, goto): the states, and
+    the velocity setpoint (``sp_ned_m_s``) where one is being flown."""
     row = {"t_s": _f(uav.t_s, 3), "phase": phase, "uav_yaw_rad": _f(uav.yaw_rad)}
     for i, axis in enumerate("ned"):
         row[f"uav_{axis}_m"] = _f(uav.pos_ned_m[i])
         row[f"uav_v{axis}_m_s"] = _f(uav.vel_ned_m_s[i])
         row[f"ugv_{axis}_m"] = _f(ugv.deck_ned_m[i]) if ugv else ""
+        row[f"sp_v{axis}_m_s"] = _f(sp_ned_m_s[i]) if sp_ned_m_s else ""
     for i, axis in enumerate("ne"):
         row[f"ugv_v{axis}_m_s"] = _f(ugv.vel_ned_m_s[i]) if ugv and ugv.vel_ned_m_s else ""
     return row
@@ -107,11 +111,16 @@ class FlightLog:
         self._emit(out.t_s, tick_row(out, inputs), extra)
 
     def write_state(
-        self, phase: str, uav: VehicleState, ugv: UgvReport | None, extra: dict[str, float] | None = None
+        self,
+        phase: str,
+        uav: VehicleState,
+        ugv: UgvReport | None,
+        sp_ned_m_s: tuple[float, float, float] | None = None,
+        extra: dict[str, float] | None = None,
     ) -> None:
         """A tick of any other action (state_row); none while the state is not newer than the log."""
         if uav.t_s > self._last_t_s:
-            self._emit(uav.t_s, state_row(phase, uav, ugv), extra)
+            self._emit(uav.t_s, state_row(phase, uav, ugv, sp_ned_m_s), extra)
 
     def _emit(self, t_s: float, row: dict[str, str], extra: dict[str, float] | None) -> None:
         if extra:

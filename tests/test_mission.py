@@ -109,6 +109,10 @@ def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
     assert phases == ["takeoff", "goto", "search", "estimate", "follow", "descend", "touchdown", "done"]
     climbing = np.array(cols["phase"]) == "takeoff"
     assert -float(np.array(cols["true_uav_d_m"])[climbing].astype(float).min()) > 6.0  # up to about 7 m
+    assert not any(np.array(cols["sp_vn_m_s"])[climbing])  # PX4 flies the takeoff: no setpoints
+    going = np.array(cols["phase"]) == "goto"  # the goto's velocity setpoints, towards (-10, 20) m
+    sp_n, sp_e = (np.array(cols[c])[going][10:-10].astype(float) for c in ("sp_vn_m_s", "sp_ve_m_s"))
+    assert np.median(sp_n) < -0.5 and np.median(sp_e) > 1.0
     reasons = [r for r in cols["transition"] if r]
     assert reasons == [e["reason"] for e in data["lander"]["timeline"]]
     follow = np.array(cols["phase"]) == "follow"

@@ -73,10 +73,11 @@ class MissionManager:
         vision: Vision | None = None,
         on_tick: Callable | None = None,
         on_action: Callable[[str, object], None] | None = None,
-        on_state: Callable[[str, VehicleState, UgvReport | None], None] | None = None,
+        on_state: Callable[[str, VehicleState, UgvReport | None, tuple | None], None] | None = None,
     ):
         """``on_tick``: every tick of the landing (its output and inputs); ``on_state``: every
-        control tick outside it (the UAV's activity, its state, the UGV's report), for the log."""
+        control tick outside it (the UAV's activity, its state, the UGV's report, the velocity
+        setpoint it flies in OFFBOARD), for the log."""
         self.mission = mission
         self.vehicles = vehicles
         self.clock = clock
@@ -166,7 +167,9 @@ class MissionManager:
             else:
                 with contextlib.suppress(LanderError):
                     st = uav.state()
-                    self.on_state(doing, st, ugv_report(st, ugv.state(), deck_m) if ugv is not None else None)
+                    report = ugv_report(st, ugv.state(), deck_m) if ugv is not None else None
+                    sp = uav.last_velocity_ned_m_s if st.flight_mode == "OFFBOARD" else None
+                    self.on_state(doing, st, report, sp)
             await ticker.wait()
 
     async def _run(self) -> MissionResult:

@@ -44,6 +44,7 @@ class VehicleState:
 
 class Vehicle(Protocol):
     name: str
+    last_velocity_ned_m_s: tuple[float, float, float] | None  # the last velocity setpoint sent
 
     def state(self) -> VehicleState: ...
 

@@ -50,6 +50,7 @@ class MavsdkVehicle:
         # through the default executor added milliseconds of jitter to the 100 Hz stream.
         self._setpoints = self._offboard._plugin
         self._last_setpoint: tuple[Callable[[object], object], object] | None = None
+        self.last_velocity_ned_m_s: tuple[float, float, float] | None = None
         self._in_flight: set[asyncio.Task] = set()
 
     # -- state ------------------------------------------------------------------------------------
@@ -121,12 +122,14 @@ class MavsdkVehicle:
         setpoint = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
         self._setpoints.set_velocity_ned(setpoint)
         self._last_setpoint = (self._setpoints.set_velocity_ned, setpoint)
+        self.last_velocity_ned_m_s = (vn, ve, vd)
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         n, e, d = pos_ned_m
         setpoint = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
         self._setpoints.set_position_ned(setpoint)
         self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
+        self.last_velocity_ned_m_s = None
 
     async def close(self) -> None:
         """Let the commands in flight finish before the connection is torn down."""

@@ -124,8 +124,8 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
             outcome["land_command_s"] = world.time_s
 
     async def mission_task() -> None:
-        def on_state(doing: str, uav, ugv) -> None:
-            log.write_state(doing, uav, ugv, truth_columns(world))
+        def on_state(doing: str, uav, ugv, sp) -> None:
+            log.write_state(doing, uav, ugv, sp, truth_columns(world))
 
         manager = MissionManager(
             mission,

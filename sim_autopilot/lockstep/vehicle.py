@@ -33,6 +33,7 @@ class InProcessVehicle:
         self.commands: list[str] = []
         self._cached: tuple[int, VehicleState] | None = None
         self._home: tuple[tuple[float, ...], GeoPosition] | None = None  # moves on arming only
+        self.last_velocity_ned_m_s: tuple[float, float, float] | None = None
 
     def state(self) -> VehicleState:
         """What the vehicle reports now (the same object within one world tick)."""
@@ -96,6 +97,7 @@ class InProcessVehicle:
         self._check("offboard stop", self.model.set_mode(FlightMode.HOLD))
 
     async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
+        self.last_velocity_ned_m_s = tuple(vel_ned_m_s)
         self.model.offboard_setpoint(
             OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=tuple(vel_ned_m_s), yaw_rad=yaw_rad)
         )
@@ -107,6 +109,7 @@ class InProcessVehicle:
         return t_vehicle_s  # one clock: the world's
 
     async def set_position_ned(self, pos_ned_m, yaw_rad: float) -> None:
+        self.last_velocity_ned_m_s = None
         self.model.offboard_setpoint(
             OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=tuple(pos_ned_m), yaw_rad=yaw_rad)
         )
