@@ -51,19 +51,9 @@ async def test_a_wrong_prediction_delays_but_never_prevents_the_acquisition():
     """The UGV reports itself 40 m away while its tag is right below: the region is empty, so only the
     periodic whole-frame scans look, and the first of them finds the tag."""
     w = camera_world()
-    poses = PoseHistory()
-    pipeline = VisionPipeline(detector(), MOUNT, poses, in_thread=False)
+    pipeline = VisionPipeline(detector(), MOUNT, PoseHistory(), in_thread=False)
     pipeline.expect(TagPrediction((40.0, 0.0, 0.0), 3.0))
-    reasons = []
-    for k in range(2 * FULL_SCAN_EVERY):
-        t = 5.0 + k / 30
-        pose_uav(w, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0)
-        w.tick = round(t * w.physics_hz)
-        f = w.camera.capture()
-        for dt in (-0.02, 0.0, 0.02):
-            poses.add(VehiclePose(t + dt, 0.0, 0.0, 0.0, tuple(f.truth.uav_pos_ned_m)))
-        r = await pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
-        reasons.append(r.reason)
+    reasons = await _reasons(w, pipeline, [(0.0, 0.0)] * (2 * FULL_SCAN_EVERY))
     first = reasons.index("tag")
     assert reasons[:first] == [OUT_OF_VIEW_REASON] * first and first == FULL_SCAN_EVERY - 1
     assert set(reasons[first:]) == {"tag"}  # then the track carries it, whatever the prediction says
@@ -86,20 +76,24 @@ async def test_a_track_that_misses_searches_the_predicted_region_not_the_whole_f
     """The UAV jumps 1.5 m between frames: the tag leaves the track's region, and the predicted region
     (a tenth of the cost of the whole frame) finds it again."""
     w = camera_world()
-    poses = PoseHistory()
-    pipeline = VisionPipeline(detector(), MOUNT, poses, in_thread=False)
-    deck_ned = tuple(w.marker_ned_m())
-    pipeline.expect(TagPrediction(deck_ned, 2.0))
-    reasons = []
-    for k, east in enumerate((0.0, 1.5)):
-        t = 5.0 + k / 30
-        pose_uav(w, 0.0, east, 5.0, 0.0, 0.0, 0.0)
-        w.tick = round(t * w.physics_hz)
-        f = w.camera.capture()
-        for dt in (-0.02, 0.0, 0.02):
-            poses.add(VehiclePose(t + dt, 0.0, 0.0, 0.0, tuple(f.truth.uav_pos_ned_m)))
-        r = await pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
-        reasons.append(r.reason)
+    pipeline = VisionPipeline(detector(), MOUNT, PoseHistory(), in_thread=False)
+    pipeline.expect(TagPrediction(tuple(w.marker_ned_m()), 2.0))
+    reasons = await _reasons(w, pipeline, [(0.0, 0.0), (0.0, 1.5)])
     stats = pipeline.detector.stats
     assert reasons == ["tag", "tag"]
     assert stats["roi_miss"] == 1 and stats["predicted_box"] == 2 and stats["full_frame"] == 0
+
+
+async def _reasons(w, pipeline: VisionPipeline, positions_ne_m: list[tuple[float, float]]) -> list[str]:
+    """Frames at 30 Hz from 5 m above the deck at these (north, east) positions, through the pipeline."""
+    reasons = []
+    for k, (north, east) in enumerate(positions_ne_m):
+        t = 5.0 + k / 30
+        pose_uav(w, north, east, 5.0, 0.0, 0.0, 0.0)
+        w.tick = round(t * w.physics_hz)
+        f = w.camera.capture()
+        for dt in (-0.02, 0.0, 0.02):
+            pipeline.poses.add(VehiclePose(t + dt, 0.0, 0.0, 0.0, tuple(f.truth.uav_pos_ned_m)))
+        r = await pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+        reasons.append(r.reason)
+    return reasons
