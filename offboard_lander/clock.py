@@ -55,7 +55,7 @@ def run_realtime(coro: Coroutine[object, object, T], realtime_priority: bool = F
     ``realtime_priority``: the loop's thread under SCHED_FIFO while it runs (for `fly`)."""
     before = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    elevated = realtime_priority and make_realtime(0, "the control loop")
+    elevated = realtime_priority and make_realtime()
     try:
         with asyncio.Runner(loop_factory=realtime_loop) as runner:
             return runner.run(coro)

@@ -13,12 +13,13 @@ vision thread and the executor's threads stay normal, and so does a child proces
 
 It needs CAP_SYS_NICE (root, ``setcap cap_sys_nice+ep`` on the interpreter, or an ``rtprio``
 limit in /etc/security/limits.conf) and Linux; without them everything runs at normal priority,
-and the log says so.
+and the log says so once.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import threading
@@ -29,7 +30,7 @@ RT_PRIORITY = 10  # SCHED_FIFO 1..99; the kernel's own threads run at 50 and abo
 _TASKS = "/proc/self/task"
 
 
-def make_realtime(tid: int = 0, what: str = "the control loop") -> bool:
+def make_realtime(tid: int = 0) -> bool:
     """Put one thread (0: the calling one) under SCHED_FIFO at RT_PRIORITY. False where not allowed."""
     try:
         policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
@@ -37,13 +38,19 @@ def make_realtime(tid: int = 0, what: str = "the control loop") -> bool:
     except ProcessLookupError:  # the thread has ended
         return False
     except (OSError, AttributeError) as err:  # AttributeError: not Linux
-        log.warning(
-            "%s: normal priority, not real-time (%s); the setpoint stream may jitter on a busy "
-            "machine: run as root or give the interpreter CAP_SYS_NICE",
-            what, err,
-        )  # fmt: skip
+        _not_permitted(str(err))
         return False
     return True
+
+
+@functools.cache  # once per reason
+def _not_permitted(reason: str) -> None:
+    log.warning(
+        "real-time priority refused (%s): the control loop and MAVSDK's threads run at normal "
+        "priority, and the setpoint stream may jitter on a busy machine; run as root or give the "
+        "interpreter CAP_SYS_NICE",
+        reason,
+    )
 
 
 def make_normal(tid: int = 0) -> None:
@@ -72,7 +79,7 @@ def make_realtime_since(before: set[int], what: str) -> list[int]:
     MAVSDK's); returns the ones elevated. The first refusal ends it (the others would be too)."""
     elevated = []
     for tid in sorted(native_threads() - before):
-        if make_realtime(tid, what):
+        if make_realtime(tid):
             elevated.append(tid)
         elif tid in native_threads():  # refused, not ended
             break

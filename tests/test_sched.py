@@ -49,11 +49,13 @@ def test_a_refusal_is_logged_once_naming_the_fix_and_nothing_else_changes(monkey
         calls.append(tid)
         raise PermissionError(1, "Operation not permitted")
 
+    sched._not_permitted.cache_clear()
     monkeypatch.setattr(os, "sched_setscheduler", refuse)
     monkeypatch.setattr(sched, "native_threads", lambda: {101, 102, 103})
     with caplog.at_level(logging.WARNING, logger="offboard_lander.sched"):
         assert sched.make_realtime_since(set(), "MAVSDK's threads") == []
-    assert calls == [101]  # the others would be refused too
+        assert not sched.make_realtime()  # the loop's thread: refused too, said once
+    assert calls == [101, 0]  # MAVSDK's other threads would be refused too
     assert len(caplog.records) == 1 and "CAP_SYS_NICE" in caplog.text and "MAVSDK" in caplog.text
 
 
