@@ -8,7 +8,7 @@ from vision_helpers import camera_world, detector, pose_uav
 
 from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.frames import Frame, TimeBase
-from offboard_lander.vision.pipeline import FULL_SCAN_EVERY, OUT_OF_VIEW_REASON, VisionPipeline
+from offboard_lander.vision.pipeline import FULL_SCAN_PERIOD_S, OUT_OF_VIEW_REASON, VisionPipeline
 from offboard_lander.vision.prediction import OUT_OF_VIEW, WHOLE_FRAME, TagPrediction, project_ned, search_box
 from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose
 
@@ -53,9 +53,10 @@ async def test_a_wrong_prediction_delays_but_never_prevents_the_acquisition():
     w = camera_world()
     pipeline = VisionPipeline(detector(), MOUNT, PoseHistory(), in_thread=False)
     pipeline.expect(TagPrediction((40.0, 0.0, 0.0), 3.0))
-    reasons = await _reasons(w, pipeline, [(0.0, 0.0)] * (2 * FULL_SCAN_EVERY))
+    frames_per_scan = round(FULL_SCAN_PERIOD_S * 30)
+    reasons = await _reasons(w, pipeline, [(0.0, 0.0)] * (2 * frames_per_scan))
     first = reasons.index("tag")
-    assert reasons[:first] == [OUT_OF_VIEW_REASON] * first and first == FULL_SCAN_EVERY - 1
+    assert reasons[:first] == [OUT_OF_VIEW_REASON] * first and first == frames_per_scan
     assert set(reasons[first:]) == {"tag"}  # then the track carries it, whatever the prediction says
     assert pipeline.detector.stats["full_frame"] == 1
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from vision_helpers import camera_world, detector, horizontal_error_m, pose_uav, random_view, sight
 
+from offboard_lander.vision.detector import best_detection
+
 SAMPLES = 40
 
 
@@ -85,12 +87,25 @@ def test_roi_tracking_finds_the_same_marker_as_a_full_search():
     for _ in range(30):  # drift slowly so the ROI keeps finding it
         w.uav_body.truth.pos_ned_m[:2] += rng.uniform(-0.05, 0.05, 2)
         frame = w.camera.capture()
-        a = {d.marker_id: d for d in tracked.detect(frame.image)}
-        b = {d.marker_id: d for d in full.detect(frame.image)}
-        assert a.keys() == b.keys() and a
-        for mid, d in a.items():
-            assert np.abs(d.corners_px - b[mid].corners_px).max() < 0.05
+        a, b = best_detection(tracked.detect(frame.image)), best_detection(full.detect(frame.image))
+        assert a is not None and a.marker_id == b.marker_id
+        assert np.abs(a.corners_px - b.corners_px).max() < 0.05
     assert tracked.stats["roi_hit"] >= 28 and tracked.stats["full_frame"] <= 2
+
+
+def test_a_big_tracked_marker_is_found_in_a_downscaled_region_as_precisely():
+    w = camera_world()
+    rng = np.random.default_rng(4)
+    tracked, full = detector(roi=True), detector(roi=False)
+    pose_uav(w, 0.1, -0.1, 0.8, 0.03, -0.02, 0.2)  # the outer marker about 150 px wide
+    for _ in range(30):
+        w.uav_body.truth.pos_ned_m[:2] += rng.uniform(-0.01, 0.01, 2)
+        frame = w.camera.capture()
+        a, b = best_detection(tracked.detect(frame.image)), best_detection(full.detect(frame.image))
+        assert a is not None and a.marker_id == b.marker_id == 16 and a.side_px > 100
+        assert np.abs(a.corners_px - b.corners_px).max() < 0.3
+    assert tracked.stats["roi_same_size"] >= 29  # no nested second pass, no full-resolution search
+    assert tracked.stats["nested_second_pass"] <= 1  # the first frame's, from its whole-image search
 
 
 @pytest.mark.parametrize("size", [(1280, 720), (320, 240), (1920, 1080)])

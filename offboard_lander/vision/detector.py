@@ -5,6 +5,12 @@
   markers of the same least size in pixels as the full frame is: OpenCV's minimum perimeter is a
   fraction of the image searched, so a small crop would otherwise chase every speck of ground
   texture (it made a 140 px crop cost 40 % of a whole frame).
+- Same-size search: the tracked region is searched first for markers of at least
+  TRACK_SIDE_FRACTION of the last one's side, with one threshold window, and a marker wider than
+  2 x DOWNSCALED_SIDE_PX in a copy scaled down by an integer factor, its corners refined at full
+  resolution after. Only when that finds no marker fully inside the image (the big marker leaving
+  the view) is the region searched in full. Three to four times cheaper on a descent, as precise
+  (tests/test_vision_accuracy.py).
 - Nested markers: OpenCV reports one marker of a nested pair (the inner one, even when it is a
   few pixels wide). When an inner marker is found, it is painted white and its region searched
   again, which yields the outer marker too (its central cells are white by design).
@@ -30,7 +36,16 @@ log = logging.getLogger(__name__)
 ROI_GROWTH = 1.6  # the search region around the last marker, in units of its half-size ...
 ROI_MARGIN_PX = 24  # ... plus this many pixels
 EDGE_PX = 2.0  # a marker with a corner this close to the image edge is only partly visible
+# a tracked region is searched first for markers of at least this fraction of the last one's side
+# only: the ground's specks are no candidates, nor is a nested marker (OpenCV then reports its
+# outer marker directly, with no second pass)
+TRACK_SIDE_FRACTION = 0.4
+DOWNSCALED_SIDE_PX = 40  # a bigger marker is tracked in a region scaled down to about this side ...
+REFINE_WIN_MAX_PX = 8  # ... and its corners refined at full resolution, within this half-window
 MIN_PERIMETER_RATE = 0.03  # OpenCV's default: of the larger side of the frame, in a crop as well
+THRESHOLD_WIN_MAX_PX = 23  # OpenCV's default; with a step of 20, windows of 3 and 23 px
+TRACKED_THRESHOLD_WIN_PX = 3  # a marker of known size, at about 40 px: one window does (half the time)
+SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +67,7 @@ def _parameters() -> cv2.aruco.DetectorParameters:
     p.minMarkerDistanceRate = 0.05
     # two adaptive-threshold windows (3 and 23 px) instead of OpenCV's three (3, 13, 23): 40 % less
     # time on a textured frame, and the same detections to 8 m (tests/test_vision_accuracy.py)
+    p.adaptiveThreshWinSizeMax = THRESHOLD_WIN_MAX_PX
     p.adaptiveThreshWinSizeStep = 20
     return p
 
@@ -64,19 +80,30 @@ class MarkerDetector:
         self._params = _parameters()
         self._aruco = cv2.aruco.ArucoDetector(table.aruco_dictionary(), self._params)
         self._roi: tuple[int, int, int, int] | None = None
+        self._roi_side_px = 0.0
         self.stats: Counter = Counter()
 
     def reset(self) -> None:
         self._roi = None
 
     # -- detection -------------------------------------------------------------------------------
-    def _detect_in(self, gray: np.ndarray, box: tuple[int, int, int, int] | None) -> dict[int, np.ndarray]:
+    def _detect_in(
+        self,
+        gray: np.ndarray,
+        box: tuple[int, int, int, int] | None,
+        min_side_px: float = 0.0,
+        tracked: bool = False,
+    ) -> dict[int, np.ndarray]:
+        """Markers with a side of at least ``min_side_px`` in ``box``; ``tracked``: a marker seen in
+        the last frame, searched with one adaptive-threshold window only."""
         x0, y0 = (box[0], box[1]) if box else (0, 0)
         img = gray[box[1] : box[3], box[0] : box[2]] if box else gray
-        rate = MIN_PERIMETER_RATE * max(gray.shape) / max(img.shape)
-        if rate != self._params.minMarkerPerimeterRate:
-            self._params.minMarkerPerimeterRate = rate
-            self._aruco.setDetectorParameters(self._params)
+        p = self._params
+        rate = max(MIN_PERIMETER_RATE * max(gray.shape), 4 * min_side_px) / max(img.shape)
+        win_max = TRACKED_THRESHOLD_WIN_PX if tracked else THRESHOLD_WIN_MAX_PX
+        if (rate, win_max) != (p.minMarkerPerimeterRate, p.adaptiveThreshWinSizeMax):
+            p.minMarkerPerimeterRate, p.adaptiveThreshWinSizeMax = rate, win_max
+            self._aruco.setDetectorParameters(p)
         corners, ids, _ = self._aruco.detectMarkers(img)
         found: dict[int, np.ndarray] = {}
         if ids is None:
@@ -117,6 +144,32 @@ class MarkerDetector:
                 found[big] = outer[big] + np.array([box[0], box[1]], dtype=np.float32)
                 self.stats["nested_second_pass"] += 1
 
+    def _track(self, gray: np.ndarray) -> dict[int, np.ndarray]:
+        """The region around the last detection: first for markers about as big as it was, then,
+        when none of them is fully visible (the big marker leaving the view), for every marker."""
+        side = self._roi_side_px
+        k = int(side // DOWNSCALED_SIDE_PX)  # the scale-down factor: the marker keeps this many px
+        x0, y0, x1, y1 = self._roi
+        if k >= 2:  # an integer factor on a region trimmed to its multiple: exact pixel mapping
+            x1, y1 = x0 + (x1 - x0) // k * k, y0 + (y1 - y0) // k * k
+            small = cv2.resize(gray[y0:y1, x0:x1], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA)
+            origin = np.array([x0, y0], dtype=np.float32)
+            found = {
+                m: (c + 0.5) * k - 0.5 + origin
+                for m, c in self._detect_in(small, None, TRACK_SIDE_FRACTION * side / k, True).items()
+            }
+        else:
+            found = self._detect_in(gray, self._roi, TRACK_SIDE_FRACTION * side, True)
+        win = max(4, min(REFINE_WIN_MAX_PX, round(side / 12)))  # half a cell at most: no inner corner pulls
+        margin_px = 2 * win if k >= 2 else EDGE_PX  # the refinement's window, inside the image
+        if not any(_fully_visible(c, gray.shape, margin_px) for c in found.values()):
+            return self._detect_in(gray, self._roi)
+        self.stats["roi_same_size"] += 1
+        if k >= 2:
+            for c in found.values():
+                cv2.cornerSubPix(gray, c, (win, win), (-1, -1), SUBPIX_CRITERIA)
+        return found
+
     @property
     def tracking(self) -> bool:
         """The next frame is searched around the last detection first."""
@@ -134,7 +187,7 @@ class MarkerDetector:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         found: dict[int, np.ndarray] = {}
         if self.tracking:
-            found = self._detect_in(gray, self._roi)
+            found = self._track(gray)
             self.stats["roi_hit" if found else "roi_miss"] += 1
         if not found and search_box is None:
             found = self._detect_in(gray, None)
@@ -148,6 +201,7 @@ class MarkerDetector:
         if detections:
             biggest = max(detections, key=lambda d: d.side_px)
             self._roi = self._box_around(biggest.corners_px, ROI_GROWTH, gray.shape)
+            self._roi_side_px = biggest.side_px
         else:
             self._roi = None
         return detections
@@ -166,12 +220,14 @@ class MarkerDetector:
         proj, _ = cv2.projectPoints(obj, rvec, tvec, self.cal.camera_matrix, self.cal.distortion)
         err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img_pts) ** 2, axis=1))))
         side = float(np.mean(np.linalg.norm(np.roll(img_pts, -1, axis=0) - img_pts, axis=1)))
-        h, w = shape[:2]
-        inside = bool(
-            (img_pts[:, 0] >= EDGE_PX).all() and (img_pts[:, 1] >= EDGE_PX).all()
-            and (img_pts[:, 0] <= w - 1 - EDGE_PX).all() and (img_pts[:, 1] <= h - 1 - EDGE_PX).all()
-        )  # fmt: skip
-        return MarkerDetection(marker_id, s, corners, tvec.ravel(), err, side, inside)
+        return MarkerDetection(marker_id, s, corners, tvec.ravel(), err, side, _fully_visible(img_pts, shape))
+
+
+def _fully_visible(corners_px: np.ndarray, shape, margin_px: float = EDGE_PX) -> bool:
+    """No corner within ``margin_px`` of the image's edge."""
+    h, w = shape[:2]
+    lo, hi = corners_px.min(axis=0), corners_px.max(axis=0)
+    return bool(lo.min() >= margin_px and hi[0] <= w - 1 - margin_px and hi[1] <= h - 1 - margin_px)
 
 
 def best_detection(detections: list[MarkerDetection]) -> MarkerDetection | None:

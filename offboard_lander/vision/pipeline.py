@@ -4,8 +4,8 @@ Detection never runs on the event loop, so it cannot delay the 100 Hz control lo
 says what happened to its frame: a TagObservation, or why there is none. A prediction of where
 the tag is (``expect``: the UGV's reported position) limits the search to the part of the frame
 where it can be: without a track, and when the track's own region misses (rather than the whole
-frame, which costs ten times more). Every ``FULL_SCAN_EVERY``-th frame without a track is searched
-whole anyway, so a wrong prediction delays the acquisition but never prevents it.
+frame, which costs ten times more). Without a track, a frame is searched whole anyway once every
+``FULL_SCAN_PERIOD_S``, so a wrong prediction delays the acquisition but never prevents it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from .transform import CameraMount, PoseHistory, TagObservation, observe
 log = logging.getLogger(__name__)
 NO_POSE = "no vehicle pose at the capture time"
 OUT_OF_VIEW_REASON = "tag predicted outside the view"
-FULL_SCAN_EVERY = 15
+FULL_SCAN_PERIOD_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,7 +48,7 @@ class VisionPipeline:
         self.poses = poses
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
         self._prediction: TagPrediction | None = None
-        self._since_full_scan = 0
+        self._full_scan_s: float | None = None  # the last one (or the first frame without a track)
 
     def expect(self, prediction: TagPrediction | None) -> None:
         """Where the tag should be (local NED), for the frames searched without a track."""
@@ -60,9 +60,10 @@ class VisionPipeline:
         if self._prediction is None or pose is None:
             return None
         if not self.detector.tracking:
-            self._since_full_scan += 1
-            if self._since_full_scan >= FULL_SCAN_EVERY:
-                self._since_full_scan = 0
+            if self._full_scan_s is None:
+                self._full_scan_s = pose.t_s
+            elif pose.t_s - self._full_scan_s >= FULL_SCAN_PERIOD_S - 1e-6:
+                self._full_scan_s = pose.t_s
                 return None
         return search_box(self._prediction, pose, self.mount, self.detector.cal)
 

@@ -64,11 +64,10 @@ class Renderer:
         # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
         # background then costs one copy
         n = self._period
-        g = np.tile(ground, (math.ceil((n + h) / n), math.ceil((n + w) / n))).astype(np.int16)
+        g = _tiled(ground, n + h, n + w)
         if self._noise:
-            gh, gw = g.shape
-            g = g + np.tile(self._noise[0], (gh // h + 1, gw // w + 1))[:gh, :gw]
-        self._ground_noisy = np.clip(g, 0, 255).astype(np.uint8)
+            g = cv2.add(g, _tiled(self._noise[0], n + h, n + w), dtype=cv2.CV_8U)  # saturated: 0..255
+        self._ground_noisy = np.ascontiguousarray(g)
 
     def _plane_homography(self, cam: CameraPose, deck: DeckPose, ppm: float) -> np.ndarray:
         """Deck texture pixel (col, row, 1) -> image pixel (homogeneous)."""
@@ -152,6 +151,12 @@ class Renderer:
         p = cam.r_ned_cam.T @ (np.asarray(point_ned_m) - cam.pos_ned_m)
         uv = self.k @ p
         return float(uv[0] / uv[2]), float(uv[1] / uv[2]), float(p[2])
+
+
+def _tiled(tile: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``tile`` repeated to cover height x width."""
+    h, w = tile.shape
+    return np.tile(tile, (math.ceil(height / h), math.ceil(width / w)))[:height, :width]
 
 
 def _line_kernel(motion_px: tuple[float, float]) -> np.ndarray:

@@ -95,16 +95,18 @@ def make_ground(rng: np.random.Generator) -> np.ndarray:
     with no seam."""
     n = GROUND_SIZE_PX
     white = rng.standard_normal((n, n), dtype=np.float32)
-    spectrum = cv2.dft(white, flags=cv2.DFT_COMPLEX_OUTPUT) * _ground_filter(n)
+    spectrum = cv2.multiply(cv2.dft(white, flags=cv2.DFT_COMPLEX_OUTPUT), _ground_filter(n))
     tex = cv2.idft(spectrum, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
-    tex = 128 + 32 * (tex - tex.mean()) / tex.std()
-    return np.clip(tex, 30, 220).astype(np.uint8)
+    mean, std = (float(v[0, 0]) for v in cv2.meanStdDev(tex))
+    grey = cv2.convertScaleAbs(tex, alpha=32 / std, beta=128 - 32 * mean / std)  # 128 + 32 z, rounded
+    return cv2.max(cv2.min(grey, 220), 30)
 
 
 @functools.cache
 def _ground_filter(n: int) -> np.ndarray:
-    """Soft blobs plus some fine grain (the shape of the ground's spatial spectrum), (n, n, 1)."""
+    """Soft blobs plus some fine grain (the shape of the ground's spatial spectrum), (n, n, 2):
+    the same gain on the real and the imaginary part."""
     f = np.fft.fftfreq(n)
     radius = np.hypot(f[:, None], f[None, :])
     gain = np.exp(-((radius / 0.02) ** 2)) + 0.15 * (radius < 0.25)
-    return gain.astype(np.float32)[:, :, None]
+    return np.repeat(gain.astype(np.float32)[:, :, None], 2, axis=2)
