@@ -153,7 +153,7 @@ class Multicopter:
         if tr.grounded and surface.down_m > pd + 0.02:
             tr.grounded = False  # the surface went away from under the vehicle (off the deck's edge)
         if tr.grounded:
-            return self._step_grounded(dt, np.array(acc), surface)
+            return self._step_grounded(dt, acc, surface)
         (ix, iy, iz), (qx, qy, qz), (wx, wy, wz) = fr.inertia_kg_m2, fr.torque_max_nm, rate
         hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
         gx, gy, gz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
@@ -187,31 +187,31 @@ class Multicopter:
         tr.rot = exp_so3(np.array([0.0, 0.0, yaw]))
         tr.rate_body_rad_s = np.zeros(3)
 
-    def _step_grounded(self, dt: float, acc: np.ndarray, surface: Surface) -> None:
+    def _step_grounded(self, dt: float, acc: tuple[float, float, float], surface: Surface) -> None:
         """Resting on a surface: carried along by it until the thrust lifts the vehicle off."""
         tr = self.truth
-        if acc[2] < -1e-3:  # net upward force: lift off with the surface's velocity
-            tr.grounded = False
-            tr.vel_ned_m_s = np.array(surface.vel_ned_m_s, dtype=float) + acc * dt
-            tr.pos_ned_m = tr.pos_ned_m + tr.vel_ned_m_s * dt
-            tr.surface = surface
-            return
-        # ride the surface: translate with it and turn about its pivot
-        sv = np.array(surface.vel_ned_m_s, dtype=float)
-        rel_n = tr.pos_ned_m[0] - surface.pivot_ned_m[0]
-        rel_e = tr.pos_ned_m[1] - surface.pivot_ned_m[1]
-        dpsi = surface.yaw_rate_rad_s * dt
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        tr.pos_ned_m[0] = surface.pivot_ned_m[0] + c * rel_n - s * rel_e + sv[0] * dt
-        tr.pos_ned_m[1] = surface.pivot_ned_m[1] + s * rel_n + c * rel_e + sv[1] * dt
-        tr.pos_ned_m[2] = surface.down_m
-        tr.vel_ned_m_s = sv + surface.yaw_rate_rad_s * np.array([-rel_e, rel_n, 0.0])
-        tr.vel_ned_m_s[2] = sv[2]
-        if dpsi:
-            tr.rot = exp_so3(np.array([0.0, 0.0, dpsi])) @ tr.rot
+        sn, se, sd = surface.vel_ned_m_s
+        pn, pe, _ = tr.pos_ned_m.tolist()
         tr.acc_ned_m_s2 = np.zeros(3)
         tr.surface = surface
-        return None
+        if acc[2] < -1e-3:  # net upward force: lift off with the surface's velocity
+            tr.grounded = False
+            vn, ve, vd = sn + acc[0] * dt, se + acc[1] * dt, sd + acc[2] * dt
+            tr.vel_ned_m_s = np.array((vn, ve, vd))
+            tr.pos_ned_m = np.array((pn + vn * dt, pe + ve * dt, tr.pos_ned_m[2] + vd * dt))
+            return
+        # ride the surface: translate with it and turn about its pivot
+        (qn, qe), w = surface.pivot_ned_m, surface.yaw_rate_rad_s
+        rel_n, rel_e = pn - qn, pe - qe
+        dpsi = w * dt
+        c, s = math.cos(dpsi), math.sin(dpsi)
+        tr.pos_ned_m = np.array(
+            (qn + c * rel_n - s * rel_e + sn * dt, qe + s * rel_n + c * rel_e + se * dt, surface.down_m)
+        )
+        tr.vel_ned_m_s = np.array((sn - w * rel_e, se + w * rel_n, sd))
+        if dpsi:
+            turned = mat_mul(exp_so3_flat((0.0, 0.0, dpsi)), tuple(tr.rot.ravel().tolist()))
+            tr.rot = np.array(turned).reshape(3, 3)
 
     @property
     def thrust_actual(self) -> float:

@@ -8,14 +8,15 @@ from dataclasses import dataclass
 
 from ..clock import Clock
 from ..errors import ActionError
-from ..vehicle.interface import Vehicle
+from ..vehicle.geo import home_down_m
+from ..vehicle.interface import Vehicle, VehicleState
 from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state
 
 log = logging.getLogger(__name__)
 
 
 async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: float) -> None:
-    """PX4's takeoff to ``altitude_m``, ending in Hold there. Already in the air (a mission that
+    """PX4's takeoff to ``altitude_m`` above home, ending in Hold there. Already in the air (a mission that
     replaced another in flight): nothing to do."""
     if uav.state().in_air:
         log.info("%s: already in the air, no takeoff", uav.name)
@@ -24,9 +25,14 @@ async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: floa
     await uav.arm()
     await uav.takeoff(altitude_m)
     await wait_state(
-        uav, clock, lambda s: s.in_air and s.flight_mode == "HOLD" and -s.pos_ned_m[2] > altitude_m - 0.6,
+        uav, clock,
+        lambda s: s.in_air and s.flight_mode == "HOLD" and height_above_home_m(s) > altitude_m - 0.6,
         timeout_s, f"the climb to {altitude_m} m",
     )  # fmt: skip
+
+
+def height_above_home_m(st: VehicleState) -> float:
+    return home_down_m(st.origin, st.home) - st.pos_ned_m[2]
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,7 +29,7 @@ from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, first_error
 from ..landing.core import UgvReport
-from ..vehicle.geo import local_ned_m
+from ..vehicle.geo import home_down_m, local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
@@ -270,11 +270,13 @@ class MissionManager:
 
     @staticmethod
     def _goto_target(v: Vehicle, act: s.Goto) -> tuple[float, float, float]:
+        """Local NED: north and east in the local frame, the altitude above home (as takeoff's)."""
+        st = v.state()
+        down = home_down_m(st.origin, st.home) - act.altitude_m
         if act.north_m is not None:
-            return act.north_m, act.east_m, -act.altitude_m
-        o = v.state().origin
-        n, e, _ = local_ned_m(o, act.lat_deg, act.lon_deg, o.alt_amsl_m)
-        return n, e, -act.altitude_m
+            return act.north_m, act.east_m, down
+        n, e, _ = local_ned_m(st.origin, act.lat_deg, act.lon_deg, st.origin.alt_amsl_m)
+        return n, e, down
 
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:

@@ -27,3 +27,9 @@ def local_ned_m(
     north = k * (cos0 * sin1 - sin0 * cos1 * cos_d_lon) * EARTH_RADIUS_M
     east = k * cos1 * math.sin(d_lon) * EARTH_RADIUS_M
     return north, east, origin.alt_amsl_m - alt_amsl_m
+
+
+def home_down_m(origin: GeoPosition, home: GeoPosition) -> float:
+    """Home's down coordinate in the local frame: the level that altitudes above home start from
+    (not 0 when the vehicle armed higher or lower than where its local frame began)."""
+    return local_ned_m(origin, home.lat_deg, home.lon_deg, home.alt_amsl_m)[2]

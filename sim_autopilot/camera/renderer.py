@@ -61,6 +61,11 @@ class Renderer:
             field = rng.standard_normal((h + NOISE_SHIFT_PX, w + NOISE_SHIFT_PX), dtype=np.float32) * sigma
             offsets = rng.integers(0, NOISE_SHIFT_PX + 1, (NOISE_FRAMES, 2)).tolist()
             self._noise = [field[dy : dy + h, dx : dx + w].astype(np.int16) for dy, dx in offsets]
+        # each frame's noise as its positive and its negative part: added, then subtracted, both
+        # saturating, they give exactly clip(image + noise, 0, 255), at a fraction of its cost
+        self._noise_parts = [
+            (np.clip(f, 0, 255).astype(np.uint8), np.clip(-f, 0, 255).astype(np.uint8)) for f in self._noise
+        ]
         # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
         # background then costs one copy
         n = self._period
@@ -140,9 +145,9 @@ class Renderer:
         )
         if math.hypot(*image_motion_px) >= 1.0:
             roi = cv2.filter2D(roi, -1, _line_kernel(image_motion_px))
-        if self._noise:
-            noise = self._noise[int(self.rng.integers(NOISE_FRAMES))][y0:y1, x0:x1]
-            roi = np.clip(roi.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+        if self._noise_parts:
+            up, down = self._noise_parts[int(self.rng.integers(NOISE_FRAMES))]
+            roi = cv2.subtract(cv2.add(roi, up[y0:y1, x0:x1]), down[y0:y1, x0:x1])
         img[y0:y1, x0:x1] = roi
         return img
 
