@@ -109,7 +109,7 @@ class KalmanTracker:
         f = np.array([[1.0, dt], [0.0, 1.0]])
         q = self.q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
         x = self.x @ f.T
-        p = np.einsum("ij,ajk,lk->ail", f, self.p, f) + q
+        p = f @ self.p @ f.T + q  # per axis (broadcast over the first index)
         return x, p
 
     def update(self, t_s: float, north_m: float, east_m: float, meas_sigma_m: float | None = None) -> None:
