@@ -188,12 +188,16 @@ def main() -> None:
     roi, det = detect_times(frames, roi=True)
     fm, fp = stats_ms(full)
     rm, rp = stats_ms(roi)
-    print(f"\n| detection over a 7 m -> 0.3 m descent ({len(frames)} frames) | median [ms] | p95 [ms] |")
-    print("|---|---|---|")
-    print(f"| full-frame search | {fm:.2f} | {fp:.2f} |")
-    print(f"| ROI tracking | {rm:.2f} | {rp:.2f} |")
-    hits, fulls = det.stats["roi_hit"], det.stats["full_frame"]
-    print(f"speed-up (median): {fm / rm:.1f}x; ROI hits {hits}, full-frame searches {fulls}")
+    cols = "median [ms] | p95 [ms] | total [ms]"
+    print(f"\n| detection over a 7 m -> 0.3 m descent ({len(frames)} frames) | {cols} |")
+    print("|---|---|---|---|")
+    print(f"| full-frame search | {fm:.2f} | {fp:.2f} | {1000 * sum(full):.0f} |")
+    print(f"| ROI tracking | {rm:.2f} | {rp:.2f} | {1000 * sum(roi):.0f} |")
+    hits, fulls, same = det.stats["roi_hit"], det.stats["full_frame"], det.stats["roi_same_size"]
+    print(
+        f"speed-up (median): {fm / rm:.1f}x, (total) {sum(full) / sum(roi):.1f}x; ROI hits {hits} "
+        f"({same} by the same-size search), full-frame searches {fulls}"
+    )
 
     vga = accuracy(args.samples, 640, 480)
     hd = accuracy(args.samples, 1280, 720)

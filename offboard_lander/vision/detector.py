@@ -44,7 +44,7 @@ DOWNSCALED_SIDE_PX = 40  # a bigger marker is tracked in a region scaled down to
 REFINE_WIN_MAX_PX = 8  # ... and its corners refined at full resolution, within this half-window
 MIN_PERIMETER_RATE = 0.03  # OpenCV's default: of the larger side of the frame, in a crop as well
 THRESHOLD_WIN_MAX_PX = 23  # OpenCV's default; with a step of 20, windows of 3 and 23 px
-TRACKED_THRESHOLD_WIN_PX = 3  # a marker of known size, at about 40 px: one window does (half the time)
+TRACKED_THRESHOLD_WIN_PX = 3  # a marker of known size: this one window finds it, in half the time
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
