@@ -185,3 +185,14 @@ def test_home_moves_to_where_the_vehicle_arms_while_the_origin_stays_where_it_bo
     assert (origin_now.latitude, origin_now.longitude) == (origin.latitude, origin.longitude)
     north_m = (home.latitude - origin.latitude) * 1e-7 * math.pi / 180 * 6371000
     assert north_m == pytest.approx(8.0, abs=0.02)  # the global home is the local one, projected
+
+
+def test_the_origin_is_sent_once_by_itself_after_boot_as_px4_does():
+    w, ep = endpoint()
+    seen = []
+    for _ in range(300):  # 3 s
+        w.run_for(0.01)
+        seen += [(w.time_s, m) for m in decode(ep.due(w.time_s)) if m.get_type() == "GPS_GLOBAL_ORIGIN"]
+    assert len(seen) == 1 and seen[0][0] == pytest.approx(1.14, abs=0.011)  # tlogs: 1.13-1.14 s
+    _, asked = send(ep, w, cmd(512, 49))
+    assert (asked.latitude, asked.longitude) == (seen[0][1].latitude, seen[0][1].longitude)

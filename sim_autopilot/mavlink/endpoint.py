@@ -26,6 +26,9 @@ log = logging.getLogger(__name__)
 
 AUTOPILOT_COMPONENT = 1
 FORCE_DISARM_MAGIC = 21196
+# PX4 sent GPS_GLOBAL_ORIGIN once by itself, 1.13-1.14 s after boot (its EKF setting the origin), in
+# each tlog of reference/px4-sih that starts at boot (3 of 5); after that only when asked
+ORIGIN_SET_S = 1.14
 
 # SET_POSITION_TARGET_* type_mask bits (POSITION_TARGET_TYPEMASK)
 IGNORE_X, IGNORE_Y, IGNORE_Z = 1, 2, 4
@@ -113,6 +116,7 @@ class VehicleEndpoint:
         self.stats = EndpointStats()
         self.record_setpoints = record_setpoints
         self._hb_key = None
+        self._origin_sent = False
         self.blackouts_s = blackouts_s  # (start, end) of telemetry losses, simulation time
 
     # -- outgoing -------------------------------------------------------------------------------
@@ -128,6 +132,9 @@ class VehicleEndpoint:
             self._hb_key = key
             out.append(self.enc.pack(self.enc.heartbeat(t_s)))
             self.streams.get("HEARTBEAT", Stream(1.0)).next_s = t_s + 1.0
+        if not self._origin_sent and t_s >= ORIGIN_SET_S:  # once by itself, then on request
+            self._origin_sent = True
+            out.append(self.enc.pack(self.enc.gps_global_origin(t_s)))
         for name, s in self.streams.items():
             if t_s + 1e-9 >= s.next_s:
                 s.next_s = max(s.next_s + s.interval_s, t_s)  # skip, not burst, when late
