@@ -9,8 +9,8 @@
   TRACK_SIDE_FRACTION of the last one's side, with one threshold window, and a marker wider than
   2 x DOWNSCALED_SIDE_PX in a copy scaled down by an integer factor, its corners refined at full
   resolution after. Only when that finds no marker fully inside the image (the big marker leaving
-  the view) is the region searched in full. Three to four times cheaper on a descent, as precise
-  (tests/test_vision_accuracy.py).
+  the view) is the region searched in full. No nested second pass while both markers show, and
+  as precise (tests/test_vision_accuracy.py).
 - Nested markers: OpenCV reports one marker of a nested pair (the inner one, even when it is a
   few pixels wide). When an inner marker is found, it is painted white and its region searched
   again, which yields the outer marker too (its central cells are white by design).
