@@ -56,22 +56,22 @@ class Renderer:
         sigma = spec.noise_sigma
         # NOISE_FRAMES frames of sensor noise, windows of one field at their own offsets (one draw
         # instead of eight: each frame's noise is i.i.d. per pixel, the frames shifted copies)
-        self._noise: list[np.ndarray] = []
+        noise: list[np.ndarray] = []
         if sigma:
             field = rng.standard_normal((h + NOISE_SHIFT_PX, w + NOISE_SHIFT_PX), dtype=np.float32) * sigma
             offsets = rng.integers(0, NOISE_SHIFT_PX + 1, (NOISE_FRAMES, 2)).tolist()
-            self._noise = [field[dy : dy + h, dx : dx + w].astype(np.int16) for dy, dx in offsets]
+            noise = [field[dy : dy + h, dx : dx + w].astype(np.int16) for dy, dx in offsets]
         # each frame's noise as its positive and its negative part: added, then subtracted, both
         # saturating, they give exactly clip(image + noise, 0, 255), at a fraction of its cost
         self._noise_parts = [
-            (np.clip(f, 0, 255).astype(np.uint8), np.clip(-f, 0, 255).astype(np.uint8)) for f in self._noise
+            (np.clip(f, 0, 255).astype(np.uint8), np.clip(-f, 0, 255).astype(np.uint8)) for f in noise
         ]
         # the ground, tiled to hold any window of the image's size, and pre-noised: the frame's
         # background then costs one copy
         n = self._period
         g = _tiled(ground, n + h, n + w)
-        if self._noise:
-            g = cv2.add(g, _tiled(self._noise[0], n + h, n + w), dtype=cv2.CV_8U)  # saturated: 0..255
+        if noise:
+            g = cv2.add(g, _tiled(noise[0], n + h, n + w), dtype=cv2.CV_8U)  # saturated: 0..255
         self._ground_noisy = np.ascontiguousarray(g)
 
     def _plane_homography(self, cam: CameraPose, deck: DeckPose, ppm: float) -> np.ndarray:
