@@ -149,8 +149,9 @@ class MarkerDetector:
         when none of them is fully visible (the big marker leaving the view), for every marker."""
         side = self._roi_side_px
         k = int(side // DOWNSCALED_SIDE_PX)  # the scale-down factor: the marker keeps this many px
+        downscaled = k >= 2
         x0, y0, x1, y1 = self._roi
-        if k >= 2:  # an integer factor on a region trimmed to its multiple: exact pixel mapping
+        if downscaled:  # an integer factor on a region trimmed to its multiple: exact pixel mapping
             x1, y1 = x0 + (x1 - x0) // k * k, y0 + (y1 - y0) // k * k
             small = cv2.resize(gray[y0:y1, x0:x1], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA)
             origin = np.array([x0, y0], dtype=np.float32)
@@ -161,11 +162,11 @@ class MarkerDetector:
         else:
             found = self._detect_in(gray, self._roi, TRACK_SIDE_FRACTION * side, True)
         win = max(4, min(REFINE_WIN_MAX_PX, round(side / 12)))  # half a cell at most: no inner corner pulls
-        margin_px = 2 * win if k >= 2 else EDGE_PX  # the refinement's window, inside the image
+        margin_px = 2 * win if downscaled else EDGE_PX  # the refinement's window, inside the image
         if not any(_fully_visible(c, gray.shape, margin_px) for c in found.values()):
             return self._detect_in(gray, self._roi)
         self.stats["roi_same_size"] += 1
-        if k >= 2:
+        if downscaled:
             for c in found.values():
                 cv2.cornerSubPix(gray, c, (win, win), (-1, -1), SUBPIX_CRITERIA)
         return found
