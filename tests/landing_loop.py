@@ -2,6 +2,8 @@
 
 The UAV's velocity follows the command with a first-order lag; tags are seen at 30 Hz with noise
 and latency when the UAV is within the camera's view cone and ``visible(t)`` says so.
+``frame_jumps`` moves the UAV's local frame (an EKF reset): what it reports of its position, and
+the tags' local positions computed from that, step by the jump; its velocity and the UGV's GPS do not.
 """
 
 from __future__ import annotations
@@ -34,18 +36,21 @@ class Loop:
     params: LandingParams
     ugv: Callable[[float], tuple[tuple[float, float], tuple[float, float]]]  # t -> (pos, vel)
     visible: Callable[[float], bool] = lambda t: True
+    ugv_silent: Callable[[float], bool] = lambda t: False  # True: no new UGV report (the last one repeats)
     uav_pos: np.ndarray = field(default_factory=lambda: np.array([-10.0, 20.0, -7.0]))
     tau_s: float = 0.3
     noise_m: float = 0.01
     latency_s: float = 0.035
     seed: int = 0
     log: list[LandingOutput] = field(default_factory=list)
+    frame_jumps: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)  # (t_s, NED m)
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
         self.vel = np.zeros(3)
         self.rng = np.random.default_rng(self.seed)
         self.pending: list[TagObservation] = []
+        self.report: UgvReport | None = None
         self.landed = False
         self.t = 0.0
         self._next_frame = 0.0
@@ -60,8 +65,12 @@ class Loop:
             return None
         noise = self.rng.normal(0, self.noise_m * max(height, 0.3) / 3, 3)
         rel_seen = rel + noise
-        local = self.uav_pos + rel_seen
+        local = self.uav_pos + self.frame_offset(t) + rel_seen
         return TagObservation(t, 16, tuple(rel_seen), tuple(local), 0.1, 400 / max(height, 0.1))
+
+    def frame_offset(self, t: float) -> np.ndarray:
+        """Where the UAV's local frame puts it, minus where it is: the sum of the jumps so far."""
+        return sum((np.array(j) for t_j, j in self.frame_jumps if t >= t_j), np.zeros(3))
 
     def run(self, seconds: float, until: Callable[[LandingOutput], bool] | None = None) -> LandingOutput:
         out = None
@@ -77,8 +86,10 @@ class Loop:
             self.pending = [o for o in self.pending if o not in ready]
             tags = tuple(ready)
             (n, e), (vn, ve) = self.ugv(t)
-            ugv = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
-            uav = UavState(t, tuple(self.uav_pos), tuple(self.vel), 0.0, self.landed)
+            if self.report is None or not self.ugv_silent(t):
+                self.report = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
+            ugv = self.report
+            uav = UavState(t, tuple(self.uav_pos + self.frame_offset(t)), tuple(self.vel), 0.0, self.landed)
             out = self.core.step(LandingInputs(uav, ugv, tags), t)
             self.log.append(out)
             cmd = np.array(out.vel_ned_m_s)

@@ -1,11 +1,14 @@
 """The landing core, pure and synchronous: estimators, controller, phase machine."""
 
+import dataclasses
+import itertools
 import math
 
 import numpy as np
 import pytest
 from landing_loop import Loop, straight
 
+from offboard_lander.fly import LiveStatus
 from offboard_lander.landing.controller import HorizontalPid, vertical_velocity
 from offboard_lander.landing.core import LandingCore, LandingInputs, Phase, Request, UavState, UgvReport
 from offboard_lander.landing.estimators import KalmanTracker, PaperLeastSquares
@@ -107,11 +110,11 @@ def test_paper_least_squares_cannot_follow_a_turn():
     assert math.hypot(v[0] - vn, v[1] - ve) > 0.5  # all samples, one straight line: the paper's limit
 
 
-def test_kalman_ignores_out_of_order_fixes_and_fuses_reported_velocity():
+def test_kalman_drops_fixes_older_than_its_track_and_fuses_reported_velocity():
     kf = KalmanTracker()
     kf.update(1.0, 0.0, 0.0)
-    kf.update(0.5, 50.0, 50.0)
-    assert kf.n == 1
+    kf.update(0.5, 50.0, 50.0)  # before the track began: nothing to fold it into
+    assert kf.n == 1 and kf.stats["dropped"] == 1
     kf.update(1.01, 0.0, 0.0)
     for k in range(1, 10):
         kf.fuse_velocity(1.0 + k * 0.1, 0.8, 0.0, 0.05)
@@ -298,3 +301,223 @@ def test_following_lowers_the_reference_only_while_the_error_is_small():
     core._t_prev = 1.0
     lowered = core._lower_href(2.0, UavState(2.0, (0, 0, -6.39), (0, 0, 0)), 0.0)
     assert lowered == pytest.approx(6.0 - p.follow_descent_rate_m_s)
+
+
+# -- out-of-sequence fixes, outliers, frame jumps -----------------------------------------------------
+
+
+def _max_command_step(loop: Loop, t0: float, t1: float, horizontal: bool = False) -> float:
+    """The largest tick-to-tick change of the velocity command (m/s) between t0 and t1."""
+    axes = 2 if horizontal else 3
+    cmds = [np.array(o.vel_ned_m_s[:axes]) for o in loop.log if t0 <= o.t_s <= t1]
+    return max(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(cmds))
+
+
+def test_every_tag_fix_of_a_landing_is_fused_even_those_older_than_the_last_velocity():
+    loop = Loop(preset("default"), straight(0.4), seed=3)
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE
+    stats = loop.core.estimator.stats
+    fixes = stats["fused"] + stats["dropped"] + stats["rejected"] + stats["reinit"]
+    assert fixes > 200 and stats["fused"] >= 0.99 * fixes  # 81 % before: those older than the latest
+    assert stats["out_of_sequence"] >= 0.1 * fixes  # velocity fusion (at the tick) were dropped
+
+
+def _follow_then(params, event, seed: int = 1) -> tuple[Loop, float]:
+    """Land on a UGV at 0.4 m/s with ``event(loop, t)`` 0.5 s into FOLLOW; the event's time."""
+    loop = Loop(params, straight(0.4), seed=seed)
+    t_event = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW).t_s + 0.5
+    event(loop, t_event)
+    loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    return loop, t_event
+
+
+def _wild_fix(loop: Loop, t_s: float) -> None:
+    """With the first fix after t_s, one 3 m off the tag and 1 m above it (a wrong detection)."""
+    step = loop.core.step
+
+    def with_a_wild_fix(inputs, t):
+        if t >= t_s and inputs.tags and loop.core.step is with_a_wild_fix:
+            tag = inputs.tags[-1]
+            off = np.array((3.0, 0.0, -1.0))
+            rel, local = tuple(np.add(tag.rel_ned_m, off)), tuple(np.add(tag.local_ned_m, off))
+            t_capture = tag.capture_time_s + 1e-3
+            wild = dataclasses.replace(tag, capture_time_s=t_capture, rel_ned_m=rel, local_ned_m=local)
+            inputs = dataclasses.replace(inputs, tags=(*inputs.tags, wild))
+            loop.core.step = step
+        return step(inputs, t)
+
+    loop.core.step = with_a_wild_fix
+
+
+def test_a_wild_tag_fix_while_following_is_rejected_and_does_not_step_the_command():
+    loop, t_wild = _follow_then(preset("default"), _wild_fix)
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    assert _max_command_step(loop, t_wild - 0.05, t_wild + 0.5) < 0.15  # ungated: 1.0 m/s (the height)
+    assert loop.core.estimator.stats["rejected"] == 1
+    assert [o for o in loop.log if o.note and "rejected" in o.note]
+
+
+def _frame_jump(loop: Loop, t_s: float) -> None:
+    loop.frame_jumps.append((t_s, (0.6, -0.8, 0.0)))  # 1 m: an EKF reset of the UAV's local position
+
+
+def test_a_jump_of_the_uavs_local_frame_while_following_does_not_step_the_command():
+    loop, t_jump = _follow_then(preset("default"), _frame_jump)
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    assert _max_command_step(loop, t_jump - 0.05, t_jump + 1.0, horizontal=True) < 0.15  # 0.05 as usual
+    (noted,) = [o for o in loop.log if o.note and "frame jumped" in o.note]
+    assert noted.t_s == pytest.approx(t_jump, abs=0.011) and "(+0.60, -0.80, +0.00) m" in noted.note
+    blind, _ = _follow_then(preset("default", frame_jump_m=1e9), _frame_jump)  # not followed: kp x 1 m
+    assert _max_command_step(blind, t_jump - 0.05, t_jump + 1.0, horizontal=True) > 2.0
+
+
+# -- stale or inconsistent inputs -------------------------------------------------------------------
+
+
+def _notes(loop: Loop) -> list[tuple[float, str]]:
+    return [(o.t_s, o.note) for o in loop.log if o.note is not None]
+
+
+def test_stale_ugv_telemetry_in_search_stops_the_chase_then_aborts_with_the_reason():
+    p = preset("default")
+    silent_from = 2.0
+    loop = Loop(p, straight(0.4), visible=lambda t: False, ugv_silent=lambda t: t >= silent_from, seed=1)
+    out = loop.run(30, until=lambda o: o.phase is Phase.ABORT)
+    assert out.phase is Phase.ABORT
+    abort = loop.core.transitions[-1]
+    assert "UGV telemetry stale" in abort.reason
+    stale_at = silent_from + p.ugv_stale_s
+    assert abort.t_s == pytest.approx(stale_at + p.ugv_stale_timeout_s, abs=0.05)  # bounded, not 120 s
+    chasing = [o for o in loop.log if o.t_s < silent_from]
+    assert min(math.hypot(*o.vel_ned_m_s[:2]) for o in chasing) > 1.0  # it was approaching
+    held = [o for o in loop.log if stale_at + 0.02 < o.t_s]
+    assert all(o.vel_ned_m_s[:2] == (0.0, 0.0) for o in held)  # no chase of the last report
+    assert all(abs(o.height_m - p.search_altitude_m) < 0.1 for o in held)  # at the search altitude
+    (t_note, note), *more = _notes(loop)
+    assert not more and t_note == pytest.approx(stale_at, abs=0.02) and "stale" in note and "hovering" in note
+
+
+def test_ugv_telemetry_fresh_again_within_the_timeout_resumes_the_approach_and_lands():
+    p = preset("default")
+    loop = Loop(p, straight(0.4), ugv_silent=lambda t: 1.0 <= t < 3.0, seed=1)
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    assert all(o.vel_ned_m_s[:2] == (0.0, 0.0) for o in loop.log if 1.0 + p.ugv_stale_s + 0.02 < o.t_s < 3.0)
+    assert math.hypot(*next(o for o in loop.log if o.t_s > 3.0).vel_ned_m_s[:2]) > 1.0  # the approach again
+    notes = _notes(loop)
+    assert [n for _, n in notes][1].endswith("resuming the approach") and len(notes) == 2
+
+
+def test_stale_ugv_telemetry_after_the_tag_is_tracked_goes_on_by_vision_and_says_so_once():
+    silent = [math.inf, math.inf]
+    loop = Loop(preset("default"), straight(0.4), ugv_silent=lambda t: silent[0] <= t < silent[1], seed=1)
+    start = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW)
+    silent[:] = [start.t_s + 0.5, start.t_s + 4.0]  # most of the follow and descent without it
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1 and loop.core.retries == 0
+    (t0, went), (t1, back) = _notes(loop)  # once when it goes stale, once when it is fresh again
+    assert t0 == pytest.approx(silent[0] + 0.5, abs=0.02) and "going on by vision" in went
+    assert t1 == pytest.approx(silent[1], abs=0.02) and "fresh again" in back
+
+
+def test_a_stale_ugv_reports_velocity_is_not_fused():
+    """The UGV stands still (its tag says so) while a report 0.6 s old claims 3 m/s: not folded in."""
+    core = LandingCore(preset("default"))
+    worst = 0.0
+    for k in range(300):
+        t = k * 0.01
+        uav = UavState(t, (0.0, 0.0, -7.39), (0.0, 0.0, 0.0))
+        ugv = UgvReport(t - 0.6, (0.0, 0.0, -0.39), (3.0, 0.0, 0.0))
+        tags = (TagObservation(t, 16, (0.0, 0.0, 7.0), (0.0, 0.0, -0.39), 0.1, 60.0),) if k % 3 == 0 else ()
+        out = core.step(LandingInputs(uav, ugv, tags), t)
+        if t > 1.0 and out.estimate is not None:
+            worst = max(worst, abs(out.estimate.vel_ne_m_s[0]))
+    assert worst < 0.05
+
+
+def _hold_still(p, down_m: float, seconds: float, vz: float = 0.0, landed: bool = False):
+    """A core in TOUCHDOWN that has seen the deck (its tag) at -0.39 m down, the UAV still at down_m."""
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, -0.39 - down_m), (0.0, 0.0, -0.39), 0.1, 400.0)
+    outs = []
+    for k in range(round(seconds / 0.01) + 1):
+        t = k * 0.01
+        uav = UavState(t, (0.0, 0.0, down_m), (0.0, 0.0, vz), 0.0, landed)
+        outs.append(core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t))
+        if outs[-1].phase is not Phase.TOUCHDOWN:
+            break
+    return outs
+
+
+def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
+    p = preset("default")
+    hovering = _hold_still(p, -0.39 - 0.3, 3.0)  # 0.3 m above the deck, vz = 0
+    assert all(o.phase is Phase.TOUCHDOWN and o.request is Request.NONE for o in hovering)
+    assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in hovering)  # it keeps pressing down
+    sitting = _hold_still(p, -0.39 + 0.005, 3.0, vz=0.02)  # on the deck, the EKF's noise
+    assert sitting[-1].phase is Phase.DONE and sitting[-1].request is Request.LAND
+    assert sitting[-1].t_s == pytest.approx(p.contact_hold_s, abs=0.02)
+    assert "above it" in sitting[-1].transition.reason
+
+
+def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():
+    p = preset("default")
+    on_deck = _hold_still(p, -0.39, 1.0, landed=True)
+    assert on_deck[0].phase is Phase.DONE and "PX4 reports it landed" in on_deck[0].transition.reason
+    false_landed = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.0, landed=True)  # PX4 #26839
+    assert all(o.phase is Phase.TOUCHDOWN for o in false_landed)
+
+
+def test_the_rest_height_of_the_reference_point_is_not_height_above_the_deck():
+    p = preset("default", rest_height_m=0.15)  # an airframe whose local position is 0.15 m above its feet
+    assert _hold_still(p, -0.39 - 0.15, 1.0, vz=0.01)[-1].phase is Phase.DONE
+    assert _hold_still(p, -0.39 - 0.45, 3.0)[-1].phase is Phase.TOUCHDOWN
+
+
+def _drifting_yaw(loop: Loop, yaw0_rad: float, drift_rad_s: float) -> None:
+    """The UAV's measured yaw drifts (the loop's kinematic UAV has none of its own)."""
+    step = loop.core.step
+
+    def drifting(inputs: LandingInputs, t_s: float):
+        uav = dataclasses.replace(inputs.uav, yaw_rad=yaw0_rad + drift_rad_s * t_s)
+        return step(dataclasses.replace(inputs, uav=uav), t_s)
+
+    loop.core.step = drifting
+
+
+def test_the_yaw_at_the_land_command_is_held_while_the_measured_yaw_drifts():
+    loop = Loop(preset("default"), straight(0.4), seed=3)
+    _drifting_yaw(loop, 0.4, 0.05)
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE and out.t_s > 10.0  # the measured yaw drifted by more than 0.5 rad
+    assert {o.yaw_rad for o in loop.log} == {0.4}
+
+
+@pytest.mark.parametrize("speed", [0.0, 1.0])
+def test_ugv_heading_mode_turns_to_the_ugvs_course_at_a_bounded_rate(speed):
+    p = preset("default", yaw_mode="ugv_heading")
+    course = 1.2
+    loop = Loop(p, straight(speed, course), seed=3)
+    _drifting_yaw(loop, -0.3, 0.05)
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    yaws = [o.yaw_rad for o in loop.log]
+    assert max(abs(b - a) for a, b in itertools.pairwise(yaws)) <= p.yaw_rate_max_rad_s * 0.01 + 1e-9
+    if speed == 0.0:  # a UGV standing still has no course: the yaw of the land command, held
+        assert set(yaws) == {-0.3}
+    else:
+        turn_s = (course + 0.3) / p.yaw_rate_max_rad_s
+        assert all(o.yaw_rad == pytest.approx(course, abs=0.05) for o in loop.log if o.t_s > turn_s + 1.0)
+
+
+def test_the_live_status_prints_a_note_as_it_happens():
+    lines: list[str] = []
+    status = LiveStatus(lines.append)
+    loop = Loop(preset("default"), straight(0.4), visible=lambda t: False, ugv_silent=lambda t: t >= 1.0)
+    loop.run(3.0)
+    for out in loop.log:
+        status(out, None)
+    noted = [line for line in lines if "UGV telemetry stale" in line]
+    assert len(noted) == 1 and noted[0].startswith("[    1.") and "] search: UGV telemetry stale" in noted[0]

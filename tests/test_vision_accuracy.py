@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from vision_helpers import camera_world, detector, horizontal_error_m, pose_uav, random_view, sight
 
-from offboard_lander.vision.detector import best_detection
+from offboard_lander.vision.detector import best_detection, reprojection_bound_px
 
 SAMPLES = 40
 
@@ -106,6 +106,23 @@ def test_a_big_tracked_marker_is_found_in_a_downscaled_region_as_precisely():
         assert np.abs(a.corners_px - b.corners_px).max() < 0.3
     assert tracked.stats["roi_same_size"] >= 29  # no nested second pass, no full-resolution search
     assert tracked.stats["nested_second_pass"] <= 1  # the first frame's, from its whole-image search
+
+
+def test_a_quad_with_a_misplaced_corner_is_refused_and_the_sound_marker_used():
+    w = camera_world()
+    det = detector(roi=False)
+    pose_uav(w, 0.1, -0.1, 1.0, 0.03, -0.02, 0.2)  # both markers of the nested pair in view
+    frame = w.camera.capture()
+    found = {d.marker_id: d for d in det.detect(frame.image)}
+    big, small = found[16], found[3]
+    assert all(d.reprojection_error_px < reprojection_bound_px(d.side_px) / 3 for d in (big, small))
+    assert best_detection([big, small]) is big  # the bigger: the more precise
+    corners = big.corners_px.copy()
+    corners[2] += 0.15 * big.side_px  # one corner pulled off (a wrong edge): no square's image now
+    bent = det.pose(16, corners, frame.image.shape)
+    assert bent.reprojection_error_px > 1.5 * reprojection_bound_px(bent.side_px)
+    assert best_detection([bent, small]) is small  # the sound inner marker instead
+    assert best_detection([bent]) is None
 
 
 @pytest.mark.parametrize("size", [(1280, 720), (320, 240), (1920, 1080)])

@@ -9,20 +9,29 @@ blind for at most ``blind_max_s`` (the nested marker keeps that segment short); 
 REACQUIRE (climb towards the search altitude over the estimated UGV position) up to
 ``max_retries`` times, then ABORT to a hover at the search altitude. It never descends blind
 from high up, and it never climbs unless the tag is lost or the landing is aborted.
+
+Stale inputs: a UGV report older than ``ugv_stale_s`` stops the search where it is (hovering at
+the search altitude) for at most ``ugv_stale_timeout_s``, then ABORT; once the tag is tracked the
+landing goes on by vision, without the report's velocity. ``LandingOutput.note`` says so when the
+report goes stale and when it is fresh again. Contact takes evidence that a paused hover cannot
+give (``_contact``). The yaw setpoint is held from the first step, the land command (``yaw_mode``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from ..vision.transform import TagObservation
 from .controller import HorizontalPid, vertical_velocity
-from .estimators import KalmanTracker, PaperLeastSquares, UgvEstimate
-from .params import ErrorSource, EstimatorKind, LandingParams
+from .estimators import FixResult, KalmanTracker, PaperLeastSquares, UgvEstimate
+from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
 CLIMB_MAX_M_S = 1.5
+FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight from before them
 SEARCH_VERTICAL_MAX_M_S = 1.5
 
 
@@ -90,14 +99,16 @@ class LandingOutput:
     estimate: UgvEstimate | None
     transition: Transition | None
     tag_fresh: bool
+    note: str | None = None  # news that is not a transition (the UGV's telemetry stale, fresh again)
 
 
 def make_estimator(p: LandingParams):
     if p.estimator is EstimatorKind.PAPER:
         return PaperLeastSquares(p.converge_m_s, p.min_estimate_samples)
     return KalmanTracker(
-        p.kalman_accel_sigma_m_s2, p.kalman_meas_sigma_m, p.converge_m_s, p.min_estimate_samples
-    )
+        p.kalman_accel_sigma_m_s2, p.kalman_meas_sigma_m, p.converge_m_s, p.min_estimate_samples,
+        p.kalman_history_s, p.kalman_gate_nis, p.kalman_gate_reinit_fixes,
+    )  # fmt: skip
 
 
 class LandingCore:
@@ -122,6 +133,12 @@ class LandingCore:
         self._requested = Request.NONE
         self._fused_t = -math.inf
         self._pending: Transition | None = None
+        self._notes: list[str] = []  # for this tick's output
+        self._ugv_stale_since: float | None = None
+        self._yaw_sp_rad: float | None = None  # the yaw setpoint, from the first step's yaw
+        self._yaw_t: float | None = None
+        self._uav_prev: UavState | None = None
+        self._jumps: deque[tuple[float, float, float, float]] = deque(maxlen=FRAME_JUMPS_KEPT)  # t, n, e, d
 
     # -- bookkeeping ------------------------------------------------------------------------------
     def _go(self, t: float, new: Phase, reason: str) -> None:
@@ -142,6 +159,7 @@ class LandingCore:
         return t - (self._phase_t0 if self._phase_t0 is not None else t)
 
     def _ingest(self, tag: TagObservation, t: float) -> None:
+        tag = self._in_current_frame(tag)
         stamp = tag.capture_time_s if self.p.error_source is ErrorSource.PREDICTED else t
         if isinstance(self.estimator, KalmanTracker):
             p = self.p
@@ -150,7 +168,13 @@ class LandingCore:
                 + p.kalman_meas_sigma_per_m * max(tag.rel_ned_m[2], 0.0)
                 + p.kalman_meas_sigma_off_axis * tag.horizontal_distance_m
             )
-            self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma)
+            result = self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma)
+            if result is FixResult.REJECTED:  # an outlier: not a sighting at all (nor a deck height)
+                self._say(f"tag fix at {tag.capture_time_s:.2f} s rejected: off the track (innovation gate)")
+                return
+            if result is FixResult.REINIT:
+                why = f"{p.kalman_gate_reinit_fixes} tag fixes in a row off the track"
+                self._say(f"{why}: the UGV track restarted from them")
         else:
             self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1])
         self._deck_down_m = tag.local_ned_m[2]
@@ -166,6 +190,45 @@ class LandingCore:
                 self._prev_err = (stamp, err)
             self._last_tag = tag
             self._tag_t = tag.capture_time_s
+
+    def _follow_frame(self, uav: UavState) -> None:
+        """Follow a jump of the UAV's local frame: PX4 shifts its local position when its EKF resets
+        (the position steps, the velocity does not: Ekf::resetHorizontalPositionTo, PX4's
+        src/modules/ekf2/EKF/). Seen as two consecutive states whose position change differs from
+        their mean velocity x dt by more than frame_jump_m; the track, the deck and the last tag move
+        with the frame, and so do the fixes still in flight from before it (_in_current_frame), so
+        the error the PID sees does not step."""
+        prev, self._uav_prev = self._uav_prev, uav
+        if prev is None or not 0.0 < uav.t_s - prev.t_s <= self.p.frame_jump_max_gap_s:
+            return
+        dt = uav.t_s - prev.t_s
+        moved = zip(prev.pos_ned_m, uav.pos_ned_m, prev.vel_ned_m_s, uav.vel_ned_m_s, strict=True)
+        jump = tuple(b - a - (va + vb) / 2 * dt for a, b, va, vb in moved)
+        if math.hypot(*jump) <= self.p.frame_jump_m:
+            return
+        self._jumps.append((uav.t_s, *jump))
+        self.estimator.shift(jump[0], jump[1])
+        if self._deck_down_m is not None:
+            self._deck_down_m += jump[2]
+        if self._last_tag is not None:
+            self._last_tag = self._shifted(self._last_tag, jump)
+        dn, de, dd = jump
+        self._say(f"the UAV's local frame jumped ({dn:+.2f}, {de:+.2f}, {dd:+.2f}) m (EKF reset): followed")
+
+    @staticmethod
+    def _shifted(tag: TagObservation, by_ned_m: tuple[float, ...]) -> TagObservation:
+        local = tuple(a + b for a, b in zip(tag.local_ned_m, by_ned_m, strict=True))
+        return dataclasses.replace(tag, local_ned_m=local)
+
+    def _in_current_frame(self, tag: TagObservation) -> TagObservation:
+        """A fix captured before a frame jump was computed in the old frame: moved by every jump since."""
+        if tag is self._last_tag:  # kept in the current frame already
+            return tag
+        shift = [0.0, 0.0, 0.0]
+        for t_jump, *jump in self._jumps:
+            if tag.capture_time_s < t_jump:
+                shift = [a + b for a, b in zip(shift, jump, strict=True)]
+        return self._shifted(tag, shift) if any(shift) else tag
 
     def _fresh(self, t: float) -> bool:
         return t - self._tag_t <= self.p.tag_timeout_s
@@ -199,6 +262,7 @@ class LandingCore:
     def step(self, inputs: LandingInputs, t_s: float) -> LandingOutput:
         if self._phase_t0 is None:
             self._phase_t0 = t_s
+        self._follow_frame(inputs.uav)
         for tag in sorted(inputs.tags, key=lambda o: o.capture_time_s):
             self._ingest(tag, t_s)
         if inputs.ugv is not None and self._deck_down_m is None:
@@ -209,6 +273,7 @@ class LandingCore:
             and isinstance(self.estimator, KalmanTracker)
             and ugv is not None
             and ugv.vel_ned_m_s is not None
+            and not self._ugv_stale(t_s, ugv)  # a stale report's velocity is not news
             and ugv.t_s >= self._fused_t + self.p.ugv_velocity_period_s
         ):  # its errors are correlated in time: fused at a low rate, as independent samples
             self._fused_t = ugv.t_s
@@ -223,10 +288,13 @@ class LandingCore:
             request = Request.NONE  # ask once
         elif request is not Request.NONE:
             self._requested = request
+        self._watch_ugv(t_s, inputs.ugv)
         tr, self._pending = self._pending, None
+        note, self._notes = "; ".join(self._notes) or None, []
         err = self._error(uav, est)
+        yaw = self._yaw_setpoint(t_s, uav, inputs.ugv, est)
         return LandingOutput(
-            t_s, self.phase, vel, uav.yaw_rad, request, err, self._height(uav), est, tr, self._fresh(t_s)
+            t_s, self.phase, vel, yaw, request, err, self._height(uav), est, tr, self._fresh(t_s), note
         )
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True):
@@ -251,6 +319,98 @@ class LandingCore:
                 t, Phase.REACQUIRE, f"{why}; re-acquiring (attempt {self.retries} of {self.p.max_retries})"
             )
 
+    # -- stale inputs, contact, yaw ---------------------------------------------------------------
+    def _say(self, note: str) -> None:
+        self._notes.append(note)
+
+    def _ugv_stale(self, t: float, ugv: UgvReport | None) -> bool:
+        """The UGV's report is older than ugv_stale_s (its t_s: when it was received, on the clock of
+        the UAV's state; actions/land_on_ugv.py ugv_report)."""
+        return ugv is not None and t - ugv.t_s > self.p.ugv_stale_s
+
+    def _watch_ugv(self, t: float, ugv: UgvReport | None) -> None:
+        """Say once when the UGV's report goes stale, and once when it is fresh again."""
+        if ugv is None:
+            return
+        p, stale = self.p, self._ugv_stale(t, ugv)
+        fusing = p.fuse_ugv_velocity and isinstance(self.estimator, KalmanTracker)
+        if stale and self._ugv_stale_since is None:
+            self._ugv_stale_since = t
+            what = f"UGV telemetry stale (its last report {t - ugv.t_s:.2f} s old)"
+            if self.phase is Phase.SEARCH:
+                self._say(f"{what}: hovering at the search altitude, at most {p.ugv_stale_timeout_s:.0f} s")
+            elif self.phase in (Phase.DONE, Phase.ABORT):
+                self._say(what)
+            else:
+                self._say(f"{what}: going on by vision" + (", its velocity not fused" if fusing else ""))
+        elif not stale and self._ugv_stale_since is not None:
+            what = f"UGV telemetry fresh again after {t - self._ugv_stale_since:.1f} s"
+            self._ugv_stale_since = None
+            if self.phase is Phase.SEARCH:
+                self._say(f"{what}: resuming the approach")
+            elif fusing and self.phase not in (Phase.DONE, Phase.ABORT):
+                self._say(f"{what}: its velocity fused again")
+            else:
+                self._say(what)
+
+    def _clearance(self, uav: UavState) -> float | None:
+        """The UAV's feet above the deck: its height, the deck's from the tags, less rest_height_m (its
+        reference point above the deck when it stands on it). None before any tag: the UGV's GPS
+        altitude is no measure of centimetres."""
+        h = self._height(uav)
+        return None if h is None or self._last_tag is None else h - self.p.rest_height_m
+
+    def _contact(self, t: float, uav: UavState) -> str | None:
+        """Why the UAV is on the deck, or None: evidence that a hover cannot give.
+
+        A small |vz| alone is also what a paused descent or a hover gives. PX4's landed state
+        (ON_GROUND) is taken unless the tag puts the UAV above touchdown_height_m (a false "landed" in
+        the air: PX4 #26839). PX4 sends no more over MAVLink: EXTENDED_SYS_STATE's LANDING is an auto
+        mode's land setpoint, never offboard, and ground_contact / maybe_landed stay inside PX4
+        (src/modules/mavlink/streams/EXTENDED_SYS_STATE.hpp, src/modules/land_detector/
+        MulticopterLandDetector.cpp); MAVSDK's telemetry has no thrust. Short of landed: the clearance
+        under contact_height_m and |vz| under contact_speed_m_s, both for contact_hold_s while
+        TOUCHDOWN commands the descent (touchdown_speed_m_s down, so a UAV in the air would move)."""
+        p = self.p
+        c = self._clearance(uav)
+        if uav.landed and (c is None or c < p.touchdown_height_m):
+            return "PX4 reports it landed"
+        vz = uav.vel_ned_m_s[2]
+        if c is None or c >= p.contact_height_m or abs(vz) >= p.contact_speed_m_s:
+            self._contact_since = None
+            return None
+        self._contact_since = t if self._contact_since is None else self._contact_since
+        if t - self._contact_since < p.contact_hold_s:
+            return None
+        return f"{max(c, 0.0):.2f} m above it, |vz| under {p.contact_speed_m_s} m/s for {p.contact_hold_s} s"
+
+    def _yaw_setpoint(self, t: float, uav: UavState, ugv: UgvReport | None, est: UgvEstimate | None) -> float:
+        """The yaw to fly (rad, NED): the measured yaw at the first step (the land command), held; in
+        ugv_heading mode turned, no faster than yaw_rate_max_rad_s, towards the UGV's course while it
+        moves faster than ugv_heading_min_speed_m_s (else held where it is)."""
+        p = self.p
+        if self._yaw_sp_rad is None:
+            self._yaw_sp_rad = uav.yaw_rad
+        elif p.yaw_mode is YawMode.UGV_HEADING:
+            course = self._ugv_course(t, ugv, est)
+            if course is not None:
+                limit = p.yaw_rate_max_rad_s * max(t - self._yaw_t, 0.0)
+                turn = min(max(math.remainder(course - self._yaw_sp_rad, math.tau), -limit), limit)
+                self._yaw_sp_rad = math.remainder(self._yaw_sp_rad + turn, math.tau)
+        self._yaw_t = t
+        return self._yaw_sp_rad
+
+    def _ugv_course(self, t: float, ugv: UgvReport | None, est: UgvEstimate | None) -> float | None:
+        """The UGV's course over the ground (rad, NED): from the converged estimate, else from its fresh
+        report; None while it is slower than ugv_heading_min_speed_m_s."""
+        if est is not None and est.converged:
+            v = est.vel_ne_m_s
+        elif ugv is not None and ugv.vel_ned_m_s is not None and not self._ugv_stale(t, ugv):
+            v = ugv.vel_ned_m_s[:2]
+        else:
+            return None
+        return math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > self.p.ugv_heading_min_speed_m_s else None
+
     # -- phases ---------------------------------------------------------------------------------
     def _on_search(self, t: float, inputs: LandingInputs, est):
         p, uav, ugv = self.p, inputs.uav, inputs.ugv
@@ -269,6 +429,13 @@ class LandingCore:
             self._go(t, Phase.ABORT, f"no tag within the search timeout ({p.search_timeout_s:.0f} s)")
             return self._on_abort(t, inputs, est)
         if ugv is None:
+            return (0.0, 0.0, self._vertical_to(uav, p.search_altitude_m)), Request.NONE
+        if self._ugv_stale(t, ugv):  # do not chase the last report: hover, for a bounded time
+            age = t - ugv.t_s
+            if min(age - p.ugv_stale_s, self._elapsed(t)) > p.ugv_stale_timeout_s:
+                why = f"UGV telemetry stale (no report for {age:.1f} s): nothing to search at"
+                self._go(t, Phase.ABORT, f"{why}, {p.ugv_stale_timeout_s:.0f} s waited")
+                return self._on_abort(t, inputs, est)
             return (0.0, 0.0, self._vertical_to(uav, p.search_altitude_m)), Request.NONE
         dn, de = ugv.deck_ned_m[0] - uav.pos_ned_m[0], ugv.deck_ned_m[1] - uav.pos_ned_m[1]
         ff = ugv.vel_ned_m_s[:2] if (p.search_ugv_feedforward and ugv.vel_ned_m_s) else (0.0, 0.0)
@@ -293,16 +460,16 @@ class LandingCore:
             self._href = self._height(uav)
             return self._on_follow(t, inputs, est)
         if self._lost(t):
-            self._go(t, Phase.SEARCH, "tag lost while estimating")
+            why = "tag lost while estimating"
+            if self._ugv_stale(t, inputs.ugv):
+                why += f"; the UGV telemetry is stale too: hovering at most {p.ugv_stale_timeout_s:.0f} s"
+            self._go(t, Phase.SEARCH, why)
             return self._on_search(t, inputs, est)
         if self._elapsed(t) > p.estimate_timeout_s:
             self._go(t, Phase.ABORT, f"velocity estimate not converged within {p.estimate_timeout_s:.0f} s")
             return self._on_abort(t, inputs, est)
         if p.hold_still_while_estimating:
             return (0.0, 0.0, self._vertical_to(uav, p.search_altitude_m)), Request.NONE
-        (vn, ve), _ = self._track(t, uav, est)
-        if not self._fresh(t):  # coasting: hold the height, never go down blind
-            return (vn, ve, 0.0), Request.NONE
         (vn, ve), err = self._track(t, uav, est)
         if not self._fresh(t):  # coasting: hold the height, never go down blind
             return (vn, ve, 0.0), Request.NONE
@@ -343,9 +510,9 @@ class LandingCore:
 
     def _on_descend(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        h = self._height(uav)
-        if h is not None and h < p.touchdown_height_m:
-            self._go(t, Phase.TOUCHDOWN, f"{h:.2f} m above the deck")
+        h, clearance = self._height(uav), self._clearance(uav)
+        if clearance is not None and clearance < p.touchdown_height_m:
+            self._go(t, Phase.TOUCHDOWN, f"{clearance:.2f} m above the deck")
             return self._on_touchdown(t, inputs, est)
         (vn, ve), err = self._track(t, uav, est)
         if not self._fresh(t):
@@ -391,18 +558,15 @@ class LandingCore:
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         ff, _ = self._track(t, uav, est)  # keep correcting to the last centimetre
-        pressing = abs(uav.vel_ned_m_s[2]) < p.contact_speed_m_s
-        if uav.landed or pressing:
-            self._contact_since = t if self._contact_since is None else self._contact_since
-            if uav.landed or t - self._contact_since >= p.contact_hold_s:
-                self._go(t, Phase.DONE, "on the deck: landing (PX4 finishes and disarms)")
-                return (ff[0], ff[1], p.touchdown_speed_m_s), Request.LAND
-        else:
-            self._contact_since = None
+        down = (ff[0], ff[1], p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
+        why = self._contact(t, uav)
+        if why is not None:
+            self._go(t, Phase.DONE, f"on the deck ({why}): landing (PX4 finishes and disarms)")
+            return down, Request.LAND
         if self._elapsed(t) > p.done_timeout_s:
-            self._go(t, Phase.DONE, "no contact detected in time: landing anyway")
-            return (ff[0], ff[1], p.touchdown_speed_m_s), Request.LAND
-        return (ff[0], ff[1], p.touchdown_speed_m_s), Request.NONE
+            self._go(t, Phase.DONE, f"no contact detected within {p.done_timeout_s:.0f} s: landing anyway")
+            return down, Request.LAND
+        return down, Request.NONE
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
         ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)

@@ -35,6 +35,11 @@ class ErrorSource(enum.StrEnum):
     PREDICTED = "predicted"  # the estimate predicted to now (latency compensated)
 
 
+class YawMode(enum.StrEnum):
+    HOLD = "hold"  # the yaw at the land command, held to the end (the paper's controller)
+    UGV_HEADING = "ugv_heading"  # the UGV's course over the ground while it moves, rate limited
+
+
 class PidGains(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     kp_per_s: NonNeg = 0.45
@@ -76,6 +81,12 @@ class LandingParams(BaseModel):
     kalman_meas_sigma_m: Pos = 0.005  # a tag's horizontal noise: this plus the next, times the height
     kalman_meas_sigma_per_m: NonNeg = 0.004  # (vision figures: ~3 cm at 7 m, < 1 cm below 2 m)
     kalman_meas_sigma_off_axis: NonNeg = 0.03  # ... plus this per m of horizontal offset (range error)
+    # outlier and frame-jump protection
+    kalman_history_s: Pos = 1.0  # a fix older than the latest fusion is fused within this (history re-run)
+    kalman_gate_nis: Pos = 13.82  # reject a fix whose innovation (NIS, 2 dof) exceeds this: chi-square 99.9 %
+    kalman_gate_reinit_fixes: Annotated[int, Field(ge=1)] = 5  # this many rejected in a row: a new track
+    frame_jump_m: Pos = 0.25  # the UAV's position off its velocity by this in one sample: its frame jumped
+    frame_jump_max_gap_s: Pos = 0.2  # (an EKF reset) ... judged only across samples this close in time
     min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
     fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...
     ugv_velocity_sigma_m_s: Pos = 0.2  # ... as a measurement this noisy ...
@@ -112,6 +123,18 @@ class LandingParams(BaseModel):
     reacquire_climb_m_s: Pos = 1.0
     reacquire_timeout_s: Pos = 20.0
     max_retries: Annotated[int, Field(ge=0)] = 3
+    # stale or inconsistent inputs: the UGV's telemetry, the contact, the yaw
+    ugv_stale_s: Pos = 0.5  # a UGV report older than this is stale (as the UAV's: actions/common.py)
+    ugv_stale_timeout_s: Pos = 5.0  # SEARCH waits (hovering) this long for it, then ABORT
+    # in contact: PX4 says landed, or the height above the deck (from the tag) under this and
+    # |vz| under contact_speed_m_s while commanding the descent, for contact_hold_s
+    contact_height_m: Pos = 0.08
+    # the UAV's reference point (its local position) above the deck when it stands on it: what height_m
+    # reads there (0 in sim_autopilot and tests/landing_loop.py); touchdown and contact heights are above it
+    rest_height_m: NonNeg = 0.0
+    yaw_mode: YawMode = YawMode.HOLD
+    ugv_heading_min_speed_m_s: Pos = 0.3  # ugv_heading: slower than this its course is noise: hold
+    yaw_rate_max_rad_s: Pos = 0.5  # ugv_heading: the yaw setpoint turns no faster than this
 
 
 PRESETS: dict[str, LandingParams] = {

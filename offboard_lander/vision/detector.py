@@ -15,7 +15,9 @@
   few pixels wide). When an inner marker is found, it is painted white and its region searched
   again, which yields the outer marker too (its central cells are white by design).
 - Pose: solvePnP with SOLVEPNP_IPPE_SQUARE on each marker's own size, so both markers of a nested
-  pair give metric positions of the same centre.
+  pair give metric positions of the same centre; its reprojection error (the RMS pixel distance of
+  the detected corners from the fitted square's) tells a true square from a quad with a misplaced
+  corner, and ``best_detection`` refuses one above ``reprojection_bound_px``.
 Positions are in OpenCV's camera frame (x right, y down, z out of the lens), metres.
 """
 
@@ -46,6 +48,15 @@ MIN_PERIMETER_RATE = 0.03  # OpenCV's default: of the larger side of the frame, 
 THRESHOLD_WIN_MAX_PX = 23  # OpenCV's default; with a step of 20, windows of 3 and 23 px
 TRACKED_THRESHOLD_WIN_PX = 3  # a marker of known size: this one window finds it, in half the time
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+# The reprojection error a sound marker may have: this many px, or this fraction of its side when
+# more. Measured on rendered frames (6,811 detections in 24 lockstep landings; 3,877 in random views
+# at 0.25-8 m, tilted, noisy, blurred): markers under 250 px wide reproject within 1.72 px (under
+# 1.4 px below 80 px); wider ones, the outer marker in the last half metre, within 1.32 % of their
+# side (5.8 px at 442 px), while the three broken quads among them were 4.8 to 7.3 %. None of the
+# sound ones reaches 0.7 of this bound. A corner moved by d px costs about d / 4 px: at 7 m (57 px)
+# this refuses a corner 8 px out, at 0.4 m (300 px) one 30 px out.
+MAX_REPROJECTION_ERROR_PX = 2.0
+MAX_REPROJECTION_ERROR_PER_SIDE = 0.025
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,7 +208,7 @@ class MarkerDetector:
             found = self._detect_in(gray, search_box)
             self.stats["predicted_box"] += 1
         self._outer_of_nested(gray, found)
-        detections = [self._pose(mid, c, gray.shape) for mid, c in found.items()]
+        detections = [self.pose(mid, c, gray.shape) for mid, c in found.items()]
         detections = [d for d in detections if d is not None]
         if detections:
             biggest = max(detections, key=lambda d: d.side_px)
@@ -207,7 +218,9 @@ class MarkerDetector:
             self._roi = None
         return detections
 
-    def _pose(self, marker_id: int, corners: np.ndarray, shape) -> MarkerDetection | None:
+    def pose(self, marker_id: int, corners: np.ndarray, shape) -> MarkerDetection | None:
+        """The marker's pose from its four corners (px) in an image of ``shape``, with its reprojection
+        error; None when there is no solution in front of the camera."""
         s = self.table.sizes_m[marker_id]
         obj = np.array(
             [[-s / 2, s / 2, 0], [s / 2, s / 2, 0], [s / 2, -s / 2, 0], [-s / 2, -s / 2, 0]], dtype=np.float64
@@ -231,9 +244,30 @@ def _fully_visible(corners_px: np.ndarray, shape, margin_px: float = EDGE_PX) ->
     return bool(lo.min() >= margin_px and hi[0] <= w - 1 - margin_px and hi[1] <= h - 1 - margin_px)
 
 
-def best_detection(detections: list[MarkerDetection]) -> MarkerDetection | None:
-    """The most precise of a frame's detections: the biggest fully visible marker, else the biggest."""
-    if not detections:
+def reprojection_bound_px(
+    side_px: float,
+    max_px: float = MAX_REPROJECTION_ERROR_PX,
+    per_side: float = MAX_REPROJECTION_ERROR_PER_SIDE,
+) -> float:
+    """The largest reprojection error (px) of a sound marker ``side_px`` wide."""
+    return max(max_px, per_side * side_px)
+
+
+def best_detection(
+    detections: list[MarkerDetection],
+    max_px: float = MAX_REPROJECTION_ERROR_PX,
+    per_side: float = MAX_REPROJECTION_ERROR_PER_SIDE,
+) -> MarkerDetection | None:
+    """The most precise of a frame's detections within ``reprojection_bound_px``: the biggest fully
+    visible marker, else the biggest, else None.
+
+    Among those within the bound, size and not the lower error decides: of 182 rendered frames with
+    both markers of the nested pair, the bigger gave the more accurate position in 171, the lower
+    reprojection error (in px) in 116 (it is smaller in px for the smaller marker)."""
+    sound = [
+        d for d in detections if d.reprojection_error_px <= reprojection_bound_px(d.side_px, max_px, per_side)
+    ]
+    if not sound:
         return None
-    visible = [d for d in detections if d.fully_visible]
-    return max(visible or detections, key=lambda d: d.side_px)
+    visible = [d for d in sound if d.fully_visible]
+    return max(visible or sound, key=lambda d: d.side_px)

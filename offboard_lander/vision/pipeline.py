@@ -18,7 +18,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 from ..errors import FrameDecodeError
-from .detector import MarkerDetector, best_detection
+from .detector import (
+    MAX_REPROJECTION_ERROR_PER_SIDE,
+    MAX_REPROJECTION_ERROR_PX,
+    MarkerDetector,
+    best_detection,
+    reprojection_bound_px,
+)
 from .frames import Frame, FrameSource
 from .prediction import OUT_OF_VIEW, TagPrediction, search_box
 from .transform import CameraMount, PoseHistory, TagObservation, observe
@@ -26,6 +32,7 @@ from .transform import CameraMount, PoseHistory, TagObservation, observe
 log = logging.getLogger(__name__)
 NO_POSE = "no vehicle pose at the capture time"
 OUT_OF_VIEW_REASON = "tag predicted outside the view"
+REPROJECTION_REASON = "marker refused: reprojection error"  # ... "13.9 px over 7.2"
 FULL_SCAN_PERIOD_S = 1.0
 
 
@@ -34,16 +41,26 @@ class FrameResult:
     seq: int
     capture_time_s: float
     observation: TagObservation | None
-    reason: str  # "tag", "no marker", NO_POSE, OUT_OF_VIEW_REASON, "undecodable frame"
+    # "tag", "no marker", REPROJECTION_REASON + its figures, NO_POSE, OUT_OF_VIEW_REASON, "undecodable frame"
+    reason: str
     detect_ms: float
 
 
 class VisionPipeline:
     def __init__(
-        self, detector: MarkerDetector, mount: CameraMount, poses: PoseHistory, in_thread: bool = True
+        self,
+        detector: MarkerDetector,
+        mount: CameraMount,
+        poses: PoseHistory,
+        in_thread: bool = True,
+        max_reprojection_error_px: float = MAX_REPROJECTION_ERROR_PX,
+        max_reprojection_error_per_side: float = MAX_REPROJECTION_ERROR_PER_SIDE,
     ):
-        """``in_thread=False`` detects inline: for virtual time, where a thread's work takes no time."""
+        """``in_thread=False`` detects inline: for virtual time, where a thread's work takes no time.
+        A marker whose pose reprojects worse than these allow (detector.reprojection_bound_px) is no
+        tag fix."""
         self.detector = detector
+        self.reprojection_bound = (max_reprojection_error_px, max_reprojection_error_per_side)
         self.mount = mount
         self.poses = poses
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
@@ -78,7 +95,12 @@ class VisionPipeline:
         else:
             detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image, box)
         ms = (time.perf_counter() - t0) * 1000
-        best = best_detection(detections)
+        best = best_detection(detections, *self.reprojection_bound)
+        if best is None and detections:
+            least = min(detections, key=lambda d: d.reprojection_error_px)
+            bound = reprojection_bound_px(least.side_px, *self.reprojection_bound)
+            why = f"{REPROJECTION_REASON} {least.reprojection_error_px:.1f} px over {bound:.1f}"
+            return FrameResult(frame.seq, frame.capture_time_s, None, why, ms)
         if best is None:
             return FrameResult(frame.seq, frame.capture_time_s, None, "no marker", ms)
         pose = self.poses.at(frame.capture_time_s)  # after the detection: the history has grown

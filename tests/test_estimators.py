@@ -1,0 +1,130 @@
+"""The UGV tracker: out-of-sequence fixes, the innovation gate and its re-initialisation, frame shifts."""
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard_lander.landing.estimators import FixResult, KalmanTracker, PaperLeastSquares
+
+LATENCY_S = 0.035  # a frame's capture to its fix reaching the tracker (tests/landing_loop.py)
+
+
+def _stream(seconds: float = 4.0, seed: int = 0):
+    """What the landing core feeds the tracker, in arrival order: 30 Hz tag fixes of a UGV at 0.4 m/s
+    north, each arriving LATENCY_S to 2 ticks late, and its telemetry velocity every 0.2 s at the
+    100 Hz tick (so many fixes arrive after a velocity newer than them)."""
+    rng = np.random.default_rng(seed)
+    pending, out = [], []
+    for k in range(round(seconds * 100)):
+        t = k * 0.01
+        if k % 3 == 0:
+            arrives = t + LATENCY_S + rng.integers(0, 3) * 0.01
+            pending.append((arrives, ("fix", t, 0.4 * t + rng.normal(0, 0.01), rng.normal(0, 0.01), 0.02)))
+        out += [m for a, m in sorted(pending) if a <= t + 1e-9]
+        pending = [(a, m) for a, m in pending if a > t + 1e-9]
+        if k % 20 == 0:
+            out.append(("vel", t, 0.4 + rng.normal(0, 0.1), rng.normal(0, 0.1), 0.2))
+    return out
+
+
+def _feed(kf: KalmanTracker, measurements) -> None:
+    for kind, t, a, b, sigma in measurements:
+        if kind == "fix":
+            kf.update(t, a, b, sigma)
+        else:
+            kf.fuse_velocity(t, a, b, sigma)
+
+
+def _close(a, b, tol: float = 1e-9) -> bool:
+    def values(e):
+        return (*e.pos_ne_m, *e.vel_ne_m_s, e.vel_sigma_m_s)
+
+    return all(math.isclose(x, y, abs_tol=tol) for x, y in zip(values(a), values(b), strict=True))
+
+
+def test_fixes_arriving_after_a_newer_velocity_are_all_fused_as_if_in_time_order():
+    stream = _stream()
+    fixes = sum(1 for m in stream if m[0] == "fix")
+    arrival, ordered = KalmanTracker(0.25, 0.01), KalmanTracker(0.25, 0.01)
+    _feed(arrival, stream)
+    _feed(ordered, sorted(stream, key=lambda m: m[1]))
+    assert arrival.stats["out_of_sequence"] > fixes / 10  # the case is common, not contrived
+    assert arrival.stats["fused"] == arrival.n == fixes  # none dropped
+    assert _close(arrival.estimate(4.0), ordered.estimate(4.0))  # the exact filter on the time order
+
+
+def test_a_fix_older_than_the_history_is_dropped_and_counted():
+    kf = KalmanTracker(history_s=0.5)
+    for k in range(40):
+        kf.update(k / 30, 0.4 * k / 30, 0.0)
+    before = kf.estimate(1.3)
+    assert kf.update(1.3 - 0.6, 9.0, 9.0) is FixResult.DROPPED
+    assert kf.update(1.3 - 0.4, 0.4 * 0.9, 0.0) is FixResult.FUSED  # within the history: fused
+    assert kf.stats["dropped"] == 1 and kf.stats["out_of_sequence"] == 1
+    assert kf.estimate(1.3).pos_ne_m[0] == pytest.approx(before.pos_ne_m[0], abs=0.01)
+
+
+def _tracking(gate_nis: float = 13.82, reinit: int = 5) -> KalmanTracker:
+    """3 s of a UGV at 0.4 m/s north seen at 30 Hz with 1 cm noise."""
+    kf = KalmanTracker(0.25, 0.01, gate_nis=gate_nis, gate_reinit_fixes=reinit)
+    rng = np.random.default_rng(1)
+    for k in range(90):
+        kf.update(k / 30, 0.4 * k / 30 + rng.normal(0, 0.01), rng.normal(0, 0.01))
+    return kf
+
+
+def test_a_single_wild_fix_is_rejected_and_the_estimate_barely_moves():
+    gated, twin = _tracking(), _tracking()
+    t = 90 / 30
+    assert gated.update(t, 0.4 * t + 3.0, 0.0) is FixResult.REJECTED  # 3 m off the track
+    for kf in (gated, twin):
+        kf.update(t + 1 / 30, 0.4 * (t + 1 / 30), 0.0)  # the next fix is sound: the track goes on
+    a, b = gated.estimate(t + 0.1), twin.estimate(t + 0.1)
+    assert math.dist(a.pos_ne_m, b.pos_ne_m) < 0.005 and math.dist(a.vel_ne_m_s, b.vel_ne_m_s) < 0.01
+    assert gated.stats["rejected"] == 1 and gated.stats["reinit"] == 0
+    ungated = _tracking(gate_nis=math.inf)  # what the wild fix does to a filter without the gate
+    ungated.update(t, 0.4 * t + 3.0, 0.0)
+    assert math.dist(ungated.estimate(t).pos_ne_m, b.pos_ne_m) > 0.3
+
+
+def test_a_persistent_step_is_followed_after_k_rejected_fixes():
+    kf = _tracking(reinit=5)
+    t0 = 90 / 30
+    results = [kf.update(t0 + k / 30, 0.4 * (t0 + k / 30) + 1.0, 0.5) for k in range(8)]  # 1.1 m away
+    assert results[:4] == [FixResult.REJECTED] * 4 and results[4] is FixResult.REINIT
+    assert results[5:] == [FixResult.FUSED] * 3
+    t = t0 + 7 / 30
+    assert math.dist(kf.estimate(t).pos_ne_m, (0.4 * t + 1.0, 0.5)) < 0.03  # on the new positions
+    assert kf.stats["reinit"] == 1
+    locked = _tracking(reinit=10**6)  # never re-initialised: locked out of the real track for good
+    for k in range(30):
+        locked.update(t0 + k / 30, 0.4 * (t0 + k / 30) + 1.0, 0.5)
+    assert math.dist(locked.estimate(t0 + 1.0).pos_ne_m, (0.4 * (t0 + 1.0) + 1.0, 0.5)) > 1.0
+
+
+def test_a_shift_moves_the_track_and_its_history_with_the_frame():
+    """Shifted mid-stream, then fed the later fixes in the new frame (the first of them from before
+    the latest velocity, out of sequence), the tracker is the one that saw every fix in the new frame."""
+    stream = _stream(2.0, seed=3)
+    shift = (1.0, -2.0)
+    moved = [(k, t, a + shift[0], b + shift[1], s) if k == "fix" else (k, t, a, b, s)
+             for k, t, a, b, s in stream]  # fmt: skip
+    cut = next(i for i in range(len(stream) // 2, len(stream)) if stream[i][1] < stream[i - 1][1])
+    kf, reference = KalmanTracker(0.25, 0.01), KalmanTracker(0.25, 0.01)
+    _feed(kf, stream[:cut])
+    kf.shift(*shift)
+    _feed(kf, moved[cut:])
+    _feed(reference, moved)
+    assert kf.stats["out_of_sequence"] == reference.stats["out_of_sequence"] > 0
+    assert _close(kf.estimate(2.0), reference.estimate(2.0))
+    paper, paper_reference = PaperLeastSquares(), PaperLeastSquares()
+    fixes = [m for m in stream if m[0] == "fix"]
+    for _, t, a, b, _ in fixes[:30]:
+        paper.update(t, a, b)
+    paper.shift(*shift)
+    for _, t, a, b, _ in fixes[30:]:
+        paper.update(t, a + shift[0], b + shift[1])
+    for _, t, a, b, _ in fixes:
+        paper_reference.update(t, a + shift[0], b + shift[1])
+    assert paper.estimate(2.0).pos_ne_m == pytest.approx(paper_reference.estimate(2.0).pos_ne_m, abs=1e-9)
