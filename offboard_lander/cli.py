@@ -26,7 +26,8 @@ EXIT_FAILED = 1  # the mission or the landing failed (the reason is printed)
 EXIT_BAD_INPUT = 2  # a bad argument, URL or world file: nothing connected, nothing armed
 EXIT_BAD_MISSION = 3  # a bad mission file: nothing connected, nothing armed
 EXIT_ABORTED = 4  # aborted by an online command (the UAV held and landed)
-EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM (offboard stopped, landing commanded)
+EXIT_TAKEN_OVER = 5  # the pilot, a ground station or a PX4 failsafe changed a vehicle's mode
+EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM (the emergency behaviour ran; the output says what was sent)
 
 log = logging.getLogger("offboard_lander")
 
@@ -212,6 +213,7 @@ OUTCOME_EXIT = {
     "completed": 0,
     "failed": EXIT_FAILED,
     "aborted": EXIT_ABORTED,
+    "taken over": EXIT_TAKEN_OVER,
     "interrupted": EXIT_INTERRUPTED,
 }
 
@@ -225,21 +227,24 @@ def _load_mission_or_exit(path: Path):
         _fail(str(err), EXIT_BAD_MISSION)
 
 
-def _run_cancellable(coro, realtime_priority: bool = True):
-    """Run ``coro``; Ctrl-C or SIGTERM cancels it (its own handlers land the vehicle), exit 130."""
+def _run_cancellable(run, realtime_priority: bool = True):
+    """Run ``run(interrupts)``: Ctrl-C or SIGTERM cancel it until it routes them elsewhere
+    (``Interrupts``); a cancellation before that ends with exit 130."""
     import signal
 
+    from .interrupts import Interrupts
+
     async def main():
-        task = asyncio.current_task()
+        interrupts = Interrupts(asyncio.current_task())
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)
-        return await coro
+            loop.add_signal_handler(sig, interrupts)
+        return await run(interrupts)
 
     try:
         return run_realtime(main(), realtime_priority)
     except (asyncio.CancelledError, KeyboardInterrupt):
-        _fail("interrupted (a flying UAV: offboard stopped, hold then land commanded)", EXIT_INTERRUPTED)
+        _fail("interrupted before the mission started: nothing was armed", EXIT_INTERRUPTED)
 
 
 @main.command()
@@ -281,10 +286,14 @@ def fly(mission_path, connection, ugv_url, camera, log_path, command_port, norma
         log_path=log_path, command_port=command_port or None, realtime_priority=not normal_priority
     )
     try:
-        result = _run_cancellable(fly_mission(mission, opts, click.echo), opts.realtime_priority)
+        result = _run_cancellable(
+            lambda interrupts: fly_mission(mission, opts, click.echo, interrupts), opts.realtime_priority
+        )
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(f"mission {result.outcome}: {result.reason or 'every action done'}")
+    if result.emergency:
+        click.echo(f"emergency: {'; '.join(result.emergency)}")
     sys.exit(OUTCOME_EXIT[result.outcome])
 
 
@@ -351,7 +360,9 @@ def demo(report_path, mission_path, log_path, world_path) -> None:
         except SimError as err:
             _fail(str(err))
     try:
-        outcome = _run_cancellable(run_demo(mission, report_path, log_path, world_path, click.echo))
+        outcome = _run_cancellable(
+            lambda interrupts: run_demo(mission, report_path, log_path, world_path, click.echo, interrupts)
+        )
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(json.dumps(outcome, indent=2))

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .fly import FlyOptions, fly_mission, with_links
+from .interrupts import Interrupts
 from .mission.schema import Mission
 from .sim_process import SimProcess, free_udp_port
 
@@ -24,11 +25,12 @@ async def run_demo(
     log_path: Path | None,
     world_path: Path | None,
     echo: Callable[[str], None],
+    interrupts: Interrupts | None = None,
 ) -> dict:
     async with SimProcess(free_udp_port(), free_udp_port(), world=world_path) as sim:
         echo(f"simulator up: UAV {sim.uav_url}, UGV {sim.ugv_url}, camera {sim.camera_url}")
         flown = with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url)
-        result = await fly_mission(flown, FlyOptions(log_path=log_path), echo)
+        result = await fly_mission(flown, FlyOptions(log_path=log_path), echo, interrupts)
         await sim.stop()
         report = sim.report or {}
     if report_path is not None and report:

@@ -35,3 +35,8 @@ def first_error(group: BaseExceptionGroup) -> BaseException:
     while isinstance(err, BaseExceptionGroup):
         err = err.exceptions[0]
     return err
+
+
+class TakenOver(LanderError):
+    """Someone else (the pilot, a ground station, a PX4 failsafe) changed the vehicle's mode: the
+    app sends that vehicle nothing more for the rest of the run."""

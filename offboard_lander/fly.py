@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .clock import LoopClock
 from .flightlog import FlightLog
+from .interrupts import Interrupts
 from .landing.core import LandingInputs, LandingOutput
 from .mission.commands import CommandServer
 from .mission.manager import MissionManager, MissionResult, Vision
@@ -72,7 +73,8 @@ def camera_source(m: Mission) -> FrameSource:
 
 
 class LiveStatus:
-    """One line a second while landing: phase, height, error, the estimate."""
+    """One line a second while landing: phase, height, error, the estimate; and every transition and
+    note (such as the UGV's telemetry going stale) as it happens."""
 
     def __init__(self, echo: Callable[[str], None]):
         self.echo = echo
@@ -83,6 +85,8 @@ class LiveStatus:
             self.echo(
                 f"[{out.t_s:8.2f}] {out.transition.old} -> {out.transition.new}: {out.transition.reason}"
             )
+        if out.note is not None:
+            self.echo(f"[{out.t_s:8.2f}] {out.phase}: {out.note}")
         if out.t_s < self._next:
             return
         self._next = out.t_s + STATUS_PERIOD_S
@@ -95,8 +99,13 @@ class LiveStatus:
 
 
 async def fly_mission(
-    mission: Mission, opts: FlyOptions, echo: Callable[[str], None] = log.info
+    mission: Mission,
+    opts: FlyOptions,
+    echo: Callable[[str], None] = log.info,
+    interrupts: Interrupts | None = None,
 ) -> MissionResult:
+    """The mission against its vehicles. ``interrupts`` (Ctrl-C, SIGTERM) go to the manager once it
+    runs, so that they end the run through its emergency behaviour rather than cancel it."""
     clock = LoopClock()  # on run_realtime's loop (the CLI's): its timers keep the 100 Hz deadlines
     robots = {"uav": (mission.uav.connection, mission.uav.system_id)}
     if needs_ugv(mission):
@@ -134,4 +143,6 @@ async def fly_mission(
         if opts.command_port is not None:
             server = await stack.enter_async_context(CommandServer(manager, opts.command_port))
             echo(f"commands on 127.0.0.1:{server.port}")
+        if interrupts is not None:
+            interrupts.route(manager.interrupt)
         return await manager.run()

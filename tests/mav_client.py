@@ -22,17 +22,23 @@ class _Proto(asyncio.DatagramProtocol):
         parser.robust_parsing = True
         for msg in parser.parse_buffer(data) or []:
             if msg.get_type() != "BAD_DATA":
+                self.client.peers[msg.get_srcSystem()] = addr
                 self.client.received.append((time.monotonic(), msg))
                 self.client.new.set()
 
 
 class MavClient:
-    def __init__(self, port: int):
+    """``port``: listen there (where the vehicle sends). ``peer``: talk to this address first (PX4's
+    GCS link, which answers whoever sends it a heartbeat) from a port of the system's choosing."""
+
+    def __init__(self, port: int = 0, peer: tuple[str, int] | None = None):
         self.port = port
+        self.fixed_peer = peer
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.received: list[tuple[float, object]] = []
         self.new = asyncio.Event()
-        self.peer = None
+        self.peer = None  # whoever sent last
+        self.peers: dict[int, tuple] = {}  # by system id: where each vehicle sends from
         self.transport = None
 
     async def __aenter__(self) -> MavClient:
@@ -40,10 +46,19 @@ class MavClient:
         self.transport, _ = await loop.create_datagram_endpoint(
             lambda: _Proto(self), local_addr=("127.0.0.1", self.port)
         )
+        self._beat = asyncio.create_task(self._heartbeats()) if self.fixed_peer else None
         await self.wait("HEARTBEAT", timeout_s=10)
         return self
 
+    async def _heartbeats(self) -> None:
+        while True:
+            hb = self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self.transport.sendto(hb.pack(self.mav), self.fixed_peer)
+            await asyncio.sleep(1.0)
+
     async def __aexit__(self, *exc):
+        if self._beat is not None:
+            self._beat.cancel()
         self.transport.close()
 
     def send(self, msg) -> None:
@@ -54,7 +69,8 @@ class MavClient:
 
     def command(self, command: int, *params: float, target: int = 1) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(target, 1, command, 0, *p))
+        msg = self.mav.command_long_encode(target, 1, command, 0, *p)
+        self.transport.sendto(msg.pack(self.mav), self.fixed_peer or self.peers.get(target, self.peer))
 
     async def wait(self, kind: str, cond=lambda m: True, timeout_s: float = 5.0, since: float = 0.0):
         """The first message of ``kind`` received after ``since`` (monotonic) matching ``cond``."""

@@ -74,6 +74,13 @@ class Flight:
         self.lines: list[str] = []
         self.proc: asyncio.subprocess.Process | None = None
 
+    @classmethod
+    def of(cls, *args: str) -> Flight:
+        """A `fly` with these arguments (against any vehicle, PX4 SITL for one)."""
+        flight = cls.__new__(cls)
+        flight.port, flight.args, flight.lines, flight.proc = None, ["fly", *args], [], None
+        return flight
+
     async def start(self) -> Flight:
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "offboard_lander", *self.args,

@@ -4,7 +4,8 @@ Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations; the
 for the landing and closed after it) and the control
 loop (vehicle states + the UGV's report + new observations -> core.step -> setpoint). The UGV's
 state is asked for only while this action runs (the paper's on-demand state exchange). On any
-failure the UAV is put in Hold before the error propagates: it never flies on a stale setpoint.
+failure before the touchdown the UAV is stopped (zero velocity, then Hold) before the error
+propagates: it never flies on a stale setpoint.
 """
 
 from __future__ import annotations
@@ -133,8 +134,8 @@ async def land_on_ugv(
             await fly()
             done.set()
             eyes.cancel()
-    except BaseExceptionGroup as eg:  # a task failed: hold, then the one error that says why
-        await _hold(uav)
+    except BaseExceptionGroup as eg:  # a task failed: stop, then the one error that says why
+        await _stop_here(uav, core.phase)
         camera_failure = eg.subgroup(FrameSourceError)
         if camera_failure is not None:
             raise ActionError(f"camera failed during the landing: {first_error(camera_failure)}") from None
@@ -142,8 +143,8 @@ async def land_on_ugv(
         if failure is not None:
             raise first_error(failure) from None
         raise
-    except BaseException:  # cancelled (an interruption, Ctrl-C) or a timeout: hold, and let it through
-        await _hold(uav)
+    except BaseException:  # cancelled (an interruption, Ctrl-C) or a timeout: stop, and let it through
+        await _stop_here(uav, core.phase)
         raise
     finally:
         result.transitions = list(core.transitions)
@@ -153,6 +154,13 @@ async def land_on_ugv(
     return result
 
 
-async def _hold(uav: Vehicle) -> None:
+async def _stop_here(uav: Vehicle, phase: Phase) -> None:
+    """Hover where it is: a zero-velocity setpoint (so that a refused Hold still hovers), then Hold.
+    Not in the last centimetres (TOUCHDOWN, DONE): never Hold on a deck; the caller's emergency
+    lands or disarms there."""
+    if phase in (Phase.TOUCHDOWN, Phase.DONE):
+        return
+    with contextlib.suppress(Exception):  # a refusal or a takeover: the next step runs regardless
+        await uav.set_velocity_ned((0.0, 0.0, 0.0), uav.state().yaw_rad)
     with contextlib.suppress(Exception):
         await uav.hold()

@@ -2,8 +2,13 @@
 behaviour on any failure, and the online commands (abort, emergency land, pause/resume, replace).
 
 - An action that fails, times out or is interrupted ends the run: the emergency behaviour runs
-  for every robot (the UAV: hold, then land, or return if the mission says so; the UGV: stop),
-  and the result says why, with an outcome the CLI turns into an exit code.
+  (``emergency``: the UAV first, made safe; then the UGV stops), and the result says why and what
+  the emergency sent, with an outcome the CLI turns into an exit code.
+- The pilot always wins: every vehicle is a ``GuardedVehicle``; once anyone else changes its mode
+  (a ground station, the RC, a PX4 failsafe), the app sends it nothing more, and the run ends at
+  once (``Outcome.TAKEN_OVER``), the emergency behaviour skipping that vehicle.
+- Ctrl-C and SIGTERM (``interrupt``) end the run through the same emergency, without waiting for
+  the touchdown; once the emergency runs nothing cuts it short.
 - ``pause`` interrupts the current actions (the UAV holds, the UGV stops); ``resume`` runs the
   interrupted actions again from their start. ``replace`` interrupts the same way and then runs
   the new mission's actions instead of what was left, for both robots (a robot whose own list had
@@ -27,18 +32,20 @@ from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
 from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, ugv_report
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
-from ..errors import LanderError, first_error
-from ..landing.core import UgvReport
+from ..errors import LanderError, TakenOver, first_error
+from ..landing.core import LandingInputs, LandingOutput, Phase, UgvReport
+from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
 from . import schema as s
+from .emergency import Report, halt, make_uav_safe, stop_ugv
 
 log = logging.getLogger(__name__)
 
-EMERGENCY_HOLD_S = 1.0
 EMERGENCY_LAND_TIMEOUT_S = 90.0
+TAKEOVER_POLL_S = 0.05  # how often every vehicle's mode is looked at, whatever the actions do
 
 
 class Outcome(enum.StrEnum):
@@ -46,6 +53,7 @@ class Outcome(enum.StrEnum):
     FAILED = "failed"  # an action failed or timed out
     ABORTED = "aborted"  # by an online command
     INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
+    TAKEN_OVER = "taken over"  # someone else changed a vehicle's mode: the app let go of it
 
 
 @dataclass
@@ -53,6 +61,7 @@ class MissionResult:
     outcome: Outcome = Outcome.COMPLETED
     reason: str = ""
     done: list[str] = field(default_factory=list)  # "uav: takeoff", ... in completion order
+    emergency: list[str] = field(default_factory=list)  # what the emergency sent, and the answers
     landing: LandingResult | None = None
 
 
@@ -79,13 +88,16 @@ class MissionManager:
         control tick outside it (the UAV's activity, its state, the UGV's report, the velocity
         setpoint it flies in OFFBOARD), for the log."""
         self.mission = mission
-        self.vehicles = vehicles
+        self.vehicles = {name: GuardedVehicle(v) for name, v in vehicles.items()}
         self.clock = clock
         self.vision = vision
         self.on_tick = on_tick
         self.on_action = on_action
         self.on_state = on_state
         self._in_emergency = False
+        self._landing_phase: Phase | None = None  # the landing's latest phase, while it runs
+        self._handed_over = asyncio.Event()  # the landing touched down: PX4 finishes, unlogged by it
+        self._landing_wait: asyncio.Task | None = None  # the emergency waiting for the touchdown
         self.result = MissionResult()
         self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
         self._current: dict[str, asyncio.Task] = {}
@@ -119,14 +131,31 @@ class MissionManager:
         if name == "replace":
             if mission is None:
                 raise LanderError("replace needs a mission")
+            self.mission = replaced(self.mission, mission)
             self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
-            ugv = self.mission.ugv.model_copy(update={"actions": mission.ugv.actions})
-            self.mission = self.mission.model_copy(update={"landing": mission.landing, "ugv": ugv})
             self._interrupt()
             self._changed.set()  # a robot whose own list had finished gets the new one too
             n = len(mission.uav.actions) + len(mission.ugv.actions)
-            return f"replaced the remaining actions with {n} from {mission.name!r}"
+            return (
+                f"replaced the remaining actions with {n} from {mission.name!r}, with its landing, "
+                "emergency and deck height (the links and the camera URL stay those of this flight)"
+            )
         raise LanderError(f"unknown command {name!r}")
+
+    def interrupt(self) -> None:
+        """Ctrl-C or SIGTERM: end the run through the emergency, without waiting for the touchdown.
+        Once the run is ending, its emergency completes: a further one only stops the wait for the
+        touchdown (PX4 finishes the landing it was given)."""
+        if self._stop is None and not self._in_emergency:
+            self._stop = (Outcome.INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)", "interrupt")
+            self._interrupt()
+            self._running.set()
+            self._changed.set()
+            return
+        if self._landing_wait is not None and not self._landing_wait.done():
+            self._landing_wait.cancel()
+            return
+        log.warning("already ending: the emergency behaviour completes first (it has timeouts)")
 
     def status(self) -> str:
         parts = []
@@ -162,9 +191,14 @@ class MissionManager:
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         while True:
             doing = "emergency" if self._in_emergency else self._doing("uav")
-            if doing == "land_on_ugv":  # it reports its own ticks: sleep until it has ended
-                await asyncio.wait([self._current["uav"]])
+            if doing == "land_on_ugv" and not self._handed_over.is_set():
+                # it reports its own ticks until it hands over to PX4: sleep until then
+                handed = asyncio.create_task(self._handed_over.wait())
+                await asyncio.wait([self._current["uav"], handed], return_when=asyncio.FIRST_COMPLETED)
+                handed.cancel()
             else:
+                if doing == "land_on_ugv":  # handed over: the rows go on with the landing's phase
+                    doing = Phase.DONE.value
                 with contextlib.suppress(LanderError):
                     st = uav.state()
                     report = ugv_report(st, ugv.state(), deck_m) if ugv is not None else None
@@ -173,14 +207,15 @@ class MissionManager:
             await ticker.wait()
 
     async def _run(self) -> MissionResult:
+        watcher = asyncio.create_task(self._watch_authority())
         try:
             async with asyncio.TaskGroup() as tg:
                 for robot in ("uav", "ugv"):
                     tg.create_task(self._robot(robot))
-        except asyncio.CancelledError:
-            self.result.outcome, self.result.reason = Outcome.INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)"
-            log.warning("interrupted: stopping offboard and landing")
-            await asyncio.shield(self._emergency("emergency", wait=False))
+        except asyncio.CancelledError:  # the caller cancelled the run itself
+            self.result.outcome, self.result.reason = Outcome.INTERRUPTED, "cancelled"
+            log.warning("cancelled: making the vehicles safe")
+            await asyncio.shield(self._emergency("interrupt"))
             raise
         except BaseExceptionGroup as eg:
             failures = eg.subgroup(LanderError)
@@ -188,13 +223,38 @@ class MissionManager:
                 raise
             err = first_error(failures)
             self.result.outcome, self.result.reason = Outcome.FAILED, str(err)
-            log.error("mission failed: %s", err)
+            if not isinstance(err, TakenOver):
+                log.error("mission failed: %s", err)
             await self._emergency("emergency")
-            return self.result
-        if self._stop is not None:
-            self.result.outcome, self.result.reason, how = self._stop
-            await self._emergency(how)
+        else:
+            if self._stop is not None:
+                self.result.outcome, self.result.reason, how = self._stop
+                await self._emergency(how)
+        finally:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
+        takeovers = [str(v.taken_over) for v in self.vehicles.values() if v.taken_over is not None]
+        if takeovers:  # the pilot always wins, whatever else went on
+            r = self.result
+            earlier = r.reason if r.outcome in (Outcome.FAILED, Outcome.ABORTED, Outcome.INTERRUPTED) else ""
+            if "taken over" not in earlier:
+                takeovers += [f"before that: {earlier}"] if earlier else []
+            r.outcome, r.reason = Outcome.TAKEN_OVER, "; ".join(takeovers)
         return self.result
+
+    async def _watch_authority(self) -> None:
+        """Whatever the actions are doing: a vehicle that someone else took over ends the run."""
+        while True:
+            for v in self.vehicles.values():
+                with contextlib.suppress(LanderError):
+                    v.state()  # the guard looks at the mode
+                if v.taken_over is not None and self._stop is None and not self._in_emergency:
+                    self._stop = (Outcome.TAKEN_OVER, str(v.taken_over), "takeover")
+                    self._interrupt()
+                    self._running.set()
+                    self._changed.set()
+            await self.clock.sleep_until(self.clock.now() + TAKEOVER_POLL_S)
 
     async def _robot(self, robot: str) -> None:
         while self._stop is None:
@@ -220,6 +280,8 @@ class MissionManager:
                     task.cancel()
                     raise
                 log.info("%s: %s interrupted", robot, act.action)
+                self._landing_phase = None  # run again from its start on resume
+                self._handed_over.clear()
                 if self._stop is None:
                     await self._stand_still(robot)
                 continue  # paused: run it again on resume; replaced: the queue is new
@@ -261,7 +323,7 @@ class MissionManager:
                     raise LanderError("land_on_ugv needs the UGV's link: give ugv.connection or --ugv")
                 vis = self.vision
                 self.result.landing = await land_on_ugv(
-                    v, ugv, vis.camera, vis.pipeline, clock, cfg, self.on_tick
+                    v, ugv, vis.camera, vis.pipeline, clock, cfg, self._landing_tick
                 )
             case s.UgvDrive():
                 await ugv_drive(v, clock, act.speed_m_s, act.heading_deg, act.duration_s)
@@ -278,51 +340,76 @@ class MissionManager:
         n, e, _ = local_ned_m(st.origin, act.lat_deg, act.lon_deg, st.origin.alt_amsl_m)
         return n, e, down
 
+    def _landing_tick(self, out: LandingOutput, inputs: LandingInputs) -> None:
+        self._landing_phase = out.phase  # the emergency never holds once the landing touched down
+        if out.phase is Phase.DONE:
+            self._handed_over.set()
+        if self.on_tick is not None:
+            self.on_tick(out, inputs)
+
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:
         """After an interruption: the UAV holds where it is (if flying), the UGV stops."""
         v = self.vehicles[robot]
         with contextlib.suppress(LanderError):
-            st = v.state()
-            if robot == "ugv" or st.in_air:
-                await v.hold()
+            if robot == "ugv" or v.state().in_air:
+                await halt(v, Report())
 
-    async def _emergency(self, how: str, wait: bool = True) -> None:
-        """The UGV stops; the UAV, if flying: hold then land (or return), or land at once.
-        ``wait``: until it is on the ground (not on Ctrl-C: PX4 lands it by itself)."""
+    async def _emergency(self, how: str) -> None:
+        """The UAV made safe first (``emergency.make_uav_safe``), then the UGV stopped; the result's
+        reason gets what was sent. ``how``: "land" (at once), "interrupt" (no wait for the
+        touchdown), "takeover" or "emergency"."""
         self._in_emergency = True
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
-        with contextlib.suppress(LanderError):
-            if ugv is not None and (self.mission.ugv.actions or "ugv" in self._current):
-                await ugv.hold()
-        try:
-            if not uav.state().in_air:
+        report = Report()
+        phase = self._landing_phase
+        landing = await make_uav_safe(
+            uav, self.clock, report,
+            land_now=how == "land" or phase is Phase.TOUCHDOWN,
+            prefer_return=self.mission.uav.emergency == "return",
+            on_deck=phase is Phase.DONE,
+        )  # fmt: skip
+        await stop_ugv(ugv, report)
+        if landing and how in ("emergency", "land"):
+            self._landing_wait = asyncio.create_task(self._until_down(uav))
+            try:
+                await self._landing_wait
+            except asyncio.CancelledError:
+                if asyncio.current_task().cancelling():
+                    raise
+                report.append("stopped waiting for the touchdown (Ctrl-C): PX4 goes on landing")
+            except LanderError as err:
+                report.append(f"the landing was not seen to end: {err}")
+        log.warning("emergency: %s", "; ".join(report) or "nothing to do")
+        self.result.emergency = list(report)
+
+    async def _until_down(self, uav: GuardedVehicle) -> None:
+        """On the ground and disarmed (through a telemetry outage if need be), or let go of."""
+        deadline = self.clock.now() + EMERGENCY_LAND_TIMEOUT_S
+        while self.clock.now() < deadline:
+            st = uav.state()
+            if uav.taken_over is not None:
                 return
-            if how == "land":
-                await uav.land()
-            elif self.mission.uav.emergency == "return":
-                await uav.return_to_launch()
-            else:
-                await uav.hold()
-                await self.clock.sleep_until(self.clock.now() + EMERGENCY_HOLD_S)
-                await uav.land()
-            log.warning(
-                "emergency: the UAV is %s",
-                "returning" if self.mission.uav.emergency == "return" else "landing",
-            )
-            if wait:
-                await _until_landed(uav, self.clock)  # through a telemetry outage if need be
+            if not st.in_air or not st.armed or not math.isfinite(st.pos_ned_m[2]):
                 await landed_and_disarmed(uav, self.clock, EMERGENCY_LAND_TIMEOUT_S, "the emergency landing")
-        except LanderError as err:
-            log.error("emergency behaviour failed: %s", err)
-            self.result.reason += f"; and the emergency behaviour failed: {err}"
+                return
+            await self.clock.sleep_until(self.clock.now() + 0.1)
+        raise LanderError(f"the UAV did not land within {EMERGENCY_LAND_TIMEOUT_S:.0f} s")
 
 
-async def _until_landed(uav: Vehicle, clock: Clock) -> None:
-    deadline = clock.now() + EMERGENCY_LAND_TIMEOUT_S
-    while clock.now() < deadline:
-        st = uav.state()
-        if not st.in_air or not st.armed or not math.isfinite(st.pos_ned_m[2]):
-            return
-        await clock.sleep_until(clock.now() + 0.1)
-    raise LanderError(f"the UAV did not land within {EMERGENCY_LAND_TIMEOUT_S:.0f} s")
+def replaced(running: s.Mission, new: s.Mission) -> s.Mission:
+    """The running mission with what ``new`` may change in flight: its landing, the UAV's emergency
+    and the UGV's deck height (its actions are queued by the caller). The marker and the camera's
+    geometry cannot change in flight (the vision pipeline is built for them): LanderError naming them.
+    The links and the camera's URL are the flight's own (the command line's), whatever ``new`` says."""
+    if new.marker != running.marker:
+        raise LanderError("replace refused: the marker cannot change in flight (land, then fly the new file)")
+    link_free = {"url"}
+    if new.uav.camera.model_dump(exclude=link_free) != running.uav.camera.model_dump(exclude=link_free):
+        raise LanderError(
+            "replace refused: uav.camera (its calibration, size, field of view, latency or mounting) "
+            "cannot change in flight (land, then fly the new file)"
+        )
+    uav = running.uav.model_copy(update={"emergency": new.uav.emergency, "actions": new.uav.actions})
+    ugv = running.ugv.model_copy(update={"deck_height_m": new.ugv.deck_height_m, "actions": new.ugv.actions})
+    return running.model_copy(update={"name": new.name, "landing": new.landing, "uav": uav, "ugv": ugv})

@@ -50,6 +50,10 @@ class Vehicle(Protocol):
 
     async def arm(self) -> None: ...
 
+    async def disarm(self) -> None:
+        """PX4's disarm, which it refuses unless it has landed (never forced)."""
+        ...
+
     async def takeoff(self, altitude_m: float) -> None: ...
 
     async def land(self) -> None: ...
@@ -68,4 +72,8 @@ class Vehicle(Protocol):
 
     def local_time(self, t_vehicle_s: float) -> float:
         """A time on the vehicle's clock (frames it stamped) on the clock of ``state().t_s``."""
+        ...
+
+    def last_status_text(self, since_s: float) -> str | None:
+        """The vehicle's latest STATUSTEXT received after ``since_s`` (state's clock), if any."""
         ...

@@ -21,6 +21,7 @@ import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -39,10 +40,10 @@ TEARDOWN_TIMEOUT_S = 5.0
 
 
 class MavsdkVehicle:
-    def __init__(self, name: str, system, clock: Clock):
+    def __init__(self, name: str, system, clock: Clock, sysid: int = 1):
         self.name = name
         self.clock = clock
-        self.node = StateNode(name, TelemetryAsync(system), clock)
+        self.node = StateNode(name, TelemetryAsync(system), clock, MavlinkDirectAsync(system), sysid)
         self._action = ActionAsync(system)
         self._offboard = OffboardAsync(system)
         # the blocking plugin under the wrapper: a setpoint call only stores the setpoint and sends
@@ -60,6 +61,9 @@ class MavsdkVehicle:
     def local_time(self, t_vehicle_s: float) -> float:
         return self.node.local_time(t_vehicle_s)
 
+    def last_status_text(self, since_s: float) -> str | None:
+        return self.node.last_status_text(since_s)
+
     # -- commands ---------------------------------------------------------------------------------
     async def _command(self, what: str, call: Callable[[], Awaitable]) -> None:
         task = asyncio.create_task(asyncio.wait_for(call(), COMMAND_TIMEOUT_S), name=f"{self.name} {what}")
@@ -68,7 +72,7 @@ class MavsdkVehicle:
         try:
             await asyncio.shield(task)
         except (ActionError, OffboardError) as err:
-            said = self.node.last_status_text(self.clock.now() - 2.0)
+            said = self.last_status_text(self.clock.now() - 2.0)
             raise CommandRefused(
                 f"{self.name}: {what} refused ({err.result.name})" + (f": {said}" if said else "")
             ) from None
@@ -87,6 +91,9 @@ class MavsdkVehicle:
 
     async def arm(self) -> None:
         await self._command("arm", self._action.arm)
+
+    async def disarm(self) -> None:
+        await self._command("disarm", self._action.disarm)
 
     async def takeoff(self, altitude_m: float) -> None:
         await self._command("set takeoff altitude", lambda: self._action.set_takeoff_altitude(altitude_m))
@@ -156,7 +163,7 @@ async def connect_vehicles(
         systems = await systems_by_id(mavsdk, {sid for _, sid in robots.values()}, timeout_s)
         if realtime_priority:
             make_realtime_since(threads_before, "MAVSDK's threads")
-        vehicles = {name: MavsdkVehicle(name, systems[sid], clock) for name, (_, sid) in robots.items()}
+        vehicles = {name: MavsdkVehicle(name, systems[sid], clock, sid) for name, (_, sid) in robots.items()}
         nodes = [asyncio.create_task(v.node.run(), name=f"{name} state") for name, v in vehicles.items()]
         try:
             deadline = clock.now() + timeout_s

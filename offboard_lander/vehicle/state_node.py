@@ -6,6 +6,11 @@ position and velocity arrived, so a vehicle that falls silent has a state that s
 the actions' StaleWatch sees it. Vehicle timestamps (ATTITUDE's boot time) give the map from the
 vehicle's clock to the local one that frames stamped by the vehicle need (``local_time``).
 
+The flight mode comes from MAVSDK's telemetry (the 1 Hz HEARTBEAT) and, faster, from PX4's
+CURRENT_MODE, which PX4 sends when its vehicle_status changes (src/modules/mavlink/streams/
+CURRENT_MODE.hpp) once asked for at 20 Hz: a mode change by anyone else is seen within a few tens of
+milliseconds rather than up to a second later. A vehicle without it keeps the heartbeat's pace.
+
 The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
 home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
 the home is metres from the origin. A vehicle that does not answer gets the first home it
@@ -16,15 +21,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 from collections import deque
 
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from ..clock import Clock
 from ..errors import LinkError
 from .interface import GeoPosition, VehicleState
+from .px4_mode import mode_name
 
 log = logging.getLogger(__name__)
 
@@ -32,12 +40,16 @@ STATE_RATE_HZ = 100.0
 OFFSET_WINDOW = 200  # attitude samples: the smallest (receipt - stamp) of these is the clock offset
 ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
+CURRENT_MODE_ID = 436
+CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
 
 
 class StateNode:
-    def __init__(self, name: str, telemetry: TelemetryAsync, clock: Clock):
+    def __init__(self, name: str, telemetry: TelemetryAsync, clock: Clock,
+                 direct: MavlinkDirectAsync | None = None, sysid: int = 1):  # fmt: skip
         self.name = name
         self.tel = telemetry
+        self.direct, self.sysid = direct, sysid
         self.clock = clock
         self._t: float | None = None
         self._pos = (math.nan,) * 3
@@ -66,6 +78,8 @@ class StateNode:
                 await asyncio.wait_for(set_rate(STATE_RATE_HZ), 3.0)
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._ask_origin())
+            if self.direct is not None:
+                tg.create_task(self._keep(self._current_mode))
             for follow in (
                 self._position_velocity, self._attitude, self._position, self._home_position,
                 self._armed_state, self._in_air_state, self._landed_state, self._flight_mode,
@@ -144,6 +158,18 @@ class StateNode:
         async for m in self.tel.subscribe_flight_mode():
             self._mode = m.name  # an IntEnum: str() would print a number
             self._heard.add("mode")
+
+    async def _current_mode(self) -> None:
+        """PX4's CURRENT_MODE, asked for once (a vehicle that refuses keeps the heartbeat's pace)."""
+        interval = {"command": 511, "param1": CURRENT_MODE_ID, "param2": CURRENT_MODE_INTERVAL_US}
+        fields = {"target_system": self.sysid, "target_component": 1, "confirmation": 0, **interval}
+        fields |= {f"param{i}": 0 for i in range(3, 8)}
+        ask = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, 1, json.dumps(fields))
+        with contextlib.suppress(Exception):  # MAVSDK raises plain errors too
+            await asyncio.wait_for(self.direct.send_command(ask), 3.0)
+        async for msg in self.direct.subscribe_message("CURRENT_MODE"):
+            if msg.system_id == self.sysid:
+                self._mode = mode_name(int(json.loads(msg.fields_json)["custom_mode"]))
 
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():

@@ -80,6 +80,9 @@ class InProcessVehicle:
     async def arm(self) -> None:
         self._check("arm", self.model.arm())
 
+    async def disarm(self) -> None:
+        self._check("disarm", self.model.disarm())
+
     async def takeoff(self, altitude_m: float) -> None:
         self.model.params.set("MIS_TAKEOFF_ALT", altitude_m)
         self._check("takeoff", self.model.takeoff())
@@ -107,6 +110,9 @@ class InProcessVehicle:
 
     def local_time(self, t_vehicle_s: float) -> float:
         return t_vehicle_s  # one clock: the world's
+
+    def last_status_text(self, since_s: float) -> str | None:
+        return self.model.outbox[-1].text if self.model.outbox else None  # the outbox keeps no times
 
     async def set_position_ned(self, pos_ned_m, yaw_rad: float) -> None:
         self.last_velocity_ned_m_s = None

@@ -98,6 +98,9 @@ class EndpointStats:
     # one) and when the simulator's loop read it, host monotonic clock (s)
     setpoint_rx_s: list[float] = field(default_factory=list)
     setpoint_read_s: list[float] = field(default_factory=list)
+    # every command and mode request: (simulation time s, what, the sender's system id)
+    command_log: list[tuple[float, str, int]] = field(default_factory=list)
+    last_setpoint_s: float | None = None  # simulation time of the latest offboard setpoint
 
 
 class VehicleEndpoint:
@@ -199,6 +202,7 @@ class VehicleEndpoint:
                 c["unsupported_frame"] += 1
                 return []
             self.model.offboard_setpoint(sp)
+            self.stats.last_setpoint_s = t_s
             if self.record_setpoints:
                 self.stats.setpoint_rx_s.append(arrival[0])
                 self.stats.setpoint_read_s.append(arrival[1])
@@ -206,6 +210,7 @@ class VehicleEndpoint:
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, kind == "COMMAND_INT", t_s)
         if kind == "SET_MODE":
+            self.stats.command_log.append((t_s, "SET_MODE", msg.get_srcSystem()))
             mode = px4_modes.mode_from_custom(msg.custom_mode)
             result = self.model.set_mode(mode) if mode else CommandResult.UNSUPPORTED
             return [self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, msg)]
@@ -241,7 +246,9 @@ class VehicleEndpoint:
     def _command(self, msg, is_int: bool, t_s: float) -> list[bytes]:
         cmd = msg.command
         entry = mavlink.enums["MAV_CMD"].get(cmd)
-        self.stats.counters[f"command {entry.name if entry else cmd}"] += 1  # what the vehicle was asked
+        name = entry.name if entry else str(cmd)
+        self.stats.counters[f"command {name}"] += 1  # what the vehicle was asked
+        self.stats.command_log.append((t_s, name, msg.get_srcSystem()))
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if is_int:
             x, y, z = msg.x / 1e7, msg.y / 1e7, msg.z

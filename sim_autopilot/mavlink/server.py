@@ -225,7 +225,11 @@ class SimServer:
         rep = self.world.recorder.report()
         links = {}
         for name, ep in self.endpoints.items():
-            info = {"counters": dict(sorted(ep.stats.counters.items()))}
+            info = {
+                "counters": dict(sorted(ep.stats.counters.items())),
+                "commands": [[round(t, 3), what, sysid] for t, what, sysid in ep.stats.command_log],
+                "last_setpoint_s": ep.stats.last_setpoint_s,
+            }
             rx, read = ep.stats.setpoint_rx_s, ep.stats.setpoint_read_s
             if len(rx) > 2:
                 stamps = all(link.kernel_stamps for link, _ in self._links.get(name, []))

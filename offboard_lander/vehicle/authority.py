@@ -1,0 +1,155 @@
+"""Who commands a vehicle: the app, until anyone else changes its mode.
+
+A PX4 vehicle's mode belongs first to the pilot, the ground station and PX4's own failsafes: PX4's
+commander takes a mode change from any of them (src/modules/commander/Commander.cpp,
+``handle_command`` for VEHICLE_CMD_DO_SET_MODE; its failsafes in src/modules/commander/failsafe/).
+The app knows which modes its own commands lead to (``MODES_AFTER``). Once an armed vehicle
+shows a mode outside them, someone else has taken it over: from then on ``GuardedVehicle``
+refuses every command and setpoint of the app (``TakenOver``) for the rest of the run, the
+emergency included.
+
+The app is in command of a vehicle from its first arm or mode command, and only while the vehicle
+is armed: PX4 changes the mode of a disarmed vehicle on its own (back to Hold), and a disarmed
+vehicle endangers nobody. A command the vehicle refuses changes nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+
+from ..errors import LanderError, TakenOver
+from .interface import Vehicle, VehicleState
+
+log = logging.getLogger(__name__)
+
+# the modes (as MAVSDK's Telemetry names them) that each of the app's commands leads to
+MODES_AFTER: dict[str, frozenset[str]] = {
+    "takeoff": frozenset({"TAKEOFF", "HOLD"}),  # PX4 holds at the takeoff altitude by itself
+    "land": frozenset({"LAND"}),
+    "hold": frozenset({"HOLD"}),
+    "return": frozenset({"RETURN_TO_LAUNCH"}),
+    "offboard start": frozenset({"OFFBOARD"}),
+    "offboard stop": frozenset({"HOLD"}),  # MAVSDK's offboard.stop() asks for Hold
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Takeover:
+    vehicle: str
+    t_s: float
+    expected: tuple[str, ...]  # the modes the app's last command led to
+    mode: str  # the mode the vehicle went to
+    said: str | None  # the vehicle's latest STATUSTEXT, often why (a failsafe names itself)
+
+    def __str__(self) -> str:
+        was = " or ".join(self.expected)
+        why = f"; it said: {self.said!r}" if self.said else ""
+        return (
+            f"{self.vehicle} taken over: it went from {was} to {self.mode} without this app asking "
+            f"(the pilot, a ground station or a PX4 failsafe){why}; the app sends it nothing more"
+        )
+
+
+class GuardedVehicle:
+    """A Vehicle that stops obeying the app once someone else has changed its mode."""
+
+    def __init__(self, inner: Vehicle):
+        self.inner = inner
+        self.name = inner.name
+        self.taken_over: Takeover | None = None
+        self._allowed: frozenset[str] | None = None  # None: the app is not in command
+        self._target: frozenset[str] = frozenset()  # the last command's modes, until seen
+
+    @property
+    def in_command(self) -> bool:
+        """The app has commanded this vehicle, it is armed, and nobody else has taken it over."""
+        return self._allowed is not None and self.taken_over is None
+
+    @property
+    def last_velocity_ned_m_s(self) -> tuple[float, float, float] | None:
+        return self.inner.last_velocity_ned_m_s
+
+    # -- watching ---------------------------------------------------------------------------------
+    def state(self) -> VehicleState:
+        st = self.inner.state()
+        self._observe(st)
+        return st
+
+    def _observe(self, st: VehicleState) -> None:
+        if self.taken_over is not None or self._allowed is None:
+            return
+        if not st.armed:
+            self._allowed, self._target = None, frozenset()  # PX4's own business; nobody in danger
+            return
+        mode = st.flight_mode
+        if mode in self._target:
+            self._allowed, self._target = self._target, frozenset()
+        elif mode not in self._allowed:
+            said = self.inner.last_status_text(st.t_s - 2.0)
+            self.taken_over = Takeover(self.name, st.t_s, tuple(sorted(self._allowed)), mode, said)
+            log.warning("%s", self.taken_over)
+
+    def _refuse_if_taken_over(self, what: str) -> None:
+        if self.taken_over is not None:
+            raise TakenOver(f"{self.name}: {what} not sent: {self.taken_over}")
+
+    # -- commands ---------------------------------------------------------------------------------
+    async def _mode_command(self, what: str, call: Callable[[], Awaitable[None]]) -> None:
+        """A command that changes the mode: the vehicle may be in its old mode until it has switched."""
+        self._refuse_if_taken_over(what)
+        st = self.state()
+        self._refuse_if_taken_over(what)
+        before = (self._allowed, self._target)
+        self._target = MODES_AFTER[what]
+        self._allowed = self._target | (self._allowed or frozenset()) | {st.flight_mode}
+        try:
+            await call()
+        except LanderError:
+            if self.taken_over is None:
+                self._allowed, self._target = before  # refused: nothing changed
+            raise
+
+    async def arm(self) -> None:
+        self._refuse_if_taken_over("arm")
+        mode = self.state().flight_mode
+        await self.inner.arm()
+        if self._allowed is None:
+            self._allowed = frozenset({mode})
+
+    async def disarm(self) -> None:
+        self._refuse_if_taken_over("disarm")
+        await self.inner.disarm()
+
+    async def takeoff(self, altitude_m: float) -> None:
+        await self._mode_command("takeoff", lambda: self.inner.takeoff(altitude_m))
+
+    async def land(self) -> None:
+        await self._mode_command("land", self.inner.land)
+
+    async def hold(self) -> None:
+        await self._mode_command("hold", self.inner.hold)
+
+    async def return_to_launch(self) -> None:
+        await self._mode_command("return", self.inner.return_to_launch)
+
+    async def start_offboard(self) -> None:
+        await self._mode_command("offboard start", self.inner.start_offboard)
+
+    async def stop_offboard(self) -> None:
+        await self._mode_command("offboard stop", self.inner.stop_offboard)
+
+    async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
+        self._refuse_if_taken_over("velocity setpoint")
+        await self.inner.set_velocity_ned(vel_ned_m_s, yaw_rad)
+
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        self._refuse_if_taken_over("position setpoint")
+        await self.inner.set_position_ned(pos_ned_m, yaw_rad)
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        return self.inner.local_time(t_vehicle_s)
+
+    def last_status_text(self, since_s: float) -> str | None:
+        return self.inner.last_status_text(since_s)

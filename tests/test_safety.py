@@ -1,0 +1,275 @@
+"""Safety rules of the flight path, in virtual time: the pilot always wins (a mode change by anyone
+else ends the run and the app sends that vehicle nothing more), the emergency runs every step
+whatever the one before did and treats the UAV first, a second Ctrl-C cannot cut it short, it never
+holds on a deck, and ``replace`` applies or refuses what it cannot change in flight, by name.
+
+The emergency's rules are checked against scripted vehicles (what PX4 accepts or refuses is set
+per test); the takeover and the interrupts against the simulated world in lockstep, whose truth
+(mode, armed, position) is what the assertions read."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import aiotools
+import pytest
+from test_mission_manager import TAKEOFF, manager_for, mission, run_lockstep
+
+from offboard_lander.clock import LoopClock
+from offboard_lander.errors import CommandRefused, LanderError
+from offboard_lander.interrupts import Interrupts
+from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
+from offboard_lander.mission.manager import Outcome
+from offboard_lander.vehicle.authority import GuardedVehicle
+from offboard_lander.vehicle.interface import GeoPosition, VehicleState
+from sim_autopilot.modes import FlightMode
+
+HERE = GeoPosition(47.3977, 8.5456, 488.0)
+GOTO_FAR = {"action": "goto", "north_m": 40.0, "east_m": 0.0, "altitude_m": 5.0, "expected_s": 30}
+
+
+class ScriptedVehicle:
+    """A vehicle whose answers a test sets: every call lands in the shared ``log`` in order."""
+
+    def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
+                 in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = ()):  # fmt: skip
+        self.name, self.log, self.refuse = name, log, refuse
+        self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
+        self.last_velocity_ned_m_s = None
+
+    def state(self) -> VehicleState:
+        return VehicleState(
+            0.0, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.3, HERE, HERE, HERE,
+            self.armed, self.in_air, self.landed_state, self.mode,
+        )  # fmt: skip
+
+    async def _do(self, what: str, mode: str | None = None) -> None:
+        self.log.append(f"{self.name} {what}")
+        if what in self.refuse:
+            raise CommandRefused(f"{self.name}: {what} refused (DENIED)")
+        if mode is not None:
+            self.mode = mode
+
+    async def arm(self):
+        await self._do("arm")
+        self.armed = True
+
+    async def disarm(self):
+        await self._do("disarm")
+        self.armed = False
+
+    async def hold(self):
+        await self._do("hold", "HOLD")
+
+    async def land(self):
+        await self._do("land", "LAND")
+
+    async def return_to_launch(self):
+        await self._do("return", "RETURN_TO_LAUNCH")
+
+    async def start_offboard(self):
+        await self._do("offboard start", "OFFBOARD")
+
+    async def set_velocity_ned(self, vel, yaw_rad):
+        self.log.append(f"{self.name} setpoint {tuple(vel)}")
+
+    def last_status_text(self, since_s):
+        return None
+
+
+def guarded(v: ScriptedVehicle, commanded_mode: str | None = "OFFBOARD") -> GuardedVehicle:
+    """The vehicle as the manager holds it, the app in command in ``commanded_mode``."""
+    g = GuardedVehicle(v)
+    if commanded_mode is not None:
+        g._allowed = frozenset({commanded_mode})
+    return g
+
+
+def emergency(uav: GuardedVehicle, ugv: GuardedVehicle | None = None, **kw) -> tuple[bool, Report]:
+    async def main():
+        with aiotools.VirtualClock().patch_loop():
+            report = Report()
+            landing = await make_uav_safe(uav, LoopClock(), report, **kw)
+            await stop_ugv(ugv, report)
+            return landing, report
+
+    return asyncio.run(main())
+
+
+# -- the emergency's steps -----------------------------------------------------------------------------
+def test_a_refused_hold_still_gets_a_zero_setpoint_first_and_the_land_after():
+    log: list[str] = []
+    landing, report = emergency(guarded(ScriptedVehicle("uav", log, refuse=("hold",))))
+    assert log == ["uav setpoint (0.0, 0.0, 0.0)", "uav hold", "uav land"]
+    assert landing and "uav hold refused" in " ".join(report) and report[-1] == "uav land accepted"
+
+
+def test_a_refused_land_falls_back_to_return_and_both_refused_is_said():
+    log: list[str] = []
+    landing, _ = emergency(guarded(ScriptedVehicle("uav", log, refuse=("land",))))
+    assert landing and log[-2:] == ["uav land", "uav return"]
+    log.clear()
+    landing, report = emergency(guarded(ScriptedVehicle("uav", log, refuse=("land", "return"))))
+    assert not landing and "refused both Land and Return" in report[-1]
+
+
+def test_the_uav_is_made_safe_before_the_ugv_is_stopped():
+    log: list[str] = []
+    uav = guarded(ScriptedVehicle("uav", log))
+    ugv = guarded(ScriptedVehicle("ugv", log))
+    emergency(uav, ugv)
+    assert [line.split()[0] for line in log] == ["uav"] * 3 + ["ugv"] * 2, log
+    assert log[-1] == "ugv hold"
+
+
+def test_armed_on_the_ground_is_disarmed_not_left_to_finish_a_takeoff():
+    log: list[str] = []
+    uav = guarded(
+        ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND"), "TAKEOFF"
+    )
+    landing, _ = emergency(uav)
+    assert log == ["uav disarm"] and not landing and not uav.inner.armed
+    log.clear()  # lifting off already: PX4 refuses the disarm, so it lands
+    uav = guarded(ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="TAKEOFF",
+                                  refuse=("disarm",)), "TAKEOFF")  # fmt: skip
+    landing, _ = emergency(uav)
+    assert log == ["uav disarm", "uav land"] and landing
+
+
+def test_on_the_deck_the_emergency_is_disarm_or_nothing_never_hold():
+    log: list[str] = []
+    on_deck = ScriptedVehicle("uav", log, mode="LAND", refuse=("disarm",))  # PX4: not landed yet
+    _, report = emergency(guarded(on_deck, "LAND"), on_deck=True)
+    assert log == ["uav disarm"], log  # no hold, no setpoint, no second land
+    assert "never Hold on the deck" in report[-1]
+
+
+def test_the_last_centimetres_land_at_once_without_a_hold():
+    log: list[str] = []
+    emergency(guarded(ScriptedVehicle("uav", log)), land_now=True)
+    assert log == ["uav land"]
+
+
+def test_a_vehicle_taken_over_gets_nothing_at_all():
+    log: list[str] = []
+    uav = guarded(ScriptedVehicle("uav", log))
+    uav.inner.mode = "POSCTL"  # the pilot's RC switch
+    uav.state()
+    assert uav.taken_over is not None and uav.taken_over.mode == "POSCTL"
+    landing, report = emergency(uav)
+    assert log == [] and not landing and "nothing sent" in report[0]
+    with pytest.raises(LanderError, match="taken over"):
+        asyncio.run(uav.set_velocity_ned((1.0, 0.0, 0.0), 0.0))
+    assert log == []
+
+
+def test_the_apps_own_mode_changes_are_not_takeovers_and_a_refusal_changes_nothing():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD", refuse=("offboard start",))
+    g = guarded(v, "HOLD")
+    with pytest.raises(CommandRefused):
+        asyncio.run(g.start_offboard())
+    v.mode = "LAND"  # nobody asked for it
+    g.state()
+    assert g.taken_over is not None and g.taken_over.expected == ("HOLD",)
+    v2 = ScriptedVehicle("uav", log, mode="HOLD")
+    g2 = guarded(v2, "HOLD")
+    asyncio.run(g2.land())
+    g2.state()
+    v2.mode = "HOLD"  # PX4 returns to Hold on disarm: the vehicle's own business
+    v2.armed = False
+    g2.state()
+    assert g2.taken_over is None and not g2.in_command
+
+
+# -- over the simulated world, in lockstep --------------------------------------------------------------
+def test_a_pilot_who_switches_to_hold_during_a_goto_wins_within_a_second():
+    m = mission(TAKEOFF, GOTO_FAR, {"action": "land", "expected_s": 20})
+    seen: dict = {}
+
+    async def body(ls):
+        uav, clock = ls.vehicles["uav"], ls.clock
+        setpoints: list[float] = []
+        fly_velocity = uav.set_velocity_ned
+
+        async def counted(vel, yaw_rad):
+            setpoints.append(clock.now())
+            await fly_velocity(vel, yaw_rad)
+
+        uav.set_velocity_ned = counted
+        run = asyncio.create_task(manager_for(ls, m).run())
+        while uav.state().pos_ned_m[0] < 5.0:
+            await clock.sleep_until(clock.now() + 0.05)
+        commands_before, seen["t0"] = len(uav.commands), clock.now()
+        assert uav.world.uav.set_mode(FlightMode.HOLD).name == "ACCEPTED"  # a ground station's DO_SET_MODE
+        result = await run
+        seen["ended"], seen["setpoints"] = clock.now(), setpoints
+        seen["commands_after"] = uav.commands[commands_before:]
+        return result
+
+    result, world = run_lockstep({"ugv": {"motion": None}}, body)
+    assert result.outcome is Outcome.TAKEN_OVER and "to HOLD" in result.reason, result.reason
+    assert seen["ended"] - seen["t0"] < 1.0
+    assert max(seen["setpoints"]) <= seen["t0"] + 0.011  # at most the tick in progress
+    assert seen["commands_after"] == []  # no stop, no hold, no land over the pilot
+    assert world.uav.nav_mode is FlightMode.HOLD and world.uav.armed and not world.uav.landed
+
+
+def test_a_second_interrupt_cannot_cut_the_emergency_short():
+    m = mission(TAKEOFF, GOTO_FAR)
+    seen: dict = {}
+
+    async def body(ls):
+        uav, clock = ls.vehicles["uav"], ls.clock
+        manager = manager_for(ls, m)
+        interrupts = Interrupts(asyncio.current_task())
+        interrupts.route(manager.interrupt)
+        run = asyncio.create_task(manager.run())
+        while uav.state().pos_ned_m[0] < 5.0:
+            await clock.sleep_until(clock.now() + 0.05)
+        interrupts()  # Ctrl-C
+        await clock.sleep_until(clock.now() + 0.02)  # inside the emergency's hold
+        interrupts()  # and again
+        result = await run
+        seen["commands"] = list(uav.commands)
+        return result
+
+    result, world = run_lockstep({"ugv": {"motion": None}}, body)
+    assert result.outcome is Outcome.INTERRUPTED
+    assert "uav land accepted" in result.emergency, result.emergency
+    assert seen["commands"][-2:] == ["hold", "land"]
+    assert world.uav.nav_mode is FlightMode.LAND  # PX4 lands it
+
+
+def test_replace_applies_the_new_emergency_and_deck_and_refuses_a_new_marker_by_name():
+    m = mission(TAKEOFF, GOTO_FAR)
+    new = mission(TAKEOFF, {"action": "land", "expected_s": 20})
+    new = new.model_copy(update={"uav": new.uav.model_copy(update={"emergency": "return"})})
+
+    async def body(ls):
+        manager = manager_for(ls, m)
+        run = asyncio.create_task(manager.run())
+        await ls.clock.sleep_until(ls.clock.now() + 15.0)
+        other_marker = new.model_copy(update={"marker": new.marker.model_copy(update={"id": 7})})
+        with pytest.raises(LanderError, match="marker cannot change in flight"):
+            manager.command("replace", other_marker)
+        other_camera = new.model_copy(
+            update={
+                "uav": new.uav.model_copy(
+                    update={"camera": new.uav.camera.model_copy(update={"hfov_deg": 60})}
+                )
+            }
+        )
+        with pytest.raises(LanderError, match=r"uav\.camera"):
+            manager.command("replace", other_camera)
+        deeper = new.model_copy(update={"ugv": new.ugv.model_copy(update={"deck_height_m": 0.8})})
+        manager.command("replace", deeper)
+        applied = manager.mission
+        manager.command("abort")
+        await run
+        return applied
+
+    applied, _ = run_lockstep({"ugv": {"motion": None}}, body)
+    assert applied.uav.emergency == "return" and math.isclose(applied.ugv.deck_height_m, 0.8)
+    assert applied.marker.id == 16  # the refused replacements changed nothing
