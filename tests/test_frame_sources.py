@@ -1,23 +1,30 @@
-"""Frame sources: the simulator's stream (plain cv2.VideoCapture and ours), replay, broken streams."""
+"""Frame sources: the simulator's stream (plain cv2.VideoCapture and ours), replay, broken streams;
+and every source opening, closing and opening again."""
 
 import asyncio
 import contextlib
+import logging
 import math
 import threading
+import time
 
+import aiotools
 import cv2
 import numpy as np
 import pytest
 from vision_helpers import camera_world, detector, pose_uav
 
 from offboard_lander.errors import FrameDecodeError, FrameSourceError
+from offboard_lander.mission.schema import parse_mission
 from offboard_lander.sim_process import SimProcess, free_udp_port
-from offboard_lander.vision.capture_source import CaptureSource
-from offboard_lander.vision.frames import Frame, TimeBase
+from offboard_lander.vision import capture_source
+from offboard_lander.vision.capture_source import CaptureSource, drains_backlog
+from offboard_lander.vision.frames import Frame, LocalTimeFrames, TimeBase
 from offboard_lander.vision.open_source import open_frame_source
 from offboard_lander.vision.pipeline import VisionPipeline
 from offboard_lander.vision.replay_source import FolderReplaySource, record_frames
 from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose
+from sim_autopilot.lockstep.runner import lockstep
 
 
 @pytest.fixture
@@ -222,3 +229,199 @@ async def test_pipeline_detects_off_the_event_loop_and_uses_the_pose_at_capture_
         Frame(99, 1.0, frames[0].image, TimeBase.VEHICLE)
     )
     assert early.observation is None and early.reason.startswith("no vehicle pose")
+
+
+# -- every source opens, closes and opens again, any number of times --------------------------------
+CYCLES = 3
+
+
+async def closed_source_fails_clearly(source) -> None:
+    with pytest.raises(FrameSourceError, match="not open"):
+        await source.read(0.5)
+    await source.close()  # closing a closed source is harmless
+
+
+def grey_video(path, frames: int) -> None:
+    """An MJPG AVI whose frame k is a flat grey of 4 k (OpenCV's FFmpeg backend writes and reads it)."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+    assert writer.isOpened()
+    for k in range(frames):
+        writer.write(np.full((120, 160, 3), 4 * k, np.uint8))
+    writer.release()
+
+
+async def test_a_capture_source_opens_again_with_a_fresh_capture_each_time(tmp_path):
+    grey_video(tmp_path / "grey.avi", 40)
+    source = open_frame_source(str(tmp_path / "grey.avi"), latency_s=0.05)
+    assert isinstance(source, CaptureSource)
+    await closed_source_fails_clearly(source)
+    for _ in range(CYCLES):
+        await source.open()
+        with pytest.raises(FrameSourceError, match="already open"):
+            await source.open()
+        frames = []
+        with pytest.raises(FrameSourceError, match="ended"):  # a file ends; the reads up to it succeed
+            while True:
+                frames.append(await source.read(3.0))
+        await source.close()
+        await closed_source_fails_clearly(source)
+        assert frames and all(f.time_base is TimeBase.HOST and f.image.shape == (120, 160) for f in frames)
+        seqs = [f.seq for f in frames]
+        assert seqs == sorted(set(seqs)) and seqs[0] >= 1 and seqs[-1] <= 40  # this open's frames only
+        for f in frames:  # seq k is the file's frame k - 1: this open counted from the file's start
+            assert abs(float(f.image.mean()) - 4 * (f.seq - 1)) < 2.0, f.seq
+
+
+# -- a network stream's first frames: FFmpeg's backlog from probing it during open ---------------
+class BufferedStream:
+    """cv2.VideoCapture's part CaptureSource uses, on a stream that buffered ``backlog`` frames while
+    it opened; frame k's image is a flat k % 256. A buffered grab returns at once, a live one after
+    ``period_s``; after ``frames`` the stream ends."""
+
+    def __init__(self, backlog: int, period_s: float, frames: int):
+        self.backlog, self.period_s, self.frames = backlog, period_s, frames
+        self.grabbed = 0
+
+    def __call__(self, *_args):  # stands in for the class: cv2.VideoCapture(target, api, params)
+        return self
+
+    def isOpened(self):
+        return True
+
+    def get(self, _prop):
+        return 0.0  # no frame rate known, as often for a raw stream
+
+    def grab(self):
+        if self.grabbed >= self.frames:
+            return False
+        if self.grabbed >= self.backlog:
+            time.sleep(self.period_s)  # waiting for the camera's next frame
+        self.grabbed += 1
+        return True
+
+    def retrieve(self):
+        return True, np.full((8, 8), self.grabbed % 256, np.uint8)
+
+    def release(self):
+        pass
+
+
+@pytest.mark.parametrize(
+    "target",
+    ["rtsp://10.0.0.7:554/stream", " RTSPS://cam/s", "udp://@:5600", "tcp://127.0.0.1:5000", "http://cam/v"],
+)
+def test_network_streams_drain_their_backlog(target):
+    assert drains_backlog(target)
+
+
+@pytest.mark.parametrize(
+    "target",
+    [0, "/dev/video0", "flight.mp4", "C:/videos/flight.mp4", "file:///flight.mp4",
+     "rtspsrc location=rtsp://cam/s ! decodebin ! videoconvert ! appsink"],
+)  # fmt: skip
+def test_devices_files_and_pipelines_deliver_every_frame(target):
+    assert not drains_backlog(target)  # a file's grabs are all fast: draining would eat it
+
+
+async def test_a_network_streams_frames_buffered_during_open_are_discarded(monkeypatch, caplog):
+    stream = BufferedStream(backlog=40, period_s=0.03, frames=50)
+    monkeypatch.setattr(cv2, "VideoCapture", stream)
+    caplog.set_level(logging.INFO, capture_source.__name__)
+    async with CaptureSource("tcp://127.0.0.1:5000", latency_s=0.01) as source:
+        first = await source.read(1.0)
+        second = await source.read(1.0)
+    # the backlog and the first live frame (one grab that waited may have waited on the GIL) go
+    assert first.seq == 42 and first.image[0, 0] == 42  # seq counts the discarded: the stream's 42nd
+    assert second.seq == 43
+    assert "discarded 41 frames buffered while it opened" in caplog.text
+
+
+async def test_a_stream_that_never_reads_like_a_live_one_is_delivered_after_the_drains_bound(
+    monkeypatch, caplog
+):
+    monkeypatch.setattr(capture_source, "DRAIN_MAX_S", 0.3)
+    monkeypatch.setattr(cv2, "VideoCapture", BufferedStream(backlog=10**6, period_s=0.0, frames=10**6))
+    started_s = time.monotonic()
+    async with CaptureSource("http://server/flight.mp4") as source:
+        frame = await source.read(0.05)  # the drain's time is not a stall: the read waits it out
+    assert time.monotonic() - started_s >= 0.3 and frame.seq > 1
+    assert "still come faster than a live stream's after 0.3 s" in caplog.text
+
+
+async def test_a_replayed_folder_opens_again_from_its_first_frame(tmp_path):
+    recorded = [Frame(i, i / 30, np.full((48, 64), 10 * i, np.uint8), TimeBase.VEHICLE) for i in range(1, 5)]
+    record_frames(recorded, tmp_path / "rec")
+    source = open_frame_source(str(tmp_path / "rec"))
+    await closed_source_fails_clearly(source)
+    for _ in range(CYCLES):
+        await source.open()
+        with pytest.raises(FrameSourceError, match="already open"):
+            await source.open()
+        assert [(await source.read()).seq for _ in range(2)] == [1, 2]  # from the start, every time
+        await source.close()
+        await closed_source_fails_clearly(source)
+
+
+async def test_local_time_frames_open_their_source_again_and_restamp_every_time(tmp_path):
+    blank = np.zeros((48, 64), np.uint8)
+    record_frames([Frame(i, 2.0 + i, blank, TimeBase.VEHICLE) for i in (1, 2)], tmp_path)
+    source = LocalTimeFrames(open_frame_source(str(tmp_path)), lambda t: t + 100.0)
+    await closed_source_fails_clearly(source)
+    for _ in range(CYCLES):
+        async with source:
+            assert [(await source.read()).capture_time_s for _ in range(2)] == [103.0, 104.0]
+        await closed_source_fails_clearly(source)
+
+
+async def test_an_mjpeg_source_reconnects_and_counts_each_connections_frames_from_one():
+    connections = []
+
+    async def handle(reader, writer):
+        connections.append(writer)
+        await reader.readuntil(b"\r\n\r\n")
+        writer.write(HEAD + b"".join(part(GOOD_JPEG, t=None) for _ in range(3)))  # no X-Frame-Seq
+        await writer.drain()
+        await reader.read()  # until the client hangs up
+        writer.close()
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    source = open_frame_source(f"http://127.0.0.1:{server.sockets[0].getsockname()[1]}/c.mjpg", 0.01)
+    try:
+        await closed_source_fails_clearly(source)
+        for _ in range(CYCLES):
+            await source.open()
+            with pytest.raises(FrameSourceError, match="already open"):
+                await source.open()
+            frames = [await source.read(2.0) for _ in range(3)]
+            assert [f.seq for f in frames] == [1, 2, 3] and all(f.time_base is TimeBase.HOST for f in frames)
+            await source.close()
+            await closed_source_fails_clearly(source)
+    finally:
+        server.close()
+    assert len(connections) == CYCLES
+
+
+def test_the_lockstep_camera_opens_again_with_no_frame_from_before():
+    world = camera_world()
+    m = parse_mission({"version": 1, "uav": {"actions": [{"action": "takeoff", "expected_s": 20}]}})
+
+    async def main():
+        with aiotools.VirtualClock().patch_loop():
+            async with lockstep(world, m) as ls:
+                camera = ls.camera
+                await closed_source_fails_clearly(camera)
+                for _ in range(CYCLES):
+                    await camera.open()
+                    with pytest.raises(FrameSourceError, match="already open"):
+                        await camera.open()
+                    opened_s = world.time_s
+                    frames = [await camera.read(1.0) for _ in range(4)]
+                    await camera.close()
+                    await closed_source_fails_clearly(camera)
+                    assert min(f.capture_time_s for f in frames) >= opened_s  # none rendered before the open
+                    assert [f.seq for f in frames] == list(range(frames[0].seq, frames[0].seq + 4))
+                    rendered = camera.rendered
+                    await asyncio.sleep(0.5)  # the world runs on with the camera closed
+                    assert camera.rendered == rendered  # nothing rendered, nothing queued for the next open
+
+    asyncio.run(main())

@@ -1,7 +1,8 @@
 """An MJPEG-over-HTTP camera (multipart/x-mixed-replace), read with asyncio streams.
 
 Parts with an ``X-Capture-Time`` header (the simulator's) are stamped with it in the vehicle's
-time base; parts without it get the host's reception time minus ``latency_s``.
+time base; parts without it get the host's reception time minus ``latency_s``. Every ``open`` is
+a new connection (frames without ``X-Frame-Seq`` are counted from 1 again); ``close`` is idempotent.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ class MjpegHttpSource(FrameSource):
         self._seq = 0
 
     async def open(self) -> None:
+        if self._writer is not None:
+            raise FrameSourceError(f"{self.url}: already open (close it first)")
+        self._boundary, self._seq = b"", 0
         try:
             async with asyncio.timeout(self.connect_timeout_s):
                 self._reader, self._writer = await asyncio.open_connection(
@@ -69,7 +73,7 @@ class MjpegHttpSource(FrameSource):
 
     async def read(self, timeout_s: float = 1.0) -> Frame:
         if self._reader is None:
-            raise FrameSourceError(f"{self.url}: not open")
+            raise FrameSourceError(f"{self.url}: not open (open it before reading)")
         try:
             async with asyncio.timeout(timeout_s):
                 jpeg, headers = await self._next_part()

@@ -1,7 +1,8 @@
 """Replay recorded frames from a folder, and record frames into one.
 
 A recording is a folder of images named ``<seq>_<capture time s>.png`` (``record_frames`` writes
-them); images named otherwise are replayed in name order at ``fps``.
+them); images named otherwise are replayed in name order at ``fps``. Every ``open`` replays the
+folder from its first image again.
 """
 
 from __future__ import annotations
@@ -25,17 +26,22 @@ class FolderReplaySource(FrameSource):
         self.folder = Path(folder)
         self.name = str(folder)
         self.fps = fps
-        self._files: list[Path] = []
+        self._files: list[Path] | None = None  # None: not open
         self._index = 0
 
     async def open(self) -> None:
+        if self._files is not None:
+            raise FrameSourceError(f"{self.folder}: already open (close it first)")
         if not self.folder.is_dir():
             raise FrameSourceError(f"{self.folder}: not a folder")
-        self._files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not self._files:
+        files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
             raise FrameSourceError(f"{self.folder}: no images to replay")
+        self._files, self._index = files, 0
 
     async def read(self, timeout_s: float = 1.0) -> Frame:
+        if self._files is None:
+            raise FrameSourceError(f"{self.folder}: not open (open it before reading)")
         if self._index >= len(self._files):
             raise FrameSourceError(f"{self.folder}: the recording ended after {len(self._files)} frames")
         path = self._files[self._index]
@@ -49,7 +55,7 @@ class FolderReplaySource(FrameSource):
         return Frame(self._index, (self._index - 1) / self.fps, image, TimeBase.VEHICLE)
 
     async def close(self) -> None:
-        self._files = []
+        self._files = None
 
 
 def record_frames(frames: Iterable[Frame], folder: Path) -> int:

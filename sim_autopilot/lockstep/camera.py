@@ -15,7 +15,9 @@ QUEUE_FRAMES = 2  # like a real stream: the newest frames, never a backlog
 
 
 class LockstepCamera(FrameSource):
-    """Filled by the world task (``capture_if_due``) while someone reads; read like any other camera."""
+    """Filled by the world task (``capture_if_due``) while open and read; read like any other camera.
+
+    Every ``open`` starts with no frames: none rendered before it, or for an earlier open, come out."""
 
     name = "lockstep camera"
 
@@ -25,11 +27,12 @@ class LockstepCamera(FrameSource):
         self._queue: deque[tuple[float, Frame]] = deque(maxlen=QUEUE_FRAMES)
         self._new = asyncio.Event()
         self._watched_until = -1.0
+        self._open = False
         self.rendered = 0
 
     def capture_if_due(self) -> None:
         w = self.world
-        if not w.camera.due(w.time_s) or w.time_s > self._watched_until:
+        if not self._open or not w.camera.due(w.time_s) or w.time_s > self._watched_until:
             return
         f = w.camera.capture()
         self.rendered += 1
@@ -39,9 +42,15 @@ class LockstepCamera(FrameSource):
         self._new.set()
 
     async def open(self) -> None:
-        pass
+        if self._open:
+            raise FrameSourceError(f"{self.name}: already open (close it first)")
+        self._queue.clear()
+        self._watched_until = -1.0
+        self._open = True
 
     async def read(self, timeout_s: float = 1.0) -> Frame:
+        if not self._open:
+            raise FrameSourceError(f"{self.name}: not open (open it before reading)")
         self._watched_until = self.world.time_s + WATCHED_S
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
@@ -52,9 +61,14 @@ class LockstepCamera(FrameSource):
                     await self._new.wait()
             except TimeoutError:
                 raise FrameSourceError(f"{self.name}: stalled, no frame for {timeout_s:.1f} s") from None
+            if not self._open:
+                raise FrameSourceError(f"{self.name}: closed while a read waited")
         ready, frame = self._queue.popleft()
         await asyncio.sleep(max(ready - self.world.time_s, 0.0))  # the capture latency
         return frame
 
     async def close(self) -> None:
+        self._open = False
         self._queue.clear()
+        self._watched_until = -1.0  # nothing is rendered for a closed camera
+        self._new.set()  # a read waiting now sees it closed
