@@ -237,7 +237,7 @@ def _run_cancellable(run, realtime_priority: bool = True):
     async def main():
         interrupts = Interrupts(asyncio.current_task())
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: the terminal (ssh) is gone
             loop.add_signal_handler(sig, interrupts)
         return await run(interrupts)
 

@@ -11,21 +11,26 @@ from __future__ import annotations
 
 import asyncio
 import math
+from pathlib import Path
 
 import aiotools
 import pytest
+import yaml
 from test_mission_manager import TAKEOFF, manager_for, mission, run_lockstep
 
 from offboard_lander.clock import LoopClock
-from offboard_lander.errors import CommandRefused, LanderError
+from offboard_lander.errors import CommandRefused, LanderError, LinkError
 from offboard_lander.interrupts import Interrupts
+from offboard_lander.landing.core import Phase
 from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
 from offboard_lander.mission.manager import Outcome
+from offboard_lander.mission.schema import parse_mission
 from offboard_lander.vehicle.authority import GuardedVehicle
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
 from sim_autopilot.modes import FlightMode
 
 HERE = GeoPosition(47.3977, 8.5456, 488.0)
+MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 GOTO_FAR = {"action": "goto", "north_m": 40.0, "east_m": 0.0, "altitude_m": 5.0, "expected_s": 30}
 
 
@@ -33,14 +38,15 @@ class ScriptedVehicle:
     """A vehicle whose answers a test sets: every call lands in the shared ``log`` in order."""
 
     def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
-                 in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = ()):  # fmt: skip
-        self.name, self.log, self.refuse = name, log, refuse
+                 in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = (),
+                 vz_m_s: float = 0.0):  # fmt: skip
+        self.name, self.log, self.refuse, self.vz_m_s = name, log, refuse, vz_m_s
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
         self.last_velocity_ned_m_s = None
 
     def state(self) -> VehicleState:
         return VehicleState(
-            0.0, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.3, HERE, HERE, HERE,
+            0.0, (0.0, 0.0, -5.0), (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, HERE, HERE, HERE,
             self.armed, self.in_air, self.landed_state, self.mode,
         )  # fmt: skip
 
@@ -61,6 +67,9 @@ class ScriptedVehicle:
 
     async def hold(self):
         await self._do("hold", "HOLD")
+
+    async def takeoff(self, altitude_m):
+        await self._do("takeoff")
 
     async def land(self):
         await self._do("land", "LAND")
@@ -130,11 +139,14 @@ def test_armed_on_the_ground_is_disarmed_not_left_to_finish_a_takeoff():
     )
     landing, _ = emergency(uav)
     assert log == ["uav disarm"] and not landing and not uav.inner.armed
-    log.clear()  # lifting off already: PX4 refuses the disarm, so it lands
-    uav = guarded(ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="TAKEOFF",
-                                  refuse=("disarm",)), "TAKEOFF")  # fmt: skip
-    landing, _ = emergency(uav)
-    assert log == ["uav disarm", "uav land"] and landing
+    log.clear()  # lifting off already (PX4 not yet in the air, climbing): no disarm, it lands
+    lifting = ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND", vz_m_s=-0.6)
+    landing, _ = emergency(guarded(lifting, "TAKEOFF"))
+    assert log == ["uav land"] and landing
+    log.clear()  # PX4's land detector says landed while it is still flying (PX4 #26839): no disarm
+    false_landed = ScriptedVehicle("uav", log, mode="HOLD", in_air=True, landed_state="ON_GROUND")
+    landing, _ = emergency(guarded(false_landed, "HOLD"))
+    assert "uav disarm" not in log and log[-1] == "uav land"
 
 
 def test_on_the_deck_the_emergency_is_disarm_or_nothing_never_hold():
@@ -175,12 +187,50 @@ def test_the_apps_own_mode_changes_are_not_takeovers_and_a_refusal_changes_nothi
     assert g.taken_over is not None and g.taken_over.expected == ("HOLD",)
     v2 = ScriptedVehicle("uav", log, mode="HOLD")
     g2 = guarded(v2, "HOLD")
+    g2._seen_armed = True
     asyncio.run(g2.land())
     g2.state()
-    v2.mode = "HOLD"  # PX4 returns to Hold on disarm: the vehicle's own business
+    v2.landed_state = "ON_GROUND"  # landed; on disarm PX4 returns to the user's mode, shown at once
+    v2.mode = "HOLD"  # on CURRENT_MODE, while the disarm waits for the next heartbeat
+    g2.state()
+    assert g2.taken_over is None
     v2.armed = False
     g2.state()
     assert g2.taken_over is None and not g2.in_command
+
+
+def test_in_command_from_the_arms_ack_though_the_heartbeat_shows_it_a_second_later():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD", armed=False, in_air=False, landed_state="ON_GROUND")
+    g = GuardedVehicle(v)
+    asyncio.run(g.arm())  # acknowledged; MAVSDK still says disarmed until the next HEARTBEAT
+    g.state()
+    asyncio.run(g.takeoff(5.0))
+    g.state()
+    v.armed, v.in_air, v.landed_state, v.mode = True, True, "IN_AIR", "TAKEOFF"
+    g.state()
+    v.mode = "POSCTL"  # the pilot's switch during the climb
+    g.state()
+    assert (
+        g.taken_over is not None and g.taken_over.mode == "POSCTL" and g.taken_over.expected == ("TAKEOFF",)
+    )
+
+
+def test_a_lost_acknowledgement_keeps_both_modes_the_apps():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="OFFBOARD")
+    g = guarded(v, "OFFBOARD")
+
+    async def unanswered():
+        log.append("uav hold")
+        v.mode = "HOLD"  # PX4 obeyed; its acknowledgement was lost
+        raise LinkError("uav: no answer to hold within 10 s")
+
+    v.hold = unanswered
+    with pytest.raises(LinkError):
+        asyncio.run(g.hold())
+    g.state()
+    assert g.taken_over is None and g.in_command
 
 
 # -- over the simulated world, in lockstep --------------------------------------------------------------
@@ -237,8 +287,8 @@ def test_a_second_interrupt_cannot_cut_the_emergency_short():
 
     result, world = run_lockstep({"ugv": {"motion": None}}, body)
     assert result.outcome is Outcome.INTERRUPTED
-    assert "uav land accepted" in result.emergency, result.emergency
-    assert seen["commands"][-2:] == ["hold", "land"]
+    assert result.emergency[-2:] == ["uav hold accepted", "uav land accepted"], result.emergency
+    assert seen["commands"][-2:] == ["hold", "land"]  # the goto left only a zero setpoint behind
     assert world.uav.nav_mode is FlightMode.LAND  # PX4 lands it
 
 
@@ -273,3 +323,27 @@ def test_replace_applies_the_new_emergency_and_deck_and_refuses_a_new_marker_by_
     applied, _ = run_lockstep({"ugv": {"motion": None}}, body)
     assert applied.uav.emergency == "return" and math.isclose(applied.ugv.deck_height_m, 0.8)
     assert applied.marker.id == 16  # the refused replacements changed nothing
+
+
+def test_an_interrupt_in_the_last_centimetres_lands_without_a_hold():
+    land = parse_mission(yaml.safe_load(MISSION.read_text()))
+    seen: dict = {}
+
+    async def body(ls):
+        uav, clock = ls.vehicles["uav"], ls.clock
+        manager = manager_for(ls, land)
+        run = asyncio.create_task(manager.run())
+        while manager._landing_phase is not Phase.TOUCHDOWN:
+            assert not run.done(), manager.result
+            await clock.sleep_until(clock.now() + 0.01)
+        seen["before"] = len(uav.commands)
+        manager.interrupt()
+        result = await run
+        seen["after"] = uav.commands[seen["before"] :]
+        await clock.sleep_until(clock.now() + 10.0)  # PX4 lands it (Ctrl-C does not wait)
+        return result
+
+    result, world = run_lockstep({}, body)
+    assert result.outcome is Outcome.INTERRUPTED
+    assert "hold" not in seen["after"] and seen["after"][:1] == ["land"], seen["after"]
+    assert world.recorder.touchdowns and world.recorder.touchdowns[-1].on_ugv_deck

@@ -94,3 +94,17 @@ async def test_a_gcs_hold_on_px4_sitl_ends_the_run_and_px4_keeps_the_pilots_mode
     assert beats and all((m.custom_mode >> 16) & 0xFF == PX4_AUTO and m.custom_mode >> 24 == PX4_LOITER
                          for m in beats), [hex(m.custom_mode) for m in beats]  # fmt: skip
     assert states and all(s == mavlink.MAV_LANDED_STATE_IN_AIR for s in states), states
+
+
+async def test_takeoff_land_on_px4_sitl_completes_without_a_false_takeover(tmp_path: Path):
+    """PX4 switches modes by itself around a landing (to the user's mode on disarm, shown at once on
+    CURRENT_MODE while the disarm waits for the next heartbeat): none of it is a takeover."""
+    async with px4_sitl() as px4:
+        mission = tmp_path / "takeoff_land.yaml"
+        text = (MISSIONS / "takeoff_land.yaml").read_text()
+        mission.write_text(text.replace("system_id: 1", f"system_id: {px4.sysid}"))
+        flight = Flight.of("--mission", str(mission), "--connection", px4.url, "--command-port", "0")
+        await flight.start()
+        rc = await flight.finish(timeout_s=180)
+    assert rc == 0 and "mission completed" in flight.output, flight.output
+    assert "taken over" not in flight.output

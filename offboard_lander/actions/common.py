@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections.abc import Callable
@@ -45,6 +46,16 @@ async def landed_and_disarmed(vehicle: Vehicle, clock: Clock, timeout_s: float, 
         log.warning(
             "%s: landed but still armed after %.0f s (COM_DISARM_LAND off?)", vehicle.name, DISARM_WAIT_S
         )
+
+
+async def zero_velocity(v: Vehicle) -> None:
+    """In OFFBOARD, a zero-velocity setpoint (MAVSDK streams it on): what an action leaves behind when
+    it fails or is interrupted, so that nothing flies on a stale setpoint while the caller (the
+    MissionManager's stand-still or emergency) decides what comes next. Never fails."""
+    with contextlib.suppress(Exception):  # a refusal, a takeover, a lost link: the caller goes on
+        st = v.state()
+        if st.flight_mode == "OFFBOARD":
+            await v.set_velocity_ned((0.0, 0.0, 0.0), st.yaw_rad)
 
 
 class Ticker:

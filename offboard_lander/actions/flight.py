@@ -10,7 +10,7 @@ from ..clock import Clock
 from ..errors import ActionError
 from ..vehicle.geo import home_down_m
 from ..vehicle.interface import Vehicle, VehicleState
-from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state
+from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state, zero_velocity
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,8 @@ def goto_velocity(pos: tuple[float, float, float], target: tuple[float, float, f
 
 async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, float], timeout_s: float,
                p: GotoParams = GotoParams()) -> None:  # fmt: skip
-    """Fly to a local NED point in offboard at 100 Hz; end in Hold there."""
+    """Fly to a local NED point in offboard at 100 Hz; end in Hold there. Failed or interrupted: a
+    zero-velocity setpoint, and the caller decides (``zero_velocity``)."""
     yaw = uav.state().yaw_rad
     await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
     await uav.start_offboard()
@@ -67,15 +68,17 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
             dist = math.dist(st.pos_ned_m, target_ned_m)
             speed = math.sqrt(sum(v * v for v in st.vel_ned_m_s))
             if dist < p.arrive_m and speed < p.settle_speed_m_s:
-                return
+                break
             if clock.now() > deadline:
                 raise ActionError(
                     f"goto {target_ned_m}: not reached within {timeout_s:.0f} s ({dist:.1f} m away)"
                 )
             await uav.set_velocity_ned(goto_velocity(st.pos_ned_m, target_ned_m, p), yaw)
             await ticker.wait()
-    finally:
-        await uav.stop_offboard()
+    except BaseException:
+        await zero_velocity(uav)
+        raise
+    await uav.stop_offboard()
 
 
 async def hold(uav: Vehicle, clock: Clock, duration_s: float) -> None:

@@ -4,14 +4,14 @@ Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations; the
 for the landing and closed after it) and the control
 loop (vehicle states + the UGV's report + new observations -> core.step -> setpoint). The UGV's
 state is asked for only while this action runs (the paper's on-demand state exchange). On any
-failure before the touchdown the UAV is stopped (zero velocity, then Hold) before the error
-propagates: it never flies on a stale setpoint.
+failure before the touchdown the UAV gets a zero-velocity setpoint before the error propagates (the
+MissionManager then holds and lands, or lands at once in the last centimetres): it never flies on a
+stale setpoint.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,7 +35,7 @@ from ..vision.frames import FrameSource, LocalTimeFrames
 from ..vision.pipeline import VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
-from .common import StaleWatch, Ticker, landed_and_disarmed
+from .common import StaleWatch, Ticker, landed_and_disarmed, zero_velocity
 
 log = logging.getLogger(__name__)
 
@@ -155,12 +155,7 @@ async def land_on_ugv(
 
 
 async def _stop_here(uav: Vehicle, phase: Phase) -> None:
-    """Hover where it is: a zero-velocity setpoint (so that a refused Hold still hovers), then Hold.
-    Not in the last centimetres (TOUCHDOWN, DONE): never Hold on a deck; the caller's emergency
-    lands or disarms there."""
-    if phase in (Phase.TOUCHDOWN, Phase.DONE):
-        return
-    with contextlib.suppress(Exception):  # a refusal or a takeover: the next step runs regardless
-        await uav.set_velocity_ned((0.0, 0.0, 0.0), uav.state().yaw_rad)
-    with contextlib.suppress(Exception):
-        await uav.hold()
+    """A zero-velocity setpoint, and the caller (the MissionManager) decides what comes next; not in
+    the last centimetres (TOUCHDOWN, DONE), where it lands at once instead."""
+    if phase not in (Phase.TOUCHDOWN, Phase.DONE):
+        await zero_velocity(uav)

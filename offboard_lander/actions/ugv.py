@@ -1,4 +1,5 @@
-"""ugv_drive and ugv_goto: the UGV driven in offboard at 100 Hz, stopped (Hold) at the end."""
+"""ugv_drive and ugv_goto: the UGV driven in offboard at 100 Hz, stopped (Hold) at the end. Failed or
+interrupted: a zero-velocity setpoint only; the MissionManager stops it after the UAV is safe."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 from ..clock import Clock
 from ..errors import ActionError
 from ..vehicle.interface import Vehicle
-from .common import StaleWatch, Ticker, wait_state
+from .common import StaleWatch, Ticker, wait_state, zero_velocity
 
 ARRIVE_M = 0.5
 GAIN_PER_S = 0.5
@@ -35,8 +36,10 @@ async def ugv_drive(
             stale.check(ugv.state())
             await ugv.set_velocity_ned(vel, h)
             await ticker.wait()
-    finally:
-        await ugv.hold()
+    except BaseException:
+        await zero_velocity(ugv)
+        raise
+    await ugv.hold()
 
 
 async def ugv_goto(ugv: Vehicle, clock: Clock, target_ne_m: tuple[float, float], speed_m_s: float,
@@ -52,7 +55,7 @@ async def ugv_goto(ugv: Vehicle, clock: Clock, target_ne_m: tuple[float, float],
             dn, de = target_ne_m[0] - st.pos_ned_m[0], target_ne_m[1] - st.pos_ned_m[1]
             dist = math.hypot(dn, de)
             if dist < ARRIVE_M:
-                return
+                break
             if clock.now() > deadline:
                 raise ActionError(
                     f"ugv_goto {target_ne_m}: not reached within {timeout_s:.0f} s ({dist:.1f} m away)"
@@ -60,5 +63,7 @@ async def ugv_goto(ugv: Vehicle, clock: Clock, target_ne_m: tuple[float, float],
             speed = min(speed_m_s, GAIN_PER_S * dist)
             await ugv.set_velocity_ned((dn / dist * speed, de / dist * speed, 0.0), math.atan2(de, dn))
             await ticker.wait()
-    finally:
-        await ugv.hold()
+    except BaseException:
+        await zero_velocity(ugv)
+        raise
+    await ugv.hold()

@@ -4,10 +4,11 @@
 - A vehicle someone else has taken over is left alone: nothing at all is sent to it.
 - Every step runs whatever the one before it did (a refused Hold does not skip the Land), and each
   one's outcome is reported, so that the run's result says what was sent and what PX4 answered.
-- Disarmed: nothing to do. On the ground, or on the deck (the landing reached its touchdown):
-  disarm, which PX4 refuses unless its land detector says landed; refused, nothing more (PX4's own
-  Land goes on): never Hold on a deck.
-- Armed on the ground, perhaps lifting off: disarm; if PX4 refuses (it thinks it is flying), Land.
+- Disarmed: nothing to do. On the deck (the landing's own contact evidence), or on the ground by
+  every sign PX4 gives (landed, not in the air, not moving vertically: PX4's land detector alone
+  can say landed in the air): disarm, which PX4 refuses unless its land detector says landed;
+  refused, nothing more (PX4's own Land goes on): never Hold on a deck.
+- Armed and not in the air, but not surely on the ground (lifting off): Land.
 - Already landing or returning: left to PX4.
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers
   even if PX4 refuses Hold), then Hold, a pause, then Land (or Return, as the mission says), the
@@ -26,6 +27,7 @@ from ..vehicle.authority import GuardedVehicle
 log = logging.getLogger(__name__)
 
 HOLD_BEFORE_LAND_S = 1.0
+GROUNDED_VZ_M_S = 0.2  # slower than any takeoff or landing PX4 flies
 LANDING_MODES = ("LAND", "RETURN_TO_LAUNCH")
 
 
@@ -78,16 +80,17 @@ async def make_uav_safe(
         if not st.armed:
             report.append("uav: disarmed, nothing to do")
             return False
-        if on_deck or st.landed_state == "ON_GROUND":
+        grounded = (
+            st.landed_state == "ON_GROUND" and not st.in_air and abs(st.vel_ned_m_s[2]) < GROUNDED_VZ_M_S
+        )
+        if on_deck or grounded:
             if await report.attempt("uav disarm", uav.disarm):
                 return False
             if st.flight_mode in LANDING_MODES:
                 report.append(f"uav: left in {st.flight_mode} (never Hold on the deck)")
                 return True
             return await report.attempt("uav land", uav.land)
-        if not st.in_air:  # armed on the ground, perhaps lifting off: PX4 would go on alone
-            if await report.attempt("uav disarm", uav.disarm):
-                return False
+        if not st.in_air:  # armed, lifting off perhaps: PX4 would finish the takeoff alone
             return await report.attempt("uav land", uav.land)
         if st.flight_mode in LANDING_MODES:
             report.append(f"uav: already in {st.flight_mode}, left to PX4")

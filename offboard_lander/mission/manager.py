@@ -110,6 +110,8 @@ class MissionManager:
     def command(self, name: str, mission: s.Mission | None = None) -> str:
         if self._stop is not None:
             raise LanderError(f"the mission is already ending ({self._stop[1]})")
+        if self._in_emergency:
+            raise LanderError(f"the mission is already ending: the emergency runs ({self.result.reason})")
         if name in ("abort", "land"):
             why = "aborted by command" if name == "abort" else "emergency land by command"
             self._stop = (Outcome.ABORTED, why, "land" if name == "land" else "emergency")
@@ -187,7 +189,7 @@ class MissionManager:
 
     async def _record(self) -> None:
         """Every control tick outside the landing (which reports its own): the states, to on_state."""
-        ticker, deck_m = Ticker(self.clock), self.mission.ugv.deck_height_m
+        ticker = Ticker(self.clock)
         uav, ugv = self.vehicles["uav"], self.vehicles.get("ugv")
         while True:
             doing = "emergency" if self._in_emergency else self._doing("uav")
@@ -201,6 +203,7 @@ class MissionManager:
                     doing = Phase.DONE.value
                 with contextlib.suppress(LanderError):
                     st = uav.state()
+                    deck_m = self.mission.ugv.deck_height_m  # a replace may change it
                     report = ugv_report(st, ugv.state(), deck_m) if ugv is not None else None
                     sp = uav.last_velocity_ned_m_s if st.flight_mode == "OFFBOARD" else None
                     self.on_state(doing, st, report, sp)
@@ -280,10 +283,10 @@ class MissionManager:
                     task.cancel()
                     raise
                 log.info("%s: %s interrupted", robot, act.action)
-                self._landing_phase = None  # run again from its start on resume
-                self._handed_over.clear()
-                if self._stop is None:
+                if self._stop is None:  # paused or replaced (an ending run keeps the phase for its emergency)
                     await self._stand_still(robot)
+                    self._landing_phase = None  # run again from its start on resume
+                    self._handed_over.clear()
                 continue  # paused: run it again on resume; replaced: the queue is new
             finally:
                 self._current.pop(robot, None)
@@ -349,10 +352,14 @@ class MissionManager:
 
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:
-        """After an interruption: the UAV holds where it is (if flying), the UGV stops."""
+        """After a pause or a replace: the UAV holds where it is (if flying; in the landing's last
+        centimetres it lands instead: never Hold on a deck), the UGV stops."""
         v = self.vehicles[robot]
         with contextlib.suppress(LanderError):
-            if robot == "ugv" or v.state().in_air:
+            if robot == "uav" and self._landing_phase in (Phase.TOUCHDOWN, Phase.DONE):
+                log.warning("uav: interrupted in the landing's last centimetres: landing, not holding")
+                await v.land()
+            elif robot == "ugv" or v.state().in_air:
                 await halt(v, Report())
 
     async def _emergency(self, how: str) -> None:

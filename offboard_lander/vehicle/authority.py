@@ -8,9 +8,14 @@ shows a mode outside them, someone else has taken it over: from then on ``Guarde
 refuses every command and setpoint of the app (``TakenOver``) for the rest of the run, the
 emergency included.
 
-The app is in command of a vehicle from its first arm or mode command, and only while the vehicle
-is armed: PX4 changes the mode of a disarmed vehicle on its own (back to Hold), and a disarmed
-vehicle endangers nobody. A command the vehicle refuses changes nothing.
+The app is in command of a vehicle from its first acknowledged arm or mode command until the vehicle
+is seen disarmed after it was seen armed (MAVSDK learns the armed state from the 1 Hz HEARTBEAT, so
+it lags the arm's acknowledgement by up to a second). Modes are not judged while PX4 reports the
+vehicle on the ground: there PX4 changes modes by itself (on disarm it returns to the user's
+intended mode, src/modules/commander/UserModeIntention.cpp, at once on CURRENT_MODE while the
+disarm shows only at the next heartbeat), and a vehicle on the ground endangers nobody in the air.
+A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
+have been obeyed, so both the old and the new modes stay the app's.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
-from ..errors import LanderError, TakenOver
+from ..errors import CommandRefused, TakenOver
 from .interface import Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
@@ -39,7 +44,7 @@ MODES_AFTER: dict[str, frozenset[str]] = {
 class Takeover:
     vehicle: str
     t_s: float
-    expected: tuple[str, ...]  # the modes the app's last command led to
+    expected: tuple[str, ...]  # the mode it was last seen in, or the modes the app's commands lead to
     mode: str  # the mode the vehicle went to
     said: str | None  # the vehicle's latest STATUSTEXT, often why (a failsafe names itself)
 
@@ -61,6 +66,8 @@ class GuardedVehicle:
         self.taken_over: Takeover | None = None
         self._allowed: frozenset[str] | None = None  # None: the app is not in command
         self._target: frozenset[str] = frozenset()  # the last command's modes, until seen
+        self._seen_armed = False
+        self._mode_seen = ""  # the last mode judged, for the message
 
     @property
     def in_command(self) -> bool:
@@ -80,16 +87,23 @@ class GuardedVehicle:
     def _observe(self, st: VehicleState) -> None:
         if self.taken_over is not None or self._allowed is None:
             return
-        if not st.armed:
-            self._allowed, self._target = None, frozenset()  # PX4's own business; nobody in danger
+        if st.armed:
+            self._seen_armed = True
+        elif self._seen_armed:  # it flew and is disarmed now: PX4's own business, nobody in danger
+            self._allowed, self._target, self._seen_armed = None, frozenset(), False
+            return
+        if st.landed_state == "ON_GROUND":
             return
         mode = st.flight_mode
         if mode in self._target:
             self._allowed, self._target = self._target, frozenset()
         elif mode not in self._allowed:
             said = self.inner.last_status_text(st.t_s - 2.0)
-            self.taken_over = Takeover(self.name, st.t_s, tuple(sorted(self._allowed)), mode, said)
+            was = (self._mode_seen,) if self._mode_seen in self._allowed else tuple(sorted(self._allowed))
+            self.taken_over = Takeover(self.name, st.t_s, was, mode, said)
             log.warning("%s", self.taken_over)
+            return
+        self._mode_seen = mode
 
     def _refuse_if_taken_over(self, what: str) -> None:
         if self.taken_over is not None:
@@ -106,7 +120,7 @@ class GuardedVehicle:
         self._allowed = self._target | (self._allowed or frozenset()) | {st.flight_mode}
         try:
             await call()
-        except LanderError:
+        except CommandRefused:
             if self.taken_over is None:
                 self._allowed, self._target = before  # refused: nothing changed
             raise
@@ -115,8 +129,8 @@ class GuardedVehicle:
         self._refuse_if_taken_over("arm")
         mode = self.state().flight_mode
         await self.inner.arm()
-        if self._allowed is None:
-            self._allowed = frozenset({mode})
+        if self._allowed is None:  # in command from the acknowledgement, before the heartbeat shows it
+            self._allowed, self._seen_armed = frozenset({mode}), False
 
     async def disarm(self) -> None:
         self._refuse_if_taken_over("disarm")

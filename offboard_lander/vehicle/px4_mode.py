@@ -12,7 +12,7 @@ MAIN_NAMES = {
 AUTO_MAIN = 4
 AUTO_NAMES = {
     1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RETURN_TO_LAUNCH", 6: "LAND",
-    8: "FOLLOW_ME", 9: "LAND",  # 9: precision land, which MAVSDK reports as Land
+    8: "FOLLOW_ME",  # 9, precision land, and any other: UNKNOWN, as MAVSDK reports them
 }  # fmt: skip
 
 

@@ -76,6 +76,8 @@ class StateNode:
         for set_rate in (self.tel.set_rate_position_velocity_ned, self.tel.set_rate_attitude_euler):
             with contextlib.suppress(Exception):  # a vehicle that refuses keeps its own rate
                 await asyncio.wait_for(set_rate(STATE_RATE_HZ), 3.0)
+        if self.direct is not None:
+            await self._ask_current_mode()
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._ask_origin())
             if self.direct is not None:
@@ -159,16 +161,18 @@ class StateNode:
             self._mode = m.name  # an IntEnum: str() would print a number
             self._heard.add("mode")
 
-    async def _current_mode(self) -> None:
-        """PX4's CURRENT_MODE, asked for once (a vehicle that refuses keeps the heartbeat's pace)."""
+    async def _ask_current_mode(self) -> None:
+        """PX4's CURRENT_MODE at up to 20 Hz, asked for once (one that refuses keeps the heartbeat's pace)."""
         interval = {"command": 511, "param1": CURRENT_MODE_ID, "param2": CURRENT_MODE_INTERVAL_US}
         fields = {"target_system": self.sysid, "target_component": 1, "confirmation": 0, **interval}
         fields |= {f"param{i}": 0 for i in range(3, 8)}
         ask = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, 1, json.dumps(fields))
         with contextlib.suppress(Exception):  # MAVSDK raises plain errors too
             await asyncio.wait_for(self.direct.send_command(ask), 3.0)
+
+    async def _current_mode(self) -> None:
         async for msg in self.direct.subscribe_message("CURRENT_MODE"):
-            if msg.system_id == self.sysid:
+            if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
                 self._mode = mode_name(int(json.loads(msg.fields_json)["custom_mode"]))
 
     async def _health(self) -> None:

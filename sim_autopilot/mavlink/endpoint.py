@@ -118,23 +118,17 @@ class VehicleEndpoint:
         self.streams = {n: Stream(1.0 / r) for n, r in rates_hz.items() if r > 0 and n in STREAMS}
         self.stats = EndpointStats()
         self.record_setpoints = record_setpoints
-        self._hb_key = None
         self._origin_sent = False
         self.blackouts_s = blackouts_s  # (start, end) of telemetry losses, simulation time
 
     # -- outgoing -------------------------------------------------------------------------------
     def due(self, t_s: float) -> list[bytes]:
-        """Every message due at simulation time t_s, plus STATUSTEXTs and state-change heartbeats."""
+        """Every message due at simulation time t_s, plus STATUSTEXTs."""
         if any(start <= t_s < end for start, end in self.blackouts_s):
             self.model.outbox.clear()  # a lost link loses its STATUSTEXTs too
             self.stats.counters["blacked_out_ticks"] += 1
             return []
-        out: list[bytes] = []
-        key = self.enc.heartbeat_key()
-        if key != self._hb_key:  # a mode, arm or status change: heartbeat at once
-            self._hb_key = key
-            out.append(self.enc.pack(self.enc.heartbeat(t_s)))
-            self.streams.get("HEARTBEAT", Stream(1.0)).next_s = t_s + 1.0
+        out: list[bytes] = []  # PX4's HEARTBEAT keeps its 1 Hz whatever changes (HEARTBEAT.hpp)
         if not self._origin_sent and t_s >= ORIGIN_SET_S:  # once by itself, then on request
             self._origin_sent = True
             out.append(self.enc.pack(self.enc.gps_global_origin(t_s)))

@@ -10,6 +10,7 @@ import math
 import time
 
 from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import development  # CURRENT_MODE is not in pymavlink's common yet
 
 from ..geo import GeoPoint, ned_to_geo
 from ..modes import FlightMode
@@ -60,11 +61,6 @@ class TelemetryEncoder:
             return MAV_STATE_CRITICAL if m.failsafe else MAV_STATE_ACTIVE
         return MAV_STATE_STANDBY if m.preflight_ok() else MAV_STATE_UNINIT
 
-    def heartbeat_key(self) -> tuple:
-        """What, when it changes, makes PX4 send a heartbeat at once."""
-        mode = self.flight_mode()
-        return (self.model.armed, mode, self.system_status())
-
     # -- messages -------------------------------------------------------------------------------
     def heartbeat(self, t_s: float):
         mode = self.flight_mode()
@@ -76,6 +72,11 @@ class TelemetryEncoder:
             self.system_status(),
             3,
         )
+
+    def current_mode(self, t_s: float):
+        """The mode now, and the user's intention (PX4's src/modules/mavlink/streams/CURRENT_MODE.hpp)."""
+        actual, intended = px4_modes.custom_mode(self.flight_mode()), px4_modes.custom_mode(self.model.mode)
+        return development.MAVLink_current_mode_message(0, actual, intended)
 
     def sys_status(self, t_s: float):
         health = SENSORS_HEALTH if self.model.preflight_ok() else SENSORS_HEALTH & ~PREARM_CHECK
@@ -249,8 +250,9 @@ STREAMS = {
     "HOME_POSITION": TelemetryEncoder.home_position,
     "EXTENDED_SYS_STATE": TelemetryEncoder.extended_sys_state,
     "ESTIMATOR_STATUS": TelemetryEncoder.estimator_status,
+    "CURRENT_MODE": TelemetryEncoder.current_mode,  # not streamed unless asked for
 }
-MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in STREAMS}
+MESSAGE_IDS = {name: getattr(development, f"MAVLINK_MSG_ID_{name}") for name in STREAMS}
 ON_REQUEST = {  # sent when asked for (REQUEST_MESSAGE), not streamed
     "AUTOPILOT_VERSION": TelemetryEncoder.autopilot_version,
     "GPS_GLOBAL_ORIGIN": TelemetryEncoder.gps_global_origin,
