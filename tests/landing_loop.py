@@ -4,10 +4,14 @@ The UAV's velocity follows the command with a first-order lag; tags are seen at 
 and latency when the UAV is within the camera's view cone and ``visible(t)`` says so.
 ``frame_jumps`` moves the UAV's local frame (an EKF reset): what it reports of its position, and
 the tags' local positions computed from that, step by the jump; its velocity and the UGV's GPS do not.
+``uav_stalls`` delays the UAV's state as the state node does when its event loop stalls: it stamps a
+state with the time it is received (offboard_lander/vehicle/state_node.py), not when PX4 made it; the
+core steps on that stamp, as actions/land_on_ugv.py does.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,6 +48,9 @@ class Loop:
     seed: int = 0
     log: list[LandingOutput] = field(default_factory=list)
     frame_jumps: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)  # (t_s, NED m)
+    # (start, duration) s: from start the UAV's state stops advancing; at the end the state made at the
+    # start arrives, stamped with its arrival, one tick later a fresh one (positions true to when made)
+    uav_stalls: list[tuple[float, float]] = field(default_factory=list)
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
@@ -54,6 +61,9 @@ class Loop:
         self.landed = False
         self.t = 0.0
         self._next_frame = 0.0
+        self._made: dict[int, UavState] = {}  # tick -> the UAV's state as made then (for uav_stalls)
+        self._seen: UavState | None = None
+        self._frame_t = 0.0  # when the state the node holds was made (its frame is the vision's)
 
     def _tag(self, t: float) -> TagObservation | None:
         (n, e), _ = self.ugv(t)
@@ -65,7 +75,7 @@ class Loop:
             return None
         noise = self.rng.normal(0, self.noise_m * max(height, 0.3) / 3, 3)
         rel_seen = rel + noise
-        local = self.uav_pos + self.frame_offset(t) + rel_seen
+        local = self.uav_pos + self.frame_offset(self._frame_t) + rel_seen  # in the frame of the pose held
         return TagObservation(t, 16, tuple(rel_seen), tuple(local), 0.1, 400 / max(height, 0.1))
 
     def frame_offset(self, t: float) -> np.ndarray:
@@ -76,6 +86,7 @@ class Loop:
         out = None
         for _ in range(round(seconds / DT)):
             t = self.t
+            uav = self._uav_state(t)
             tags = []
             if t + 1e-9 >= self._next_frame:
                 self._next_frame += 1 / 30
@@ -89,8 +100,7 @@ class Loop:
             if self.report is None or not self.ugv_silent(t):
                 self.report = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
             ugv = self.report
-            uav = UavState(t, tuple(self.uav_pos + self.frame_offset(t)), tuple(self.vel), 0.0, self.landed)
-            out = self.core.step(LandingInputs(uav, ugv, tags), t)
+            out = self.core.step(LandingInputs(uav, ugv, tags), uav.t_s)  # as the app: on the state's stamp
             self.log.append(out)
             cmd = np.array(out.vel_ned_m_s)
             if self.landed:
@@ -114,6 +124,22 @@ class Loop:
                 break
         return out
 
+    def _uav_state(self, t: float) -> UavState:
+        """What the state node holds at t: the state made now, unless a stall delays it."""
+        tick = round(t / DT)
+        made = UavState(t, tuple(self.uav_pos + self.frame_offset(t)), tuple(self.vel), 0.0, self.landed)
+        self._made[tick] = made
+        self._made.pop(tick - 100, None)
+        for start, duration in self.uav_stalls:
+            first, last = round(start / DT), round((start + duration) / DT)
+            if first <= tick < last and self._seen is not None:
+                return self._seen  # nothing arrives: the last state, its stamp, held
+            if tick == last:  # the first state queued in the stall arrives now
+                self._seen, self._frame_t = dataclasses.replace(self._made[first], t_s=t), first * DT
+                return self._seen
+        self._seen, self._frame_t = made, t
+        return made
+
     def phases(self) -> list[Phase]:
         seen = []
         for o in self.log:
@@ -126,5 +152,33 @@ def straight(speed: float, heading_rad: float = 0.0):
     def f(t: float):
         return ((speed * t * math.cos(heading_rad), speed * t * math.sin(heading_rad)),
                 (speed * math.cos(heading_rad), speed * math.sin(heading_rad)))  # fmt: skip
+
+    return f
+
+
+@dataclass
+class Braking:
+    """A UGV going north at ``speed`` that brakes at ``decel_m_s2`` to a stop from ``t_brake_s``
+    (set it while the loop runs: the brake then starts wherever the landing is)."""
+
+    speed: float
+    decel_m_s2: float
+    t_brake_s: float = math.inf
+
+    def __call__(self, t: float):
+        if t < self.t_brake_s:
+            return (self.speed * t, 0.0), (self.speed, 0.0)
+        s = min(t - self.t_brake_s, self.speed / self.decel_m_s2)
+        n = self.speed * self.t_brake_s + self.speed * s - self.decel_m_s2 * s * s / 2
+        return (n, 0.0), (self.speed - self.decel_m_s2 * s, 0.0)
+
+
+def turning(speed: float = 1.0, radius_m: float = 10.0):
+    """A UGV at ``speed`` on a circle of ``radius_m``, starting north from the origin, turning east."""
+    w = speed / radius_m
+
+    def f(t: float):
+        return ((radius_m * math.sin(w * t), radius_m * (1 - math.cos(w * t))),
+                (speed * math.cos(w * t), speed * math.sin(w * t)))  # fmt: skip
 
     return f

@@ -128,3 +128,38 @@ def test_a_shift_moves_the_track_and_its_history_with_the_frame():
     for _, t, a, b, _ in fixes:
         paper_reference.update(t, a + shift[0], b + shift[1])
     assert paper.estimate(2.0).pos_ne_m == pytest.approx(paper_reference.estimate(2.0).pos_ne_m, abs=1e-9)
+
+
+def test_a_ugv_braking_near_the_deck_passes_the_gate_and_a_wild_fix_still_does_not():
+    """The tracker as the landing makes it 1 m above the deck (0.25 m/s^2, a 9 mm fix sigma): a UGV
+    braking from 1 m/s at 4 m/s^2 is 2-3 cm off the constant-velocity prediction, 10-20 sigma of
+    the filter's own; the gate's 0.2 m floor keeps it in, and a fix 3 m off out."""
+    kf = KalmanTracker(0.25, 0.009)
+    rng = np.random.default_rng(2)
+
+    def north(t: float) -> float:  # braking from t = 3 s to a stop at 3.25 s
+        s = min(max(t - 3.0, 0.0), 0.25)
+        return t if t < 3.0 else 3.0 + s - 2.0 * s * s
+
+    noise = rng.normal(0, 0.003, (150, 2))
+    results = [kf.update(k / 30, north(k / 30) + noise[k, 0], noise[k, 1]) for k in range(150)]
+    assert results.count(FixResult.FUSED) == 150  # before the floor: 4 rejected, then a restart
+    assert abs(kf.estimate(5.0).vel_ne_m_s[0]) < 0.05  # it follows the UGV to its stop
+    assert kf.update(5.0, north(5.0) + 3.0, 0.0) is FixResult.REJECTED
+
+
+def test_a_restarted_track_keeps_its_velocity():
+    """Restarted on a few noisy fixes (3 cm: 7 m up), the velocity is the track's, less sure, not
+    learnt again from those fixes alone (0 +- 2 m/s before them: 0.64 m/s of noise from three)."""
+    errors = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        kf = KalmanTracker(0.25, 0.03, gate_reinit_fixes=3)
+        for k in range(90):
+            kf.update(k / 30, 0.4 * k / 30 + rng.normal(0, 0.03), rng.normal(0, 0.03))
+        t = [k / 30 for k in range(90, 93)]
+        results = [kf.update(tk, 0.4 * tk + 1.5 + rng.normal(0, 0.03), rng.normal(0, 0.03)) for tk in t]
+        assert results[-1] is FixResult.REINIT
+        v = kf.estimate(t[-1]).vel_ne_m_s
+        errors.append(math.hypot(v[0] - 0.4, v[1]))
+    assert math.sqrt(np.mean(np.square(errors))) < 0.45  # before: 0.83 m/s RMS

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from landing_loop import Loop, straight
+from landing_loop import Braking, Loop, straight, turning
 
 from offboard_lander.fly import LiveStatus
 from offboard_lander.landing.controller import HorizontalPid, vertical_velocity
@@ -370,6 +370,150 @@ def test_a_jump_of_the_uavs_local_frame_while_following_does_not_step_the_comman
     assert noted.t_s == pytest.approx(t_jump, abs=0.011) and "(+0.60, -0.80, +0.00) m" in noted.note
     blind, _ = _follow_then(preset("default", frame_jump_m=1e9), _frame_jump)  # not followed: kp x 1 m
     assert _max_command_step(blind, t_jump - 0.05, t_jump + 1.0, horizontal=True) > 2.0
+
+
+def _landing(loop: Loop) -> None:
+    out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1, loop.core.transitions
+
+
+@pytest.mark.parametrize("decel_m_s2", [2.0, 4.0])
+@pytest.mark.parametrize("brake_height_m", [5.0, 2.5])
+def test_a_ugv_braking_during_the_descent_is_tracked_not_rejected(decel_m_s2, brake_height_m):
+    """A real manoeuvre is not an outlier: the gate's innovation sigma has a floor (the CV model with a
+    0.25 m/s^2 noise and a sub-centimetre tag noise near the deck predicts a brake far too tightly)."""
+    ugv = Braking(1.0, decel_m_s2)
+    loop = Loop(preset("default"), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < brake_height_m)
+    ugv.t_brake_s = loop.t
+    _landing(loop)
+    stats = loop.core.estimator.stats
+    assert stats["rejected"] == 0 and stats["reinit"] == 0  # before: 4 rejected, then a restart at 0 m/s
+    # before: 1.2-1.9 m/s in one tick (the restart); the gate off, as now: 0.10-0.14 m/s
+    assert _max_command_step(loop, ugv.t_brake_s - 0.05, loop.t, horizontal=True) < 0.3
+
+
+def test_a_ugv_turning_at_1_m_s_on_a_10_m_radius_is_never_rejected():
+    loop = Loop(preset("default"), turning(1.0, 10.0), seed=1)
+    _landing(loop)
+    assert loop.core.estimator.stats["rejected"] == 0 and loop.core.estimator.stats["reinit"] == 0
+
+
+def _stalls(seed: int, t0_s: float, t1_s: float) -> list[tuple[float, float]]:
+    """Stalls of the UAV's state stream of 0.1-0.2 s, 0.2-0.6 s apart, from t0_s to t1_s."""
+    rng = np.random.default_rng(seed)
+    out, t = [], t0_s
+    while t < t1_s:
+        t = round(t + rng.uniform(0.2, 0.6), 2)
+        out.append((t, round(rng.uniform(0.1, 0.2), 2)))
+        t += out[-1][1]
+    return out
+
+
+def _jump_notes(loop: Loop) -> list[tuple[float, str]]:
+    return [(t, n) for t, n in _notes(loop) if "frame jump" in n]
+
+
+def test_arrival_jitter_of_the_uav_state_fakes_no_frame_jump():
+    """The state is stamped when it arrives: a late one at 2.5 m/s looks 0.25-0.5 m off its velocity
+    (then the next one as far back), all along the direction of flight: a timing error, not a jump."""
+    loop = Loop(preset("default"), straight(2.5), seed=1, uav_stalls=_stalls(0, 0.0, 60.0))
+    _landing(loop)
+    assert _jump_notes(loop) == [] and not loop.core._jumps  # before: 38 "jumps", each undone by the next
+
+
+@pytest.mark.parametrize("stall", ["none", "spanning", "from"])
+def test_a_frame_jump_at_2_5_m_s_amid_arrival_jitter_is_followed_at_its_size(stall):
+    """A 1 m EKF reset at 2.5 m/s while the state's arrival jitters by up to 0.2 s: detected and followed.
+    A stall spanning the jump: the state before it arrives late, then the first after it. A stall from
+    the jump: the first state after it arrives 0.15 s late, so it seems 0.37 m short of the jump (its
+    timing, along the flight); the next states put it right."""
+    loop = Loop(preset("default"), straight(2.5), seed=1, uav_stalls=_stalls(1, 0.0, 60.0))
+    t_jump = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW).t_s + 0.5
+    loop.uav_stalls = [s for s in loop.uav_stalls if not t_jump - 0.4 < s[0] < t_jump + 0.5]
+    seen_at = {"none": t_jump, "spanning": t_jump + 0.06, "from": t_jump + 0.15}[stall]
+    if stall != "none":
+        loop.uav_stalls.append((round(t_jump - (0.1 if stall == "spanning" else 0.0), 2), 0.15))
+    _frame_jump(loop, t_jump - 0.005)  # between ticks: the state made at t_jump is the first in the new frame
+    _landing(loop)
+    (t_noted, noted), *refined = _jump_notes(loop)
+    assert t_noted == pytest.approx(seen_at, abs=0.011) and "jumped" in noted
+    refined_ok = [n.startswith("the frame jump refined to") for _, n in refined]
+    assert refined_ok == ([True] if stall == "from" else [])  # the late state's 0.37 m, put right
+    ((_, *jump),) = loop.core._jumps
+    assert jump == pytest.approx((0.6, -0.8, 0.0), abs=0.02)  # the reset's size, jitter or not
+    if stall == "none":  # no stall within 0.4 s of it (a stall steps the command by itself)
+        assert _max_command_step(loop, t_jump - 0.05, t_jump + 0.45, horizontal=True) < 0.15
+
+
+def test_a_late_state_taken_for_a_jump_is_undone_by_the_states_after_it():
+    """Without the jitter allowance, one state 0.15 s late at 2.5 m/s is a 0.37 m "jump"; the next
+    state steps back: the shift is taken back at once, and nothing is left of it."""
+    core = LandingCore(preset("default", frame_jump_jitter_s=0.0))
+    notes = []
+    for k in range(200):  # 100 Hz; from 1.00 s the stream stalls, and the state made then arrives at 1.15 s
+        made, stamp = (99, 0.99) if 100 <= k < 115 else ((100, 1.15) if k == 115 else (k, k * 0.01))
+        uav = UavState(stamp, (2.5 * made * 0.01, 0.0, -7.0), (2.5, 0.0, 0.0))
+        out = core.step(LandingInputs(uav, UgvReport(stamp, (50.0, 0.0, -0.39), (2.5, 0.0, 0.0))), stamp)
+        notes += [(k, out.note)] if out.note else []
+    (k_new, new), (k_undone, undone) = notes
+    assert k_new == 115 and "jumped (-0.38, +0.00, +0.00) m" in new
+    assert k_undone == 116 and "undone" in undone and not core._jumps  # the next state steps back
+
+
+def test_a_stalled_uav_state_stream_does_not_step_the_error():
+    """The UAV flies over the UGV at 2.5 m/s; from 3.0 s its states stall for 0.15 s (the state made
+    at 3.00 s arrives at 3.15 s, then fresh ones) while tag fixes keep coming. The error stays put:
+    the track is predicted back to the stalled stamp (before: it ran 0.22 m ahead with the fixes),
+    and the late state is flown by where the UAV is at its stamp (before: the false jump did it)."""
+    core = LandingCore(preset("default"))
+    errors = {}
+    for k in range(400):
+        made, stamp = (299, 2.99) if 300 <= k < 315 else ((300, 3.15) if k == 315 else (k, k * 0.01))
+        north = 2.5 * made * 0.01
+        uav = UavState(stamp, (north, 0.0, -7.39), (2.5, 0.0, 0.0))
+        ugv = UgvReport(stamp, (north, 0.0, -0.39), (2.5, 0.0, 0.0))
+        t_fix = (k - 4) * 0.01  # captured 40 ms before it arrives, every third tick
+        tags = (TagObservation(t_fix, 16, (0.0, 0.0, 7.0), (2.5 * t_fix, 0.0, -0.39), 0.1, 60.0),)
+        out = core.step(LandingInputs(uav, ugv, tags if k % 3 == 0 and k >= 4 else ()), stamp)
+        if k >= 250:  # tracked, in DESCEND
+            errors[k] = out.error_ne_m[0]
+    assert max(abs(e) for e in errors.values()) < 0.02, max(errors.items(), key=lambda ke: abs(ke[1]))
+
+
+def _second_marker(loop: Loop, t0_s: float, t1_s: float) -> None:
+    """From t0_s to t1_s every frame also yields a fix 3 m off the tag (another marker, a reflection)."""
+    step = loop.core.step
+
+    def with_a_wrong_fix(inputs, t):
+        if t0_s <= t < t1_s and inputs.tags:
+            tag = inputs.tags[-1]
+            off = (3.0, 0.0, 0.0)
+            wrong = dataclasses.replace(
+                tag, capture_time_s=tag.capture_time_s + 1e-3,
+                rel_ned_m=tuple(np.add(tag.rel_ned_m, off)), local_ned_m=tuple(np.add(tag.local_ned_m, off)),
+            )  # fmt: skip
+            inputs = dataclasses.replace(inputs, tags=(*inputs.tags, wrong))
+        return step(inputs, t)
+
+    loop.core.step = with_a_wrong_fix
+
+
+def test_a_stream_of_rejected_fixes_is_said_once_then_at_most_once_a_second_with_a_count():
+    loop = Loop(preset("default"), straight(0.4), seed=1)
+    t0 = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW).t_s + 0.5
+    _second_marker(loop, t0, t0 + 3.0)
+    _landing(loop)
+    rejected = loop.core.estimator.stats["rejected"]
+    assert rejected > 80  # a wrong fix with every frame for 3 s, all rejected
+    notes = [(t, n) for t, n in _notes(loop) if "rejected" in n]
+    assert len(notes) <= 5  # before: one a frame, 90 in 3 s
+    (t_first, first), *summaries = notes
+    assert t_first == pytest.approx(t0, abs=0.05) and first.startswith("tag fix at")
+    assert all(b - a >= 1.0 for (a, _), (b, _) in itertools.pairwise(notes))
+    assert summaries and summaries[-1][0] < t0 + 3.0 + 1.05  # the last said within a second of the end
+    counts = [int(n.split()[0]) for _, n in summaries]
+    assert 1 + sum(counts) == rejected  # every rejection counted, none twice
 
 
 # -- stale or inconsistent inputs -------------------------------------------------------------------

@@ -106,7 +106,9 @@ async def land_on_ugv(
             vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, st.pos_ned_m))
             ugv_st = ugv.state()
             report = ugv_report(st, ugv_st, cfg.deck_height_m)
-            vision.expect(TagPrediction(report.deck_ned_m, cfg.params.tag_search_radius_m))
+            fresh = st.t_s - report.t_s <= cfg.params.ugv_stale_s  # stale, it points nowhere useful:
+            prediction = TagPrediction(report.deck_ned_m, cfg.params.tag_search_radius_m) if fresh else None
+            vision.expect(prediction)  # None: the whole frame is searched
             tags = tuple(inbox)
             inbox.clear()
             inputs = LandingInputs(_core_state(st), report, tags)

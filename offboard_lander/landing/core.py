@@ -15,6 +15,9 @@ the search altitude) for at most ``ugv_stale_timeout_s``, then ABORT; once the t
 landing goes on by vision, without the report's velocity. ``LandingOutput.note`` says so when the
 report goes stale and when it is fresh again. Contact takes evidence that a paused hover cannot
 give (``_contact``). The yaw setpoint is held from the first step, the land command (``yaw_mode``).
+
+Rejected tag fixes (the tracker's innovation gate) are said when they start, then at most once every
+REJECTIONS_SAID_EVERY_S with how many more there were: a wrong marker in every frame is not a note a frame.
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ from dataclasses import dataclass
 
 from ..vision.transform import TagObservation
 from .controller import HorizontalPid, vertical_velocity
-from .estimators import FixResult, KalmanTracker, PaperLeastSquares, UgvEstimate
+from .estimators import FixResult, FrameJumpDetector, JumpKind, KalmanTracker, PaperLeastSquares, UgvEstimate
 from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
 CLIMB_MAX_M_S = 1.5
 FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight from before them
+REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
+REJECTIONS_SAID_EVERY_S = 1.0
 SEARCH_VERTICAL_MAX_M_S = 1.5
 
 
@@ -107,7 +112,8 @@ def make_estimator(p: LandingParams):
         return PaperLeastSquares(p.converge_m_s, p.min_estimate_samples)
     return KalmanTracker(
         p.kalman_accel_sigma_m_s2, p.kalman_meas_sigma_m, p.converge_m_s, p.min_estimate_samples,
-        p.kalman_history_s, p.kalman_gate_nis, p.kalman_gate_reinit_fixes,
+        p.kalman_history_s, p.kalman_gate_nis, p.kalman_gate_reinit_fixes, p.kalman_gate_sigma_floor_m,
+        p.kalman_reinit_vel_sigma_m_s,
     )  # fmt: skip
 
 
@@ -137,8 +143,11 @@ class LandingCore:
         self._ugv_stale_since: float | None = None
         self._yaw_sp_rad: float | None = None  # the yaw setpoint, from the first step's yaw
         self._yaw_t: float | None = None
-        self._uav_prev: UavState | None = None
+        p = params
+        self._frame = FrameJumpDetector(p.frame_jump_m, p.frame_jump_max_gap_s, p.frame_jump_jitter_s)
         self._jumps: deque[tuple[float, float, float, float]] = deque(maxlen=FRAME_JUMPS_KEPT)  # t, n, e, d
+        self._rejections_unsaid = 0  # rejected tag fixes not said yet ...
+        self._rejections_said_t = -math.inf  # ... since this tick
 
     # -- bookkeeping ------------------------------------------------------------------------------
     def _go(self, t: float, new: Phase, reason: str) -> None:
@@ -170,11 +179,16 @@ class LandingCore:
             )
             result = self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma)
             if result is FixResult.REJECTED:  # an outlier: not a sighting at all (nor a deck height)
-                self._say(f"tag fix at {tag.capture_time_s:.2f} s rejected: off the track (innovation gate)")
+                if self._rejections_unsaid == 0 and t - self._rejections_said_t >= REJECTIONS_SAID_EVERY_S:
+                    when = f"tag fix at {tag.capture_time_s:.2f} s"
+                    self._say(f"{when} rejected: off the track (innovation gate)")
+                    self._rejections_said_t = t
+                else:  # said with the count, at most once every REJECTIONS_SAID_EVERY_S
+                    self._rejections_unsaid += 1
                 return
             if result is FixResult.REINIT:
                 why = f"{p.kalman_gate_reinit_fixes} tag fixes in a row off the track"
-                self._say(f"{why}: the UGV track restarted from them")
+                self._say(f"{why}: the UGV track restarted from them (its velocity kept)")
         else:
             self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1])
         self._deck_down_m = tag.local_ned_m[2]
@@ -191,29 +205,51 @@ class LandingCore:
             self._last_tag = tag
             self._tag_t = tag.capture_time_s
 
-    def _follow_frame(self, uav: UavState) -> None:
+    def _follow_frame(self, uav: UavState) -> UavState:
         """Follow a jump of the UAV's local frame: PX4 shifts its local position when its EKF resets
         (the position steps, the velocity does not: Ekf::resetHorizontalPositionTo, PX4's
-        src/modules/ekf2/EKF/). Seen as two consecutive states whose position change differs from
-        their mean velocity x dt by more than frame_jump_m; the track, the deck and the last tag move
-        with the frame, and so do the fixes still in flight from before it (_in_current_frame), so
-        the error the PID sees does not step."""
-        prev, self._uav_prev = self._uav_prev, uav
-        if prev is None or not 0.0 < uav.t_s - prev.t_s <= self.p.frame_jump_max_gap_s:
-            return
-        dt = uav.t_s - prev.t_s
-        moved = zip(prev.pos_ned_m, uav.pos_ned_m, prev.vel_ned_m_s, uav.vel_ned_m_s, strict=True)
-        jump = tuple(b - a - (va + vb) / 2 * dt for a, b, va, vb in moved)
-        if math.hypot(*jump) <= self.p.frame_jump_m:
-            return
-        self._jumps.append((uav.t_s, *jump))
-        self.estimator.shift(jump[0], jump[1])
-        if self._deck_down_m is not None:
-            self._deck_down_m += jump[2]
-        if self._last_tag is not None:
-            self._last_tag = self._shifted(self._last_tag, jump)
-        dn, de, dd = jump
-        self._say(f"the UAV's local frame jumped ({dn:+.2f}, {de:+.2f}, {dd:+.2f}) m (EKF reset): followed")
+        src/modules/ekf2/EKF/). Seen in consecutive states whose position change differs from their
+        mean velocity x dt by more than frame_jump_m beyond what a state stamped up to
+        frame_jump_jitter_s late explains (FrameJumpDetector: the state's t_s is when it arrived); the
+        track, the deck and the last tag move with the frame, and so do the fixes still in flight from
+        before it (_in_current_frame), so the error the PID sees does not step. The states after it
+        correct its size (the first may have been late as well), or undo it.
+
+        A correction moves the whole track, fixes captured after the jump included: it comes two
+        states later (20 ms at 100 Hz), before any such fix has arrived (a frame's latency is more).
+
+        The state returned is the one to fly by: a state that arrived late (its position behind the
+        states before it along its velocity) moved on by its velocity x how late (at most
+        frame_jump_jitter_s), to where the UAV is at its stamp, the time the core steps on."""
+        jump = self._frame.update(uav.t_s, uav.pos_ned_m, uav.vel_ned_m_s)
+        behind = self._frame.behind_ned_m
+        if behind != (0.0, 0.0, 0.0):
+            uav = dataclasses.replace(
+                uav, pos_ned_m=tuple(a + b for a, b in zip(uav.pos_ned_m, behind, strict=True))
+            )
+        if jump is None:
+            return uav
+        by = jump.shift_ned_m
+        self.estimator.shift(by[0], by[1])
+        # a correction is for what is in the old frame: not a tag (nor its deck) seen since the jump
+        old = jump.kind is JumpKind.NEW or self._last_tag is None or self._last_tag.capture_time_s < jump.t_s
+        if old and self._deck_down_m is not None:
+            self._deck_down_m += by[2]
+        if old and self._last_tag is not None:
+            self._last_tag = self._shifted(self._last_tag, by)
+        dn, de, dd = jump.jump_ned_m
+        kept = [j for j in self._jumps if j[0] != jump.t_s]
+        if jump.kind is not JumpKind.UNDONE:
+            kept.append((jump.t_s, dn, de, dd))
+        self._jumps = deque(sorted(kept), maxlen=FRAME_JUMPS_KEPT)
+        size = f"({dn:+.2f}, {de:+.2f}, {dd:+.2f}) m"
+        if jump.kind is JumpKind.NEW:
+            self._say(f"the UAV's local frame jumped {size} (EKF reset): followed")
+        elif jump.kind is JumpKind.UNDONE:
+            self._say(f"the frame jump at {jump.t_s:.2f} s undone: the states after it did not keep it")
+        elif math.hypot(*by) > REFINED_SAID_M:
+            self._say(f"the frame jump refined to {size} (later states)")
+        return uav
 
     @staticmethod
     def _shifted(tag: TagObservation, by_ned_m: tuple[float, ...]) -> TagObservation:
@@ -262,9 +298,12 @@ class LandingCore:
     def step(self, inputs: LandingInputs, t_s: float) -> LandingOutput:
         if self._phase_t0 is None:
             self._phase_t0 = t_s
-        self._follow_frame(inputs.uav)
+        uav = self._follow_frame(inputs.uav)
+        if uav is not inputs.uav:
+            inputs = dataclasses.replace(inputs, uav=uav)
         for tag in sorted(inputs.tags, key=lambda o: o.capture_time_s):
             self._ingest(tag, t_s)
+        self._say_rejections(t_s)
         if inputs.ugv is not None and self._deck_down_m is None:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
         ugv = inputs.ugv
@@ -322,6 +361,14 @@ class LandingCore:
     # -- stale inputs, contact, yaw ---------------------------------------------------------------
     def _say(self, note: str) -> None:
         self._notes.append(note)
+
+    def _say_rejections(self, t: float) -> None:
+        """Say the rejected tag fixes not said yet, REJECTIONS_SAID_EVERY_S after the last such note."""
+        n, since = self._rejections_unsaid, self._rejections_said_t
+        if n and t - since >= REJECTIONS_SAID_EVERY_S:
+            fixes = "fix" if n == 1 else "fixes"
+            self._say(f"{n} more tag {fixes} rejected in {t - since:.1f} s: off the track (innovation gate)")
+            self._rejections_unsaid, self._rejections_said_t = 0, t
 
     def _ugv_stale(self, t: float, ugv: UgvReport | None) -> bool:
         """The UGV's report is older than ugv_stale_s (its t_s: when it was received, on the clock of

@@ -10,6 +10,9 @@
   out of sequence (captured before a velocity already fused) by re-running a short history, gates
   each fix on its innovation, and restarts the track when the fixes keep failing the gate.
 Both are pure: ``update(t, north, east)``, ``estimate(t)``, ``shift(north, east)`` (a frame jump).
+
+``FrameJumpDetector`` finds those frame jumps in the UAV's own states (position against velocity),
+without taking a late-stamped state for one.
 """
 
 from __future__ import annotations
@@ -17,7 +20,8 @@ from __future__ import annotations
 import bisect
 import enum
 import math
-from collections import Counter
+import statistics
+from collections import Counter, deque
 from dataclasses import dataclass
 
 
@@ -121,14 +125,20 @@ class KalmanTracker:
     on the time-ordered sequence). One older than the history, or than the track, is dropped.
 
     Gate: a fix whose normalized innovation squared (both axes, 2 dof) exceeds ``gate_nis`` is
-    rejected (counted); ``gate_reinit_fixes`` rejected in a row mean the target really moved (or
-    the track was wrong): the track restarts from those fixes. ``stats`` counts every outcome and
-    survives ``reset``.
+    rejected (counted). The innovation's variance there is the filter's plus ``gate_sigma_floor_m``
+    squared: the filter's alone, with a small ``accel_sigma`` (smooth estimates) and sub-centimetre
+    fixes near the deck, is a few centimetres, and a UGV braking at 4 m/s^2 is 0.1-0.2 m off the
+    constant-velocity prediction within a few frames; the floor keeps such manoeuvres in, and a
+    wrong detection metres away out. ``gate_reinit_fixes`` rejected in a row mean the target really
+    moved (or the track was wrong): the track restarts from those fixes, its velocity kept (the
+    UGV's velocity does not jump with its position) with ``reinit_vel_sigma_m_s`` added to its
+    uncertainty. ``stats`` counts every outcome and survives ``reset``.
     """
 
     def __init__(self, accel_sigma_m_s2: float = 0.5, meas_sigma_m: float = 0.03, converge_m_s: float = 0.05,
                  min_samples: int = 5, history_s: float = 1.0, gate_nis: float = GATE_NIS_2DOF_999,
-                 gate_reinit_fixes: int = 5):  # fmt: skip
+                 gate_reinit_fixes: int = 5, gate_sigma_floor_m: float = 0.2,
+                 reinit_vel_sigma_m_s: float = 0.5):  # fmt: skip
         self.q = accel_sigma_m_s2**2
         self.r = meas_sigma_m**2
         self.converge_m_s = converge_m_s
@@ -136,6 +146,8 @@ class KalmanTracker:
         self.history_s = history_s
         self.gate_nis = gate_nis
         self.gate_reinit_fixes = gate_reinit_fixes
+        self.gate_floor_var = gate_sigma_floor_m**2
+        self.reinit_vel_var = reinit_vel_sigma_m_s**2
         self.stats: Counter = Counter()
         self.reset()
 
@@ -148,6 +160,7 @@ class KalmanTracker:
         self._meas: list[tuple] = []  # ... (t, kind, a, b, variance) ...
         self._before: list[tuple | None] = []  # ... and the state before each (None: no track yet)
         self._rejected: list[tuple] = []  # the fixes rejected in a row
+        self._start_vel: tuple[float, float, float] | None = None  # a restarted track's (vn, ve, p11)
 
     # -- the filter on floats -------------------------------------------------------------------------
     def _state(self) -> tuple | None:
@@ -177,8 +190,9 @@ class KalmanTracker:
         """One measurement, at or after the state's time (a position fix starts a track)."""
         t, kind, a, b, r = m
         if self.t is None:
-            self.t, self.pn, self.vn, self.pe, self.ve = t, a, 0.0, b, 0.0
-            self.p00, self.p01, self.p11 = r, 0.0, 4.0  # velocity unknown: +-2 m/s
+            vn, ve, p11 = self._start_vel or (0.0, 0.0, 4.0)  # a new track's velocity unknown: +-2 m/s
+            self.t, self.pn, self.vn, self.pe, self.ve = t, a, vn, b, ve
+            self.p00, self.p01, self.p11 = r, 0.0, p11
             self.n = 1
             return
         self._predict(t)
@@ -204,11 +218,12 @@ class KalmanTracker:
             self.p00, self.p01, self.p11 = p00 - k0 * p01, p01 * r / s, p11 * r / s
 
     def _nis(self, t: float, north_m: float, east_m: float, r: float) -> float:
-        """The fix's normalized innovation squared against the state predicted to ``t``."""
+        """The fix's normalized innovation squared against the state predicted to ``t``, on the
+        innovation's variance with the gate's floor."""
         dt = t - self.t
         pn, pe = self.pn + self.vn * dt, self.pe + self.ve * dt
         p00 = self.p00 + 2.0 * dt * self.p01 + dt * dt * self.p11 + self.q * dt**4 / 4.0
-        return ((north_m - pn) ** 2 + (east_m - pe) ** 2) / (p00 + r)
+        return ((north_m - pn) ** 2 + (east_m - pe) ** 2) / (p00 + r + self.gate_floor_var)
 
     # -- measurements in any order ----------------------------------------------------------------
     def _fuse(self, m: tuple) -> FixResult:
@@ -250,7 +265,10 @@ class KalmanTracker:
         if len(self._rejected) < self.gate_reinit_fixes:
             return FixResult.REJECTED
         fixes = sorted(self._rejected)
+        dt = max(fixes[0][0] - self.t, 0.0)  # the velocity predicted to the first of them, kept
+        start = (self.vn, self.ve, self.p11 + self.q * dt * dt + self.reinit_vel_var)
         self.reset()
+        self._start_vel = start
         for f in fixes:
             self._fuse(f)
         return FixResult.REINIT
@@ -280,11 +298,181 @@ class KalmanTracker:
         self._rejected = [(t, k, a + north_m, b + east_m, r) for t, k, a, b, r in self._rejected]
 
     def estimate(self, t_s: float) -> UgvEstimate | None:
+        """The state predicted to ``t_s``: forward, or back (the core steps on the UAV state's stamp,
+        which stands still while the state stream stalls; fixes captured since still arrive)."""
         if self.t is None or self.n < 2:
             return None
-        dt = max(t_s - self.t, 0.0)
+        dt = t_s - self.t
         p11 = self.p11 + self.q * dt * dt
         sigma = math.sqrt(p11)
         converged = self.n >= self.min_samples and sigma < self.converge_m_s
         pos = (self.pn + self.vn * dt, self.pe + self.ve * dt)
         return UgvEstimate(t_s, pos, (self.vn, self.ve), sigma, self.n, converged)
+
+
+class JumpKind(enum.StrEnum):
+    NEW = "new"  # a jump seen in the latest state: shift by it now
+    REFINED = "refined"  # the states after it put the last jump elsewhere: shift by the difference
+    UNDONE = "undone"  # ... or say it was none (a late state): shift it back
+
+
+@dataclass(frozen=True, slots=True)
+class FrameJump:
+    """What to do about a jump of the UAV's local frame (NED, m)."""
+
+    kind: JumpKind
+    t_s: float  # the stamp of the first state seen in the new frame
+    shift_ned_m: tuple[float, float, float]  # move everything held in the local frame by this, now
+    jump_ned_m: tuple[float, float, float]  # the jump as now estimated (all shifts so far; 0 if undone)
+
+
+JUMP_BEFORE_STATES = 3  # the jump's size: the median of the states after it less that of these before
+JUMP_CONFIRM_STATES = 2  # ... and after it, this many more than the first
+
+
+def _norm(v) -> float:
+    return math.sqrt(sum(x * x for x in v))
+
+
+def _add(a, b) -> tuple[float, ...]:
+    return tuple(x + y for x, y in zip(a, b, strict=True))
+
+
+def _sub(a, b) -> tuple[float, ...]:
+    return tuple(x - y for x, y in zip(a, b, strict=True))
+
+
+def _median(vectors) -> tuple[float, ...]:
+    return tuple(statistics.median(axis) for axis in zip(*vectors, strict=True))
+
+
+ZERO3 = (0.0, 0.0, 0.0)
+
+
+class FrameJumpDetector:
+    """Jumps of the UAV's local frame (PX4's EKF resets its position: it steps, its velocity does not)
+    in the UAV's states, stamped as they arrive; and how far behind its stamp the latest state is.
+
+    The inconsistency of two consecutive states is the position change less the mean velocity x dt.
+    A state stamped late (arrival jitter) makes it up to |v| x the lateness *along the velocity*, and
+    the next state as much back; a jump is a step that stays. So a jump is an inconsistency that no
+    timing error of up to ``jitter_s`` explains, by more than ``threshold_m``: its part across the
+    velocity, and along it beyond |v| x jitter_s (a jump along the flight within |v| x jitter_s is not
+    told from a late stamp, nor a lasting change of latency from a jump: those are not followed).
+
+    The residual r of a state: the sum of the inconsistencies so far, less the jumps followed. Its
+    offset from the median r of the JUMP_BEFORE_STATES before it is the jump (that one state may also
+    be late): NEW at once with it (so nothing waits), then, JUMP_CONFIRM_STATES later, REFINED to the
+    median offset of the state after it and those (or UNDONE: no step stayed). A second step while one
+    is being confirmed corrects it (a late state and the way back: UNDONE at once). States more than
+    ``max_gap_s`` apart, or out of order, start afresh (a jump being confirmed keeps its first size).
+    So jitter_s above max_gap_s: no pair judged has a timing error beyond it, unless several states
+    arrive late in a row after a longer stall (actions/common.py's StaleWatch ends the landing after
+    0.5 s of silence).
+
+    ``behind_ned_m``: a state whose r is behind that median along its velocity was made earlier than
+    its stamp says, by that over its speed (at most jitter_s): where the UAV is at the stamp is this
+    much ahead of the state's position, its velocity x that time (0 for a jump's first state).
+    """
+
+    def __init__(self, threshold_m: float, max_gap_s: float, jitter_s: float):
+        self.threshold_m = threshold_m
+        self.max_gap_s = max_gap_s
+        self.jitter_s = jitter_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: tuple | None = None  # t, pos, vel
+        self._restart()
+        self.behind_ned_m = ZERO3
+
+    def _restart(self) -> None:
+        self._sum = ZERO3  # the inconsistencies so far
+        self._followed = ZERO3  # the jumps followed so far (the shifts returned)
+        self._r: deque[tuple[float, ...]] = deque([ZERO3], maxlen=JUMP_BEFORE_STATES)  # r of the last states
+        self._open: tuple | None = None  # being confirmed: t_s, r before, the states' r since, its shift
+
+    def unexplained_m(self, inconsistency, vel_m_s) -> float:
+        """The part of an inconsistency no timing error of up to jitter_s explains (m)."""
+        speed = _norm(vel_m_s)
+        if speed < 1e-9:
+            return _norm(inconsistency)
+        along = sum(a * b for a, b in zip(inconsistency, vel_m_s, strict=True)) / speed
+        across_sq = max(sum(a * a for a in inconsistency) - along * along, 0.0)
+        return math.sqrt(across_sq + max(abs(along) - speed * self.jitter_s, 0.0) ** 2)
+
+    def update(self, t_s: float, pos_ned_m, vel_ned_m_s) -> FrameJump | None:
+        """The UAV's latest state (its arrival stamp, local NED position and velocity); the same state
+        again is ignored (``behind_ned_m`` kept)."""
+        prev = self._prev
+        if prev is not None and t_s == prev[0] and tuple(pos_ned_m) == prev[1]:
+            return None
+        self._prev = (t_s, tuple(pos_ned_m), tuple(vel_ned_m_s))
+        self.behind_ned_m = ZERO3
+        if prev is None or not 0.0 < t_s - prev[0] <= self.max_gap_s:
+            self._restart()
+            return None
+        dt = t_s - prev[0]
+        v_mean = tuple((a + b) / 2 for a, b in zip(prev[2], vel_ned_m_s, strict=True))
+        inconsistency = tuple(b - a - v * dt for a, b, v in zip(prev[1], pos_ned_m, v_mean, strict=True))
+        self._sum = _add(self._sum, inconsistency)
+        r = _sub(self._sum, self._followed)
+        level = _median(self._r)
+        off = _sub(r, level)
+        if self.unexplained_m(inconsistency, v_mean) > self.threshold_m and _norm(off) > self.threshold_m:
+            return self._step(t_s, r, level, off)
+        self.behind_ned_m = self._behind(off, vel_ned_m_s)
+        self._r.append(r)
+        if self._open is None:
+            return None
+        t_jump, before, after, applied = self._open
+        after.append(_add(r, applied))
+        if len(after) <= JUMP_CONFIRM_STATES:
+            return None
+        self._open = None
+        jump = _sub(_median(after), before)
+        if _norm(jump) <= self.threshold_m:
+            jump = ZERO3
+        shift = _sub(jump, applied)
+        self._follow(shift, since=len(after))
+        if _norm(jump) == 0.0:
+            return FrameJump(JumpKind.UNDONE, t_jump, shift, jump)
+        return FrameJump(JumpKind.REFINED, t_jump, shift, jump) if _norm(shift) > 1e-9 else None
+
+    def _step(self, t_s: float, r, level, off) -> FrameJump:
+        """A step of ``off`` in r at this state: a new jump, or a correction of the one being confirmed
+        (``after``: the states' r since it, in the frame before it)."""
+        if self._open is None:
+            self._follow(off, since=0)
+            self._r.append(level)  # this state's r in the frame followed now
+            self._open = (t_s, level, [r], off)
+            return FrameJump(JumpKind.NEW, t_s, off, off)
+        t_jump, before, after, applied = self._open
+        after.append(_add(r, applied))
+        if _norm(_sub(after[-1], before)) > self.threshold_m:  # still a step, another size
+            self._follow(off, since=len(after) - 1)
+            self._r.append(level)
+            self._open = (t_jump, before, after, _add(applied, off))
+            return FrameJump(JumpKind.REFINED, t_jump, off, self._open[3])
+        self._open = None  # back where it was: a late state, and the way back
+        shift = _sub(ZERO3, applied)
+        self._follow(shift, since=len(after) - 1)
+        self._r.append(after[-1])
+        return FrameJump(JumpKind.UNDONE, t_jump, shift, ZERO3)
+
+    def _follow(self, shift, since: int) -> None:
+        """The frame followed moves by ``shift``: so does r, and the r kept of the last ``since`` states
+        (those already in the frame being corrected)."""
+        self._followed = _add(self._followed, shift)
+        n = len(self._r)
+        kept = [_sub(x, shift) if i >= n - since else x for i, x in enumerate(self._r)]
+        self._r.clear()
+        self._r.extend(kept)
+
+    def _behind(self, off, vel_ned_m_s) -> tuple[float, float, float]:
+        speed = _norm(vel_ned_m_s)
+        if speed < 1e-9:
+            return ZERO3
+        late_s = -sum(a * b for a, b in zip(off, vel_ned_m_s, strict=True)) / (speed * speed)
+        late_s = min(max(late_s, 0.0), self.jitter_s)
+        return tuple(v * late_s for v in vel_ned_m_s)
