@@ -54,7 +54,8 @@ class Px4Rover:
         self.est = self._estimate()
 
     nav_mode = property(lambda self: FlightMode.HOLD if self.failsafe else self.mode)
-    landed_state = property(lambda self: LandedState.ON_GROUND)
+    # PX4's rover land detector: landed only while disarmed (src/modules/land_detector/RoverLandDetector.cpp)
+    landed_state = property(lambda self: LandedState.IN_AIR if self.armed else LandedState.ON_GROUND)
     landed = property(lambda self: True)
 
     def preflight_ok(self) -> bool:

@@ -28,7 +28,7 @@ from offboard_lander.landing.core import (
     UgvReport,
 )
 from offboard_lander.landing.params import LandingParams
-from offboard_lander.vision.transform import TagObservation
+from offboard_lander.vision.transform import PoseHistory, TagObservation, VehiclePose
 
 DECK_DOWN_M = -0.39  # the deck top in the UAV's local frame (it booted on the ground at 0)
 DT = 0.01
@@ -63,7 +63,7 @@ class Loop:
         self._next_frame = 0.0
         self._made: dict[int, UavState] = {}  # tick -> the UAV's state as made then (for uav_stalls)
         self._seen: UavState | None = None
-        self._frame_t = 0.0  # when the state the node holds was made (its frame is the vision's)
+        self.poses = PoseHistory()  # the poses the node fed the vision, as actions/land_on_ugv.py does
 
     def _tag(self, t: float) -> TagObservation | None:
         (n, e), _ = self.ugv(t)
@@ -74,9 +74,15 @@ class Loop:
         if not self.visible(t):
             return None
         noise = self.rng.normal(0, self.noise_m * max(height, 0.3) / 3, 3)
-        rel_seen = rel + noise
-        local = self.uav_pos + self.frame_offset(self._frame_t) + rel_seen  # in the frame of the pose held
-        return TagObservation(t, 16, tuple(rel_seen), tuple(local), 0.1, 400 / max(height, 0.1))
+        rel_seen = rel + noise  # local: from the poses held when it is processed (_located)
+        return TagObservation(t, 16, tuple(rel_seen), (math.nan,) * 3, 0.1, 400 / max(height, 0.1))
+
+    def _located(self, tag: TagObservation) -> TagObservation | None:
+        pose = self.poses.at(tag.capture_time_s)  # None: no pose near it (a long stall), dropped
+        if pose is None:
+            return None
+        local = np.add(pose.pos_ned_m, tag.rel_ned_m)
+        return dataclasses.replace(tag, local_ned_m=tuple(float(x) for x in local))
 
     def frame_offset(self, t: float) -> np.ndarray:
         """Where the UAV's local frame puts it, minus where it is: the sum of the jumps so far."""
@@ -87,6 +93,7 @@ class Loop:
         for _ in range(round(seconds / DT)):
             t = self.t
             uav = self._uav_state(t)
+            self.poses.add(VehiclePose(uav.t_s, 0.0, 0.0, 0.0, self.core.pose_ned_m(uav)))
             tags = []
             if t + 1e-9 >= self._next_frame:
                 self._next_frame += 1 / 30
@@ -95,7 +102,7 @@ class Loop:
                     self.pending.append(tag)
             ready = [o for o in self.pending if o.capture_time_s + self.latency_s <= t]
             self.pending = [o for o in self.pending if o not in ready]
-            tags = tuple(ready)
+            tags = tuple(o for o in map(self._located, ready) if o is not None)  # on the poses held by now
             (n, e), (vn, ve) = self.ugv(t)
             if self.report is None or not self.ugv_silent(t):
                 self.report = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
@@ -135,9 +142,9 @@ class Loop:
             if first <= tick < last and self._seen is not None:
                 return self._seen  # nothing arrives: the last state, its stamp, held
             if tick == last:  # the first state queued in the stall arrives now
-                self._seen, self._frame_t = dataclasses.replace(self._made[first], t_s=t), first * DT
+                self._seen = dataclasses.replace(self._made[first], t_s=t)
                 return self._seen
-        self._seen, self._frame_t = made, t
+        self._seen = made
         return made
 
     def phases(self) -> list[Phase]:

@@ -88,6 +88,24 @@ def test_a_single_wild_fix_is_rejected_and_the_estimate_barely_moves():
     assert math.dist(ungated.estimate(t).pos_ne_m, b.pos_ne_m) > 0.3
 
 
+@pytest.mark.parametrize("off_m", [0.3, 0.5, 0.7])
+def test_a_single_fix_just_inside_the_gates_floor_barely_moves_the_track(off_m):
+    """Within the floor (13.82 on 0.2 m: 0.74 m) a fix is not rejected, but one off the filter's own
+    gate is fused down-weighted (its NIS held at the gate): it moves the track 0.5-1.2 mm and 2-4 mm/s;
+    before, fused as it was (below)."""
+    hit, twin = _tracking(), _tracking()
+    t = 90 / 30
+    assert hit.update(t, 0.4 * t + off_m, 0.0) is FixResult.FUSED and hit.stats["downweighted"] == 1
+    a, b = hit.estimate(t), twin.estimate(t)
+    assert math.dist(a.pos_ne_m, b.pos_ne_m) < 0.005 and math.dist(a.vel_ne_m_s, b.vel_ne_m_s) < 0.01
+    full = _tracking()
+    full.gate_floor_var, full.gate_nis = 0.0, math.inf  # fused at full weight
+    full.update(t, 0.4 * t + off_m, 0.0)
+    moved = full.estimate(t)  # 0.3-0.7 m off: 0.06-0.15 m and 0.22-0.52 m/s
+    assert math.dist(moved.pos_ne_m, b.pos_ne_m) > 0.2 * off_m
+    assert math.dist(moved.vel_ne_m_s, b.vel_ne_m_s) > 0.7 * off_m
+
+
 def test_a_persistent_step_is_followed_after_k_rejected_fixes():
     kf = _tracking(reinit=5)
     t0 = 90 / 30

@@ -332,15 +332,15 @@ def _follow_then(params, event, seed: int = 1) -> tuple[Loop, float]:
     return loop, t_event
 
 
-def _wild_fix(loop: Loop, t_s: float) -> None:
+def _wild_fix(loop: Loop, t_s: float, off: tuple[float, float, float] = (3.0, 0.0, -1.0)) -> None:
     """With the first fix after t_s, one 3 m off the tag and 1 m above it (a wrong detection)."""
     step = loop.core.step
 
     def with_a_wild_fix(inputs, t):
         if t >= t_s and inputs.tags and loop.core.step is with_a_wild_fix:
             tag = inputs.tags[-1]
-            off = np.array((3.0, 0.0, -1.0))
-            rel, local = tuple(np.add(tag.rel_ned_m, off)), tuple(np.add(tag.local_ned_m, off))
+            off_m = np.array(off)
+            rel, local = tuple(np.add(tag.rel_ned_m, off_m)), tuple(np.add(tag.local_ned_m, off_m))
             t_capture = tag.capture_time_s + 1e-3
             wild = dataclasses.replace(tag, capture_time_s=t_capture, rel_ned_m=rel, local_ned_m=local)
             inputs = dataclasses.replace(inputs, tags=(*inputs.tags, wild))
@@ -358,6 +358,17 @@ def test_a_wild_tag_fix_while_following_is_rejected_and_does_not_step_the_comman
     assert [o for o in loop.log if o.note and "rejected" in o.note]
 
 
+@pytest.mark.parametrize("off_m", [0.3, 0.5, 0.7])
+def test_a_wrong_fix_within_the_gates_floor_is_down_weighted_and_does_not_step_the_command(off_m):
+    """A fix 0.3-0.7 m off passes the gate on its 0.2 m floor; the first in a row is down-weighted."""
+    loop, t_wild = _follow_then(preset("default"), lambda lp, t: _wild_fix(lp, t, (off_m, 0.0, 0.0)))
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    stats = loop.core.estimator.stats
+    assert stats["rejected"] == 0 and stats["downweighted"] >= 1
+    step = _max_command_step(loop, t_wild - 0.05, t_wild + 0.5)
+    assert step < 0.15  # 0.085 m/s, as with no such fix
+
+
 def _frame_jump(loop: Loop, t_s: float) -> None:
     loop.frame_jumps.append((t_s, (0.6, -0.8, 0.0)))  # 1 m: an EKF reset of the UAV's local position
 
@@ -367,7 +378,7 @@ def test_a_jump_of_the_uavs_local_frame_while_following_does_not_step_the_comman
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
     assert _max_command_step(loop, t_jump - 0.05, t_jump + 1.0, horizontal=True) < 0.15  # 0.05 as usual
     (noted,) = [o for o in loop.log if o.note and "frame jumped" in o.note]
-    assert noted.t_s == pytest.approx(t_jump, abs=0.011) and "(+0.60, -0.80, +0.00) m" in noted.note
+    assert t_jump - 0.011 < noted.t_s < t_jump + 0.031 and "(+0.60, -0.80, +0.00) m" in noted.note
     blind, _ = _follow_then(preset("default", frame_jump_m=1e9), _frame_jump)  # not followed: kp x 1 m
     assert _max_command_step(blind, t_jump - 0.05, t_jump + 1.0, horizontal=True) > 2.0
 
@@ -427,7 +438,8 @@ def test_a_frame_jump_at_2_5_m_s_amid_arrival_jitter_is_followed_at_its_size(sta
     """A 1 m EKF reset at 2.5 m/s while the state's arrival jitters by up to 0.2 s: detected and followed.
     A stall spanning the jump: the state before it arrives late, then the first after it. A stall from
     the jump: the first state after it arrives 0.15 s late, so it seems 0.37 m short of the jump (its
-    timing, along the flight); the next states put it right."""
+    timing, along the flight): a candidate, and the next is the jump's first (before: followed at
+    once, then refined; now followed once confirmed, at its size)."""
     loop = Loop(preset("default"), straight(2.5), seed=1, uav_stalls=_stalls(1, 0.0, 60.0))
     t_jump = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW).t_s + 0.5
     loop.uav_stalls = [s for s in loop.uav_stalls if not t_jump - 0.4 < s[0] < t_jump + 0.5]
@@ -437,28 +449,32 @@ def test_a_frame_jump_at_2_5_m_s_amid_arrival_jitter_is_followed_at_its_size(sta
     _frame_jump(loop, t_jump - 0.005)  # between ticks: the state made at t_jump is the first in the new frame
     _landing(loop)
     (t_noted, noted), *refined = _jump_notes(loop)
-    assert t_noted == pytest.approx(seen_at, abs=0.011) and "jumped" in noted
-    refined_ok = [n.startswith("the frame jump refined to") for _, n in refined]
-    assert refined_ok == ([True] if stall == "from" else [])  # the late state's 0.37 m, put right
+    assert seen_at - 0.011 < t_noted < seen_at + 0.031 and "jumped" in noted  # at most 2 states later
+    assert refined == []  # shifted once, at its size
     ((_, *jump),) = loop.core._jumps
     assert jump == pytest.approx((0.6, -0.8, 0.0), abs=0.02)  # the reset's size, jitter or not
     if stall == "none":  # no stall within 0.4 s of it (a stall steps the command by itself)
         assert _max_command_step(loop, t_jump - 0.05, t_jump + 0.45, horizontal=True) < 0.15
 
 
-def test_a_late_state_taken_for_a_jump_is_undone_by_the_states_after_it():
-    """Without the jitter allowance, one state 0.15 s late at 2.5 m/s is a 0.37 m "jump"; the next
-    state steps back: the shift is taken back at once, and nothing is left of it."""
-    core = LandingCore(preset("default", frame_jump_jitter_s=0.0))
-    notes = []
+@pytest.mark.parametrize("jitter_s", [0.0, 0.25])
+def test_a_late_state_is_a_candidate_the_next_state_takes_back(jitter_s):
+    """One state 0.15 s late at 2.5 m/s is 0.37 m off its velocity, all along the flight; the next state
+    steps back: nothing is shifted or said, and the late state is flown by where the states before it
+    put the UAV at its stamp (before, with no jitter allowance: a "jump" said, shifted, then undone)."""
+    core = LandingCore(preset("default", frame_jump_jitter_s=jitter_s))
+    notes, held = [], {}
     for k in range(200):  # 100 Hz; from 1.00 s the stream stalls, and the state made then arrives at 1.15 s
         made, stamp = (99, 0.99) if 100 <= k < 115 else ((100, 1.15) if k == 115 else (k, k * 0.01))
         uav = UavState(stamp, (2.5 * made * 0.01, 0.0, -7.0), (2.5, 0.0, 0.0))
+        pose = core.pose_ned_m(uav)  # for vision's poses, asked before the step (pure)
+        assert core.pose_ned_m(uav) == pose  # the late one: at its stamp (no allowance: as it came)
+        assert pose[0] == pytest.approx(2.5 * (stamp if jitter_s else made * 0.01), abs=1e-6)
         out = core.step(LandingInputs(uav, UgvReport(stamp, (50.0, 0.0, -0.39), (2.5, 0.0, 0.0))), stamp)
         notes += [(k, out.note)] if out.note else []
-    (k_new, new), (k_undone, undone) = notes
-    assert k_new == 115 and "jumped (-0.38, +0.00, +0.00) m" in new
-    assert k_undone == 116 and "undone" in undone and not core._jumps  # the next state steps back
+        held[k] = core._frame.held_ned_m[0]
+    assert notes == [] and not core._jumps
+    assert held[115] == pytest.approx(2.5 * 0.15, abs=1e-6) and held[116] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_a_stalled_uav_state_stream_does_not_step_the_error():
@@ -665,3 +681,29 @@ def test_the_live_status_prints_a_note_as_it_happens():
         status(out, None)
     noted = [line for line in lines if "UGV telemetry stale" in line]
     assert len(noted) == 1 and noted[0].startswith("[    1.") and "] search: UGV telemetry stale" in noted[0]
+
+
+@pytest.mark.parametrize("stall", ["none", "spanning", "from"])
+@pytest.mark.parametrize("along_m", [0.6, -0.6])
+def test_a_frame_jump_along_the_flight_at_2_5_m_s_is_followed(along_m, stall):
+    """An EKF reset purely along the direction of flight looks like a late (or early) state at first:
+    a candidate, flown by where the states before it put the UAV, and followed once the states after
+    it keep it (a late state comes back). Before: never detected within |v| x 0.25 s = 0.62 m, the
+    command stepped 1.25-1.5 m/s in one tick."""
+    loop = Loop(preset("default"), straight(2.5), seed=1, uav_stalls=_stalls(1, 0.0, 60.0))
+    t_jump = loop.run(60, until=lambda o: o.phase is Phase.FOLLOW).t_s + 0.5
+    loop.uav_stalls = [s for s in loop.uav_stalls if not t_jump - 0.4 < s[0] < t_jump + 0.5]
+    if stall != "none":
+        loop.uav_stalls.append((round(t_jump - (0.1 if stall == "spanning" else 0.0), 2), 0.15))
+    loop.frame_jumps.append((t_jump - 0.005, (along_m, 0.0, 0.0)))
+    _landing(loop)
+    (t_noted, noted), *_ = _jump_notes(loop)
+    seen_at = {"none": t_jump, "spanning": t_jump + 0.06, "from": t_jump + 0.15}[stall]
+    assert seen_at - 0.011 < t_noted < seen_at + 0.031 and "jumped" in noted  # at most 2 states later
+    ((_, *jump),) = loop.core._jumps
+    assert jump == pytest.approx((along_m, 0.0, 0.0), abs=0.02)
+    step = _max_command_step(loop, t_jump - 0.05, t_jump + 0.45, horizontal=True)
+    # from the jump: its first state, 0.15 s late, is not told from a late state (nor its pose in the
+    # tags' local positions; +0.6: 0.6 - 0.37 m off, under frame_jump_m): 0.50-0.67 m/s; otherwise as
+    # with no jump (0.06 m/s)
+    assert step < (0.7 if stall == "from" else 0.1)

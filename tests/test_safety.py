@@ -40,13 +40,13 @@ class ScriptedVehicle:
     def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
                  in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = (),
                  vz_m_s: float = 0.0):  # fmt: skip
-        self.name, self.log, self.refuse, self.vz_m_s = name, log, refuse, vz_m_s
+        self.name, self.log, self.refuse, self.vz_m_s, self.t_s = name, log, refuse, vz_m_s, 0.0
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
         self.last_velocity_ned_m_s = None
 
     def state(self) -> VehicleState:
         return VehicleState(
-            0.0, (0.0, 0.0, -5.0), (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, HERE, HERE, HERE,
+            self.t_s, (0.0, 0.0, -5.0), (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, HERE, HERE, HERE,
             self.armed, self.in_air, self.landed_state, self.mode,
         )  # fmt: skip
 
@@ -111,7 +111,7 @@ def test_a_refused_hold_still_gets_a_zero_setpoint_first_and_the_land_after():
     log: list[str] = []
     landing, report = emergency(guarded(ScriptedVehicle("uav", log, refuse=("hold",))))
     assert log == ["uav setpoint (0.0, 0.0, 0.0)", "uav hold", "uav land"]
-    assert landing and "uav hold refused" in " ".join(report) and report[-1] == "uav land accepted"
+    assert landing and "uav hold failed" in " ".join(report) and report[-1] == "uav land accepted"
 
 
 def test_a_refused_land_falls_back_to_return_and_both_refused_is_said():
@@ -132,21 +132,15 @@ def test_the_uav_is_made_safe_before_the_ugv_is_stopped():
     assert log[-1] == "ugv hold"
 
 
-def test_armed_on_the_ground_is_disarmed_not_left_to_finish_a_takeoff():
-    log: list[str] = []
-    uav = guarded(
-        ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND"), "TAKEOFF"
-    )
-    landing, _ = emergency(uav)
-    assert log == ["uav disarm"] and not landing and not uav.inner.armed
-    log.clear()  # lifting off already (PX4 not yet in the air, climbing): no disarm, it lands
-    lifting = ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND", vz_m_s=-0.6)
-    landing, _ = emergency(guarded(lifting, "TAKEOFF"))
-    assert log == ["uav land"] and landing
-    log.clear()  # PX4's land detector says landed while it is still flying (PX4 #26839): no disarm
-    false_landed = ScriptedVehicle("uav", log, mode="HOLD", in_air=True, landed_state="ON_GROUND")
-    landing, _ = emergency(guarded(false_landed, "HOLD"))
-    assert "uav disarm" not in log and log[-1] == "uav land"
+def test_armed_on_the_ground_lands_and_the_emergency_never_disarms_off_the_deck():
+    log: list[str] = []  # a failure between the arm and the climb: PX4 must not finish the takeoff
+    grounded = ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND")
+    landing, _ = emergency(guarded(grounded, "TAKEOFF"))
+    assert log == ["uav land"] and landing  # PX4 lands (and disarms) where it stands
+    log.clear()  # PX4's land detector says landed while it hovers (PX4 #26839): a disarm would drop it
+    false_landed = ScriptedVehicle("uav", log, mode="OFFBOARD", in_air=False, landed_state="ON_GROUND")
+    landing, _ = emergency(guarded(false_landed, "OFFBOARD"))
+    assert "uav disarm" not in log and log == ["uav land"], log
 
 
 def test_on_the_deck_the_emergency_is_disarm_or_nothing_never_hold():
@@ -185,18 +179,45 @@ def test_the_apps_own_mode_changes_are_not_takeovers_and_a_refusal_changes_nothi
     v.mode = "LAND"  # nobody asked for it
     g.state()
     assert g.taken_over is not None and g.taken_over.expected == ("HOLD",)
-    v2 = ScriptedVehicle("uav", log, mode="HOLD")
-    g2 = guarded(v2, "HOLD")
-    g2._seen_armed = True
+    v2 = ScriptedVehicle("uav", log, mode="HOLD", armed=False, in_air=False, landed_state="ON_GROUND")
+    g2 = GuardedVehicle(v2)
+    asyncio.run(g2.arm())
+    v2.armed, v2.in_air, v2.landed_state = True, True, "IN_AIR"
+    g2.state()
     asyncio.run(g2.land())
+    v2.mode, v2.in_air, v2.landed_state = "LAND", False, "ON_GROUND"  # landed
     g2.state()
-    v2.landed_state = "ON_GROUND"  # landed; on disarm PX4 returns to the user's mode, shown at once
-    v2.mode = "HOLD"  # on CURRENT_MODE, while the disarm waits for the next heartbeat
+    v2.mode = "HOLD"  # PX4's own switch on disarm, shown at once on CURRENT_MODE ...
+    v2.t_s = 0.9
     g2.state()
-    assert g2.taken_over is None
-    v2.armed = False
+    v2.armed, v2.t_s = False, 1.0  # ... while the disarm shows at the next heartbeat
     g2.state()
     assert g2.taken_over is None and not g2.in_command
+
+
+def test_a_mode_change_on_the_ground_that_no_disarm_explains_is_a_takeover():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD", armed=False, in_air=False, landed_state="ON_GROUND")
+    g = GuardedVehicle(v)
+    asyncio.run(g.arm())
+    v.armed = True
+    g.state()
+    v.mode = "POSCTL"  # the pilot, before the app's takeoff
+    g.state()
+    with pytest.raises(LanderError, match="taken over"):  # the app's takeoff would override the pilot
+        asyncio.run(g.takeoff(5.0))
+    assert log == ["uav arm"]
+    v2 = ScriptedVehicle("uav", log, mode="HOLD", armed=False, in_air=False, landed_state="ON_GROUND")
+    g2 = GuardedVehicle(v2)
+    asyncio.run(g2.arm())
+    v2.armed = True
+    g2.state()
+    v2.mode = "POSCTL"
+    g2.state()
+    assert g2.taken_over is None  # a moment for a disarm to explain it ...
+    v2.t_s = 1.6
+    g2.state()
+    assert g2.taken_over is not None and g2.taken_over.mode == "POSCTL"  # ... and none came
 
 
 def test_in_command_from_the_arms_ack_though_the_heartbeat_shows_it_a_second_later():

@@ -103,7 +103,9 @@ async def land_on_ugv(
         while True:
             st = uav.state()
             stale.check(st)
-            vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, st.pos_ned_m))
+            vision.poses.add(  # a late state dead-reckoned to its stamp, as the core flies it
+                VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, core.pose_ned_m(_core_state(st)))
+            )
             ugv_st = ugv.state()
             report = ugv_report(st, ugv_st, cfg.deck_height_m)
             fresh = st.t_s - report.t_s <= cfg.params.ugv_stale_s  # stale, it points nowhere useful:

@@ -209,23 +209,23 @@ class LandingCore:
         """Follow a jump of the UAV's local frame: PX4 shifts its local position when its EKF resets
         (the position steps, the velocity does not: Ekf::resetHorizontalPositionTo, PX4's
         src/modules/ekf2/EKF/). Seen in consecutive states whose position change differs from their
-        mean velocity x dt by more than frame_jump_m beyond what a state stamped up to
-        frame_jump_jitter_s late explains (FrameJumpDetector: the state's t_s is when it arrived); the
+        mean velocity x dt by more than frame_jump_m, and the two states after it keep the step (a
+        late state comes back: FrameJumpDetector; the state's t_s is when it arrived); then the
         track, the deck and the last tag move with the frame, and so do the fixes still in flight from
-        before it (_in_current_frame), so the error the PID sees does not step. The states after it
-        correct its size (the first may have been late as well), or undo it.
-
-        A correction moves the whole track, fixes captured after the jump included: it comes two
-        states later (20 ms at 100 Hz), before any such fix has arrived (a frame's latency is more).
+        before it (_in_current_frame), so the error the PID sees does not step. It is followed two
+        states after it (20 ms at 100 Hz), before any fix captured after it has arrived (a frame's
+        latency is more).
 
         The state returned is the one to fly by: a state that arrived late (its position behind the
         states before it along its velocity) moved on by its velocity x how late (at most
-        frame_jump_jitter_s), to where the UAV is at its stamp, the time the core steps on."""
+        frame_jump_jitter_s), to where the UAV is at its stamp, the time the core steps on; while a
+        candidate jump is being confirmed (any inconsistency over frame_jump_m, along the flight too:
+        a late state, or a jump), where the states before it put the UAV, in the frame of the track."""
         jump = self._frame.update(uav.t_s, uav.pos_ned_m, uav.vel_ned_m_s)
-        behind = self._frame.behind_ned_m
-        if behind != (0.0, 0.0, 0.0):
+        held = self._frame.held_ned_m
+        if held != (0.0, 0.0, 0.0):
             uav = dataclasses.replace(
-                uav, pos_ned_m=tuple(a + b for a, b in zip(uav.pos_ned_m, behind, strict=True))
+                uav, pos_ned_m=tuple(a + b for a, b in zip(uav.pos_ned_m, held, strict=True))
             )
         if jump is None:
             return uav
@@ -250,6 +250,15 @@ class LandingCore:
         elif math.hypot(*by) > REFINED_SAID_M:
             self._say(f"the frame jump refined to {size} (later states)")
         return uav
+
+    def pose_ned_m(self, uav: UavState) -> tuple[float, float, float]:
+        """Where the UAV is at ``uav``'s stamp in ``uav``'s own frame, as the next ``step`` on it will
+        judge it: a late state moved on by its velocity x how late (at most frame_jump_jitter_s). For the
+        vision's poses (a tag captured during a stall paired with the raw late state sits v x late
+        behind). Pure: the frame-jump detector is asked on a copy; a state already stepped on: its own."""
+        frame = self._frame.copy()
+        frame.update(uav.t_s, uav.pos_ned_m, uav.vel_ned_m_s)
+        return tuple(a + b for a, b in zip(uav.pos_ned_m, frame.behind_ned_m, strict=True))
 
     @staticmethod
     def _shifted(tag: TagObservation, by_ned_m: tuple[float, ...]) -> TagObservation:

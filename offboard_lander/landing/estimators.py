@@ -18,6 +18,7 @@ without taking a late-stamped state for one.
 from __future__ import annotations
 
 import bisect
+import copy
 import enum
 import math
 import statistics
@@ -161,6 +162,7 @@ class KalmanTracker:
         self._before: list[tuple | None] = []  # ... and the state before each (None: no track yet)
         self._rejected: list[tuple] = []  # the fixes rejected in a row
         self._start_vel: tuple[float, float, float] | None = None  # a restarted track's (vn, ve, p11)
+        self._off_gate = 0  # the fixes in a row that passed the gate only on its floor
 
     # -- the filter on floats -------------------------------------------------------------------------
     def _state(self) -> tuple | None:
@@ -217,13 +219,30 @@ class KalmanTracker:
             self.ve += k1 * ye
             self.p00, self.p01, self.p11 = p00 - k0 * p01, p01 * r / s, p11 * r / s
 
-    def _nis(self, t: float, north_m: float, east_m: float, r: float) -> float:
-        """The fix's normalized innovation squared against the state predicted to ``t``, on the
-        innovation's variance with the gate's floor."""
+    def _innovation(self, t: float, north_m: float, east_m: float) -> tuple[float, float]:
+        """The fix's squared innovation against the state predicted to ``t``, and that state's p00."""
         dt = t - self.t
         pn, pe = self.pn + self.vn * dt, self.pe + self.ve * dt
         p00 = self.p00 + 2.0 * dt * self.p01 + dt * dt * self.p11 + self.q * dt**4 / 4.0
-        return ((north_m - pn) ** 2 + (east_m - pe) ** 2) / (p00 + r + self.gate_floor_var)
+        return (north_m - pn) ** 2 + (east_m - pe) ** 2, p00
+
+    def _gate(self, m: tuple) -> tuple | None:
+        """The fix to fuse (its variance raised if it needs it), or None: an outlier. One that passes
+        the gate only on the floor, the first in a row, is fused with its variance raised till its NIS
+        is ``gate_nis`` (a Huber weight): a single fix 0.3-0.7 m off barely moves the track; the next
+        ones off the gate as well are a manoeuvre (a braking UGV), fused as they are."""
+        d2, p00 = self._innovation(m[0], m[2], m[3])
+        r = m[4]
+        if d2 > self.gate_nis * (p00 + r + self.gate_floor_var):
+            return None
+        if d2 <= self.gate_nis * (p00 + r):
+            self._off_gate = 0
+            return m
+        self._off_gate += 1
+        if self._off_gate > 1:  # the fix before it was off as well: a manoeuvre, fused as it is
+            return m
+        self.stats["downweighted"] += 1
+        return (*m[:4], d2 / self.gate_nis - p00)
 
     # -- measurements in any order ----------------------------------------------------------------
     def _fuse(self, m: tuple) -> FixResult:
@@ -241,9 +260,11 @@ class KalmanTracker:
         if i < len(self._times):
             self._restore(before)
         if kind == _POS and self.t is not None:
-            if self._nis(t, m[2], m[3], m[4]) > self.gate_nis:
+            gated = self._gate(m)
+            if gated is None:
                 self._restore(latest)
                 return self._reject(m)
+            m = gated
             self._rejected.clear()
         later = self._meas[i:]
         del self._times[i:], self._meas[i:], self._before[i:]
@@ -355,24 +376,21 @@ class FrameJumpDetector:
 
     The inconsistency of two consecutive states is the position change less the mean velocity x dt.
     A state stamped late (arrival jitter) makes it up to |v| x the lateness *along the velocity*, and
-    the next state as much back; a jump is a step that stays. So a jump is an inconsistency that no
-    timing error of up to ``jitter_s`` explains, by more than ``threshold_m``: its part across the
-    velocity, and along it beyond |v| x jitter_s (a jump along the flight within |v| x jitter_s is not
-    told from a late stamp, nor a lasting change of latency from a jump: those are not followed).
-
-    The residual r of a state: the sum of the inconsistencies so far, less the jumps followed. Its
-    offset from the median r of the JUMP_BEFORE_STATES before it is the jump (that one state may also
-    be late): NEW at once with it (so nothing waits), then, JUMP_CONFIRM_STATES later, REFINED to the
-    median offset of the state after it and those (or UNDONE: no step stayed). A second step while one
-    is being confirmed corrects it (a late state and the way back: UNDONE at once). States more than
-    ``max_gap_s`` apart, or out of order, start afresh (a jump being confirmed keeps its first size).
-    So jitter_s above max_gap_s: no pair judged has a timing error beyond it, unless several states
-    arrive late in a row after a longer stall (actions/common.py's StaleWatch ends the landing after
-    0.5 s of silence).
+    the next state as much back; a jump is a step that stays. The residual r of a state: the sum of the
+    inconsistencies so far, less the jumps followed. A state whose inconsistency and whose r's offset
+    from the median r of the JUMP_BEFORE_STATES before it both exceed ``threshold_m`` is a candidate,
+    in any direction (a jump along the flight looks like a late state at first): nothing is shifted
+    yet, and it and the states after it are flown by where the states before it put the UAV
+    (``held_ned_m``). JUMP_CONFIRM_STATES later the median offset of it and those is the jump: NEW,
+    shifted by it then; or nothing (a late state, and the way back). A second candidate off the first
+    (that one was late, this is the jump's first state) starts the confirmation again. States more
+    than ``max_gap_s`` apart, or out of order, start afresh.
 
     ``behind_ned_m``: a state whose r is behind that median along its velocity was made earlier than
     its stamp says, by that over its speed (at most jitter_s): where the UAV is at the stamp is this
-    much ahead of the state's position, its velocity x that time (0 for a jump's first state).
+    much ahead of the state's position, its velocity x that time, in the state's own frame (for
+    vision's poses). ``held_ned_m``: what to add to the state's position to fly by it: the same, or
+    while a candidate is being confirmed, to where the states before it put the UAV.
     """
 
     def __init__(self, threshold_m: float, max_gap_s: float, jitter_s: float):
@@ -384,22 +402,20 @@ class FrameJumpDetector:
     def reset(self) -> None:
         self._prev: tuple | None = None  # t, pos, vel
         self._restart()
-        self.behind_ned_m = ZERO3
+        self.behind_ned_m = self.held_ned_m = ZERO3
 
     def _restart(self) -> None:
         self._sum = ZERO3  # the inconsistencies so far
         self._followed = ZERO3  # the jumps followed so far (the shifts returned)
         self._r: deque[tuple[float, ...]] = deque([ZERO3], maxlen=JUMP_BEFORE_STATES)  # r of the last states
-        self._open: tuple | None = None  # being confirmed: t_s, r before, the states' r since, its shift
+        self._open: tuple | None = None  # a candidate being confirmed: t_s, r before, the states' r since
 
-    def unexplained_m(self, inconsistency, vel_m_s) -> float:
-        """The part of an inconsistency no timing error of up to jitter_s explains (m)."""
-        speed = _norm(vel_m_s)
-        if speed < 1e-9:
-            return _norm(inconsistency)
-        along = sum(a * b for a, b in zip(inconsistency, vel_m_s, strict=True)) / speed
-        across_sq = max(sum(a * a for a in inconsistency) - along * along, 0.0)
-        return math.sqrt(across_sq + max(abs(along) - speed * self.jitter_s, 0.0) ** 2)
+    def copy(self) -> FrameJumpDetector:
+        """An independent copy (to ask about a state without taking it)."""
+        c = copy.copy(self)
+        c._r = deque(self._r, maxlen=JUMP_BEFORE_STATES)
+        c._open = None if self._open is None else (*self._open[:2], list(self._open[2]))
+        return c
 
     def update(self, t_s: float, pos_ned_m, vel_ned_m_s) -> FrameJump | None:
         """The UAV's latest state (its arrival stamp, local NED position and velocity); the same state
@@ -408,7 +424,7 @@ class FrameJumpDetector:
         if prev is not None and t_s == prev[0] and tuple(pos_ned_m) == prev[1]:
             return None
         self._prev = (t_s, tuple(pos_ned_m), tuple(vel_ned_m_s))
-        self.behind_ned_m = ZERO3
+        self.behind_ned_m = self.held_ned_m = ZERO3
         if prev is None or not 0.0 < t_s - prev[0] <= self.max_gap_s:
             self._restart()
             return None
@@ -419,46 +435,32 @@ class FrameJumpDetector:
         r = _sub(self._sum, self._followed)
         level = _median(self._r)
         off = _sub(r, level)
-        if self.unexplained_m(inconsistency, v_mean) > self.threshold_m and _norm(off) > self.threshold_m:
-            return self._step(t_s, r, level, off)
-        self.behind_ned_m = self._behind(off, vel_ned_m_s)
+        if _norm(inconsistency) > self.threshold_m and _norm(off) > self.threshold_m:
+            # a candidate: a jump, or a late state (then the next comes back); followed if it stays
+            first = self._open is None or _norm(_sub(r, self._open[2][0])) > self.threshold_m
+            if first:  # ... or the one being confirmed was a late state, this the jump's first
+                before = level if self._open is None else self._open[1]
+                self.behind_ned_m = self._behind(off, vel_ned_m_s)
+                self.held_ned_m = _sub(before, r)
+                self._r.append(r)
+                self._open = (t_s, before, [r])
+                return None
+        self.behind_ned_m = self.held_ned_m = self._behind(off, vel_ned_m_s)
         self._r.append(r)
         if self._open is None:
             return None
-        t_jump, before, after, applied = self._open
-        after.append(_add(r, applied))
-        if len(after) <= JUMP_CONFIRM_STATES:
+        t_jump, before, after = self._open
+        after.append(r)
+        if len(after) <= JUMP_CONFIRM_STATES:  # flown by where the states before it put the UAV till then
+            self.held_ned_m = _sub(before, r)
             return None
         self._open = None
         jump = _sub(_median(after), before)
-        if _norm(jump) <= self.threshold_m:
-            jump = ZERO3
-        shift = _sub(jump, applied)
-        self._follow(shift, since=len(after))
-        if _norm(jump) == 0.0:
-            return FrameJump(JumpKind.UNDONE, t_jump, shift, jump)
-        return FrameJump(JumpKind.REFINED, t_jump, shift, jump) if _norm(shift) > 1e-9 else None
-
-    def _step(self, t_s: float, r, level, off) -> FrameJump:
-        """A step of ``off`` in r at this state: a new jump, or a correction of the one being confirmed
-        (``after``: the states' r since it, in the frame before it)."""
-        if self._open is None:
-            self._follow(off, since=0)
-            self._r.append(level)  # this state's r in the frame followed now
-            self._open = (t_s, level, [r], off)
-            return FrameJump(JumpKind.NEW, t_s, off, off)
-        t_jump, before, after, applied = self._open
-        after.append(_add(r, applied))
-        if _norm(_sub(after[-1], before)) > self.threshold_m:  # still a step, another size
-            self._follow(off, since=len(after) - 1)
-            self._r.append(level)
-            self._open = (t_jump, before, after, _add(applied, off))
-            return FrameJump(JumpKind.REFINED, t_jump, off, self._open[3])
-        self._open = None  # back where it was: a late state, and the way back
-        shift = _sub(ZERO3, applied)
-        self._follow(shift, since=len(after) - 1)
-        self._r.append(after[-1])
-        return FrameJump(JumpKind.UNDONE, t_jump, shift, ZERO3)
+        if _norm(jump) <= self.threshold_m:  # a late state, and the way back
+            return None
+        self._follow(jump, since=len(after))
+        self.behind_ned_m = self.held_ned_m = self._behind(_sub(_sub(r, before), jump), vel_ned_m_s)
+        return FrameJump(JumpKind.NEW, t_jump, jump, jump)  # confirmed: shifted now
 
     def _follow(self, shift, since: int) -> None:
         """The frame followed moves by ``shift``: so does r, and the r kept of the last ``since`` states

@@ -87,7 +87,8 @@ class LandingParams(BaseModel):
     # ... on the innovation's sigma with this floor in quadrature: the filter's own is a few cm near the
     # deck, less than real manoeuvres need (tests/landing_loop.py, the gate off: a 4 m/s^2 brake from
     # 2.5 m/s needs 0.14 m, from 1 m/s 0.04; a 1 m/s turn on 10 m, 0); 0.2 keeps them in, and a wrong
-    # fix 3 m off out (13.82 on 0.2 m: beyond 0.75 m)
+    # fix 3 m off out (13.82 on 0.2 m: beyond 0.75 m); one inside only on the floor, the first in a row,
+    # is fused down-weighted (a Huber weight: a single fix 0.3-0.7 m off barely moves the track)
     kalman_gate_sigma_floor_m: NonNeg = 0.2
     kalman_gate_reinit_fixes: Annotated[int, Field(ge=1)] = 5  # this many rejected in a row: a new track
     kalman_reinit_vel_sigma_m_s: Pos = 0.5  # ... keeping the velocity, with this added to its 1-sigma
@@ -95,9 +96,9 @@ class LandingParams(BaseModel):
     # (an EKF reset) ... judged only across samples this close in time: a state 0.2 s late comes 0.21 s
     # after the one before it (dead reckoning over 0.3 s at 3 m/s^2: 3 cm off)
     frame_jump_max_gap_s: Pos = 0.3
-    # ... beyond what a stamp this late explains along the velocity (|v| x this): states are stamped on
-    # arrival, and a stall of the link or the event loop makes one arrive 0.1-0.2 s late (such a state
-    # is also flown by where it is at its stamp: its velocity x how late, at most this)
+    # ... and kept by the 2 states after it (a late state comes back: states are stamped on arrival,
+    # and a stall of the link or the event loop makes one arrive 0.1-0.2 s late); a late state is put
+    # where it is at its stamp (its velocity x how late, at most this) for the vision's poses
     frame_jump_jitter_s: NonNeg = 0.25
     min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
     fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...

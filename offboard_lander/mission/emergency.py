@@ -4,11 +4,11 @@
 - A vehicle someone else has taken over is left alone: nothing at all is sent to it.
 - Every step runs whatever the one before it did (a refused Hold does not skip the Land), and each
   one's outcome is reported, so that the run's result says what was sent and what PX4 answered.
-- Disarmed: nothing to do. On the deck (the landing's own contact evidence), or on the ground by
-  every sign PX4 gives (landed, not in the air, not moving vertically: PX4's land detector alone
-  can say landed in the air): disarm, which PX4 refuses unless its land detector says landed;
-  refused, nothing more (PX4's own Land goes on): never Hold on a deck.
-- Armed and not in the air, but not surely on the ground (lifting off): Land.
+- Disarmed: nothing to do. On the deck (the landing's own contact evidence, its DONE phase):
+  disarm, which PX4 refuses unless its land detector says landed; refused, nothing more (PX4's own
+  Land goes on): never Hold on a deck. Nowhere else does the emergency disarm: PX4's land detector
+  alone can say landed in the air (PX4 #26839), and a disarm then stops the motors in flight.
+- Armed and not in the air (on the ground, or lifting off): Land; PX4 disarms it once landed.
 - Already landing or returning: left to PX4.
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers
   even if PX4 refuses Hold), then Hold, a pause, then Land (or Return, as the mission says), the
@@ -21,13 +21,12 @@ import logging
 from collections.abc import Awaitable, Callable
 
 from ..clock import Clock
-from ..errors import LanderError, TakenOver
+from ..errors import TakenOver
 from ..vehicle.authority import GuardedVehicle
 
 log = logging.getLogger(__name__)
 
 HOLD_BEFORE_LAND_S = 1.0
-GROUNDED_VZ_M_S = 0.2  # slower than any takeoff or landing PX4 flies
 LANDING_MODES = ("LAND", "RETURN_TO_LAUNCH")
 
 
@@ -41,9 +40,9 @@ class Report(list[str]):
         except TakenOver:
             self.append(f"{what} not sent: taken over")
             raise
-        except LanderError as err:
-            self.append(f"{what} refused ({err})")
-            log.error("emergency: %s refused: %s", what, err)
+        except Exception as err:  # a refusal, no answer, or MAVSDK's own error: the next step runs
+            self.append(f"{what} failed ({err})")
+            log.error("emergency: %s failed: %s", what, err)
             return False
         self.append(f"{what} accepted")
         return True
@@ -80,17 +79,14 @@ async def make_uav_safe(
         if not st.armed:
             report.append("uav: disarmed, nothing to do")
             return False
-        grounded = (
-            st.landed_state == "ON_GROUND" and not st.in_air and abs(st.vel_ned_m_s[2]) < GROUNDED_VZ_M_S
-        )
-        if on_deck or grounded:
+        if on_deck:
             if await report.attempt("uav disarm", uav.disarm):
                 return False
             if st.flight_mode in LANDING_MODES:
                 report.append(f"uav: left in {st.flight_mode} (never Hold on the deck)")
                 return True
             return await report.attempt("uav land", uav.land)
-        if not st.in_air:  # armed, lifting off perhaps: PX4 would finish the takeoff alone
+        if not st.in_air:  # armed on the ground, lifting off perhaps: PX4 would finish the takeoff alone
             return await report.attempt("uav land", uav.land)
         if st.flight_mode in LANDING_MODES:
             report.append(f"uav: already in {st.flight_mode}, left to PX4")

@@ -222,7 +222,11 @@ class MissionManager:
             raise
         except BaseExceptionGroup as eg:
             failures = eg.subgroup(LanderError)
-            if failures is None:
+            if failures is None:  # a bug or a library's own error: the vehicles are made safe all the same
+                bug = first_error(eg)
+                self.result.outcome, self.result.reason = Outcome.FAILED, f"internal error: {bug!r}"
+                log.error("mission failed on an unexpected error: %r", bug)
+                await self._emergency("emergency")
                 raise
             err = first_error(failures)
             self.result.outcome, self.result.reason = Outcome.FAILED, str(err)
@@ -272,6 +276,9 @@ class MissionManager:
             if self._stop is not None:
                 return
             act = self._queues[robot][0]
+            if robot == "uav":
+                self._landing_phase = None  # a new action: whatever an earlier landing reached is past
+                self._handed_over.clear()
             if self.on_action is not None:
                 self.on_action(robot, act)
             task = asyncio.create_task(self._timed(robot, act), name=f"{robot} {act.action}")
@@ -285,8 +292,6 @@ class MissionManager:
                 log.info("%s: %s interrupted", robot, act.action)
                 if self._stop is None:  # paused or replaced (an ending run keeps the phase for its emergency)
                     await self._stand_still(robot)
-                    self._landing_phase = None  # run again from its start on resume
-                    self._handed_over.clear()
                 continue  # paused: run it again on resume; replaced: the queue is new
             finally:
                 self._current.pop(robot, None)

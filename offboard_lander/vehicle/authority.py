@@ -10,10 +10,11 @@ emergency included.
 
 The app is in command of a vehicle from its first acknowledged arm or mode command until the vehicle
 is seen disarmed after it was seen armed (MAVSDK learns the armed state from the 1 Hz HEARTBEAT, so
-it lags the arm's acknowledgement by up to a second). Modes are not judged while PX4 reports the
-vehicle on the ground: there PX4 changes modes by itself (on disarm it returns to the user's
-intended mode, src/modules/commander/UserModeIntention.cpp, at once on CURRENT_MODE while the
-disarm shows only at the next heartbeat), and a vehicle on the ground endangers nobody in the air.
+it lags the arm's acknowledgement by up to a second). On the ground PX4 changes modes by itself: on
+disarm it returns to the user's intended mode (src/modules/commander/UserModeIntention.cpp), shown
+at once on CURRENT_MODE while the disarm shows only at the next heartbeat. So a vehicle that PX4
+reports on the ground gets ``ON_GROUND_GRACE_S`` for the disarm to show before a mode the app did not
+ask for counts as a takeover; a command of the app in that time counts it at once.
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
 have been obeyed, so both the old and the new modes stay the app's.
 """
@@ -28,6 +29,8 @@ from ..errors import CommandRefused, TakenOver
 from .interface import Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
+
+ON_GROUND_GRACE_S = 1.5  # a heartbeat period and a half
 
 # the modes (as MAVSDK's Telemetry names them) that each of the app's commands leads to
 MODES_AFTER: dict[str, frozenset[str]] = {
@@ -68,6 +71,7 @@ class GuardedVehicle:
         self._target: frozenset[str] = frozenset()  # the last command's modes, until seen
         self._seen_armed = False
         self._mode_seen = ""  # the last mode judged, for the message
+        self._unexplained: tuple[float, str] | None = None  # on the ground: since when, which mode
 
     @property
     def in_command(self) -> bool:
@@ -91,21 +95,31 @@ class GuardedVehicle:
             self._seen_armed = True
         elif self._seen_armed:  # it flew and is disarmed now: PX4's own business, nobody in danger
             self._allowed, self._target, self._seen_armed = None, frozenset(), False
-            return
-        if st.landed_state == "ON_GROUND":
+            self._unexplained = None
             return
         mode = st.flight_mode
         if mode in self._target:
             self._allowed, self._target = self._target, frozenset()
         elif mode not in self._allowed:
-            said = self.inner.last_status_text(st.t_s - 2.0)
-            was = (self._mode_seen,) if self._mode_seen in self._allowed else tuple(sorted(self._allowed))
-            self.taken_over = Takeover(self.name, st.t_s, was, mode, said)
-            log.warning("%s", self.taken_over)
+            if st.landed_state == "ON_GROUND":  # PX4's own switch before a disarm, perhaps: a moment
+                since = self._unexplained[0] if self._unexplained else st.t_s
+                self._unexplained = (since, mode)
+                if st.t_s - since < ON_GROUND_GRACE_S:
+                    return
+            self._take_over(st.t_s, mode)
             return
+        self._unexplained = None
         self._mode_seen = mode
 
+    def _take_over(self, t_s: float, mode: str) -> None:
+        said = self.inner.last_status_text(t_s - 2.0)
+        was = (self._mode_seen,) if self._mode_seen in self._allowed else tuple(sorted(self._allowed))
+        self.taken_over = Takeover(self.name, t_s, was, mode, said)
+        log.warning("%s", self.taken_over)
+
     def _refuse_if_taken_over(self, what: str) -> None:
+        if self.taken_over is None and self._unexplained is not None:  # the app would override it
+            self._take_over(*self._unexplained)
         if self.taken_over is not None:
             raise TakenOver(f"{self.name}: {what} not sent: {self.taken_over}")
 

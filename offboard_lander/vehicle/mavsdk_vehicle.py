@@ -72,6 +72,8 @@ class MavsdkVehicle:
         try:
             await asyncio.shield(task)
         except (ActionError, OffboardError) as err:
+            if err.result.name == "TIMEOUT":  # MAVSDK's own resends went unanswered: PX4 may have obeyed
+                raise LinkError(f"{self.name}: no answer to {what} (MAVSDK timed out)") from None
             said = self.last_status_text(self.clock.now() - 2.0)
             raise CommandRefused(
                 f"{self.name}: {what} refused ({err.result.name})" + (f": {said}" if said else "")
@@ -83,10 +85,8 @@ class MavsdkVehicle:
         deadline = self.clock.now() + MODE_TIMEOUT_S
         while self.node.state().flight_mode != mode:
             if self.clock.now() > deadline:
-                got = self.node.state().flight_mode
-                raise CommandRefused(
-                    f"{self.name}: {what}: still {got} after {MODE_TIMEOUT_S:.0f} s, not {mode}"
-                )
+                got = self.node.state().flight_mode  # acknowledged, not seen: it may yet switch
+                raise LinkError(f"{self.name}: {what}: still {got} after {MODE_TIMEOUT_S:.0f} s, not {mode}")
             await self.clock.sleep_until(self.clock.now() + 0.02)
 
     async def arm(self) -> None:
@@ -127,14 +127,20 @@ class MavsdkVehicle:
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         vn, ve, vd = vel_ned_m_s
         setpoint = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
-        self._setpoints.set_velocity_ned(setpoint)
+        try:
+            self._setpoints.set_velocity_ned(setpoint)
+        except OffboardError as err:
+            raise LinkError(f"{self.name}: velocity setpoint not sent ({err.result.name})") from None
         self._last_setpoint = (self._setpoints.set_velocity_ned, setpoint)
         self.last_velocity_ned_m_s = (vn, ve, vd)
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         n, e, d = pos_ned_m
         setpoint = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
-        self._setpoints.set_position_ned(setpoint)
+        try:
+            self._setpoints.set_position_ned(setpoint)
+        except OffboardError as err:
+            raise LinkError(f"{self.name}: position setpoint not sent ({err.result.name})") from None
         self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
         self.last_velocity_ned_m_s = None
 
