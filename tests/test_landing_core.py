@@ -707,3 +707,46 @@ def test_a_frame_jump_along_the_flight_at_2_5_m_s_is_followed(along_m, stall):
     # tags' local positions; +0.6: 0.6 - 0.37 m off, under frame_jump_m): 0.50-0.67 m/s; otherwise as
     # with no jump (0.06 m/s)
     assert step < (0.7 if stall == "from" else 0.1)
+
+
+def _blind_brake(**overrides) -> Loop:
+    """The tag out of sight in the last centimetres while the UGV brakes hard (1 m/s to 0 at 3 m/s^2):
+    the blind segment flies on an estimate that no longer holds."""
+    ugv = Braking(1.0, 3.0)
+    loop = Loop(preset("default", **overrides), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    ugv.t_brake_s = loop.t
+    loop.visible = lambda t: t > ugv.t_brake_s + 1.5  # hidden for 1.5 s from the brake
+    loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    return loop
+
+
+def test_blind_in_the_last_centimetres_a_braking_ugv_is_not_landed_on_blind():
+    """The UGV's own velocity report contradicts the estimate flown blind: re-acquire (or, in the
+    touchdown, fly the UGV's reported velocity), instead of landing where the estimate says."""
+    blind = _blind_brake(blind_velocity_mismatch_m_s=1e9)  # the check off: lands on the stale estimate
+    assert blind.touchdown_error_m > 0.15, blind.touchdown_error_m
+    loop = _blind_brake()
+    said = [tr.reason for tr in loop.core.transitions]
+    assert any("UGV reports a velocity" in r and "off the estimate" in r for r in said), said
+    assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, (loop.touchdown_error_m, said)
+
+
+def _touchdown_brake(**overrides) -> tuple[Loop, Braking]:
+    ugv = Braking(1.0, 3.0)
+    loop = Loop(preset("default", touchdown_speed_m_s=0.1, **overrides), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.TOUCHDOWN)
+    ugv.t_brake_s = loop.t
+    loop.visible = lambda t: False
+    loop.run(2.0)
+    return loop, ugv
+
+
+def test_blind_in_the_touchdown_a_contradicted_estimate_gives_way_to_the_ugvs_own_velocity():
+    for check, off in ((1e9, True), (0.3, False)):
+        loop, ugv = _touchdown_brake(blind_velocity_mismatch_m_s=check)
+        late = [o for o in loop.log if o.phase is Phase.TOUCHDOWN and o.t_s > ugv.t_brake_s + 0.4]
+        assert late, "the touchdown ended too soon for the test"
+        o = late[-1]
+        reported_vn = ugv(o.t_s)[1][0]
+        assert bool(abs(o.vel_ned_m_s[0] - reported_vn) > 0.3) == off, (check, o.vel_ned_m_s, reported_vn)

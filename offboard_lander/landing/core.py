@@ -577,6 +577,11 @@ class LandingCore:
                 if t - self._blind_since > p.blind_max_s:
                     self._retry(t, f"blind for {p.blind_max_s} s below {p.blind_height_m} m")
                     return self._on_reacquire(t, inputs, est)
+                mismatch = self._blind_mismatch_m_s(t, inputs.ugv, est)
+                if mismatch is not None:  # the estimate flown blind is wrong (the UGV brakes or turns)
+                    self._retry(t, f"blind at {h:.2f} m and the UGV reports a velocity {mismatch:.2f} m/s "
+                                   "off the estimate")  # fmt: skip
+                    return self._on_reacquire(t, inputs, est)
                 return (
                     vn,
                     ve,
@@ -589,6 +594,14 @@ class LandingCore:
         self._blind_since = None
         vz = self._descent_speed(h) if math.hypot(*err) <= p.descent_pause_error_m else 0.0
         return (vn, ve, vz), Request.NONE
+
+    def _blind_mismatch_m_s(self, t: float, ugv: UgvReport | None, est) -> float | None:
+        """How far the UGV's own fresh velocity report is from the estimate, when further than
+        blind_velocity_mismatch_m_s: the blind segment flies on the estimate, so it must still hold."""
+        if est is None or ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t, ugv):
+            return None
+        off = math.hypot(est.vel_ne_m_s[0] - ugv.vel_ned_m_s[0], est.vel_ne_m_s[1] - ugv.vel_ned_m_s[1])
+        return off if off > self.p.blind_velocity_mismatch_m_s else None
 
     def _descent_speed(self, h: float | None) -> float:
         """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,
@@ -614,6 +627,8 @@ class LandingCore:
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         ff, _ = self._track(t, uav, est)  # keep correcting to the last centimetre
+        if not self._fresh(t) and self._blind_mismatch_m_s(t, inputs.ugv, est) is not None:
+            ff = inputs.ugv.vel_ned_m_s[:2]  # blind, and the estimate is off: the UGV's own velocity alone
         down = (ff[0], ff[1], p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:

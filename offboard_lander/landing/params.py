@@ -132,7 +132,10 @@ class LandingParams(BaseModel):
     tag_timeout_s: Pos = 0.25  # an observation older than this is not fresh
     coast_s: NonNeg = 1.0  # fly on the estimate this long before calling the tag lost
     blind_height_m: NonNeg = 0.35  # below this the descent goes on blind ...
-    blind_max_s: NonNeg = 2.0  # ... for at most this long
+    blind_max_s: NonNeg = 2.0  # ... for at most this long,
+    blind_velocity_mismatch_m_s: Pos = (
+        0.3  # ... and while the UGV's own velocity is this close to the estimate
+    )
     reacquire_climb_m_s: Pos = 1.0
     reacquire_timeout_s: Pos = 20.0
     max_retries: Annotated[int, Field(ge=0)] = 3
