@@ -103,9 +103,9 @@ async def land_on_ugv(
         while True:
             st = uav.state()
             stale.check(st)
-            vision.poses.add(  # a late state dead-reckoned to its stamp, as the core flies it
-                VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, core.pose_ned_m(_core_state(st)))
-            )
+            uav_st = _core_state(st)
+            pose_ned_m = core.pose_ned_m(uav_st)  # a late state dead-reckoned to its stamp, as flown
+            vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, pose_ned_m))
             ugv_st = ugv.state()
             report = ugv_report(st, ugv_st, cfg.deck_height_m)
             fresh = st.t_s - report.t_s <= cfg.params.ugv_stale_s  # stale, it points nowhere useful:
@@ -113,7 +113,7 @@ async def land_on_ugv(
             vision.expect(prediction)  # None: the whole frame is searched
             tags = tuple(inbox)
             inbox.clear()
-            inputs = LandingInputs(_core_state(st), report, tags)
+            inputs = LandingInputs(uav_st, report, tags)
             out = core.step(inputs, st.t_s)
             in_time = clock.now() <= deadline
             if out.request is Request.NONE and in_time:  # on the tick; the bookkeeping after it

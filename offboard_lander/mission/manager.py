@@ -114,10 +114,7 @@ class MissionManager:
             raise LanderError(f"the mission is already ending: the emergency runs ({self.result.reason})")
         if name in ("abort", "land"):
             why = "aborted by command" if name == "abort" else "emergency land by command"
-            self._stop = (Outcome.ABORTED, why, "land" if name == "land" else "emergency")
-            self._interrupt()
-            self._running.set()
-            self._changed.set()
+            self._end(Outcome.ABORTED, why, "land" if name == "land" else "emergency")
             return why
         if name == "pause":
             if not self._running.is_set():
@@ -149,10 +146,7 @@ class MissionManager:
         Once the run is ending, its emergency completes: a further one only stops the wait for the
         touchdown (PX4 finishes the landing it was given)."""
         if self._stop is None and not self._in_emergency:
-            self._stop = (Outcome.INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)", "interrupt")
-            self._interrupt()
-            self._running.set()
-            self._changed.set()
+            self._end(Outcome.INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)", "interrupt")
             return
         if self._landing_wait is not None and not self._landing_wait.done():
             self._landing_wait.cancel()
@@ -171,6 +165,14 @@ class MissionManager:
         """The action the robot is running, or idle."""
         queue = self._queues[robot]
         return queue[0].action if robot in self._current and queue else "idle"
+
+    def _end(self, outcome: Outcome, reason: str, how: str) -> None:
+        """End the run: the current actions are interrupted, waiting robots let go, and ``_run`` runs
+        the emergency ``how`` ("land", "emergency", "interrupt" or "takeover")."""
+        self._stop = (outcome, reason, how)
+        self._interrupt()
+        self._running.set()
+        self._changed.set()
 
     def _interrupt(self) -> None:
         for task in self._current.values():
@@ -257,10 +259,7 @@ class MissionManager:
                 with contextlib.suppress(LanderError):
                     v.state()  # the guard looks at the mode
                 if v.taken_over is not None and self._stop is None and not self._in_emergency:
-                    self._stop = (Outcome.TAKEN_OVER, str(v.taken_over), "takeover")
-                    self._interrupt()
-                    self._running.set()
-                    self._changed.set()
+                    self._end(Outcome.TAKEN_OVER, str(v.taken_over), "takeover")
             await self.clock.sleep_until(self.clock.now() + TAKEOVER_POLL_S)
 
     async def _robot(self, robot: str) -> None:

@@ -126,8 +126,7 @@ class GuardedVehicle:
     # -- commands ---------------------------------------------------------------------------------
     async def _mode_command(self, what: str, call: Callable[[], Awaitable[None]]) -> None:
         """A command that changes the mode: the vehicle may be in its old mode until it has switched."""
-        self._refuse_if_taken_over(what)
-        st = self.state()
+        st = self.state()  # the guard looks at the mode first
         self._refuse_if_taken_over(what)
         before = (self._allowed, self._target)
         self._target = MODES_AFTER[what]
