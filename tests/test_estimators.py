@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from offboard_lander.landing.estimators import FixResult, KalmanTracker, PaperLeastSquares
+from offboard_lander.landing.estimators import FixResult, KalmanTracker, ManoeuvreDetector, PaperLeastSquares
 
 LATENCY_S = 0.035  # a frame's capture to its fix reaching the tracker (tests/landing_loop.py)
 
@@ -181,3 +181,22 @@ def test_a_restarted_track_keeps_its_velocity():
         v = kf.estimate(t[-1]).vel_ne_m_s
         errors.append(math.hypot(v[0] - 0.4, v[1]))
     assert math.sqrt(np.mean(np.square(errors))) < 0.45  # before: 0.83 m/s RMS
+
+
+def test_a_manoeuvre_is_a_fast_change_of_the_reported_velocity_not_its_bias_nor_a_turn():
+    def run(vel, t_end=6.0, dt=0.1):
+        det = ManoeuvreDetector(accel_m_s2=0.3, window_s=0.3)
+        return [(t, det.update(t, *vel(t))) for t in np.arange(0.0, t_end, dt)]
+
+    biased = run(lambda t: (1.0 + 0.05 + 0.01 * t, 0.0))  # a constant speed, a drifting bias
+    assert not any(a for _, a in biased)
+    turn = run(lambda t: (math.cos(0.1 * t), math.sin(0.1 * t)))  # 1 m/s on a 10 m radius: 0.1 m/s^2
+    assert not any(a for _, a in turn)
+    braking = run(lambda t: (max(0.0, 1.0 - 1.0 * max(t - 2.0, 0.0)), 0.0))  # 1 m/s^2 from t = 2 s
+    active = [t for t, a in braking if a]
+    assert active and 2.0 < active[0] <= 2.25 and active[-1] < 3.5, active
+    det = ManoeuvreDetector(accel_m_s2=0.3, window_s=0.3)
+    det.update(0.0, 1.0, 0.0)
+    assert not det.update(0.05, 0.0, 0.0)  # one report's jump over a too-short record: not yet
+    assert det.update(0.2, 0.0, 0.0) and det.update(0.2, 5.0, 0.0)  # the same report again: unchanged
+    assert not det.update(1.0, 0.0, 0.0)  # a gap: starts over

@@ -721,15 +721,36 @@ def _blind_brake(**overrides) -> Loop:
     return loop
 
 
-def test_blind_in_the_last_centimetres_a_braking_ugv_is_not_landed_on_blind():
-    """The UGV's own velocity report contradicts the estimate flown blind: re-acquire (or, in the
-    touchdown, fly the UGV's reported velocity), instead of landing where the estimate says."""
-    blind = _blind_brake(blind_velocity_mismatch_m_s=1e9)  # the check off: lands on the stale estimate
+OFF = {"blind_velocity_mismatch_m_s": 1e9, "ugv_manoeuvre_accel_m_s2": 1e9}  # both checks off
+
+
+@pytest.mark.parametrize(
+    "check, said",
+    [("blind_velocity_mismatch_m_s", "off the estimate"), ("ugv_manoeuvre_accel_m_s2", "the UGV manoeuvres")],
+)
+def test_blind_in_the_last_centimetres_a_braking_ugv_is_not_landed_on_blind(check, said):
+    """The UGV's own velocity reports contradict the estimate flown blind (a velocity off it, or a
+    manoeuvre: either check alone): go around, instead of landing where the estimate says."""
+    blind = _blind_brake(**OFF)  # both off: lands on the stale estimate
     assert blind.touchdown_error_m > 0.15, blind.touchdown_error_m
-    loop = _blind_brake()
-    said = [tr.reason for tr in loop.core.transitions]
-    assert any("UGV reports a velocity" in r and "off the estimate" in r for r in said), said
-    assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, (loop.touchdown_error_m, said)
+    loop = _blind_brake(**{k: v for k, v in OFF.items() if k != check})
+    reasons = [tr.reason for tr in loop.core.transitions]
+    assert any(said in r for r in reasons), reasons
+    assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, (loop.touchdown_error_m, reasons)
+
+
+def test_a_ugv_that_brakes_under_the_last_centimetres_is_gone_around_even_with_the_tag_in_view():
+    """Vision lags a brake by a second and the touchdown is flown blind: a manoeuvre the UGV reports
+    below blind_height_m sends the UAV around while the tag is still seen."""
+    ugv = Braking(1.0, 1.0)
+    loop = Loop(preset("default"), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    ugv.t_brake_s = loop.t
+    loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    (go_around,) = [tr for tr in loop.core.transitions if "the UGV manoeuvres" in tr.reason]
+    assert go_around.t_s < ugv.t_brake_s + 0.2, (go_around.t_s, ugv.t_brake_s)
+    assert go_around.new is Phase.REACQUIRE
+    assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, loop.touchdown_error_m
 
 
 def _touchdown_brake(**overrides) -> tuple[Loop, Braking]:
@@ -743,10 +764,10 @@ def _touchdown_brake(**overrides) -> tuple[Loop, Braking]:
 
 
 def test_blind_in_the_touchdown_a_contradicted_estimate_gives_way_to_the_ugvs_own_velocity():
-    for check, off in ((1e9, True), (0.3, False)):
-        loop, ugv = _touchdown_brake(blind_velocity_mismatch_m_s=check)
+    for checks, off in ((OFF, True), ({"ugv_manoeuvre_accel_m_s2": 1e9}, False), ({}, False)):
+        loop, ugv = _touchdown_brake(**checks)
         late = [o for o in loop.log if o.phase is Phase.TOUCHDOWN and o.t_s > ugv.t_brake_s + 0.4]
         assert late, "the touchdown ended too soon for the test"
         o = late[-1]
         reported_vn = ugv(o.t_s)[1][0]
-        assert bool(abs(o.vel_ned_m_s[0] - reported_vn) > 0.3) == off, (check, o.vel_ned_m_s, reported_vn)
+        assert bool(abs(o.vel_ned_m_s[0] - reported_vn) > 0.3) == off, (checks, o.vel_ned_m_s, reported_vn)

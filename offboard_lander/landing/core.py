@@ -30,7 +30,15 @@ from dataclasses import dataclass
 
 from ..vision.transform import TagObservation
 from .controller import HorizontalPid, vertical_velocity
-from .estimators import FixResult, FrameJumpDetector, JumpKind, KalmanTracker, PaperLeastSquares, UgvEstimate
+from .estimators import (
+    FixResult,
+    FrameJumpDetector,
+    JumpKind,
+    KalmanTracker,
+    ManoeuvreDetector,
+    PaperLeastSquares,
+    UgvEstimate,
+)
 from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
 CLIMB_MAX_M_S = 1.5
@@ -138,6 +146,7 @@ class LandingCore:
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
         self._fused_t = -math.inf
+        self._manoeuvre = ManoeuvreDetector(params.ugv_manoeuvre_accel_m_s2, params.ugv_manoeuvre_window_s)
         self._pending: Transition | None = None
         self._notes: list[str] = []  # for this tick's output
         self._ugv_stale_since: float | None = None
@@ -315,18 +324,7 @@ class LandingCore:
         self._say_rejections(t_s)
         if inputs.ugv is not None and self._deck_down_m is None:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
-        ugv = inputs.ugv
-        if (
-            self.p.fuse_ugv_velocity
-            and isinstance(self.estimator, KalmanTracker)
-            and ugv is not None
-            and ugv.vel_ned_m_s is not None
-            and not self._ugv_stale(t_s, ugv)  # a stale report's velocity is not news
-            and ugv.t_s >= self._fused_t + self.p.ugv_velocity_period_s
-        ):  # its errors are correlated in time: fused at a low rate, as independent samples
-            self._fused_t = ugv.t_s
-            v = ugv.vel_ned_m_s
-            self.estimator.fuse_velocity(t_s, v[0], v[1], self.p.ugv_velocity_sigma_m_s)
+        self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
         est = self.estimator.estimate(t_s)
         handler = getattr(self, f"_on_{self.phase.value}")
@@ -344,6 +342,21 @@ class LandingCore:
         return LandingOutput(
             t_s, self.phase, vel, yaw, request, err, self._height(uav), est, tr, self._fresh(t_s), note
         )
+
+    def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
+        """The UGV's own velocity report: into the tracker as a measurement (its errors are
+        correlated in time: at a low rate, as independent samples), and to the manoeuvre detector."""
+        p = self.p
+        if not isinstance(self.estimator, KalmanTracker):
+            return
+        if ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t_s, ugv):  # a stale report is not news
+            self._manoeuvre.reset()
+            return
+        v = ugv.vel_ned_m_s
+        if p.fuse_ugv_velocity and ugv.t_s >= self._fused_t + p.ugv_velocity_period_s:
+            self._fused_t = ugv.t_s
+            self.estimator.fuse_velocity(t_s, v[0], v[1], p.ugv_velocity_sigma_m_s)
+        self._manoeuvre.update(ugv.t_s, v[0], v[1])
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True):
         err = self._error(uav, est) or (0.0, 0.0)
@@ -571,16 +584,16 @@ class LandingCore:
             self._go(t, Phase.TOUCHDOWN, f"{clearance:.2f} m above the deck")
             return self._on_touchdown(t, inputs, est)
         (vn, ve), err = self._track(t, uav, est)
+        if h is not None and h < p.blind_height_m:
+            why = self._estimate_contradicted(t, inputs.ugv, est)
+            if why is not None:  # the estimate the last centimetres fly on is wrong: go around
+                self._retry(t, f"at {h:.2f} m {why}")
+                return self._on_reacquire(t, inputs, est)
         if not self._fresh(t):
             if h is not None and h < p.blind_height_m:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
                     self._retry(t, f"blind for {p.blind_max_s} s below {p.blind_height_m} m")
-                    return self._on_reacquire(t, inputs, est)
-                mismatch = self._blind_mismatch_m_s(t, inputs.ugv, est)
-                if mismatch is not None:  # the estimate flown blind is wrong (the UGV brakes or turns)
-                    self._retry(t, f"blind at {h:.2f} m and the UGV reports a velocity {mismatch:.2f} m/s "
-                                   "off the estimate")  # fmt: skip
                     return self._on_reacquire(t, inputs, est)
                 return (
                     vn,
@@ -595,13 +608,18 @@ class LandingCore:
         vz = self._descent_speed(h) if math.hypot(*err) <= p.descent_pause_error_m else 0.0
         return (vn, ve, vz), Request.NONE
 
-    def _blind_mismatch_m_s(self, t: float, ugv: UgvReport | None, est) -> float | None:
-        """How far the UGV's own fresh velocity report is from the estimate, when further than
-        blind_velocity_mismatch_m_s: the blind segment flies on the estimate, so it must still hold."""
+    def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
+        """Why the UGV's own fresh velocity reports say the estimate is wrong, if they do: the UGV
+        manoeuvres (a brake, a start: the estimate lags it), or its velocity is further than
+        blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate."""
         if est is None or ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t, ugv):
             return None
+        if self._manoeuvre.active:
+            return "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
         off = math.hypot(est.vel_ne_m_s[0] - ugv.vel_ned_m_s[0], est.vel_ne_m_s[1] - ugv.vel_ned_m_s[1])
-        return off if off > self.p.blind_velocity_mismatch_m_s else None
+        if off > self.p.blind_velocity_mismatch_m_s:
+            return f"the UGV reports a velocity {off:.2f} m/s off the estimate"
+        return None
 
     def _descent_speed(self, h: float | None) -> float:
         """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,
@@ -627,8 +645,8 @@ class LandingCore:
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         ff, _ = self._track(t, uav, est)  # keep correcting to the last centimetre
-        if not self._fresh(t) and self._blind_mismatch_m_s(t, inputs.ugv, est) is not None:
-            ff = inputs.ugv.vel_ned_m_s[:2]  # blind, and the estimate is off: the UGV's own velocity alone
+        if self._estimate_contradicted(t, inputs.ugv, est) is not None:
+            ff = inputs.ugv.vel_ned_m_s[:2]  # a brake at the deck: the UGV's own velocity
         down = (ff[0], ff[1], p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:

@@ -331,6 +331,38 @@ class KalmanTracker:
         return UgvEstimate(t_s, pos, (self.vn, self.ve), sigma, self.n, converged)
 
 
+class ManoeuvreDetector:
+    """Whether the UGV is manoeuvring: its own velocity reports changing faster than ``accel_m_s2``
+    over the last ``window_s`` (a brake, a start; a 1 m/s turn of 10 m radius, at 0.1 m/s^2, is not
+    one). The difference of two reports: their slow bias cancels in it. Fed the reports in time
+    order; a gap longer than ``window_s`` between them starts over."""
+
+    def __init__(self, accel_m_s2: float, window_s: float):
+        self.accel_m_s2 = accel_m_s2
+        self.window_s = window_s
+        self.active = False
+        self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
+
+    def reset(self) -> None:
+        self._reports.clear()
+        self.active = False
+
+    def update(self, t_s: float, vn: float, ve: float) -> bool:
+        r = self._reports
+        if r and t_s <= r[-1][0]:
+            return self.active  # the same report again (or an older one)
+        if r and t_s - r[-1][0] > self.window_s:
+            r.clear()
+        r.append((t_s, vn, ve))
+        while t_s - r[0][0] > self.window_s:
+            r.popleft()
+        span_s = t_s - r[0][0]
+        # too short a record tells a manoeuvre from noise no better than a single report
+        accel = math.hypot(vn - r[0][1], ve - r[0][2]) / span_s if span_s >= 0.5 * self.window_s else 0.0
+        self.active = accel > self.accel_m_s2
+        return self.active
+
+
 class JumpKind(enum.StrEnum):
     NEW = "new"  # a jump seen in the latest state: shift by it now
     REFINED = "refined"  # the states after it put the last jump elsewhere: shift by the difference

@@ -104,6 +104,11 @@ class LandingParams(BaseModel):
     fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...
     ugv_velocity_sigma_m_s: Pos = 0.2  # ... as a measurement this noisy ...
     ugv_velocity_period_s: Pos = 0.2  # ... at most this often
+    # the UGV manoeuvres (its reported velocity changes faster than this over the window: a brake, a
+    # start) while the UAV is below blind_height_m: the estimate the last centimetres fly on is
+    # wrong (vision alone lags a brake by a second): go around; in TOUCHDOWN, fly its velocity
+    ugv_manoeuvre_accel_m_s2: Pos = 0.3
+    ugv_manoeuvre_window_s: Pos = 0.3  # (the change over the window is what counts, not its noise)
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
     # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds
