@@ -103,14 +103,29 @@ def main(verbose: int) -> None:
     is_flag=True,
     help="Record setpoint arrival times; the report gets the stream's rate and jitter.",
 )
+@click.option(
+    "--external-uav", "external_url", metavar="udpout:HOST:PORT",
+    help="The UAV is a real PX4 SITL (SIH) reached on its GCS link (px4-sitl instance N: "
+    "udpout:127.0.0.1:<18570+N>): serve the UGV and the camera from its ground truth.",
+)  # fmt: skip
+@click.option(
+    "--external-uav-sysid", type=click.IntRange(1, 255), help="The external PX4's system id (default: found)."
+)
 def sim(
     world_path, report_path, duration, uav_port, ugv_port, gcs_port, camera_port, no_camera, host, bind_host,
-    record_setpoints,
+    record_setpoints, external_url, external_uav_sysid,
 ) -> None:  # fmt: skip
-    """Run the built-in simulator in real time: a PX4 quadrotor and a PX4 rover on MAVLink."""
+    """Run the built-in simulator in real time: a PX4 quadrotor and a PX4 rover on MAVLink.
+
+    \b
+    offboard-lander sim                                   # both vehicles simulated
+    offboard-lander sim --world sim_autopilot/worlds/px4_sitl.yaml \\
+        --external-uav udpout:127.0.0.1:18572 --ugv-port 14600   # the UAV: PX4 SITL instance 2
+    """
     from sim_autopilot.errors import SimError
+    from sim_autopilot.external_uav import parse_external_url
     from sim_autopilot.mavlink.server import Ports
-    from sim_autopilot.serve import connection_banner, serve
+    from sim_autopilot.serve import ExternalUavSpec, connection_banner, serve
     from sim_autopilot.world_file import load_world
 
     host = _host(host, "--host")
@@ -125,6 +140,15 @@ def sim(
         _fail(f"--report: folder {report_path.parent} does not exist")
     camera = None if no_camera else camera_port
     ports = Ports(uav=uav_port, ugv=ugv_port, gcs=gcs_port, camera=camera, host=host, bind_host=bind_host)
+    external = None
+    if external_url is not None:
+        try:
+            parse_external_url(external_url)
+        except SimError as err:
+            _fail(str(err))
+        external = ExternalUavSpec(external_url, external_uav_sysid)
+    elif external_uav_sysid is not None:
+        _fail("--external-uav-sysid: only with --external-uav")
 
     def ready(server) -> None:
         for line in connection_banner(ports, server):
@@ -133,7 +157,7 @@ def sim(
         sys.stdout.flush()
 
     try:
-        report = run_realtime(serve(config, ports, duration, report_path, record_setpoints, ready))
+        report = run_realtime(serve(config, ports, duration, report_path, record_setpoints, ready, external))
     except OSError as err:
         _fail(f"cannot open the simulator's sockets: {err.strerror or err}", EXIT_FAILED)
     except SimError as err:
@@ -257,6 +281,14 @@ def _run_cancellable(run, realtime_priority: bool = True):
     "--camera", help="The camera: an MJPEG URL, a device, a file, a folder (default: the mission's)."
 )
 @click.option(
+    "--system-id", type=click.IntRange(1, 255), help="The UAV's system id (default: the mission's; px4-sitl "
+    "instance N: N+1).",
+)  # fmt: skip
+@click.option(
+    "--deck-height", "deck_height_m", type=click.FloatRange(min=0), metavar="M",
+    help="The deck's top above the UGV's GPS altitude (default: the mission's; 0 for a pad on the ground).",
+)  # fmt: skip
+@click.option(
     "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
 )
 @click.option(
@@ -267,14 +299,17 @@ def _run_cancellable(run, realtime_priority: bool = True):
     "--normal-priority", is_flag=True,
     help="Keep the setpoint path at normal priority (default: SCHED_FIFO where permitted).",
 )  # fmt: skip
-def fly(mission_path, connection, ugv_url, camera, log_path, command_port, normal_priority) -> None:
+def fly(
+    mission_path, connection, ugv_url, camera, system_id, deck_height_m, log_path, command_port,
+    normal_priority,
+) -> None:  # fmt: skip
     """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
     from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
     from .mission.vision import vision_pipeline
 
     mission = _load_mission_or_exit(mission_path)
     try:
-        mission = with_links(mission, connection, ugv_url, camera)
+        mission = with_links(mission, connection, ugv_url, camera, system_id, deck_height_m)
         if needs_camera(mission):
             camera_source(mission)  # a specification that cannot be a camera fails here,
             vision_pipeline(mission).close()  # and so do a bad calibration file and marker table

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .clock import LoopClock
+from .errors import LinkError
 from .flightlog import FlightLog
 from .interrupts import Interrupts
 from .landing.core import LandingInputs, LandingOutput
@@ -43,19 +44,31 @@ class FlyOptions:
     realtime_priority: bool = True  # MAVSDK's threads under SCHED_FIFO where permitted (``sched``)
 
 
-def with_links(mission: Mission, connection: str | None, ugv: str | None, camera: str | None) -> Mission:
-    """The mission with the command line's URLs in place of its own (each checked: LinkError)."""
+def with_links(
+    mission: Mission, connection: str | None, ugv: str | None, camera: str | None,
+    system_id: int | None = None, deck_height_m: float | None = None,
+) -> Mission:  # fmt: skip
+    """The mission with the command line's URLs (each checked: LinkError), the UAV's system id and
+    the deck height in place of its own."""
     uav_update: dict = {}
     if connection:
         uav_update["connection"] = connection
     if camera:
         uav_update["camera"] = mission.uav.camera.model_copy(update={"url": camera})
+    if system_id is not None:
+        uav_update["system_id"] = system_id
     m = mission.model_copy(update={"uav": mission.uav.model_copy(update=uav_update)})
+    ugv_update: dict = {}
     if ugv:
-        m = m.model_copy(update={"ugv": m.ugv.model_copy(update={"connection": ugv})})
+        ugv_update["connection"] = ugv
+    if deck_height_m is not None:
+        ugv_update["deck_height_m"] = deck_height_m
+    m = m.model_copy(update={"ugv": m.ugv.model_copy(update=ugv_update)})
     check_url(m.uav.connection)
     if needs_ugv(m):
         check_url(m.ugv.connection)
+        if m.uav.system_id == m.ugv.system_id:
+            raise LinkError(f"the UAV and the UGV both have system id {m.uav.system_id}: they must differ")
     return m
 
 

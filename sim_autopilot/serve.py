@@ -8,19 +8,40 @@ import contextlib
 import logging
 import signal
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import SimError
+from .external_uav import ExternalUav, GroundTruthLink, parse_external_url
+from .geo import GeoPoint
 from .mavlink.server import Ports, SimServer
 from .world import World
-from .world_file import WorldConfig
+from .world_file import Home, WorldConfig
 
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True, slots=True)
+class ExternalUavSpec:
+    """A real PX4 as the UAV: its GCS link (``udpout:HOST:PORT``) and, if known, its system id."""
+
+    url: str
+    sysid: int | None = None
+    connect_timeout_s: float = 15.0
+
+
 def connection_banner(ports: Ports, server: SimServer | None = None) -> list[str]:
+    ext = server.world.external_uav if server is not None else None
+    ugv_sysid = int(server.world.ugv.params["MAV_SYS_ID"]) if server is not None else 2
+    if ext is None:
+        uav = f"UAV  system 1 (PX4 quadrotor): sends to {ports.host}:{ports.uav}  -> MAVSDK: udpin://0.0.0.0:{ports.uav}"
+    else:
+        host, port = ext.link.peer
+        uav = f"UAV  system {ext.link.sysid} (external PX4): its ground truth read from udpout:{host}:{port}"
     lines = [
-        f"UAV  system 1 (PX4 quadrotor): sends to {ports.host}:{ports.uav}  -> MAVSDK: udpin://0.0.0.0:{ports.uav}",
-        f"UGV  system 2 (PX4 rover):     sends to {ports.host}:{ports.ugv}  -> MAVSDK: udpin://0.0.0.0:{ports.ugv}",
+        uav,
+        f"UGV  system {ugv_sysid} (PX4 rover):     sends to {ports.host}:{ports.ugv}  -> MAVSDK: "
+        f"udpin://0.0.0.0:{ports.ugv}",
     ]
     if ports.gcs:
         lines.append(f"GCS  both systems also to {ports.host}:{ports.gcs} (QGroundControl)")
@@ -36,8 +57,31 @@ async def serve(
     report_path: Path | None = None,
     record_setpoints: bool = False,
     on_ready: Callable[[SimServer], None] | None = None,
+    external: ExternalUavSpec | None = None,
 ) -> dict:
-    server = SimServer(World(config), ports, record_setpoints=record_setpoints)
+    async with contextlib.AsyncExitStack() as stack:
+        external_uav = None
+        if external is not None:
+            link = GroundTruthLink(*parse_external_url(external.url), external.sysid)
+            await link.open()
+            stack.push_async_callback(link.close)
+            first = await link.first_sample(external.connect_timeout_s)
+            ugv_sysid = config.ugv.params.get("MAV_SYS_ID", 2)
+            if link.sysid == ugv_sysid:
+                raise SimError(
+                    f"the external PX4 has system id {link.sysid}, the simulated UGV's: start PX4 as another "
+                    "instance (px4-sitl start --instance 2: system id 3) or set ugv.params.MAV_SYS_ID"
+                )
+            home = Home(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_amsl_m=first.alt_m)
+            config = config.model_copy(update={"home": home})  # the UAV stands on the pad at PX4's home
+            external_uav = ExternalUav(link, GeoPoint(home.lat_deg, home.lon_deg, home.alt_amsl_m))
+            log.info("external UAV: PX4 system %s, home %s", link.sysid, home)
+        world = World(config, external_uav)
+        return await _serve(world, ports, duration_s, report_path, record_setpoints, on_ready)
+
+
+async def _serve(world, ports, duration_s, report_path, record_setpoints, on_ready) -> dict:
+    server = SimServer(world, ports, record_setpoints=record_setpoints)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

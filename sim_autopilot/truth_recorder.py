@@ -113,7 +113,7 @@ class TruthRecorder:
             "sim_time_s": round(w.time_s, 4),
             "seed": w.config.seed,
             "uav": {
-                "airframe": str(w.config.uav.airframe),
+                "airframe": str(w.config.uav.airframe) if w.external_uav is None else "external PX4",
                 "trajectory": self.uav.as_dict(),
                 "liftoffs_s": self.liftoffs_s,
                 "touchdowns": [asdict(t) for t in self.touchdowns],

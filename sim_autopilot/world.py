@@ -15,6 +15,7 @@ from .airframes import airframe
 from .camera.camera import DownwardCamera
 from .errors import SimError
 from .estimator_error import EstimatorError, EstimatorErrorConfig
+from .external_uav import ExternalUav
 from .geo import GeoPoint
 from .multicopter import Multicopter, Surface
 from .params import Params
@@ -30,7 +31,10 @@ GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is
 
 
 class World:
-    def __init__(self, config: WorldConfig):
+    """``external_uav``: the UAV is a real PX4 (external_uav.py) that flies itself; the world
+    follows its ground truth instead of simulating it, and serves only the UGV and the camera."""
+
+    def __init__(self, config: WorldConfig, external_uav: ExternalUav | None = None):
         if config.physics_hz % CONTROL_HZ:
             raise SimError(f"physics_hz {config.physics_hz} is not a multiple of {CONTROL_HZ} Hz")
         self.config = config
@@ -64,6 +68,19 @@ class World:
         ugv_params = Params(overrides={"MAV_SYS_ID": 2, "MAV_TYPE": 10, **u.params})
         self.ugv = Px4Rover(self.ugv_body, ugv_params, EstimatorError(gps, rngs[0]), script)
 
+        self.external_uav = external_uav
+        if external_uav is not None:
+            self.uav = self.uav_body = external_uav
+        else:
+            self._build_uav(config, shape, rngs[1])
+        w = config.wind
+        self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
+        self.recorder = TruthRecorder(self)
+        self._motion_start = u.motion.start if u.motion else None
+        self._camera_rng = rngs[3]
+        self._camera: DownwardCamera | None = None
+
+    def _build_uav(self, config: WorldConfig, shape: UgvShape, rng: np.random.Generator) -> None:
         a = config.uav
         frame = airframe(a.airframe)
         if a.start.on_ugv:
@@ -76,14 +93,8 @@ class World:
         self.uav_body.truth.surface = self._surface_at(start[0], start[1])
         est = EstimatorErrorConfig(**a.estimator_error.model_dump())
         self.uav = Px4Multicopter(
-            frame, uav_params, self.uav_body, EstimatorError(est, rngs[1]), a.ready_after_s, a.healthy
+            frame, uav_params, self.uav_body, EstimatorError(est, rng), a.ready_after_s, a.healthy
         )
-        w = config.wind
-        self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
-        self.recorder = TruthRecorder(self)
-        self._motion_start = u.motion.start if u.motion else None
-        self._camera_rng = rngs[3]
-        self._camera: DownwardCamera | None = None
 
     @property
     def camera(self) -> DownwardCamera:
@@ -95,6 +106,12 @@ class World:
     @property
     def time_s(self) -> float:
         return self.tick * self.dt
+
+    @property
+    def uav_boot_time_s(self) -> float:
+        """Now on the UAV's boot clock (ATTITUDE.time_boot_ms's time base): the simulation time, or
+        an external PX4's own, at the truth in use."""
+        return self.time_s if self.external_uav is None else self.external_uav.truth_time_s
 
     def _surface_at(
         self, north_m: float, east_m: float, pivot_ned_m: tuple[float, float] | None = None

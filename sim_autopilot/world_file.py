@@ -78,7 +78,7 @@ class UgvShapeSpec(_Strict):
 
     length_m: PositiveFloat = 0.990
     width_m: PositiveFloat = 0.670
-    height_m: PositiveFloat = 0.390
+    height_m: NonNegFloat = 0.390  # 0: a landing pad on the ground
     max_speed_m_s: PositiveFloat = 1.0
     max_accel_m_s2: PositiveFloat = 1.0
     max_yaw_rate_deg_s: PositiveFloat = 115.0

@@ -51,10 +51,14 @@ class Loop:
     # (start, duration) s: from start the UAV's state stops advancing; at the end the state made at the
     # start arrives, stamped with its arrival, one tick later a fresh one (positions true to when made)
     uav_stalls: list[tuple[float, float]] = field(default_factory=list)
+    # (n, e) m/s the UAV drifts off its horizontal setpoints while commanded down faster than 0.5 m/s
+    # (PX4 SITL's SIH quadrotor in a 1.5 m/s descent: 0.2-0.3 m/s)
+    descent_drift_m_s: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
         self.vel = np.zeros(3)
+        self.drift = np.zeros(3)
         self.rng = np.random.default_rng(self.seed)
         self.pending: list[TagObservation] = []
         self.report: UgvReport | None = None
@@ -114,7 +118,9 @@ class Loop:
                 self.vel = np.array([vn, ve, 0.0])
             else:
                 self.vel += (cmd - self.vel) * DT / self.tau_s
-            self.uav_pos = self.uav_pos + self.vel * DT
+            drifting = cmd[2] > 0.5 and not self.landed
+            self.drift = np.array([*self.descent_drift_m_s, 0.0]) if drifting else np.zeros(3)
+            self.uav_pos = self.uav_pos + (self.vel + self.drift) * DT
             if self.uav_pos[2] >= DECK_DOWN_M and not self.landed:
                 dn, de = n - self.uav_pos[0], e - self.uav_pos[1]
                 if abs(dn) < 0.5 and abs(de) < 0.33:
@@ -134,7 +140,8 @@ class Loop:
     def _uav_state(self, t: float) -> UavState:
         """What the state node holds at t: the state made now, unless a stall delays it."""
         tick = round(t / DT)
-        made = UavState(t, tuple(self.uav_pos + self.frame_offset(t)), tuple(self.vel), 0.0, self.landed)
+        vel = tuple(self.vel + self.drift)
+        made = UavState(t, tuple(self.uav_pos + self.frame_offset(t)), vel, 0.0, self.landed)
         self._made[tick] = made
         self._made.pop(tick - 100, None)
         for start, duration in self.uav_stalls:

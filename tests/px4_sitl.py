@@ -36,16 +36,32 @@ def require_px4() -> None:
         pytest.skip(f"PX4 SITL not found at {SCRIPT} (set PX4_SITL)")
 
 
-@contextlib.asynccontextmanager
-async def px4_sitl() -> AsyncIterator[Px4]:
-    require_px4()
+_STARTING = asyncio.Lock()
+
+
+async def _start(*args: str) -> tuple[int, str, str]:
     proc = await asyncio.create_subprocess_exec(
-        str(SCRIPT), "start", stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+        str(SCRIPT), "start", *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
     )
     out, err = await asyncio.wait_for(proc.communicate(), 90)
-    if proc.returncode != 0:
-        pytest.fail(f"px4-sitl start failed: {err.decode()[-2000:]}")
-    fields = dict(part.split("=", 1) for part in out.decode().strip().splitlines()[-1].split())
+    return proc.returncode, out.decode(), err.decode()
+
+
+@contextlib.asynccontextmanager
+async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
+    """A PX4 on the first free instance from ``first_instance`` (its system id: instance + 1)."""
+    require_px4()
+    async with _STARTING:  # one at a time: concurrent starts would pick the same free instance
+        if first_instance == 1:
+            rc, out, err = await _start()
+        else:
+            for instance in range(first_instance, 31):
+                rc, out, err = await _start("--instance", str(instance))
+                if rc == 0 or not ("is taken" in err or "already running" in err):
+                    break
+    if rc != 0:
+        pytest.fail(f"px4-sitl start failed: {err[-2000:]}")
+    fields = dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())
     px4 = Px4(
         int(fields["pid"]), int(fields["instance"]), fields["url"], int(fields["sysid"]),
         18570 + int(fields["instance"]),

@@ -1,4 +1,5 @@
-"""The real-time loop: deadlines are never kept early, and waiting never blocks the loop."""
+"""The real-time loop: deadlines are never kept early, and waiting never blocks the loop; and the
+vehicle's clock mapped onto the local one."""
 
 from __future__ import annotations
 
@@ -6,7 +7,11 @@ import asyncio
 import selectors
 import sys
 
+import numpy as np
+import pytest
+
 from offboard_lander.clock import GIL_SWITCH_INTERVAL_S, LoopClock, realtime_loop, run_realtime
+from offboard_lander.vehicle.clock_map import VehicleClockMap
 
 
 def test_run_realtime_waits_in_select_not_epoll():
@@ -60,3 +65,19 @@ def test_threads_hand_the_gil_back_within_a_millisecond_while_it_runs():
     before = sys.getswitchinterval()
     assert run_realtime(main()) == GIL_SWITCH_INTERVAL_S <= 0.001
     assert sys.getswitchinterval() == before  # restored afterwards
+
+
+def test_the_vehicle_clock_is_mapped_through_delays_and_a_drifting_rate():
+    """Attitude stamps arriving 0-30 ms late (least: the offset) on a clock 2 % slow, as PX4 SITL's
+    is: within 3 ms at the newest sample, where the least offset of the window is 40 ms behind."""
+    rng = np.random.default_rng(2)
+    for rate in (1.0, 0.978):
+        m = VehicleClockMap(window_s=2.0)
+        for k in range(3000):  # 30 s at 100 Hz
+            vehicle = k * 0.01
+            m.add(1000.0 + vehicle / rate + rng.exponential(0.006), vehicle)
+        assert m.to_local(29.99) == pytest.approx(1000.0 + 29.99 / rate, abs=0.003), rate
+        assert m.to_local(29.9) == pytest.approx(1000.0 + 29.9 / rate, abs=0.003), rate  # a frame 0.1 s old
+    one = VehicleClockMap()
+    one.add(5.0, 2.0)
+    assert one.known and one.to_local(2.5) == pytest.approx(5.5)

@@ -771,3 +771,22 @@ def test_blind_in_the_touchdown_a_contradicted_estimate_gives_way_to_the_ugvs_ow
         o = late[-1]
         reported_vn = ugv(o.t_s)[1][0]
         assert bool(abs(o.vel_ned_m_s[0] - reported_vn) > 0.3) == off, (checks, o.vel_ned_m_s, reported_vn)
+
+
+def test_a_uav_that_drifts_off_its_setpoints_in_a_fast_descent_is_centred_before_the_last_metre():
+    """PX4 SITL's quadrotor drifts 0.2-0.3 m/s off its horizontal setpoints in a 1.5 m/s descent: the
+    error then stands at drift / kp (0.1 m) into the last metre, and it lands 9 cm off. The cone (the
+    error allowed shrinks with the height) pauses the descent till the PID has centred it."""
+
+    def land(cone):
+        loop = Loop(
+            preset("default", descent_cone_per_m=cone), straight(0.4), seed=1, descent_drift_m_s=(0.0, -0.3)
+        )
+        loop.run(90, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+        return loop
+
+    without, with_cone = land(0.0), land(0.1)
+    assert without.core.phase is Phase.DONE and without.touchdown_error_m > 0.07, without.touchdown_error_m
+    assert with_cone.core.phase is Phase.DONE and with_cone.touchdown_error_m < 0.05, (
+        with_cone.touchdown_error_m
+    )

@@ -605,7 +605,7 @@ class LandingCore:
                 return self._on_reacquire(t, inputs, est)
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
-        vz = self._descent_speed(h) if math.hypot(*err) <= p.descent_pause_error_m else 0.0
+        vz = self._descent_speed(h) if math.hypot(*err) <= self._allowed_error_m(h) else 0.0
         return (vn, ve, vz), Request.NONE
 
     def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
@@ -620,6 +620,13 @@ class LandingCore:
         if off > self.p.blind_velocity_mismatch_m_s:
             return f"the UGV reports a velocity {off:.2f} m/s off the estimate"
         return None
+
+    def _allowed_error_m(self, h: float | None) -> float:
+        """The largest horizontal error the descent goes on with, at height ``h``."""
+        p = self.p
+        if p.descent_cone_per_m <= 0 or h is None:
+            return p.descent_pause_error_m
+        return min(p.descent_pause_error_m, max(p.descent_cone_floor_m, p.descent_cone_per_m * h))
 
     def _descent_speed(self, h: float | None) -> float:
         """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,

@@ -126,7 +126,12 @@ class LandingParams(BaseModel):
     descent_gain_per_s: Pos = 1.0  # ... slower in proportion to the height (a constant time to contact)
     final_descent_speed_m_s: Pos = 0.4  # below final_height_m
     final_height_m: NonNeg = 0.4
-    descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this
+    descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this ...
+    # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints, as
+    # PX4 does in a fast descent, is centred before the last metre; 0: no cone), but never under
+    # descent_cone_floor_m
+    descent_cone_per_m: NonNeg = 0.1
+    descent_cone_floor_m: Pos = 0.04
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
     touchdown_speed_m_s: Pos = 0.3

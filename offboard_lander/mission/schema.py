@@ -145,7 +145,7 @@ class Uav(_Strict):
 class Ugv(_Strict):
     connection: str = "udpin://0.0.0.0:14541"
     system_id: Annotated[int, Field(ge=1, le=255)] = 2
-    deck_height_m: Pos = 0.39
+    deck_height_m: NonNeg = 0.39  # the deck's top above the UGV's GPS altitude (0: a pad on the ground)
     actions: list[UgvAction] = []
 
 

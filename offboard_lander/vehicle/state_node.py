@@ -31,13 +31,13 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from ..clock import Clock
 from ..errors import LinkError
+from .clock_map import VehicleClockMap
 from .interface import GeoPosition, VehicleState
 from .px4_mode import mode_name
 
 log = logging.getLogger(__name__)
 
 STATE_RATE_HZ = 100.0
-OFFSET_WINDOW = 200  # attitude samples: the smallest (receipt - stamp) of these is the clock offset
 ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
@@ -66,7 +66,7 @@ class StateNode:
         self._armable = False
         self._health_ok = False
         self._battery_pct = math.nan
-        self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
+        self._clock_map = VehicleClockMap()  # the vehicle's clock, from the attitude's stamps
         self._texts: deque[tuple[float, str]] = deque(maxlen=20)
         self._heard: set[str] = set()
 
@@ -111,7 +111,7 @@ class StateNode:
         async for a in self.tel.subscribe_attitude_euler():
             self._att = (math.radians(a.roll_deg), math.radians(a.pitch_deg), math.radians(a.yaw_deg))
             if a.timestamp_us:
-                self._offsets.append(self.clock.now() - a.timestamp_us / 1e6)
+                self._clock_map.add(self.clock.now(), a.timestamp_us / 1e6)
 
     async def _position(self) -> None:
         async for p in self.tel.subscribe_position():
@@ -228,10 +228,10 @@ class StateNode:
         )
 
     def local_time(self, t_vehicle_s: float) -> float:
-        """A time on the vehicle's boot clock, on the local clock (the least-delayed attitude sample)."""
-        if not self._offsets:
+        """A time on the vehicle's boot clock, on the local clock (through the attitude's stamps)."""
+        if not self._clock_map.known:
             raise LinkError(f"{self.name}: no timestamped attitude yet to map the vehicle's clock")
-        return t_vehicle_s + min(self._offsets)
+        return self._clock_map.to_local(t_vehicle_s)
 
     def last_status_text(self, since_s: float) -> str | None:
         """The vehicle's latest STATUSTEXT received after ``since_s`` (why it refused, usually)."""

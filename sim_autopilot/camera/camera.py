@@ -94,7 +94,7 @@ class DownwardCamera:
             marker_px=(u, v) if depth > 0 else None,
         )
         self.seq += 1
-        return SimFrame(self.seq, w.time_s, None, truth), render
+        return SimFrame(self.seq, w.uav_boot_time_s, None, truth), render
 
     def _image_motion_px(self, cam: CameraPose, marker: np.ndarray, depth: float) -> tuple[float, float]:
         """How far the marker's image moves during the exposure (from the relative velocity and rates)."""

@@ -117,10 +117,14 @@ class SimServer:
         self.ports = ports
         boot = unix_now_s()
         rates = world.config.telemetry.rates()
-        vehicles = {"uav": (world.uav, 1, MAV_TYPE_QUADROTOR), "ugv": (world.ugv, 2, MAV_TYPE_GROUND_ROVER)}
+        vehicles = {"ugv": (world.ugv, MAV_TYPE_GROUND_ROVER)}
+        if world.external_uav is None:  # a real PX4 speaks for itself
+            vehicles["uav"] = (world.uav, MAV_TYPE_QUADROTOR)
         self.endpoints = {
             name: VehicleEndpoint(
-                TelemetryEncoder(model, sysid, mav_type, world.home, model.origin_ned_m, boot),
+                TelemetryEncoder(
+                    model, int(model.params["MAV_SYS_ID"]), mav_type, world.home, model.origin_ned_m, boot
+                ),
                 rates,
                 record_setpoints,
                 blackouts_s=tuple(
@@ -129,7 +133,7 @@ class SimServer:
                     if f.type == "telemetry_loss" and f.vehicle == name
                 ),
             )
-            for name, (model, sysid, mav_type) in vehicles.items()
+            for name, (model, mav_type) in vehicles.items()
         }
         self._links: dict[str, list[tuple[_Link, tuple]]] = {}
         self.camera_stream = MjpegServer(ports.bind_host, ports.camera) if ports.camera is not None else None
@@ -145,6 +149,8 @@ class SimServer:
             _ = self.world.camera  # build the scene now, not on the first tick of the paced loop
             await self.camera_stream.start()
         for name, port in (("uav", p.uav), ("ugv", p.ugv)):
+            if name not in self.endpoints:
+                continue
             targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
             self._links[name] = []
             for target in targets:
