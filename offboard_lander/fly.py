@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from .clock import LoopClock
 from .errors import LinkError
 from .flightlog import FlightLog
@@ -64,6 +66,12 @@ def with_links(
     if deck_height_m is not None:
         ugv_update["deck_height_m"] = deck_height_m
     m = m.model_copy(update={"ugv": m.ugv.model_copy(update=ugv_update)})
+    try:
+        m = Mission.model_validate(m.model_dump())  # the overrides checked as the file's values are
+    except ValidationError as err:
+        raise LinkError(
+            f"the command line's overrides: {err.errors()[0]['loc']}: {err.errors()[0]['msg']}"
+        ) from None
     check_url(m.uav.connection)
     if needs_ugv(m):
         check_url(m.ugv.connection)

@@ -46,7 +46,9 @@ async def start_px4(script: str) -> dict:
     sys.exit("px4-sitl: no free instance from 2 to 30")
 
 
-async def one_run(script: str, speed_m_s: float, seed: int, folder: Path) -> dict:
+async def one_run(
+    script: str, speed_m_s: float, seed: int, folder: Path, logs: Path | None, mission: Path
+) -> dict:
     data = yaml.safe_load(WORLD.read_text())
     data["seed"] = seed
     data["ugv"]["motion"]["segments"] = [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]
@@ -59,18 +61,26 @@ async def one_run(script: str, speed_m_s: float, seed: int, folder: Path) -> dic
         async with SimProcess(free_udp_port(), free_udp_port(), world=world, extra=extra) as sim:
             sim_t0 = time.monotonic()  # the simulator's clock starts as it says it is ready
             fly = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "offboard_lander", "fly", "--mission", str(MISSION),
+                sys.executable, "-m", "offboard_lander", "fly", "--mission", str(mission),
                 "--connection", px4["url"], "--system-id", px4["sysid"], "--ugv", sim.ugv_url,
                 "--camera", sim.camera_url, "--deck-height", "0", "--command-port", "0", "--normal-priority",
+                *(["--log", str(logs / f"fly_{speed_m_s}_{seed}.csv")] if logs else []),
                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
             )  # fmt: skip
-            lines, land_at = [], None
-            async with asyncio.timeout(300):
-                async for raw in fly.stdout:
-                    lines.append(raw.decode())
-                    if "uav: land_on_ugv" in lines[-1]:
-                        land_at = time.monotonic()
-                rc = await fly.wait()
+            lines, land_at, rc = [], None, None
+            try:
+                async with asyncio.timeout(300):
+                    async for raw in fly.stdout:
+                        lines.append(raw.decode())
+                        if "uav: land_on_ugv" in lines[-1]:
+                            land_at = time.monotonic()
+                    rc = await fly.wait()
+            except TimeoutError:
+                lines.append("mission not over within 300 s: fly stopped\n")
+            finally:
+                if fly.returncode is None:
+                    fly.kill()
+                    await fly.wait()
             await asyncio.sleep(1.0)
             await sim.stop()
         report = sim.report
@@ -81,6 +91,8 @@ async def one_run(script: str, speed_m_s: float, seed: int, folder: Path) -> dic
     first = touchdowns[0] if touchdowns else None
     outcome = next((ln.strip() for ln in reversed(lines) if ln.startswith("mission ")), "no outcome")
     row = {"speed_m_s": speed_m_s, "seed": seed, "rc": rc, "outcome": outcome, "touchdown": first}
+    if logs:
+        (logs / f"fly_{speed_m_s}_{seed}.txt").write_text("".join(lines))
     if first is not None and land_at is not None:  # the simulator's clock runs in real time
         row["land_to_touchdown_s"] = round(first["time_s"] - (land_at - sim_t0), 1)
     return row
@@ -112,22 +124,38 @@ def main() -> None:
     ap.add_argument("--speeds", default="0,0.4,1.0")
     ap.add_argument("--runs", type=int, default=3, help="per speed (world seeds 1..N)")
     ap.add_argument("--out", type=Path, help="write every run as JSON")
+    ap.add_argument(
+        "--overrides",
+        type=json.loads,
+        default={},
+        help="landing overrides, e.g. '{\"descent_cone_per_m\": 0}'",
+    )
+    ap.add_argument("--logs", type=Path, help="write each run's flight log (CSV) and output in this folder")
     args = ap.parse_args()
     if not args.px4_sitl or not Path(args.px4_sitl).is_file():
         sys.exit("error: give the px4-sitl script with --px4-sitl or PX4_SITL")
     speeds = [float(s) for s in args.speeds.split(",")]
+    if args.logs:
+        args.logs.mkdir(parents=True, exist_ok=True)
     git = ["git", "rev-parse", "--short", "HEAD"]
     commit = subprocess.run(git, check=False, capture_output=True, text=True, cwd=ROOT)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        mission = Path(tmp) / "land.yaml"
+        data = yaml.safe_load(MISSION.read_text())
+        data["landing"]["overrides"] = {**(data["landing"].get("overrides") or {}), **args.overrides}
+        mission.write_text(yaml.safe_dump(data))
         for speed in speeds:
             for seed in range(1, args.runs + 1):
-                row = asyncio.run(one_run(args.px4_sitl, speed, seed, Path(tmp)))
+                row = asyncio.run(one_run(args.px4_sitl, speed, seed, Path(tmp), args.logs, mission))
                 td = row["touchdown"] or {}
                 off, on = td.get("marker_distance_m"), td.get("on_ugv_deck")
                 print(f"{speed:.1f} m/s seed {seed}: {row['outcome']}; touchdown {off} m off, on pad {on}")
                 rows.append(row)
-    print(f"\ncommit {commit.stdout.strip()}, {platform.machine()}, {os.cpu_count()} cores, PX4 SITL (SIH)")
+    print(
+        f"\ncommit {commit.stdout.strip()}, {platform.machine()}, {os.cpu_count()} cores, PX4 SITL (SIH)"
+        + (f", landing overrides {args.overrides}" if args.overrides else "")
+    )
     print(table(rows))
     if args.out:
         args.out.write_text(json.dumps(rows, indent=1) + "\n")

@@ -4,7 +4,8 @@ and the UAV's downward camera, and judges the touchdown.
 PX4 with SIH streams its ground truth as HIL_STATE_QUATERNION (PX4's
 ``src/modules/mavlink/streams/HIL_STATE_QUATERNION.hpp`` reads the ``vehicle_*_groundtruth``
 topics SIH publishes), requested here at 100 Hz with MAV_CMD_SET_MESSAGE_INTERVAL over PX4's GCS
-link. PX4 leaves the message's ``time_usec`` at 0, so each sample is stamped on arrival (loopback:
+link. PX4 main of 2025-02 (the SITL these figures come from) leaves the message's ``time_usec`` at
+0, so each sample is stamped on arrival (loopback:
 well under a millisecond) and put on PX4's boot clock through ATTITUDE's ``time_boot_ms``
 (``BootClock``: the least delays, and the drift of PX4 SITL's clock). The camera renders from the
 truth interpolated to each capture instant and stamps the frame on PX4's boot clock, as the lander
@@ -231,12 +232,12 @@ class ExternalUav:
     truth (``control_step``), and ``step`` tells touchdowns and lift-offs from it (SIH's ground)."""
 
     attitude_cmd = None  # nothing here commands PX4
-    origin_ned_m = np.zeros(3)
 
     def __init__(self, link: GroundTruthLink, home: GeoPoint, clock: Callable[[], float] = time.monotonic):
         self.link = link
         self.home = home
         self.clock = clock  # the host's monotonic clock, the samples' arrival stamps
+        self.origin_ned_m = np.zeros(3)
         self.truth = MulticopterTruth()
         self.truth_time_s = 0.0  # PX4's boot time of the truth in use (the camera's capture stamp)
         self._synced = False
@@ -250,6 +251,13 @@ class ExternalUav:
         custom = self.link.custom_mode
         mode = px4_modes.mode_from_custom(custom) if custom is not None else None
         return str(mode) if mode is not None else f"custom_mode {custom}"
+
+    @property
+    def truth_fresh(self) -> bool:
+        """The truth in use is PX4's of at most MAX_EXTRAPOLATE_S ago: a camera may render it (a
+        stalled stream would freeze the UAV in the picture while the UGV drives on)."""
+        s = self.link.samples
+        return self._synced and bool(s) and self.clock() - s[-1].recv_s <= MAX_EXTRAPOLATE_S
 
     def control_step(self, t_s: float, dt_s: float) -> None:
         link = self.link

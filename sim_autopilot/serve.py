@@ -34,7 +34,11 @@ def connection_banner(ports: Ports, server: SimServer | None = None) -> list[str
     ext = server.world.external_uav if server is not None else None
     ugv_sysid = int(server.world.ugv.params["MAV_SYS_ID"]) if server is not None else 2
     if ext is None:
-        uav = f"UAV  system 1 (PX4 quadrotor): sends to {ports.host}:{ports.uav}  -> MAVSDK: udpin://0.0.0.0:{ports.uav}"
+        uav_sysid = int(server.world.uav.params["MAV_SYS_ID"]) if server is not None else 1
+        uav = (
+            f"UAV  system {uav_sysid} (PX4 quadrotor): sends to {ports.host}:{ports.uav}  -> MAVSDK: "
+            f"udpin://0.0.0.0:{ports.uav}"
+        )
     else:
         host, port = ext.link.peer
         uav = f"UAV  system {ext.link.sysid} (external PX4): its ground truth read from udpout:{host}:{port}"

@@ -27,6 +27,14 @@ class Px4:
     url: str  # MAVSDK's: udpin://127.0.0.1:14540+N
     sysid: int
     gcs_port: int  # PX4's GCS link listens here (18570+N)
+    log: Path  # PX4's console log
+
+    def failed_safe(self) -> bool:
+        """PX4 failed safe for a reason of its own, nothing the app did: SIH's sensors timed out on a
+        loaded machine ("No valid data from Baro 0") or its simulated battery ran low. (An offboard
+        loss, the app's doing, is neither.)"""
+        text = self.log.read_text(errors="replace")
+        return "Failsafe activated" in text and ("No valid data from" in text or "battery warning" in text)
 
 
 def require_px4() -> None:
@@ -36,7 +44,7 @@ def require_px4() -> None:
         pytest.skip(f"PX4 SITL not found at {SCRIPT} (set PX4_SITL)")
 
 
-_STARTING = asyncio.Lock()
+_STARTING: dict[asyncio.AbstractEventLoop, asyncio.Lock] = {}  # one per loop (pytest-asyncio's)
 
 
 async def _start(*args: str) -> tuple[int, str, str]:
@@ -51,7 +59,9 @@ async def _start(*args: str) -> tuple[int, str, str]:
 async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
     """A PX4 on the first free instance from ``first_instance`` (its system id: instance + 1)."""
     require_px4()
-    async with _STARTING:  # one at a time: concurrent starts would pick the same free instance
+    lock = _STARTING.setdefault(asyncio.get_running_loop(), asyncio.Lock())
+    async with lock:  # one at a time: concurrent starts would pick the same free instance
+        rc, out, err = 1, "", f"no free instance from {first_instance} to 30"
         if first_instance == 1:
             rc, out, err = await _start()
         else:
@@ -64,7 +74,7 @@ async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
     fields = dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())
     px4 = Px4(
         int(fields["pid"]), int(fields["instance"]), fields["url"], int(fields["sysid"]),
-        18570 + int(fields["instance"]),
+        18570 + int(fields["instance"]), Path(fields["log"]),
     )  # fmt: skip
     try:
         yield px4

@@ -73,11 +73,13 @@ def test_the_vehicle_clock_is_mapped_through_delays_and_a_drifting_rate():
     rng = np.random.default_rng(2)
     for rate in (1.0, 0.978):
         m = VehicleClockMap(window_s=2.0)
+        worst = 0.0
         for k in range(3000):  # 30 s at 100 Hz
             vehicle = k * 0.01
             m.add(1000.0 + vehicle / rate + rng.exponential(0.006), vehicle)
-        assert m.to_local(29.99) == pytest.approx(1000.0 + 29.99 / rate, abs=0.003), rate
-        assert m.to_local(29.9) == pytest.approx(1000.0 + 29.9 / rate, abs=0.003), rate  # a frame 0.1 s old
+            if k > 200 and k % 10 == 0:  # all along, a frame 0.1 s old
+                worst = max(worst, abs(m.to_local(vehicle - 0.1) - (1000.0 + (vehicle - 0.1) / rate)))
+        assert worst < 0.003, (rate, worst)
     one = VehicleClockMap()
     one.add(5.0, 2.0)
     assert one.known and one.to_local(2.5) == pytest.approx(5.5)

@@ -183,20 +183,31 @@ def test_a_restarted_track_keeps_its_velocity():
     assert math.sqrt(np.mean(np.square(errors))) < 0.45  # before: 0.83 m/s RMS
 
 
-def test_a_manoeuvre_is_a_fast_change_of_the_reported_velocity_not_its_bias_nor_a_turn():
-    def run(vel, t_end=6.0, dt=0.1):
-        det = ManoeuvreDetector(accel_m_s2=0.3, window_s=0.3)
-        return [(t, det.update(t, *vel(t))) for t in np.arange(0.0, t_end, dt)]
+def test_a_manoeuvre_is_a_fast_change_of_the_reported_velocity_not_its_bias_noise_nor_a_turn():
+    def run(vel, t_end=6.0, dt=0.1, noise=0.0, seed=0):
+        rng = np.random.default_rng(seed)
+        det = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
+        out = []
+        for t in np.arange(0.0, t_end, dt):
+            vn, ve = vel(t)
+            out.append((t, det.update(t, vn + rng.normal(0, noise), ve + rng.normal(0, noise))))
+        return out
 
     biased = run(lambda t: (1.0 + 0.05 + 0.01 * t, 0.0))  # a constant speed, a drifting bias
     assert not any(a for _, a in biased)
     turn = run(lambda t: (math.cos(0.1 * t), math.sin(0.1 * t)))  # 1 m/s on a 10 m radius: 0.1 m/s^2
     assert not any(a for _, a in turn)
+    for dt, noise in ((0.1, 0.05), (0.01, 0.03), (0.01, 0.05)):  # GPS velocity noise at 10 and 100 Hz
+        noisy = run(lambda t: (1.0, 0.0), t_end=120.0, dt=dt, noise=noise, seed=7)
+        share = sum(a for _, a in noisy) / len(noisy)
+        assert share < 0.002, (dt, noise, share)
     braking = run(lambda t: (max(0.0, 1.0 - 1.0 * max(t - 2.0, 0.0)), 0.0))  # 1 m/s^2 from t = 2 s
     active = [t for t, a in braking if a]
-    assert active and 2.0 < active[0] <= 2.25 and active[-1] < 3.5, active
-    det = ManoeuvreDetector(accel_m_s2=0.3, window_s=0.3)
-    det.update(0.0, 1.0, 0.0)
-    assert not det.update(0.05, 0.0, 0.0)  # one report's jump over a too-short record: not yet
-    assert det.update(0.2, 0.0, 0.0) and det.update(0.2, 5.0, 0.0)  # the same report again: unchanged
-    assert not det.update(1.0, 0.0, 0.0)  # a gap: starts over
+    assert active and 2.0 < active[0] <= 2.5 and active[-1] < 3.8, active
+    noisy_brake = run(lambda t: (max(0.0, 1.0 - max(t - 2.0, 0.0)), 0.0), dt=0.01, noise=0.05, seed=3)
+    assert any(a for t, a in noisy_brake if 2.2 < t < 2.6)
+    det = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
+    for k in range(8):
+        det.update(k * 0.1, 1.0 - 0.2 * k, 0.0)  # 2 m/s^2
+    assert det.active and det.update(0.7, 9.0, 0.0)  # the same report again: unchanged
+    assert not det.update(2.0, 0.0, 0.0)  # a gap: starts over

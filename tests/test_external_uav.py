@@ -3,14 +3,23 @@ camera sees the pad's marker from the truth; touchdowns and lift-offs are told f
 
 from __future__ import annotations
 
+import asyncio
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from sim_autopilot.errors import SimError
-from sim_autopilot.external_uav import BootClock, ExternalUav, TruthSample, parse_external_url, quat_to_matrix
+from sim_autopilot.external_uav import (
+    BootClock,
+    ExternalUav,
+    GroundTruthLink,
+    TruthSample,
+    parse_external_url,
+    quat_to_matrix,
+)
 from sim_autopilot.geo import GeoPoint, ned_to_geo
 from sim_autopilot.rotation import euler_to_matrix, matrix_to_quaternion
 from sim_autopilot.world import World
@@ -127,3 +136,73 @@ def test_the_boot_clock_follows_a_drifting_px4_clock_through_delayed_samples():
         clock.add(host, boot)
     host_now = 500.0 + 100.0 / 0.978
     assert clock.boot_time_s(host_now) == pytest.approx(100.0, abs=0.003)
+
+
+def test_yaw_90_deg_turns_the_body_x_axis_east():
+    q = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))  # +90 deg about down (NED z)
+    assert np.allclose(quat_to_matrix(*q) @ (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), atol=1e-9)
+
+
+class FakePx4(asyncio.DatagramProtocol):
+    """PX4's GCS link as far as the link reads it: heartbeats, ATTITUDE and HIL_STATE_QUATERNION of
+    ``sysid`` (and of ``other``, a second autopilot on the link) to whoever talked to it last."""
+
+    def __init__(self, sysid: int, other: int | None = None, truth: bool = True):
+        self.sysid, self.other, self.truth = sysid, other, truth
+        self.peer = None
+
+    def datagram_received(self, data, addr):
+        self.peer = addr
+
+    async def run(self, transport, seconds: float):
+        mavs = {s: mavlink.MAVLink(None, srcSystem=s, srcComponent=1) for s in (self.sysid, self.other) if s}
+        boot = 0.0
+        end = asyncio.get_running_loop().time() + seconds
+        while asyncio.get_running_loop().time() < end:
+            if self.peer is not None:
+                for sysid, mav in mavs.items():
+                    alt = 489_400 if sysid == self.sysid else 600_000  # the other one elsewhere
+                    hb = mavlink.MAVLink_heartbeat_message(2, mavlink.MAV_AUTOPILOT_PX4, 157, 6 << 16, 4, 3)
+                    msgs = [hb, mavlink.MAVLink_attitude_message(int(boot * 1000), 0, 0, 0, 0, 0, 0)]
+                    if self.truth:
+                        where = (473977420, 85455940, alt)
+                        q = [1, 0, 0, 0]
+                        msgs.append(
+                            mavlink.MAVLink_hil_state_quaternion_message(0, q, 0, 0, 0, *where, *[0] * 8)
+                        )
+                    for m in msgs:
+                        transport.sendto(m.pack(mav), self.peer)
+            boot += 0.02
+            await asyncio.sleep(0.02)
+
+
+async def _fake(sysid, other=None, truth=True):
+    loop = asyncio.get_running_loop()
+    fake = FakePx4(sysid, other, truth)
+    transport, _ = await loop.create_datagram_endpoint(lambda: fake, local_addr=("127.0.0.1", 0))
+    task = asyncio.create_task(fake.run(transport, 5.0))
+    return fake, transport, task, transport.get_extra_info("sockname")[1]
+
+
+async def test_the_link_follows_the_px4_asked_for_and_names_one_that_sends_no_truth():
+    _, transport, task, port = await _fake(sysid=3, other=5)
+    try:
+        link = GroundTruthLink("127.0.0.1", port, sysid=3)
+        await link.open()
+        first = await link.first_sample(5.0)
+        assert link.sysid == 3 and first.alt_m == pytest.approx(489.4)  # not the other autopilot's
+        assert link.armed and link.boot_clock.known
+        await link.close()
+    finally:
+        task.cancel()
+        transport.close()
+    _, transport, task, port = await _fake(sysid=3, truth=False)  # not SIH: no ground truth
+    try:
+        link = GroundTruthLink("127.0.0.1", port)
+        await link.open()
+        with pytest.raises(SimError, match=r"no ground truth .* within 1 s"):
+            await link.first_sample(1.0)
+        await link.close()
+    finally:
+        task.cancel()
+        transport.close()

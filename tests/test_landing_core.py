@@ -748,7 +748,7 @@ def test_a_ugv_that_brakes_under_the_last_centimetres_is_gone_around_even_with_t
     ugv.t_brake_s = loop.t
     loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     (go_around,) = [tr for tr in loop.core.transitions if "the UGV manoeuvres" in tr.reason]
-    assert go_around.t_s < ugv.t_brake_s + 0.2, (go_around.t_s, ugv.t_brake_s)
+    assert go_around.t_s < ugv.t_brake_s + 0.35, (go_around.t_s, ugv.t_brake_s)  # the slope over 0.6 s
     assert go_around.new is Phase.REACQUIRE
     assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, loop.touchdown_error_m
 
@@ -774,19 +774,40 @@ def test_blind_in_the_touchdown_a_contradicted_estimate_gives_way_to_the_ugvs_ow
 
 
 def test_a_uav_that_drifts_off_its_setpoints_in_a_fast_descent_is_centred_before_the_last_metre():
-    """PX4 SITL's quadrotor drifts 0.2-0.3 m/s off its horizontal setpoints in a 1.5 m/s descent: the
-    error then stands at drift / kp (0.1 m) into the last metre, and it lands 9 cm off. The cone (the
-    error allowed shrinks with the height) pauses the descent till the PID has centred it."""
+    """PX4 SITL's quadrotor drifts 0.2-0.5 m/s off its horizontal setpoints in a 1.5 m/s descent: the
+    error then stands at drift / kp (0.2 m at 0.5 m/s) into the last metre, and it lands 15 cm off.
+    The cone (the error allowed shrinks with the height) pauses the descent till the PID has centred
+    it."""
 
     def land(cone):
         loop = Loop(
-            preset("default", descent_cone_per_m=cone), straight(0.4), seed=1, descent_drift_m_s=(0.0, -0.3)
+            preset("default", descent_cone_per_m=cone), straight(0.4), seed=1, descent_drift_m_s=(0.0, -0.5)
         )
         loop.run(90, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
         return loop
 
     without, with_cone = land(0.0), land(0.1)
-    assert without.core.phase is Phase.DONE and without.touchdown_error_m > 0.07, without.touchdown_error_m
+    assert without.core.phase is Phase.DONE and without.touchdown_error_m > 0.12, without.touchdown_error_m
     assert with_cone.core.phase is Phase.DONE and with_cone.touchdown_error_m < 0.05, (
         with_cone.touchdown_error_m
     )
+
+
+def test_a_contradiction_that_persists_ends_in_an_abort_and_a_hold_never_a_loop_of_go_arounds():
+    """The UGV's reports keep contradicting the estimate (0.5 m/s apart): each go-around climbs till
+    the contradiction has cleared, which it never does; then ABORT, a hover at the search altitude
+    and Hold, not a landing on an estimate its own UGV says is wrong."""
+    ugv = straight(0.4)
+
+    def liar(t):
+        pos, (vn, ve) = ugv(t)
+        return pos, (vn + 0.5, ve)
+
+    loop = Loop(preset("default", ugv_velocity_sigma_m_s=100.0), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    loop.ugv = liar  # the reports only: the tag still shows the truth
+    out = loop.run(120, until=lambda o: o.request is Request.HOLD)
+    said = [tr.reason for tr in loop.core.transitions]
+    assert out.request is Request.HOLD and loop.core.phase is Phase.ABORT, said
+    assert not loop.landed
+    assert sum("off the estimate" in r for r in said) == 1, said  # one go-around, climbing on

@@ -8,7 +8,9 @@ import pytest
 from sim_helpers import run_cli
 
 from offboard_lander.cli import EXIT_BAD_MISSION
+from offboard_lander.errors import LinkError
 from offboard_lander.flightlog import FlightLogError, read_log
+from offboard_lander.fly import with_links
 from offboard_lander.mission.schema import Goto, LandOnUgv, MissionError, Takeoff, load_mission
 
 LAND = Path(__file__).parents[1] / "missions" / "land.yaml"
@@ -153,3 +155,16 @@ def test_fly_refuses_a_bad_calibration_file_before_connecting(tmp_path):
 def test_trial_builds_the_missions_vision_and_refuses_a_bad_calibration_file(tmp_path):
     proc = run_cli("trial", "--mission", _mission_with_bad_calibration(tmp_path))
     assert proc.returncode == 2 and "cal.yaml" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_command_lines_overrides_are_checked_as_the_files_values_are():
+    m = load_mission(LAND)
+    pad = with_links(
+        m, "udpin://127.0.0.1:14542", "udpin://0.0.0.0:14600", None, system_id=3, deck_height_m=0
+    )
+    assert pad.uav.system_id == 3 and pad.ugv.deck_height_m == 0 and pad.ugv.connection.endswith(":14600")
+    for bad in (float("nan"), float("inf"), -0.1):
+        with pytest.raises(LinkError, match="deck_height_m"):
+            with_links(m, None, None, None, deck_height_m=bad)
+    with pytest.raises(LinkError, match="both have system id 2"):
+        with_links(m, None, None, None, system_id=2)

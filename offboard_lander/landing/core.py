@@ -142,11 +142,13 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._blind_since: float | None = None
+        self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
         self._fused_t = -math.inf
         self._manoeuvre = ManoeuvreDetector(params.ugv_manoeuvre_accel_m_s2, params.ugv_manoeuvre_window_s)
+        self._contradicted_t = -math.inf  # when the UGV's reports last contradicted the estimate
         self._pending: Transition | None = None
         self._notes: list[str] = []  # for this tick's output
         self._ugv_stale_since: float | None = None
@@ -168,6 +170,7 @@ class LandingCore:
         self._centered_since = None
         self._contact_since = None
         self._blind_since = None
+        self._pause_h = None
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
             self.pid.reset()
         if new is Phase.ESTIMATE:
@@ -358,9 +361,13 @@ class LandingCore:
             self.estimator.fuse_velocity(t_s, v[0], v[1], p.ugv_velocity_sigma_m_s)
         self._manoeuvre.update(ugv.t_s, v[0], v[1])
 
-    def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True):
+    def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True,
+               feedforward_ne_m_s: tuple[float, float] | None = None):  # fmt: skip
+        """PID on the error, plus the estimate's velocity as feedforward (or ``feedforward_ne_m_s``)."""
         err = self._error(uav, est) or (0.0, 0.0)
         ff = est.vel_ne_m_s if (est is not None and feedforward) else (0.0, 0.0)
+        if feedforward_ne_m_s is not None:
+            ff = feedforward_ne_m_s
         return self.pid.step(t, err, self._error_rate(uav, est), ff), err
 
     def _vertical_to(self, uav: UavState, height_ref: float, limit: float = SEARCH_VERTICAL_MAX_M_S) -> float:
@@ -559,8 +566,7 @@ class LandingCore:
     def _on_follow(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         if self._lost(t):
-            self._retry(t, "tag lost while following")
-            return self._on_reacquire(t, inputs, est)
+            return self._go_around(t, inputs, est, "tag lost while following")
         if self._elapsed(t) > p.follow_timeout_s:
             self._go(t, Phase.ABORT, f"not centred within the follow timeout ({p.follow_timeout_s:.0f} s)")
             return self._on_abort(t, inputs, est)
@@ -580,33 +586,51 @@ class LandingCore:
     def _on_descend(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         h, clearance = self._height(uav), self._clearance(uav)
-        if clearance is not None and clearance < p.touchdown_height_m:
-            self._go(t, Phase.TOUCHDOWN, f"{clearance:.2f} m above the deck")
+        if uav.landed or (clearance is not None and clearance < p.touchdown_height_m):
+            self._go(
+                t,
+                Phase.TOUCHDOWN,
+                "PX4 reports it landed" if uav.landed else f"{clearance:.2f} m above the deck",
+            )
             return self._on_touchdown(t, inputs, est)
+        if self._elapsed(t) > p.descend_timeout_s:
+            self._go(t, Phase.ABORT, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)")
+            return self._on_abort(t, inputs, est)
         (vn, ve), err = self._track(t, uav, est)
         if h is not None and h < p.blind_height_m:
             why = self._estimate_contradicted(t, inputs.ugv, est)
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
-                self._retry(t, f"at {h:.2f} m {why}")
-                return self._on_reacquire(t, inputs, est)
+                return self._go_around(t, inputs, est, f"at {h:.2f} m {why}")
         if not self._fresh(t):
             if h is not None and h < p.blind_height_m:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
-                    self._retry(t, f"blind for {p.blind_max_s} s below {p.blind_height_m} m")
-                    return self._on_reacquire(t, inputs, est)
+                    return self._go_around(
+                        t, inputs, est, f"blind for {p.blind_max_s} s below {p.blind_height_m} m"
+                    )
                 return (
                     vn,
                     ve,
                     p.final_descent_speed_m_s,
                 ), Request.NONE  # the last centimetres: on the estimate
             if self._lost(t):
-                self._retry(t, f"tag lost at {h:.1f} m while descending" if h is not None else "tag lost")
-                return self._on_reacquire(t, inputs, est)
+                why = f"tag lost at {h:.1f} m while descending" if h is not None else "tag lost"
+                return self._go_around(t, inputs, est, why)
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
-        vz = self._descent_speed(h) if math.hypot(*err) <= self._allowed_error_m(h) else 0.0
-        return (vn, ve, vz), Request.NONE
+        if math.hypot(*err) <= self._allowed_error_m(h):
+            self._pause_h = None
+            return (vn, ve, self._descent_speed(h)), Request.NONE
+        if self._pause_h is None:  # paused: the height held where it paused, on the tag's height (an
+            self._pause_h = h  # EKF's vertical drift, 0.1-0.2 m/s on PX4 SITL near the ground, is felt)
+        return (vn, ve, self._vertical_to(uav, self._pause_h) if h is not None else 0.0), Request.NONE
+
+    def _go_around(self, t: float, inputs: LandingInputs, est, why: str):
+        """REACQUIRE (climbing) for ``why``, or ABORT once the re-acquisitions are used up."""
+        self._retry(t, why)
+        if self.phase is Phase.ABORT:
+            return self._on_abort(t, inputs, est)
+        return self._on_reacquire(t, inputs, est)
 
     def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
         """Why the UGV's own fresh velocity reports say the estimate is wrong, if they do: the UGV
@@ -614,12 +638,15 @@ class LandingCore:
         blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate."""
         if est is None or ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t, ugv):
             return None
+        why = None
         if self._manoeuvre.active:
-            return "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
+            why = "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
         off = math.hypot(est.vel_ne_m_s[0] - ugv.vel_ned_m_s[0], est.vel_ne_m_s[1] - ugv.vel_ned_m_s[1])
-        if off > self.p.blind_velocity_mismatch_m_s:
-            return f"the UGV reports a velocity {off:.2f} m/s off the estimate"
-        return None
+        if why is None and off > self.p.blind_velocity_mismatch_m_s:
+            why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
+        if why is not None:
+            self._contradicted_t = t
+        return why
 
     def _allowed_error_m(self, h: float | None) -> float:
         """The largest horizontal error the descent goes on with, at height ``h``."""
@@ -638,7 +665,9 @@ class LandingCore:
 
     def _on_reacquire(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        if self._fresh(t):
+        self._estimate_contradicted(t, inputs.ugv, est)
+        settled = t - self._contradicted_t >= p.go_around_settle_s  # a go-around for a brake climbs on
+        if self._fresh(t) and settled:
             self._go(t, Phase.FOLLOW, f"tag {self._last_tag.marker_id} re-acquired")
             self._href = self._height(uav)
             return self._on_follow(t, inputs, est)
@@ -651,10 +680,10 @@ class LandingCore:
 
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        ff, _ = self._track(t, uav, est)  # keep correcting to the last centimetre
-        if self._estimate_contradicted(t, inputs.ugv, est) is not None:
-            ff = inputs.ugv.vel_ned_m_s[:2]  # a brake at the deck: the UGV's own velocity
-        down = (ff[0], ff[1], p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
+        contradicted = self._estimate_contradicted(t, inputs.ugv, est) is not None
+        ff = inputs.ugv.vel_ned_m_s[:2] if contradicted else None  # a brake at the deck: the UGV's own
+        (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
+        down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:
             self._go(t, Phase.DONE, f"on the deck ({why}): landing (PX4 finishes and disarms)")

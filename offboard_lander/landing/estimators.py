@@ -332,35 +332,51 @@ class KalmanTracker:
 
 
 class ManoeuvreDetector:
-    """Whether the UGV is manoeuvring: its own velocity reports changing faster than ``accel_m_s2``
-    over the last ``window_s`` (a brake, a start; a 1 m/s turn of 10 m radius, at 0.1 m/s^2, is not
-    one). The difference of two reports: their slow bias cancels in it. Fed the reports in time
-    order; a gap longer than ``window_s`` between them starts over."""
+    """Whether the UGV is manoeuvring: the least-squares slope of its own velocity reports over the
+    last ``window_s`` (its acceleration) above ``accel_m_s2`` for ``PERSIST`` reports in a row (a
+    brake, a start; a 1 m/s turn of 10 m radius, at 0.1 m/s^2, is not one). A slope, not a
+    difference: the reports' noise (GPS velocity: a few cm/s per report) averages out over the
+    window, and their slow bias cancels. Fed the reports in time order; a gap longer than the
+    window between two starts over."""
+
+    PERSIST = 3
 
     def __init__(self, accel_m_s2: float, window_s: float):
         self.accel_m_s2 = accel_m_s2
         self.window_s = window_s
         self.active = False
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
+        self._over = 0  # reports in a row over the threshold
 
     def reset(self) -> None:
         self._reports.clear()
         self.active = False
+        self._over = 0
 
     def update(self, t_s: float, vn: float, ve: float) -> bool:
         r = self._reports
         if r and t_s <= r[-1][0]:
             return self.active  # the same report again (or an older one)
         if r and t_s - r[-1][0] > self.window_s:
-            r.clear()
+            self.reset()
         r.append((t_s, vn, ve))
         while t_s - r[0][0] > self.window_s:
             r.popleft()
-        span_s = t_s - r[0][0]
-        # too short a record tells a manoeuvre from noise no better than a single report
-        accel = math.hypot(vn - r[0][1], ve - r[0][2]) / span_s if span_s >= 0.5 * self.window_s else 0.0
-        self.active = accel > self.accel_m_s2
+        slope = self._slope() if len(r) >= 4 and t_s - r[0][0] >= 0.75 * self.window_s else None
+        self._over = self._over + 1 if slope is not None and slope > self.accel_m_s2 else 0
+        self.active = self._over >= self.PERSIST
         return self.active
+
+    def _slope(self) -> float:
+        r = self._reports
+        n = len(r)
+        tm = sum(t for t, _, _ in r) / n
+        var = sum((t - tm) ** 2 for t, _, _ in r)
+        if var <= 0:
+            return 0.0
+        sn = sum((t - tm) * v for t, v, _ in r) / var
+        se = sum((t - tm) * v for t, _, v in r) / var
+        return math.hypot(sn, se)
 
 
 class JumpKind(enum.StrEnum):

@@ -104,11 +104,11 @@ class LandingParams(BaseModel):
     fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...
     ugv_velocity_sigma_m_s: Pos = 0.2  # ... as a measurement this noisy ...
     ugv_velocity_period_s: Pos = 0.2  # ... at most this often
-    # the UGV manoeuvres (its reported velocity changes faster than this over the window: a brake, a
+    # the UGV manoeuvres (its reported velocity's slope over the window is over this: a brake, a
     # start) while the UAV is below blind_height_m: the estimate the last centimetres fly on is
     # wrong (vision alone lags a brake by a second): go around; in TOUCHDOWN, fly its velocity
-    ugv_manoeuvre_accel_m_s2: Pos = 0.3
-    ugv_manoeuvre_window_s: Pos = 0.3  # (the change over the window is what counts, not its noise)
+    ugv_manoeuvre_accel_m_s2: Pos = 0.4
+    ugv_manoeuvre_window_s: Pos = 0.6  # (the slope over it: 5 cm/s noise at 10 Hz gives 0.12 m/s^2)
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
     # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds
@@ -123,15 +123,16 @@ class LandingParams(BaseModel):
     center_hold_s: NonNeg = 0.5
     follow_timeout_s: Pos = 60.0
     descent_speed_m_s: Pos = 1.5
+    descend_timeout_s: Pos = 30.0  # DESCEND (its pauses in the cone included) longer than this: ABORT
     descent_gain_per_s: Pos = 1.0  # ... slower in proportion to the height (a constant time to contact)
     final_descent_speed_m_s: Pos = 0.4  # below final_height_m
     final_height_m: NonNeg = 0.4
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this ...
-    # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints, as
-    # PX4 does in a fast descent, is centred before the last metre; 0: no cone), but never under
-    # descent_cone_floor_m
-    descent_cone_per_m: NonNeg = 0.1
-    descent_cone_floor_m: Pos = 0.04
+    # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints in a
+    # fast descent is centred before the last metre; 0: no cone), but never under descent_cone_floor_m.
+    # Off: on PX4 SITL the PID holds no better than 0.1 m, and a cone of 0.1/m stalls the descent
+    descent_cone_per_m: NonNeg = 0.0
+    descent_cone_floor_m: Pos = 0.06
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
     touchdown_speed_m_s: Pos = 0.3
@@ -147,6 +148,7 @@ class LandingParams(BaseModel):
         0.3  # ... and while the UGV's own velocity is this close to the estimate
     )
     reacquire_climb_m_s: Pos = 1.0
+    go_around_settle_s: NonNeg = 1.0  # a go-around for a contradicted estimate climbs till it holds this long
     reacquire_timeout_s: Pos = 20.0
     max_retries: Annotated[int, Field(ge=0)] = 3
     # stale or inconsistent inputs: the UGV's telemetry, the contact, the yaw

@@ -47,7 +47,7 @@ class MissionError(LanderError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # no NaN or inf anywhere
 
 
 # -- actions ---------------------------------------------------------------------------------------

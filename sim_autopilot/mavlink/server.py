@@ -139,6 +139,7 @@ class SimServer:
         self.camera_stream = MjpegServer(ports.bind_host, ports.camera) if ports.camera is not None else None
         self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jpeg")
         self.overruns = 0
+        self.stale_truth_frames = 0  # external UAV: frames not taken, its ground truth too old
         self.cpu_s = 0.0
         self.wall_s = 0.0
         self.ready = asyncio.Event()
@@ -172,6 +173,9 @@ class SimServer:
         time."""
         world, stream = self.world, self.camera_stream
         if stream is None or not world.camera.due(world.time_s) or not stream.has_clients:
+            return
+        if world.external_uav is not None and not world.external_uav.truth_fresh:
+            self.stale_truth_frames += 1  # no frame of a UAV frozen in time
             return
         frame, render = world.camera.snapshot()
         captured_monotonic = time.monotonic()
@@ -253,6 +257,7 @@ class SimServer:
             "cpu_s": round(self.cpu_s, 3),
             "cpu_percent": round(100 * self.cpu_s / self.wall_s, 1) if self.wall_s else None,
             "overruns": self.overruns,
+            "stale_truth_frames": self.stale_truth_frames,
         }
         return rep
 
