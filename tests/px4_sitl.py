@@ -30,11 +30,12 @@ class Px4:
     log: Path  # PX4's console log
 
     def failed_safe(self) -> bool:
-        """PX4 failed safe for a reason of its own, nothing the app did: SIH's sensors timed out on a
-        loaded machine ("No valid data from Baro 0") or its simulated battery ran low. (An offboard
-        loss, the app's doing, is neither.)"""
+        """PX4 failed safe for a reason of its own, nothing the app did: SIH's sensors timed out (on
+        a loaded machine: "No valid data from Baro 0") before its first failsafe. An offboard loss,
+        the app's doing, is not that."""
         text = self.log.read_text(errors="replace")
-        return "Failsafe activated" in text and ("No valid data from" in text or "battery warning" in text)
+        first = text.find("Failsafe activated")
+        return first >= 0 and "No valid data from" in text[:first]
 
 
 def require_px4() -> None:

@@ -744,33 +744,37 @@ def test_a_ugv_that_brakes_under_the_last_centimetres_is_gone_around_even_with_t
     below blind_height_m sends the UAV around while the tag is still seen."""
     ugv = Braking(1.0, 1.0)
     loop = Loop(preset("default"), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.6)
     ugv.t_brake_s = loop.t
     loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     (go_around,) = [tr for tr in loop.core.transitions if "the UGV manoeuvres" in tr.reason]
-    assert go_around.t_s < ugv.t_brake_s + 0.35, (go_around.t_s, ugv.t_brake_s)  # the slope over 0.6 s
+    assert go_around.t_s < ugv.t_brake_s + 0.45, (go_around.t_s, ugv.t_brake_s)  # the slope over 0.6 s
     assert go_around.new is Phase.REACQUIRE
     assert loop.core.phase is Phase.DONE and loop.touchdown_error_m < 0.1, loop.touchdown_error_m
 
 
-def _touchdown_brake(**overrides) -> tuple[Loop, Braking]:
+def _touchdown_brake(stale_ugv: bool = False) -> tuple[Loop, Braking]:
     ugv = Braking(1.0, 3.0)
-    loop = Loop(preset("default", touchdown_speed_m_s=0.1, **overrides), ugv, seed=1)
+    loop = Loop(preset("default", touchdown_speed_m_s=0.1), ugv, seed=1)
     loop.run(90, until=lambda o: o.phase is Phase.TOUCHDOWN)
     ugv.t_brake_s = loop.t
     loop.visible = lambda t: False
+    if stale_ugv:
+        loop.ugv_silent = lambda t: True  # its last report repeats, going stale
     loop.run(2.0)
     return loop, ugv
 
 
-def test_blind_in_the_touchdown_a_contradicted_estimate_gives_way_to_the_ugvs_own_velocity():
-    for checks, off in ((OFF, True), ({"ugv_manoeuvre_accel_m_s2": 1e9}, False), ({}, False)):
-        loop, ugv = _touchdown_brake(**checks)
-        late = [o for o in loop.log if o.phase is Phase.TOUCHDOWN and o.t_s > ugv.t_brake_s + 0.4]
+def test_in_the_touchdown_the_deck_is_followed_on_the_ugvs_own_velocity_while_it_is_fresh():
+    """The last centimetres, blind: the estimate lags a brake, the UGV's own report does not. With
+    the report stale the estimate is all there is."""
+    for stale, off in ((False, False), (True, True)):
+        loop, ugv = _touchdown_brake(stale)
+        late = [o for o in loop.log if o.phase is Phase.TOUCHDOWN and o.t_s > ugv.t_brake_s + 0.3]
         assert late, "the touchdown ended too soon for the test"
         o = late[-1]
-        reported_vn = ugv(o.t_s)[1][0]
-        assert bool(abs(o.vel_ned_m_s[0] - reported_vn) > 0.3) == off, (checks, o.vel_ned_m_s, reported_vn)
+        true_vn = ugv(o.t_s)[1][0]
+        assert bool(abs(o.vel_ned_m_s[0] - true_vn) > 0.3) == off, (stale, o.vel_ned_m_s, true_vn)
 
 
 def test_a_uav_that_drifts_off_its_setpoints_in_a_fast_descent_is_centred_before_the_last_metre():

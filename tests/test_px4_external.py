@@ -48,12 +48,18 @@ async def land_px4_on_the_pad(tmp_path: Path, speed_m_s: float) -> tuple[int, st
                 "--deck-height", "0", "--command-port", "0", "--normal-priority",
             )  # fmt: skip
             await flight.start()
-            rc = await flight.finish(timeout_s=240)
+            try:
+                rc = await flight.finish(timeout_s=240)
+            finally:
+                if flight.proc.returncode is None:  # timed out: stopped, not left flying
+                    flight.proc.kill()
+                    await flight.proc.wait()
             await asyncio.sleep(1.0)  # the truth of the last touchdown reaches the report
             await sim.stop()
         return rc, flight.output, sim.report, px4.failed_safe()
 
 
+@pytest.mark.timeout(720)  # two flights at most, each bounded
 async def test_px4_sitl_lands_on_the_pad_moving_at_0_4_m_s(tmp_path):
     rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, 0.4)
     if rc != 0 and failed_safe:

@@ -46,6 +46,7 @@ FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight 
 REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
 REJECTIONS_SAID_EVERY_S = 1.0
 SEARCH_VERTICAL_MAX_M_S = 1.5
+PAUSE_HOLD_MAX_M_S = 0.3  # a paused descent holds its height no harder than this
 
 
 class Phase(enum.StrEnum):
@@ -143,6 +144,7 @@ class LandingCore:
         self._contact_since: float | None = None
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height
+        self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
@@ -171,6 +173,7 @@ class LandingCore:
         self._contact_since = None
         self._blind_since = None
         self._pause_h = None
+        self._settle = False
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
             self.pid.reset()
         if new is Phase.ESTIMATE:
@@ -366,9 +369,11 @@ class LandingCore:
         """PID on the error, plus the estimate's velocity as feedforward (or ``feedforward_ne_m_s``)."""
         err = self._error(uav, est) or (0.0, 0.0)
         ff = est.vel_ne_m_s if (est is not None and feedforward) else (0.0, 0.0)
-        if feedforward_ne_m_s is not None:
+        rate = self._error_rate(uav, est)
+        if feedforward_ne_m_s is not None:  # and the error's rate against it, not the estimate
             ff = feedforward_ne_m_s
-        return self.pid.step(t, err, self._error_rate(uav, est), ff), err
+            rate = (ff[0] - uav.vel_ned_m_s[0], ff[1] - uav.vel_ned_m_s[1])
+        return self.pid.step(t, err, rate, ff), err
 
     def _vertical_to(self, uav: UavState, height_ref: float, limit: float = SEARCH_VERTICAL_MAX_M_S) -> float:
         h = self._height(uav)
@@ -586,12 +591,10 @@ class LandingCore:
     def _on_descend(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         h, clearance = self._height(uav), self._clearance(uav)
-        if uav.landed or (clearance is not None and clearance < p.touchdown_height_m):
-            self._go(
-                t,
-                Phase.TOUCHDOWN,
-                "PX4 reports it landed" if uav.landed else f"{clearance:.2f} m above the deck",
-            )
+        landed = uav.landed and (clearance is None or clearance < p.blind_height_m)  # not a false one high up
+        if landed or (clearance is not None and clearance < p.touchdown_height_m):
+            why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
+            self._go(t, Phase.TOUCHDOWN, why)
             return self._on_touchdown(t, inputs, est)
         if self._elapsed(t) > p.descend_timeout_s:
             self._go(t, Phase.ABORT, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)")
@@ -600,8 +603,9 @@ class LandingCore:
         if h is not None and h < p.blind_height_m:
             why = self._estimate_contradicted(t, inputs.ugv, est)
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
-                return self._go_around(t, inputs, est, f"at {h:.2f} m {why}")
+                return self._go_around(t, inputs, est, f"at {h:.2f} m {why}", settle=True)
         if not self._fresh(t):
+            self._pause_h = None
             if h is not None and h < p.blind_height_m:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
@@ -623,13 +627,16 @@ class LandingCore:
             return (vn, ve, self._descent_speed(h)), Request.NONE
         if self._pause_h is None:  # paused: the height held where it paused, on the tag's height (an
             self._pause_h = h  # EKF's vertical drift, 0.1-0.2 m/s on PX4 SITL near the ground, is felt)
-        return (vn, ve, self._vertical_to(uav, self._pause_h) if h is not None else 0.0), Request.NONE
+        hold = self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S) if h is not None else 0.0
+        return (vn, ve, hold), Request.NONE
 
-    def _go_around(self, t: float, inputs: LandingInputs, est, why: str):
-        """REACQUIRE (climbing) for ``why``, or ABORT once the re-acquisitions are used up."""
+    def _go_around(self, t: float, inputs: LandingInputs, est, why: str, settle: bool = False):
+        """REACQUIRE (climbing) for ``why``, or ABORT once the re-acquisitions are used up. ``settle``:
+        the UGV's reports contradict the estimate; REACQUIRE climbs on till they have stopped."""
         self._retry(t, why)
         if self.phase is Phase.ABORT:
             return self._on_abort(t, inputs, est)
+        self._settle = settle
         return self._on_reacquire(t, inputs, est)
 
     def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
@@ -665,8 +672,10 @@ class LandingCore:
 
     def _on_reacquire(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        self._estimate_contradicted(t, inputs.ugv, est)
-        settled = t - self._contradicted_t >= p.go_around_settle_s  # a go-around for a brake climbs on
+        settled = True
+        if self._settle:  # a go-around for a brake (or a UGV that contradicts the estimate) climbs on
+            self._estimate_contradicted(t, inputs.ugv, est)
+            settled = t - self._contradicted_t >= p.go_around_settle_s
         if self._fresh(t) and settled:
             self._go(t, Phase.FOLLOW, f"tag {self._last_tag.marker_id} re-acquired")
             self._href = self._height(uav)
@@ -680,8 +689,9 @@ class LandingCore:
 
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        contradicted = self._estimate_contradicted(t, inputs.ugv, est) is not None
-        ff = inputs.ugv.vel_ned_m_s[:2] if contradicted else None  # a brake at the deck: the UGV's own
+        ugv = inputs.ugv
+        fresh = ugv is not None and ugv.vel_ned_m_s is not None and not self._ugv_stale(t, ugv)
+        ff = ugv.vel_ned_m_s[:2] if fresh else None  # the deck's own velocity, not the estimate's lag
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
         down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)

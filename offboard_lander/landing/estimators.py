@@ -333,25 +333,26 @@ class KalmanTracker:
 
 class ManoeuvreDetector:
     """Whether the UGV is manoeuvring: the least-squares slope of its own velocity reports over the
-    last ``window_s`` (its acceleration) above ``accel_m_s2`` for ``PERSIST`` reports in a row (a
+    last ``window_s`` (its acceleration) above ``accel_m_s2`` for ``PERSIST_S`` (a
     brake, a start; a 1 m/s turn of 10 m radius, at 0.1 m/s^2, is not one). A slope, not a
     difference: the reports' noise (GPS velocity: a few cm/s per report) averages out over the
     window, and their slow bias cancels. Fed the reports in time order; a gap longer than the
     window between two starts over."""
 
-    PERSIST = 3
+    PERSIST_S = 0.1  # over the threshold this long (at 10 Hz: two reports; at 100 Hz: ten)
+    MIN_REPORTS = 3  # in the window (a 5 Hz GPS gives three or four)
 
     def __init__(self, accel_m_s2: float, window_s: float):
         self.accel_m_s2 = accel_m_s2
         self.window_s = window_s
         self.active = False
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
-        self._over = 0  # reports in a row over the threshold
+        self._over_since: float | None = None  # over the threshold since
 
     def reset(self) -> None:
         self._reports.clear()
         self.active = False
-        self._over = 0
+        self._over_since = None
 
     def update(self, t_s: float, vn: float, ve: float) -> bool:
         r = self._reports
@@ -362,9 +363,12 @@ class ManoeuvreDetector:
         r.append((t_s, vn, ve))
         while t_s - r[0][0] > self.window_s:
             r.popleft()
-        slope = self._slope() if len(r) >= 4 and t_s - r[0][0] >= 0.75 * self.window_s else None
-        self._over = self._over + 1 if slope is not None and slope > self.accel_m_s2 else 0
-        self.active = self._over >= self.PERSIST
+        slope = self._slope() if len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s else None
+        if slope is None or slope <= self.accel_m_s2:
+            self._over_since = None
+        elif self._over_since is None:
+            self._over_since = t_s
+        self.active = self._over_since is not None and t_s - self._over_since >= self.PERSIST_S - 1e-9
         return self.active
 
     def _slope(self) -> float:

@@ -41,7 +41,7 @@ class YawMode(enum.StrEnum):
 
 
 class PidGains(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     kp_per_s: NonNeg = 0.45
     ki_per_s2: NonNeg = 0.05
     kd_s: NonNeg = 0.5
@@ -55,7 +55,7 @@ PAPER_PER_SAMPLE_AT_30_HZ = PidGains(
 
 
 class LandingParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     preset: str = "default"
     # SEARCH: fly to the UGV's reported (GPS) position, at the search altitude above its deck
