@@ -54,6 +54,7 @@ class Loop:
     # (n, e) m/s the UAV drifts off its horizontal setpoints while commanded down faster than 0.5 m/s
     # (PX4 SITL's SIH quadrotor in a 1.5 m/s descent: 0.2-0.3 m/s)
     descent_drift_m_s: tuple[float, float] = (0.0, 0.0)
+    vertical_drift_m_s: float = 0.0  # NED down: the UAV drifts off its vertical setpoints so (an EKF's bias)
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
@@ -120,6 +121,8 @@ class Loop:
                 self.vel += (cmd - self.vel) * DT / self.tau_s
             drifting = cmd[2] > 0.5 and not self.landed
             self.drift = np.array([*self.descent_drift_m_s, 0.0]) if drifting else np.zeros(3)
+            if not self.landed:
+                self.drift[2] += self.vertical_drift_m_s
             self.uav_pos = self.uav_pos + (self.vel + self.drift) * DT
             if self.uav_pos[2] >= DECK_DOWN_M and not self.landed:
                 dn, de = n - self.uav_pos[0], e - self.uav_pos[1]

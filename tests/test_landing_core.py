@@ -815,3 +815,16 @@ def test_a_contradiction_that_persists_ends_in_an_abort_and_a_hold_never_a_loop_
     assert out.request is Request.HOLD and loop.core.phase is Phase.ABORT, said
     assert not loop.landed
     assert sum("off the estimate" in r for r in said) == 1, said  # one go-around, climbing on
+
+
+def test_a_paused_descent_holds_its_height_against_a_drifting_uav():
+    """PX4 SITL's EKF drifts 0.1-0.2 m/s vertically near the ground: a pause that only asked for
+    vz = 0 climbed from 0.3 m to 1.9 m in 10 s there. The pause holds the height it paused at."""
+    loop = Loop(
+        preset("default", descent_pause_error_m=0.001), straight(0.4), seed=1, vertical_drift_m_s=-0.15
+    )
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND)
+    paused = loop.run(1.0).height_m
+    heights = [loop.run(0.5).height_m for _ in range(10)]  # 5 s more: 0.75 m of drift unheld
+    assert loop.core.phase is Phase.DESCEND
+    assert max(abs(h - paused) for h in heights) < 0.15, (paused, heights)
