@@ -364,11 +364,11 @@ class LandingCore:
             self.estimator.fuse_velocity(t_s, v[0], v[1], p.ugv_velocity_sigma_m_s)
         self._manoeuvre.update(ugv.t_s, v[0], v[1])
 
-    def _track(self, t: float, uav: UavState, est: UgvEstimate | None, feedforward: bool = True,
+    def _track(self, t: float, uav: UavState, est: UgvEstimate | None,
                feedforward_ne_m_s: tuple[float, float] | None = None):  # fmt: skip
         """PID on the error, plus the estimate's velocity as feedforward (or ``feedforward_ne_m_s``)."""
         err = self._error(uav, est) or (0.0, 0.0)
-        ff = est.vel_ne_m_s if (est is not None and feedforward) else (0.0, 0.0)
+        ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
         rate = self._error_rate(uav, est)
         if feedforward_ne_m_s is not None:  # and the error's rate against it, not the estimate
             ff = feedforward_ne_m_s
