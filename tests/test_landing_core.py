@@ -828,3 +828,29 @@ def test_a_paused_descent_holds_its_height_against_a_drifting_uav():
     heights = [loop.run(0.5).height_m for _ in range(10)]  # 5 s more: 0.75 m of drift unheld
     assert loop.core.phase is Phase.DESCEND
     assert max(abs(h - paused) for h in heights) < 0.15, (paused, heights)
+
+
+def _deck_slides_away(monkeypatch, cap_m_s: float) -> float:
+    """The largest horizontal command off the deck's velocity once the deck has slid 2 m aside
+    mid-touchdown, the marker still in view (a wide lens) and re-tracked there."""
+    monkeypatch.setattr("offboard_lander.landing.core.TOUCHDOWN_CORRECTION_MAX_M_S", cap_m_s)
+    monkeypatch.setattr("landing_loop.VIEW_HALF_ANGLE_RAD", math.radians(89.0))
+    ugv = straight(0.4)
+    loop = Loop(preset("default", touchdown_speed_m_s=0.05, done_timeout_s=30.0), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.TOUCHDOWN)
+    t_slide = loop.t
+
+    def slid(t):
+        (n, e), v = ugv(t)
+        return (n, e + 2.0), v
+
+    loop.ugv = slid
+    loop.run(1.5)
+    outs = [o for o in loop.log if o.t_s > t_slide and o.phase is Phase.TOUCHDOWN]
+    assert outs, "the touchdown ended too soon for the test"
+    return max(math.hypot(o.vel_ned_m_s[0] - 0.4, o.vel_ned_m_s[1]) for o in outs)
+
+
+def test_a_touchdown_never_dashes_after_a_deck_that_slid_away(monkeypatch):
+    assert _deck_slides_away(monkeypatch, 100.0) > 2.0  # uncapped: kp x 2 m, up to the 5 m/s clamp
+    assert _deck_slides_away(monkeypatch, 1.0) <= 1.0 + 1e-6

@@ -47,6 +47,10 @@ REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
 REJECTIONS_SAID_EVERY_S = 1.0
 SEARCH_VERTICAL_MAX_M_S = 1.5
 PAUSE_HOLD_MAX_M_S = 0.3  # a paused descent holds its height no harder than this
+# TOUCHDOWN corrects the error at most this fast on top of the deck's velocity: a UAV at its feet is
+# not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
+# the pad driving on after the touchdown)
+TOUCHDOWN_CORRECTION_MAX_M_S = 1.0
 
 
 class Phase(enum.StrEnum):
@@ -693,6 +697,10 @@ class LandingCore:
         fresh = ugv is not None and ugv.vel_ned_m_s is not None and not self._ugv_stale(t, ugv)
         ff = ugv.vel_ned_m_s[:2] if fresh else None  # the deck's own velocity, not the estimate's lag
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
+        base = ff if ff is not None else (est.vel_ne_m_s if est is not None else (0.0, 0.0))
+        dn, de = vn - base[0], ve - base[1]
+        k = min(1.0, TOUCHDOWN_CORRECTION_MAX_M_S / max(math.hypot(dn, de), 1e-9))
+        vn, ve = base[0] + k * dn, base[1] + k * de  # at the feet: never a dash across the deck
         down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:
