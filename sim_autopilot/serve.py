@@ -73,8 +73,9 @@ async def serve(
             ugv_sysid = config.ugv.params.get("MAV_SYS_ID", 2)
             if link.sysid == ugv_sysid:
                 raise SimError(
-                    f"the external PX4 has system id {link.sysid}, the simulated UGV's: start PX4 as another "
-                    "instance (px4-sitl start --instance 2: system id 3) or set ugv.params.MAV_SYS_ID"
+                    f"the external PX4 has system id {link.sysid}, the simulated UGV's: run PX4 SITL as "
+                    "instance 2 or higher (system id 3 and up), or give the UGV another id in the world file "
+                    "(ugv.params.MAV_SYS_ID)"
                 )
             home = Home(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_amsl_m=first.alt_m)
             config = config.model_copy(update={"home": home})  # the UAV stands on the pad at PX4's home
