@@ -359,10 +359,10 @@ class LandingCore:
         p = self.p
         if not isinstance(self.estimator, KalmanTracker):
             return
-        if ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t_s, ugv):  # a stale report is not news
+        v = self._ugv_velocity_ne(t_s, ugv)
+        if v is None:  # a stale report is not news
             self._manoeuvre.reset()
             return
-        v = ugv.vel_ned_m_s
         if p.fuse_ugv_velocity and ugv.t_s >= self._fused_t + p.ugv_velocity_period_s:
             self._fused_t = ugv.t_s
             self.estimator.fuse_velocity(t_s, v[0], v[1], p.ugv_velocity_sigma_m_s)
@@ -412,6 +412,12 @@ class LandingCore:
         """The UGV's report is older than ugv_stale_s (its t_s: when it was received, on the clock of
         the UAV's state; actions/land_on_ugv.py ugv_report)."""
         return ugv is not None and t - ugv.t_s > self.p.ugv_stale_s
+
+    def _ugv_velocity_ne(self, t: float, ugv: UgvReport | None) -> tuple[float, float] | None:
+        """The UGV's own reported horizontal velocity, while its report is fresh; else None."""
+        if ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t, ugv):
+            return None
+        return ugv.vel_ned_m_s[0], ugv.vel_ned_m_s[1]
 
     def _watch_ugv(self, t: float, ugv: UgvReport | None) -> None:
         """Say once when the UGV's report goes stale, and once when it is fresh again."""
@@ -488,11 +494,8 @@ class LandingCore:
     def _ugv_course(self, t: float, ugv: UgvReport | None, est: UgvEstimate | None) -> float | None:
         """The UGV's course over the ground (rad, NED): from the converged estimate, else from its fresh
         report; None while it is slower than ugv_heading_min_speed_m_s."""
-        if est is not None and est.converged:
-            v = est.vel_ne_m_s
-        elif ugv is not None and ugv.vel_ned_m_s is not None and not self._ugv_stale(t, ugv):
-            v = ugv.vel_ned_m_s[:2]
-        else:
+        v = est.vel_ne_m_s if est is not None and est.converged else self._ugv_velocity_ne(t, ugv)
+        if v is None:
             return None
         return math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > self.p.ugv_heading_min_speed_m_s else None
 
@@ -647,12 +650,13 @@ class LandingCore:
         """Why the UGV's own fresh velocity reports say the estimate is wrong, if they do: the UGV
         manoeuvres (a brake, a start: the estimate lags it), or its velocity is further than
         blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate."""
-        if est is None or ugv is None or ugv.vel_ned_m_s is None or self._ugv_stale(t, ugv):
+        v = self._ugv_velocity_ne(t, ugv)
+        if est is None or v is None:
             return None
         why = None
         if self._manoeuvre.active:
             why = "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
-        off = math.hypot(est.vel_ne_m_s[0] - ugv.vel_ned_m_s[0], est.vel_ne_m_s[1] - ugv.vel_ned_m_s[1])
+        off = math.hypot(est.vel_ne_m_s[0] - v[0], est.vel_ne_m_s[1] - v[1])
         if why is None and off > self.p.blind_velocity_mismatch_m_s:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
         if why is not None:
@@ -693,9 +697,7 @@ class LandingCore:
 
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        ugv = inputs.ugv
-        fresh = ugv is not None and ugv.vel_ned_m_s is not None and not self._ugv_stale(t, ugv)
-        ff = ugv.vel_ned_m_s[:2] if fresh else None  # the deck's own velocity, not the estimate's lag
+        ff = self._ugv_velocity_ne(t, inputs.ugv)  # the deck's own velocity, not the estimate's lag
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
         base = ff if ff is not None else (est.vel_ne_m_s if est is not None else (0.0, 0.0))
         dn, de = vn - base[0], ve - base[1]
