@@ -16,6 +16,7 @@ ugv:
   connection: udpin://0.0.0.0:14541
   system_id: 2
   deck_height_m: 0.39
+  max_speed_m_s: 1.0   # the deck's top speed while landing: the preflight holds PX4's limits to it
 marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, nested: {id: 3, size_m: 0.06}}
 landing:
   preset: default      # or: paper

@@ -19,7 +19,7 @@ import yaml
 
 from . import __version__
 from .clock import run_realtime
-from .errors import LanderError
+from .errors import LanderError, PreflightError
 from .vehicle.mavsdk_log import route_mavsdk_logs
 
 EXIT_FAILED = 1  # the mission or the landing failed (the reason is printed)
@@ -27,6 +27,7 @@ EXIT_BAD_INPUT = 2  # a bad argument, URL or world file: nothing connected, noth
 EXIT_BAD_MISSION = 3  # a bad mission file: nothing connected, nothing armed
 EXIT_ABORTED = 4  # aborted by an online command (the UAV held and landed)
 EXIT_TAKEN_OVER = 5  # the pilot, a ground station or a PX4 failsafe changed a vehicle's mode
+EXIT_PREFLIGHT = 6  # PX4's parameters would make the mission end badly: nothing armed (`--set-params`)
 EXIT_INTERRUPTED = 130  # Ctrl-C or SIGTERM (the emergency behaviour ran; the output says what was sent)
 
 log = logging.getLogger("offboard_lander")
@@ -299,11 +300,20 @@ def _run_cancellable(run, realtime_priority: bool = True):
     "--normal-priority", is_flag=True,
     help="Keep the setpoint path at normal priority (default: SCHED_FIFO where permitted).",
 )  # fmt: skip
+@click.option("--set-params", is_flag=True, help="Set the PX4 parameters the preflight recommends.")
 def fly(
     mission_path, connection, ugv_url, camera, system_id, deck_height_m, log_path, command_port,
-    normal_priority,
+    normal_priority, set_params,
 ) -> None:  # fmt: skip
-    """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time."""
+    """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time.
+
+    Before arming it checks the UAV's PX4 parameters against the mission (`offboard-lander
+    preflight`) and does not arm on one that would end it badly (exit 6).
+
+    \b
+    offboard-lander fly --mission missions/land.yaml
+    offboard-lander fly --mission missions/land.yaml --connection udpin://0.0.0.0:14541 --set-params
+    """
     from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
     from .mission.vision import vision_pipeline
 
@@ -318,18 +328,52 @@ def fly(
     if log_path is not None and not log_path.parent.is_dir():
         _fail(f"--log: folder {log_path.parent} does not exist")
     opts = FlyOptions(
-        log_path=log_path, command_port=command_port or None, realtime_priority=not normal_priority
+        log_path=log_path,
+        command_port=command_port or None,
+        realtime_priority=not normal_priority,
+        set_params=set_params,
     )
     try:
         result = _run_cancellable(
             lambda interrupts: fly_mission(mission, opts, click.echo, interrupts), opts.realtime_priority
         )
+    except PreflightError as err:
+        _fail(str(err), EXIT_PREFLIGHT)
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(f"mission {result.outcome}: {result.reason or 'every action done'}")
     if result.emergency:
         click.echo(f"emergency: {'; '.join(result.emergency)}")
     sys.exit(OUTCOME_EXIT[result.outcome])
+
+
+@main.command()
+@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--connection", help="The UAV's MAVSDK URL (default: the mission's).")
+@click.option("--system-id", type=click.IntRange(1, 255), help="The UAV's system id (default: mission's).")
+@click.option("--set-params", is_flag=True, help="Set the values it recommends (and read them back).")
+def preflight(mission_path, connection, system_id, set_params) -> None:
+    """Check the UAV's PX4 parameters against a mission, as `fly` does before arming; nothing arms.
+
+    Exit 0 when nothing would make the mission end badly, 6 otherwise.
+
+    \b
+    offboard-lander preflight --mission missions/land.yaml --connection udpin://0.0.0.0:14541
+    offboard-lander preflight --mission missions/land.yaml --set-params
+    """
+    from .fly import check_uav_params, with_links
+
+    mission = _load_mission_or_exit(mission_path)
+    try:
+        mission = with_links(mission, connection, None, None, system_id)
+    except LanderError as err:
+        _fail(str(err))
+    try:
+        _run_cancellable(lambda _: check_uav_params(mission, set_params, click.echo), realtime_priority=False)
+    except PreflightError as err:
+        _fail(str(err), EXIT_PREFLIGHT)
+    except LanderError as err:
+        _fail(str(err), EXIT_FAILED)
 
 
 @main.command()

@@ -40,3 +40,7 @@ def first_error(group: BaseExceptionGroup) -> BaseException:
 class TakenOver(LanderError):
     """Someone else (the pilot, a ground station, a PX4 failsafe) changed the vehicle's mode: the
     app sends that vehicle nothing more for the rest of the run."""
+
+
+class PreflightError(LanderError):
+    """PX4's parameters would make the mission end badly (preflight.py): nothing was armed."""

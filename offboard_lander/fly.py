@@ -1,7 +1,8 @@
 """`offboard-lander fly`: a mission against real vehicles (PX4, or `offboard-lander sim`) over MAVSDK.
 
 Everything that can be checked is checked before anything connects (the mission file, the URLs,
-the camera specification, the log's folder); the camera is opened before anything arms. The run
+the camera specification, the log's folder); PX4's parameters are checked (preflight.py) and the
+camera is opened before anything arms. The run
 is the MissionManager's, with the online command channel beside it and a flight log of every tick.
 """
 
@@ -25,6 +26,7 @@ from .mission.commands import CommandServer
 from .mission.manager import MissionManager, MissionResult, Vision
 from .mission.schema import Mission
 from .mission.vision import vision_pipeline
+from .preflight_check import check_params
 from .sched import is_realtime
 from .vehicle.discovery import check_url
 from .vehicle.mavsdk_vehicle import connect_vehicles
@@ -44,6 +46,7 @@ class FlyOptions:
     command_port: int | None = None  # None: no command channel
     connect_timeout_s: float = CONNECT_TIMEOUT_S
     realtime_priority: bool = True  # MAVSDK's threads under SCHED_FIFO where permitted (``sched``)
+    set_params: bool = False  # the preflight sets the PX4 parameters it recommends (preflight.py)
 
 
 def with_links(
@@ -91,6 +94,15 @@ def needs_camera(m: Mission) -> bool:
 def camera_source(m: Mission) -> FrameSource:
     """The camera the mission names (FrameSourceError for a specification that cannot be one)."""
     return open_frame_source(m.uav.camera.url, latency_s=m.uav.camera.latency_s)
+
+
+async def check_uav_params(
+    mission: Mission, set_params: bool, echo: Callable[[str], None], timeout_s: float = CONNECT_TIMEOUT_S
+) -> None:
+    """`offboard-lander preflight`: connect to the UAV alone and check its parameters."""
+    robots = {"uav": (mission.uav.connection, mission.uav.system_id)}
+    async with connect_vehicles(robots, LoopClock(), timeout_s, realtime_priority=False) as vehicles:
+        await check_params(vehicles["uav"], mission, set_params, echo)
 
 
 class LiveStatus:
@@ -147,6 +159,7 @@ async def fly_mission(
             connect_vehicles(robots, clock, opts.connect_timeout_s, opts.realtime_priority)
         )
         echo(f"connected; the control loop runs at {'real-time' if is_realtime() else 'normal'} priority")
+        await check_params(vehicles["uav"], mission, opts.set_params, echo)  # PreflightError: no arming
         if camera is not None:  # it must deliver before anything arms; land_on_ugv opens it again
             async with camera:
                 frame = await camera.read(CAMERA_CHECK_TIMEOUT_S)

@@ -24,6 +24,7 @@ import cv2
 from tqdm import tqdm
 
 from offboard_lander.mission.schema import load_mission
+from offboard_lander.preflight import recommended_land_detector_xy_m_s
 from sim_autopilot.lockstep.runner import run_trial
 from sim_autopilot.world_file import WorldConfig, parse_world
 
@@ -32,10 +33,17 @@ MISSION = ROOT / "missions" / "land.yaml"
 FAST = {"shape": {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}}
 
 
+def _land_detector_for(deck_m_s: float) -> dict:
+    """PX4's land detector never fires on a deck faster than LNDMC_XY_VEL_MAX (1.5 m/s by default):
+    the value `offboard-lander fly --set-params` sets for a deck this fast (offboard_lander/preflight.py)."""
+    return {"params": {"LNDMC_XY_VEL_MAX": recommended_land_detector_xy_m_s(deck_m_s)}}
+
+
 def _straight(speed: float, **ugv) -> dict:
-    return {
+    row = {
         "ugv": {"motion": {"segments": [{"type": "constant", "speed_m_s": speed, "duration_s": 3600}]}, **ugv}
     }
+    return {**row, "uav": _land_detector_for(speed)} if speed >= 1.5 else row
 
 
 ROWS: dict[str, dict] = {
@@ -50,6 +58,7 @@ ROWS: dict[str, dict] = {
         }
     },
     "beyond: accelerating 0 -> 1.5 m/s": {
+        "uav": _land_detector_for(1.5),
         "ugv": {
             "shape": {"max_speed_m_s": 1.5},
             "motion": {
@@ -58,7 +67,7 @@ ROWS: dict[str, dict] = {
                     {"type": "constant", "speed_m_s": 1.5, "duration_s": 3600},
                 ]
             },
-        }
+        },
     },
     "beyond: stop-and-go": {
         "ugv": {

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 class FlightMode(enum.StrEnum):
     MANUAL = "MANUAL"
+    ALTCTL = "ALTCTL"
     POSCTL = "POSCTL"
+    STABILIZED = "STABILIZED"
     HOLD = "AUTO.LOITER"
     TAKEOFF = "AUTO.TAKEOFF"
     LAND = "AUTO.LAND"

@@ -1,4 +1,4 @@
-"""PX4 parameters the emulator honours, with the defaults read off real PX4 (reference/px4-sih).
+"""PX4 parameters the emulator honours, with the defaults read off real PX4 SITL (PARAM_VALUE).
 
 Values are kept as PX4 sends them in PARAM_VALUE: a name of at most 16 characters, a float value
 and a MAVLink type (REAL32 or INT32).
@@ -85,11 +85,16 @@ PX4_DEFAULTS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_PRFLT", 10.0),
     ParamSpec("COM_SPOOLUP_TIME", 1.0),
     ParamSpec("COM_RC_IN_MODE", 1, _I),
+    ParamSpec("COM_RC_LOSS_T", 0.5),
+    ParamSpec("COM_RCL_EXCEPT", 0, _I),
+    ParamSpec("COM_DL_LOSS_T", 10, _I),
     ParamSpec("COM_ARM_WO_GPS", 1, _I),
     ParamSpec("NAV_ACC_RAD", 2.0),
     ParamSpec("NAV_MC_ALT_RAD", 0.8),
     ParamSpec("NAV_RCL_ACT", 2, _I),
     ParamSpec("NAV_DLL_ACT", 0, _I),
+    ParamSpec("LNDMC_XY_VEL_MAX", 1.5),
+    ParamSpec("LNDMC_Z_VEL_MAX", 0.25),
     ParamSpec("RTL_RETURN_ALT", 30.0),
     ParamSpec("MAV_SYS_ID", 1, _I),
     ParamSpec("MAV_TYPE", 2, _I),

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import failsafe
 from .airframes import Airframe
 from .estimator_error import EstimatorError
 from .land_detector import LandDetector
@@ -72,7 +73,8 @@ class Px4Multicopter:
         self.outbox: deque[StatusText] = deque(maxlen=64)
         self.armed = False
         self.mode = FlightMode.HOLD  # the user's intention
-        self.failsafe = False
+        self.failsafe: FlightMode | None = None  # the mode a failsafe flies instead, while one is active
+        self._failsafe_action = failsafe.Action.NONE
         self.detector = LandDetector()
         # PX4's local frame starts where it booted (the EKF origin, GPS_GLOBAL_ORIGIN); home is
         # where it armed last, in that frame (HOME_POSITION), and starts at the origin
@@ -88,7 +90,9 @@ class Px4Multicopter:
         self._sp: OffboardSetpoint | None = None
         self._sp_resolved: TrajectorySetpoint | None = None
         self._sp_last_s = -math.inf
-        self._offboard_loss_reported = False
+        self._gcs_heartbeat_s: float | None = None  # a ground station's latest HEARTBEAT (any link)
+        self._manual_control_s: float | None = None  # the latest MANUAL_CONTROL (a MAVLink joystick)
+        self._manual_lost_at_arming = True
         self._hold_target_ned_m: np.ndarray | None = None
         self._hold_yaw_rad = 0.0
         self._auto_vel_sp = np.zeros(3)
@@ -103,7 +107,7 @@ class Px4Multicopter:
     @property
     def nav_mode(self) -> FlightMode:
         """The mode actually flying: the failsafe overrides the user's intention."""
-        return FlightMode.POSCTL if self.failsafe else self.mode
+        return self.failsafe or self.mode
 
     @property
     def landed(self) -> bool:
@@ -143,6 +147,7 @@ class Px4Multicopter:
             self._say(Severity.CRITICAL, DENIED_HEALTH)
             return CommandResult.TEMPORARILY_REJECTED
         self.armed = True
+        self._manual_lost_at_arming = not self._manual_control_present()
         self.home_ned_m = self.est.pos_ned_m.copy()  # PX4 sets home on arming, where it is
         self._armed_at_s = self._t
         self._took_off_since_arm = False
@@ -161,7 +166,8 @@ class Px4Multicopter:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
-        self.failsafe = False
+        self.failsafe = None
+        self._failsafe_action = failsafe.Action.NONE
         self.attitude_cmd = None
         self._say(Severity.INFO, text)
         if self.mode is not FlightMode.OFFBOARD:  # PX4 shows the user's OFFBOARD intention again
@@ -232,8 +238,8 @@ class Px4Multicopter:
         return CommandResult.ACCEPTED
 
     def _enter(self, mode: FlightMode) -> None:
-        self.failsafe = False
-        self._offboard_loss_reported = False
+        self.failsafe = None
+        self._failsafe_action = failsafe.Action.NONE
         self.mode = mode
         est = self.est
         self._hold_target_ned_m = est.pos_ned_m.copy()
@@ -250,6 +256,19 @@ class Px4Multicopter:
 
     def _offboard_signal_ok(self) -> bool:
         return self._t - self._sp_last_s <= OFFBOARD_SIGNAL_TIMEOUT_S
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived (MAVSDK's too: it speaks as a ground station)."""
+        self._gcs_heartbeat_s = self._t
+
+    def manual_control(self) -> None:
+        """A MANUAL_CONTROL arrived: a MAVLink joystick, if COM_RC_IN_MODE takes one (1, 2, 3)."""
+        if int(self.params["COM_RC_IN_MODE"]) in (1, 2, 3):
+            self._manual_control_s = self._t
+
+    def _manual_control_present(self) -> bool:
+        last = self._manual_control_s
+        return last is not None and self._t - last <= self.params["COM_RC_LOSS_T"]
 
     def _resolve(self, sp: OffboardSetpoint) -> TrajectorySetpoint:
         est = self.est
@@ -313,9 +332,20 @@ class Px4Multicopter:
         vz, z = sp.vel_ned_m_s[2], sp.pos_ned_m[2]
         return (not math.isnan(vz) and vz < -0.05) or (not math.isnan(z) and z < self.est.pos_ned_m[2] - 0.3)
 
+    def _ground_contact_ok(self) -> bool:
+        """PX4's conditions for ground contact besides the contact (land_detector.py)."""
+        p, vel = self.params, self.est.vel_ned_m_s
+        if math.hypot(vel[0], vel[1]) > p["LNDMC_XY_VEL_MAX"] or abs(vel[2]) > p["LNDMC_Z_VEL_MAX"]:
+            return False
+        sp = self.position_target  # every mode emulated here controls the climb rate
+        vz = sp.vel_ned_m_s[2] if sp is not None else math.nan
+        return not math.isnan(vz) and vz >= 1.1 * p["LNDMC_Z_VEL_MAX"]
+
     def _update_land_detector(self) -> None:
         wants = self._wants_takeoff(self.position_target)
-        change = self.detector.update(self._t, self.armed, self.body.truth.grounded, wants)
+        change = self.detector.update(
+            self._t, self.armed, self.body.truth.grounded, wants, self._ground_contact_ok()
+        )
         if change == "takeoff":
             self._took_off_since_arm = True
             self._landed_at_s = None
@@ -339,16 +369,46 @@ class Px4Multicopter:
             ):
                 self._disarm("Disarmed by auto preflight disarming")
             return
+        action = max(self._failsafe_conditions(), default=failsafe.Action.NONE)
+        if action > self._failsafe_action:  # the most severe active one flies (it sticks: PX4 clears
+            self._engage(action)  # a link-loss failsafe on a mode change or the disarm)
+
+    def _failsafe_conditions(self) -> list[failsafe.Action]:
+        """The actions of PX4's failsafe conditions that hold now (failsafe.cpp, checkStateAndMode)."""
+        p, t, out = self.params, self._t, []
+        if self.mode is FlightMode.OFFBOARD and t - self._sp_last_s > p["COM_OF_LOSS_T"]:
+            out.append(failsafe.OFFBOARD_LOSS.get(int(p["COM_OBL_RC_ACT"]), failsafe.Action.FALLBACK_POSCTL))
+        dll = failsafe.LINK_LOSS.get(int(p["NAV_DLL_ACT"]), failsafe.Action.NONE)
         if (
-            self.mode is FlightMode.OFFBOARD
-            and not self.failsafe
-            and self._t - self._sp_last_s > p["COM_OF_LOSS_T"]
+            dll
+            and self._gcs_heartbeat_s is not None
+            and t - self._gcs_heartbeat_s > p["COM_DL_LOSS_T"]
+            and self.mode is not FlightMode.LAND
         ):
-            self.failsafe = True
-            est = self.est
-            self._hold_target_ned_m = est.pos_ned_m.copy()
-            self._hold_yaw_rad = est.yaw_rad
-            self._say(Severity.CRITICAL, "Failsafe activated")
+            out.append(dll)
+        rcl = failsafe.LINK_LOSS.get(int(p["NAV_RCL_ACT"]), failsafe.Action.NONE)
+        if (
+            rcl
+            and int(p["COM_RC_IN_MODE"]) != 4  # 4: manual control disabled
+            and not self._manual_lost_at_arming
+            and not self._manual_control_present()
+            and not failsafe.ignored(self.mode, int(p["COM_RCL_EXCEPT"]))
+        ):
+            out.append(rcl)
+        return out
+
+    def _engage(self, action: failsafe.Action) -> None:
+        self._failsafe_action = action
+        self._say(Severity.CRITICAL, "Failsafe activated")
+        if action in (failsafe.Action.DISARM, failsafe.Action.TERMINATE):  # the motors stop, in the air
+            self._disarm("Failsafe: motors stopped" if action is failsafe.Action.TERMINATE else "Disarmed")
+            return
+        est = self.est
+        self.failsafe = failsafe.MODE[action]
+        self._hold_target_ned_m = est.pos_ned_m.copy()
+        self._hold_yaw_rad = est.yaw_rad
+        self._auto_vel_sp = est.vel_ned_m_s.copy()
+        self._rtl_phase = "climb"
 
     def _limits(self, xy_m_s: float) -> VelocityLimits:
         p = self.params
@@ -364,7 +424,7 @@ class Px4Multicopter:
             if self._sp_resolved is None or (self.detector.landed and spooling):
                 return None, cruise, None
             return self._sp_resolved, self._limits(p["MPC_XY_VEL_MAX"]), None
-        if mode is FlightMode.POSCTL:  # offboard-loss failsafe without RC: hold and descend
+        if mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.STABILIZED):  # a fallback, no RC
             return self._hold_xy_descend(dt, p["MPC_LAND_SPEED"]), cruise, None
         if mode is FlightMode.TAKEOFF:
             return self._takeoff_setpoint(dt, spooling), cruise, math.radians(p["MPC_TILTMAX_LND"])

@@ -196,3 +196,18 @@ def test_the_origin_is_sent_once_by_itself_after_boot_as_px4_does():
     assert len(seen) == 1 and seen[0][0] == pytest.approx(1.14, abs=0.011)  # tlogs: 1.13-1.14 s
     _, asked = send(ep, w, cmd(512, 49))
     assert (asked.latitude, asked.longitude) == (seen[0][1].latitude, seen[0][1].longitude)
+
+
+def test_ground_station_heartbeats_and_joysticks_reach_the_failsafes():
+    """A GCS-type HEARTBEAT feeds the data-link-loss check; a vehicle's HEARTBEAT does not; a
+    MANUAL_CONTROL for this system is a joystick (COM_RC_IN_MODE 1), one for another is ignored."""
+    w, ep = endpoint()
+    w.run_for(1.0)
+    send(ep, w, GCS.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 12, 0, 0, 0))
+    assert w.uav._gcs_heartbeat_s is None
+    send(ep, w, GCS.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+    assert w.uav._gcs_heartbeat_s == pytest.approx(w.time_s, abs=0.02)
+    send(ep, w, GCS.manual_control_encode(7, 0, 0, 500, 0, 0))
+    assert not w.uav._manual_control_present()
+    send(ep, w, GCS.manual_control_encode(1, 0, 0, 500, 0, 0))
+    assert w.uav._manual_control_present()

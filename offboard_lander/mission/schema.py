@@ -15,6 +15,7 @@
       connection: udpin://0.0.0.0:14541
       system_id: 2
       deck_height_m: 0.39
+      max_speed_m_s: 1.0                 # the deck's top speed while landing (for the preflight)
       actions: []                        # e.g. {action: ugv_drive, speed_m_s: 0.5, ...}
     marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, nested: {id: 3, size_m: 0.06}}
     landing: {preset: default, overrides: {descent_speed_m_s: 0.5}}
@@ -146,6 +147,9 @@ class Ugv(_Strict):
     connection: str = "udpin://0.0.0.0:14541"
     system_id: Annotated[int, Field(ge=1, le=255)] = 2
     deck_height_m: NonNeg = 0.39  # the deck's top above the UGV's GPS altitude (0: a pad on the ground)
+    # the fastest the deck moves while the UAV lands on it (or the fastest ugv_drive, if faster):
+    # what the preflight holds PX4's speed limits and land detector against
+    max_speed_m_s: Annotated[float, Field(ge=0, le=30)] = 1.0
     actions: list[UgvAction] = []
 
 

@@ -23,6 +23,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from ..clock import Clock
@@ -35,6 +36,8 @@ from .state_node import StateNode
 log = logging.getLogger(__name__)
 
 COMMAND_TIMEOUT_S = 10.0  # MAVSDK retries and times out a command itself well inside this
+PARAM_TIMEOUT_S = 5.0  # one parameter read or write (MAVSDK retries it itself)
+PARAM_ABSENT = {"WRONG_TYPE", "TYPE_MISMATCH", "PARAM_NAME_TOO_LONG", "TIMEOUT", "UNKNOWN", "DOES_NOT_EXIST"}
 MODE_TIMEOUT_S = 3.0
 TEARDOWN_TIMEOUT_S = 5.0
 
@@ -46,6 +49,7 @@ class MavsdkVehicle:
         self.node = StateNode(name, TelemetryAsync(system), clock, MavlinkDirectAsync(system), sysid)
         self._action = ActionAsync(system)
         self._offboard = OffboardAsync(system)
+        self._params = ParamAsync(system)
         # the blocking plugin under the wrapper: a setpoint call only stores the setpoint and sends
         # one datagram (microseconds), so it runs on the loop, on its deadline. The wrapper's hop
         # through the default executor added milliseconds of jitter to the 100 Hz stream.
@@ -143,6 +147,29 @@ class MavsdkVehicle:
             raise LinkError(f"{self.name}: position setpoint not sent ({err.result.name})") from None
         self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
         self.last_velocity_ned_m_s = None
+
+    # -- parameters -------------------------------------------------------------------------------
+    async def get_param(self, name: str, integer: bool) -> float | None:
+        """A PX4 parameter's value; None if the vehicle has none of that name (and type)."""
+        get = self._params.get_param_int if integer else self._params.get_param_float
+        try:
+            return float(await asyncio.wait_for(get(name), PARAM_TIMEOUT_S))
+        except ParamError as err:
+            if err.result.name in PARAM_ABSENT:
+                return None
+            raise LinkError(f"{self.name}: reading {name}: {err.result.name}") from None
+        except TimeoutError:
+            return None
+
+    async def set_param(self, name: str, value: float, integer: bool) -> None:
+        p = self._params
+        call = p.set_param_int(name, int(value)) if integer else p.set_param_float(name, float(value))
+        try:
+            await asyncio.wait_for(call, PARAM_TIMEOUT_S)
+        except ParamError as err:
+            raise LinkError(f"{self.name}: setting {name} to {value:g}: {err.result.name}") from None
+        except TimeoutError:
+            raise LinkError(f"{self.name}: setting {name}: no answer in {PARAM_TIMEOUT_S:.0f} s") from None
 
     async def close(self) -> None:
         """Let the commands in flight finish before the connection is torn down."""

@@ -19,6 +19,8 @@ MODE_NAMES = {
     FlightMode.MISSION: "MISSION",
     FlightMode.OFFBOARD: "OFFBOARD",
     FlightMode.POSCTL: "POSCTL",
+    FlightMode.ALTCTL: "ALTCTL",
+    FlightMode.STABILIZED: "STABILIZED",
     FlightMode.MANUAL: "MANUAL",
 }
 

@@ -189,6 +189,12 @@ class VehicleEndpoint:
         c = self.stats.counters
         c[f"rx_{kind}"] += 1
         if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS and hasattr(self.model, "gcs_heartbeat"):
+                self.model.gcs_heartbeat()  # PX4's data-link-loss failsafe watches these
+            return []
+        if kind == "MANUAL_CONTROL":
+            if msg.target in (0, self.sysid) and hasattr(self.model, "manual_control"):
+                self.model.manual_control()
             return []
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             sp = decode_setpoint(msg)

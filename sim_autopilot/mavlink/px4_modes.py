@@ -5,11 +5,14 @@ from __future__ import annotations
 from ..modes import FlightMode
 
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD = 1, 2, 3, 4, 5, 6
+MAIN_STABILIZED = 7
 SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
 
 _MODE_TO_MAIN_SUB: dict[FlightMode, tuple[int, int]] = {
     FlightMode.MANUAL: (MAIN_MANUAL, 0),
     FlightMode.POSCTL: (MAIN_POSCTL, 0),
+    FlightMode.ALTCTL: (MAIN_ALTCTL, 0),
+    FlightMode.STABILIZED: (MAIN_STABILIZED, 0),
     FlightMode.OFFBOARD: (MAIN_OFFBOARD, 0),
     FlightMode.HOLD: (MAIN_AUTO, SUB_AUTO["LOITER"]),
     FlightMode.TAKEOFF: (MAIN_AUTO, SUB_AUTO["TAKEOFF"]),
@@ -37,7 +40,7 @@ def mode_from_main_sub(main: int, sub: int) -> FlightMode | None:
     """The FlightMode PX4 would select for a DO_SET_MODE / SET_MODE request, or None if unknown."""
     if main == MAIN_AUTO and sub == 0:
         sub = SUB_AUTO["LOITER"]
-    if main in (MAIN_POSCTL, MAIN_OFFBOARD, MAIN_MANUAL):
+    if main in (MAIN_POSCTL, MAIN_OFFBOARD, MAIN_MANUAL, MAIN_ALTCTL, MAIN_STABILIZED):
         sub = 0
     return _MAIN_SUB_TO_MODE.get((main, sub))
 
@@ -51,7 +54,7 @@ def base_mode(mode: FlightMode, armed: bool) -> int:
     flags = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED
     if mode in (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL, FlightMode.MISSION):
         flags |= AUTO_ENABLED | GUIDED_ENABLED
-    elif mode in (FlightMode.POSCTL, FlightMode.MANUAL):
+    elif mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.STABILIZED, FlightMode.MANUAL):
         flags |= MANUAL_INPUT_ENABLED
     if armed:
         flags |= SAFETY_ARMED

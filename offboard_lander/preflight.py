@@ -1,0 +1,279 @@
+"""Preflight: the PX4 parameters that decide how an offboard landing on a moving vehicle goes, and
+what will go wrong with the values a vehicle has. Pure: values in, findings out.
+
+Where each parameter acts, in PX4-Autopilot:
+- COM_OF_LOSS_T, COM_OBL_RC_ACT, NAV_DLL_ACT, NAV_RCL_ACT, COM_RCL_EXCEPT, COM_RC_IN_MODE:
+  src/modules/commander/failsafe/failsafe.cpp (checkStateAndMode, checkModeFallback);
+- MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_DN: src/modules/mc_pos_control/MulticopterPositionControl.cpp
+  (velocity setpoints are clamped to them, offboard ones too);
+- LNDMC_XY_VEL_MAX, LNDMC_Z_VEL_MAX: src/modules/land_detector/MulticopterLandDetector.cpp
+  (_get_ground_contact_state: no ground contact while the estimate moves faster, nor, under
+  velocity control, unless told to descend at least 1.1 x LNDMC_Z_VEL_MAX);
+- COM_DISARM_LAND: src/modules/commander/Commander.cpp (auto-disarm after a landing).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from .mission.schema import Mission
+
+# (name, PX4's type: True for INT32); read before arming
+PARAMS: tuple[tuple[str, bool], ...] = (
+    ("COM_OF_LOSS_T", False),
+    ("COM_OBL_RC_ACT", True),
+    ("COM_RC_IN_MODE", True),
+    ("COM_RCL_EXCEPT", True),
+    ("NAV_RCL_ACT", True),
+    ("NAV_DLL_ACT", True),
+    ("MPC_XY_VEL_MAX", False),
+    ("MPC_Z_VEL_MAX_DN", False),
+    ("MPC_LAND_SPEED", False),
+    ("LNDMC_XY_VEL_MAX", False),
+    ("LNDMC_Z_VEL_MAX", False),
+    ("COM_DISARM_LAND", False),
+)
+INTEGER = {name for name, integer in PARAMS if integer}
+
+OBL_ACTIONS = {
+    0: "Position mode",
+    1: "Altitude mode",
+    2: "Stabilized",
+    3: "Return",
+    4: "Land",
+    5: "Hold",
+    6: "Terminate",
+    7: "Disarm",
+}
+LINK_ACTIONS = {0: "no action", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
+RCL_EXCEPT_OFFBOARD = 4  # COM_RCL_EXCEPT bit: no RC-loss failsafe in Offboard
+DECK_SPEED_MARGIN_M_S = 0.3  # the land detector's limit this far above the deck's speed, at least
+LAND_DETECT_HEADROOM_M_S = 1.0  # ... and the recommendation this far above it
+
+
+@dataclass(frozen=True, slots=True)
+class Needs:
+    """What the mission will ask of PX4."""
+
+    max_xy_speed_m_s: float  # the fastest horizontal velocity setpoint it may send
+    max_descent_m_s: float
+    deck_speed_m_s: float | None  # the fastest the deck moves under a landing; None: no landing on it
+
+    @classmethod
+    def of(cls, m: Mission) -> Needs:
+        p = m.landing.params()
+        actions = m.uav.actions
+        gotos = [a.speed_m_s for a in actions if a.action == "goto"]
+        lands = any(a.action == "land_on_ugv" for a in actions)
+        drives = [a.speed_m_s for a in m.ugv.actions]
+        xy = (
+            max([p.search_speed_m_s, p.max_horizontal_speed_m_s * math.sqrt(2), *gotos])
+            if lands
+            else max(gotos, default=0.0)
+        )
+        descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
+        return cls(xy, descent, max([m.ugv.max_speed_m_s, *drives]) if lands else None)
+
+
+@dataclass(frozen=True, slots=True)
+class Finding:
+    name: str
+    value: float | None  # None: the vehicle does not have it
+    says: str  # what it means for this mission
+    recommended: float | None = None  # what `fly --set-params` sets
+    blocking: bool = False  # the mission cannot end well with it: `fly` does not arm
+
+
+def _ceil_half(x: float) -> float:
+    return math.ceil(x * 2.0) / 2.0
+
+
+def recommended_land_detector_xy_m_s(deck_m_s: float) -> float:
+    """LNDMC_XY_VEL_MAX for a deck at up to ``deck_m_s``: clear of it and of the estimate's noise."""
+    return _ceil_half(deck_m_s + LAND_DETECT_HEADROOM_M_S)
+
+
+def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
+    """One finding per parameter that will hurt this mission (none: nothing to say)."""
+    out: list[Finding] = []
+    v = dict(values)
+    for name, _ in PARAMS:
+        if v.get(name) is None:
+            out.append(
+                Finding(name, None, "not on this vehicle (another autopilot, or an old PX4): not checked")
+            )
+    out += _offboard_loss(v) + _links(v) + _speeds(v, needs) + _land_detector(v, needs)
+    disarm = v.get("COM_DISARM_LAND")
+    if disarm is not None and disarm <= 0:
+        out.append(
+            Finding(
+                "COM_DISARM_LAND",
+                disarm,
+                "PX4 never disarms after landing: the propellers keep "
+                "turning on the moving deck until someone disarms",
+                2.0,
+            )
+        )
+    return out
+
+
+def _offboard_loss(v: dict) -> list[Finding]:
+    out = []
+    loss_t = v.get("COM_OF_LOSS_T")
+    if loss_t is not None and loss_t > 1.0:
+        out.append(
+            Finding(
+                "COM_OF_LOSS_T",
+                loss_t,
+                f"if the app dies, PX4 flies its last setpoint for {loss_t:g} s "
+                "before its failsafe: low over a moving deck, long enough to hit it",
+                1.0,
+            )
+        )
+    act = v.get("COM_OBL_RC_ACT")
+    if act is None:
+        return out
+    what = OBL_ACTIONS.get(int(act), f"value {int(act)}")
+    if int(act) in (0, 1, 2):
+        out.append(
+            Finding(
+                "COM_OBL_RC_ACT",
+                act,
+                f"on an offboard loss PX4 falls back to {what}: with no pilot on "
+                "the sticks it descends where it is, onto whatever is under it",
+                5,
+            )
+        )
+    elif int(act) in (6, 7):
+        out.append(
+            Finding(
+                "COM_OBL_RC_ACT",
+                act,
+                f"on an offboard loss PX4 flies {what}: the motors stop and it falls",
+                5,
+            )
+        )
+    return out
+
+
+def _links(v: dict) -> list[Finding]:
+    out = []
+    mode = v.get("COM_RC_IN_MODE")
+    if mode is not None and int(mode) == 4:
+        out.append(
+            Finding(
+                "COM_RC_IN_MODE",
+                mode,
+                "stick input is disabled: a pilot cannot take over with "
+                "sticks, only by a mode change from a ground station",
+            )
+        )
+    rcl, rcl_except = v.get("NAV_RCL_ACT"), v.get("COM_RCL_EXCEPT")
+    if (
+        rcl is not None
+        and rcl_except is not None
+        and int(rcl) != 0
+        and not int(rcl_except) & RCL_EXCEPT_OFFBOARD
+    ):
+        out.append(
+            Finding(
+                "COM_RCL_EXCEPT",
+                rcl_except,
+                "an RC link that drops during the landing makes PX4 fly "
+                f"{LINK_ACTIONS.get(int(rcl), int(rcl))} (NAV_RCL_ACT) and the app stop (bit 2, 4, would "
+                "keep it landing instead); flying with no RC since arming, this does not apply",
+            )
+        )
+    dll = v.get("NAV_DLL_ACT")
+    if dll is not None and int(dll) != 0:
+        out.append(
+            Finding(
+                "NAV_DLL_ACT",
+                dll,
+                "if every ground-station link (the app's counts) goes silent, PX4 "
+                f"flies {LINK_ACTIONS.get(int(dll), int(dll))}, after the offboard-loss failsafe",
+            )
+        )
+    return out
+
+
+def _speeds(v: dict, needs: Needs) -> list[Finding]:
+    out = []
+    xy = v.get("MPC_XY_VEL_MAX")
+    if xy is not None and xy < needs.max_xy_speed_m_s:
+        deck = needs.deck_speed_m_s
+        cannot_catch = deck is not None and xy < deck + DECK_SPEED_MARGIN_M_S
+        out.append(
+            Finding(
+                "MPC_XY_VEL_MAX",
+                xy,
+                f"PX4 caps horizontal setpoints at {xy:g} m/s; the mission asks up "
+                f"to {needs.max_xy_speed_m_s:.1f} m/s"
+                + (f": it cannot catch a deck at {deck:g} m/s" if cannot_catch else ""),
+                _ceil_half(needs.max_xy_speed_m_s),
+                cannot_catch,
+            )
+        )
+    dn = v.get("MPC_Z_VEL_MAX_DN")
+    if dn is not None and dn < needs.max_descent_m_s:
+        out.append(
+            Finding(
+                "MPC_Z_VEL_MAX_DN",
+                dn,
+                f"PX4 caps the descent at {dn:g} m/s; the landing descends at up "
+                f"to {needs.max_descent_m_s:g} m/s: slower than planned",
+                needs.max_descent_m_s,
+            )
+        )
+    return out
+
+
+def _land_detector(v: dict, needs: Needs) -> list[Finding]:
+    deck = needs.deck_speed_m_s
+    if deck is None:
+        return []
+    out = []
+    xy = v.get("LNDMC_XY_VEL_MAX")
+    if xy is not None and xy < deck + DECK_SPEED_MARGIN_M_S:
+        out.append(
+            Finding(
+                "LNDMC_XY_VEL_MAX",
+                xy,
+                f"PX4's land detector never fires while its estimate moves faster "
+                f"than {xy:g} m/s: on a deck at up to {deck:g} m/s it would stay armed in AUTO.LAND, never "
+                "landed",
+                recommended_land_detector_xy_m_s(deck),
+                True,
+            )
+        )
+    z, land = v.get("LNDMC_Z_VEL_MAX"), v.get("MPC_LAND_SPEED")
+    if z is not None and land is not None and land < 1.1 * z:
+        out.append(
+            Finding(
+                "LNDMC_Z_VEL_MAX",
+                z,
+                f"PX4 counts ground contact only while told to descend at "
+                f"1.1 x {z:g} m/s or more, and AUTO.LAND descends at MPC_LAND_SPEED {land:g}: it never "
+                "detects the landing",
+                math.floor(land / 1.1 * 100) / 100,
+                True,
+            )
+        )
+    return out
+
+
+def blocking(findings: list[Finding]) -> list[Finding]:
+    return [f for f in findings if f.blocking]
+
+
+def settable(findings: list[Finding]) -> dict[str, float]:
+    """What `--set-params` writes: every finding's recommendation."""
+    return {f.name: f.recommended for f in findings if f.recommended is not None and f.value is not None}
+
+
+def describe(f: Finding) -> str:
+    value = "absent" if f.value is None else f"{int(f.value)}" if f.name in INTEGER else f"{f.value:g}"
+    fix = f" (recommended: {f.recommended:g})" if f.recommended is not None else ""
+    return f"{'BLOCKS ' if f.blocking else ''}{f.name} = {value}: {f.says}{fix}"

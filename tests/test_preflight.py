@@ -1,0 +1,148 @@
+"""The preflight: PX4's parameters judged against the mission (offboard_lander/preflight.py), and
+`fly` / `offboard-lander preflight` refusing to arm on one that would end the mission badly, on the
+simulator and on real PX4 SITL."""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from px4_sitl import px4_sitl
+
+from offboard_lander.cli import EXIT_PREFLIGHT
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.preflight import PARAMS, Needs, assess, blocking, settable
+from offboard_lander.sim_process import SimProcess, free_udp_port
+
+ROOT = Path(__file__).parents[1]
+LAND = ROOT / "missions" / "land.yaml"
+TAKEOFF_LAND = ROOT / "missions" / "takeoff_land.yaml"
+# real PX4 SITL's values (PARAM_VALUE, PX4 main of 2025-02)
+PX4_DEFAULTS = {
+    "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_RC_IN_MODE": 1, "COM_RCL_EXCEPT": 0, "NAV_RCL_ACT": 2,
+    "NAV_DLL_ACT": 0, "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_DN": 1.5, "MPC_LAND_SPEED": 0.7,
+    "LNDMC_XY_VEL_MAX": 1.5, "LNDMC_Z_VEL_MAX": 0.25, "COM_DISARM_LAND": 2.0,
+}  # fmt: skip
+
+
+def _mission(path: Path = LAND, **ugv):
+    m = load_mission(path)
+    return m.model_copy(update={"ugv": m.ugv.model_copy(update=ugv)})
+
+
+def _names(findings) -> set[str]:
+    return {f.name for f in findings}
+
+
+def test_px4s_defaults_block_nothing_for_the_paper_speeds():
+    findings = assess(PX4_DEFAULTS, Needs.of(_mission()))
+    assert blocking(findings) == []
+    # said: an offboard loss with no pilot descends where it is (Hold recommended); an RC loss in
+    # Offboard flies Return
+    assert _names(findings) == {"COM_OBL_RC_ACT", "COM_RCL_EXCEPT"}
+    assert settable(findings) == {"COM_OBL_RC_ACT": 5}
+
+
+def test_a_deck_faster_than_the_land_detector_blocks_and_the_fix_is_above_it():
+    needs = Needs.of(_mission(max_speed_m_s=3.0))
+    assert needs.deck_speed_m_s == 3.0
+    (f,) = blocking(assess(PX4_DEFAULTS, needs))
+    assert f.name == "LNDMC_XY_VEL_MAX" and f.recommended == 4.0
+    fixed = {**PX4_DEFAULTS, **settable(assess(PX4_DEFAULTS, needs))}
+    assert blocking(assess(fixed, needs)) == []
+    # a mission that lands on no UGV does not care about the deck
+    assert "LNDMC_XY_VEL_MAX" not in _names(
+        assess(PX4_DEFAULTS, Needs.of(_mission(TAKEOFF_LAND, max_speed_m_s=3)))
+    )
+
+
+def test_a_speed_cap_under_the_deck_blocks_one_under_the_mission_only_warns():
+    needs = Needs.of(_mission(max_speed_m_s=3.0))
+    slow = {**PX4_DEFAULTS, "LNDMC_XY_VEL_MAX": 4.0, "MPC_XY_VEL_MAX": 2.0}
+    (f,) = [f for f in assess(slow, needs) if f.name == "MPC_XY_VEL_MAX"]
+    assert f.blocking and f.recommended >= needs.max_xy_speed_m_s
+    capped = {**slow, "MPC_XY_VEL_MAX": 6.0}  # under the landing's 8 m/s search speed, above the deck
+    (f,) = [f for f in assess(capped, needs) if f.name == "MPC_XY_VEL_MAX"]
+    assert not f.blocking and f.recommended == 8.0
+
+
+def test_dangerous_failsafe_actions_and_detector_settings_are_named_with_their_fix():
+    needs = Needs.of(_mission())
+    bad = {
+        **PX4_DEFAULTS, "COM_OBL_RC_ACT": 7, "COM_OF_LOSS_T": 5.0, "COM_DISARM_LAND": -1.0,
+        "LNDMC_Z_VEL_MAX": 0.7, "MPC_Z_VEL_MAX_DN": 0.5,
+    }  # fmt: skip
+    findings = {f.name: f for f in assess(bad, needs)}
+    assert findings["COM_OBL_RC_ACT"].recommended == 5 and "falls" in findings["COM_OBL_RC_ACT"].says
+    assert findings["COM_OF_LOSS_T"].recommended == 1.0
+    assert findings["COM_DISARM_LAND"].recommended == 2.0
+    assert findings["LNDMC_Z_VEL_MAX"].blocking  # AUTO.LAND's 0.7 m/s is under 1.1 x 0.7
+    assert findings["LNDMC_Z_VEL_MAX"].recommended * 1.1 <= 0.7
+    assert findings["MPC_Z_VEL_MAX_DN"].recommended == needs.max_descent_m_s
+    fixed = {**bad, **settable(list(findings.values()))}
+    assert _names(assess(fixed, needs)) == {"COM_RCL_EXCEPT"}
+
+
+def test_a_parameter_the_vehicle_lacks_is_said_and_never_set():
+    values = {**PX4_DEFAULTS, "LNDMC_XY_VEL_MAX": None}
+    findings = assess(values, Needs.of(_mission(max_speed_m_s=3.0)))
+    (f,) = [f for f in findings if f.name == "LNDMC_XY_VEL_MAX"]
+    assert f.value is None and not f.blocking and "LNDMC_XY_VEL_MAX" not in settable(findings)
+    assert len(PARAMS) == len(PX4_DEFAULTS)
+
+
+async def _cli(*args: str, timeout_s: float = 90.0) -> tuple[int, str]:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "offboard_lander", *args,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )  # fmt: skip
+    out, _ = await asyncio.wait_for(proc.communicate(), timeout_s)
+    assert "Traceback" not in out.decode(), out.decode()
+    return proc.returncode, out.decode()
+
+
+def _fast_mission(tmp_path: Path, connection: str, system_id: int = 1) -> Path:
+    data = yaml.safe_load(LAND.read_text())
+    data["uav"]["connection"], data["uav"]["system_id"] = connection, system_id
+    data["ugv"]["max_speed_m_s"] = 3.0
+    path = tmp_path / "fast.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.realtime
+async def test_fly_does_not_arm_on_a_blocking_parameter_and_set_params_fixes_it(tmp_path):
+    async with SimProcess(free_udp_port(), free_udp_port()) as sim:
+        mission = _fast_mission(tmp_path, sim.uav_url)
+        rc, out = await _cli(
+            "fly", "--mission", str(mission), "--ugv", sim.ugv_url, "--camera", sim.camera_url,
+            "--command-port", "0",
+        )  # fmt: skip
+        assert rc == EXIT_PREFLIGHT and "LNDMC_XY_VEL_MAX = 1.5" in out and "--set-params" in out, out
+        rc, out = await _cli("preflight", "--mission", str(mission), "--set-params")
+        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5)" in out, out
+        rc, out = await _cli("preflight", "--mission", str(mission))
+        assert rc == 0 and "LNDMC_XY_VEL_MAX" not in out, out
+        await sim.stop()
+    counters = sim.report["links"]["uav"]["counters"]
+    assert "command MAV_CMD_COMPONENT_ARM_DISARM" not in counters and sim.report["uav"]["liftoffs_s"] == []
+
+
+@pytest.mark.realtime
+async def test_preflight_reads_and_sets_real_px4_parameters(tmp_path):
+    async with px4_sitl(first_instance=3) as px4:
+        url = f"udpin://0.0.0.0:{px4.url.rsplit(':', 1)[1]}"
+        rc, out = await _cli(
+            "preflight", "--mission", str(LAND), "--connection", url, "--system-id", str(px4.sysid)
+        )
+        assert rc == 0 and "COM_RCL_EXCEPT = 0" in out and "absent" not in out, out  # every one read
+        mission = _fast_mission(tmp_path, url, px4.sysid)
+        rc, out = await _cli("preflight", "--mission", str(mission))
+        assert rc == EXIT_PREFLIGHT and "BLOCKS LNDMC_XY_VEL_MAX = 1.5" in out, out
+        rc, out = await _cli("preflight", "--mission", str(mission), "--set-params")
+        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5)" in out, out
+        rc, out = await _cli("preflight", "--mission", str(mission))
+        assert rc == 0 and "LNDMC_XY_VEL_MAX" not in out, out  # PX4 kept it
