@@ -49,6 +49,7 @@ OBL_ACTIONS = {
 }
 LINK_ACTIONS = {0: "no action", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
 RCL_EXCEPT_OFFBOARD = 4  # COM_RCL_EXCEPT bit: no RC-loss failsafe in Offboard
+LANDING_BLOCKERS = ("LNDMC_XY_VEL_MAX", "MPC_XY_VEL_MAX")  # unread, a landing on the deck does not arm
 DECK_SPEED_MARGIN_M_S = 0.3  # the land detector's limit this far above the deck's speed, at least
 LAND_DETECT_HEADROOM_M_S = 1.0  # ... and the recommendation this far above it
 
@@ -60,6 +61,7 @@ class Needs:
     max_xy_speed_m_s: float  # the fastest horizontal velocity setpoint it may send
     max_descent_m_s: float
     deck_speed_m_s: float | None  # the fastest the deck moves under a landing; None: no landing on it
+    touchdown_m_s: float = 0.0  # the landing's descent while it presses onto the deck
 
     @classmethod
     def of(cls, m: Mission) -> Needs:
@@ -74,7 +76,8 @@ class Needs:
             else max(gotos, default=0.0)
         )
         descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
-        return cls(xy, descent, max([m.ugv.max_speed_m_s, *drives]) if lands else None)
+        deck = max([m.ugv.max_speed_m_s, *drives]) if lands else None
+        return cls(xy, descent, deck, p.touchdown_speed_m_s if lands else 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,11 +102,16 @@ def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
     """One finding per parameter that will hurt this mission (none: nothing to say)."""
     out: list[Finding] = []
     v = dict(values)
+    needed = LANDING_BLOCKERS if needs.deck_speed_m_s is not None else ()
     for name, _ in PARAMS:
         if v.get(name) is None:
-            out.append(
-                Finding(name, None, "not on this vehicle (another autopilot, or an old PX4): not checked")
-            )
+            why = "no answer for it (another autopilot, or another PX4 version)"
+            if name in needed:
+                out.append(
+                    Finding(name, None, f"{why}: a landing on the deck cannot be checked", blocking=True)
+                )
+            else:
+                out.append(Finding(name, None, f"{why}: not checked"))
     out += _offboard_loss(v) + _links(v) + _speeds(v, needs) + _land_detector(v, needs)
     disarm = v.get("COM_DISARM_LAND")
     if disarm is not None and disarm <= 0:
@@ -141,8 +149,17 @@ def _offboard_loss(v: dict) -> list[Finding]:
             Finding(
                 "COM_OBL_RC_ACT",
                 act,
-                f"on an offboard loss PX4 falls back to {what}: with no pilot on "
-                "the sticks it descends where it is, onto whatever is under it",
+                f"on an offboard loss PX4 falls back to {what}: with no RC, PX4 main of 2025-02 then "
+                "descends where it is, onto whatever is under it (newer PX4 flies NAV_RCL_ACT instead)",
+                5,
+            )
+        )
+    elif int(act) == 4:
+        out.append(
+            Finding(
+                "COM_OBL_RC_ACT",
+                act,
+                "on an offboard loss PX4 lands where it is, onto whatever is under it",
                 5,
             )
         )
@@ -236,29 +253,29 @@ def _land_detector(v: dict, needs: Needs) -> list[Finding]:
         return []
     out = []
     xy = v.get("LNDMC_XY_VEL_MAX")
-    if xy is not None and xy < deck + DECK_SPEED_MARGIN_M_S:
-        out.append(
-            Finding(
-                "LNDMC_XY_VEL_MAX",
-                xy,
-                f"PX4's land detector never fires while its estimate moves faster "
-                f"than {xy:g} m/s: on a deck at up to {deck:g} m/s it would stay armed in AUTO.LAND, never "
-                "landed",
-                recommended_land_detector_xy_m_s(deck),
-                True,
+    if xy is not None and xy < deck + LAND_DETECT_HEADROOM_M_S:
+        blocks = xy < deck + DECK_SPEED_MARGIN_M_S
+        says = (
+            f"PX4's land detector never fires while its estimate moves faster than {xy:g} m/s: on a "
+            f"deck at up to {deck:g} m/s it would "
+            + (
+                "stay armed in AUTO.LAND, never landed"
+                if blocks
+                else "miss the landing whenever its estimate is off"
             )
         )
+        out.append(Finding("LNDMC_XY_VEL_MAX", xy, says, recommended_land_detector_xy_m_s(deck), blocks))
     z, land = v.get("LNDMC_Z_VEL_MAX"), v.get("MPC_LAND_SPEED")
-    if z is not None and land is not None and land < 1.1 * z:
+    slowest = min((x for x in (land, needs.touchdown_m_s) if x), default=0.0)
+    if z is not None and 0 < slowest < 1.1 * z:
         out.append(
             Finding(
                 "LNDMC_Z_VEL_MAX",
                 z,
-                f"PX4 counts ground contact only while told to descend at "
-                f"1.1 x {z:g} m/s or more, and AUTO.LAND descends at MPC_LAND_SPEED {land:g}: it never "
-                "detects the landing",
-                math.floor(land / 1.1 * 100) / 100,
-                True,
+                f"PX4 counts ground contact only while told to descend at 1.1 x {z:g} m/s or more; the "
+                f"landing presses at {needs.touchdown_m_s:g} and AUTO.LAND descends at MPC_LAND_SPEED "
+                f"{land:g}: PX4 may never detect the landing",
+                math.floor(slowest / 1.2 * 100) / 100,  # PX4's own limit (MulticopterLandDetector)
             )
         )
     return out

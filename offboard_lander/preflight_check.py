@@ -8,7 +8,7 @@ import logging
 from collections.abc import Callable
 from typing import Protocol
 
-from .errors import PreflightError
+from .errors import LinkError, PreflightError
 from .mission.schema import Mission
 from .preflight import INTEGER, PARAMS, Finding, Needs, assess, blocking, describe, settable
 
@@ -28,14 +28,18 @@ async def check_params(
 ) -> list[Finding]:
     needs = Needs.of(mission)
     values = {name: await uav.get_param(name, integer) for name, integer in PARAMS}
+    if all(v is None for v in values.values()):
+        raise LinkError(f"{uav.name}: no parameter read was answered (a link that drops PARAM_* messages?)")
     findings = assess(values, needs)
     if set_params:
         todo = settable(findings)
         for name, value in todo.items():
             await uav.set_param(name, value, name in INTEGER)
-            echo(f"preflight: {uav.name}: set {name} to {value:g} (was {values[name]:g})")
+            echo(f"preflight: {uav.name}: set {name} to {value:g} (was {values[name]:g}; PX4 keeps it)")
         for name in todo:
             values[name] = await uav.get_param(name, name in INTEGER)
+            if values[name] is None:
+                raise LinkError(f"{uav.name}: {name} set, but it does not read back")
         findings = assess(values, needs)
     for f in findings:
         echo(f"preflight: {uav.name}: {describe(f)}")

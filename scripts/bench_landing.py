@@ -81,6 +81,18 @@ ROWS: dict[str, dict] = {
         }
     },
     "beyond: gusty wind 5 m/s": {**_straight(0.4), "wind": {"mean_east_m_s": 5.0, "gust_sigma_m_s": 1.5}},
+    # the UAV's EKF as PX4 SITL's (scripts/px4_ekf_error.py: its velocity off its truth by 0.15-0.34
+    # m/s rms horizontally, 0.11-0.23 vertically, for 2.6-6.3 s at a time), not a real drone's
+    "beyond: 0.4 m/s, PX4 SITL's EKF": {
+        **_straight(0.4),
+        "uav": {
+            "estimator_error": {
+                "vel_horizontal_sigma_m_s": 0.25,
+                "vel_vertical_sigma_m_s": 0.15,
+                "correlation_time_s": 4.0,
+            }
+        },
+    },
 }
 
 

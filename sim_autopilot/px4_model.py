@@ -265,6 +265,7 @@ class Px4Multicopter:
         """A MANUAL_CONTROL arrived: a MAVLink joystick, if COM_RC_IN_MODE takes one (1, 2, 3)."""
         if int(self.params["COM_RC_IN_MODE"]) in (1, 2, 3):
             self._manual_control_s = self._t
+            self._manual_lost_at_arming = False  # back: watched from now on (failsafe.cpp)
 
     def _manual_control_present(self) -> bool:
         last = self._manual_control_s

@@ -115,6 +115,7 @@ class Loop:
             out = self.core.step(LandingInputs(uav, ugv, tags), uav.t_s)  # as the app: on the state's stamp
             self.log.append(out)
             cmd = np.array(out.vel_ned_m_s)
+            before = self.vel + self.drift  # the velocity reported with this position
             if self.landed:
                 self.vel = np.array([vn, ve, 0.0])
             else:
@@ -123,7 +124,8 @@ class Loop:
             self.drift = np.array([*self.descent_drift_m_s, 0.0]) if drifting else np.zeros(3)
             if not self.landed:
                 self.drift[2] += self.vertical_drift_m_s
-            self.uav_pos = self.uav_pos + (self.vel + self.drift) * DT
+            # trapezoidal: the position moves as the reported velocities say (a consistent estimate)
+            self.uav_pos = self.uav_pos + (before + self.vel + self.drift) / 2 * DT
             if self.uav_pos[2] >= DECK_DOWN_M and not self.landed:
                 dn, de = n - self.uav_pos[0], e - self.uav_pos[1]
                 if abs(dn) < 0.5 and abs(de) < 0.33:

@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from offboard_lander.landing.estimators import FixResult, KalmanTracker, ManoeuvreDetector, PaperLeastSquares
+from offboard_lander.landing.estimators import (
+    FixResult,
+    KalmanTracker,
+    ManoeuvreDetector,
+    PaperLeastSquares,
+    VelocityBias,
+)
 
 LATENCY_S = 0.035  # a frame's capture to its fix reaching the tracker (tests/landing_loop.py)
 
@@ -211,3 +217,43 @@ def test_a_manoeuvre_is_a_fast_change_of_the_reported_velocity_not_its_bias_nois
         det.update(k * 0.1, 1.0 - 0.2 * k, 0.0)  # 2 m/s^2
     assert det.active and det.update(0.7, 9.0, 0.0)  # the same report again: unchanged
     assert not det.update(2.0, 0.0, 0.0)  # a gap: starts over
+
+
+def test_velocity_bias_is_the_reported_velocity_off_the_rate_of_the_reported_position():
+    honest, biased, capped = (
+        VelocityBias(1.0, 0.6, 0.5),
+        VelocityBias(1.0, 0.6, 0.5),
+        VelocityBias(1.0, 0.2, 0.5),
+    )
+    for k in range(300):  # 3 s at 100 Hz of a UAV flying 1 m/s north, 0.5 m/s east
+        t = k * 0.01
+        pos = (1.0 * t, 0.5 * t)
+        honest.update(t, pos, (1.0, 0.5))
+        biased.update(t, pos, (1.0 + 0.3, 0.5 - 0.1))  # PX4 SITL's EKF: 0.3 m/s off, for seconds
+        capped.update(t, pos, (1.0 + 0.3, 0.5 - 0.1))
+        if k == 50:
+            assert biased.bias_m_s == (0.0, 0.0)  # not two-thirds of the window yet
+        if k == 80:
+            assert 0.0 < math.hypot(*biased.bias_m_s) <= 0.5 * (t - 0.65) + 1e-9  # slewing in
+    assert max(abs(b) for b in honest.bias_m_s) < 1e-9
+    assert biased.bias_m_s == pytest.approx((0.3, -0.1), abs=1e-6)
+    assert math.hypot(*capped.bias_m_s) == pytest.approx(0.2)
+    assert biased.update(1.0, (0.0, 0.0), (0.0, 0.0)) == pytest.approx((0.3, -0.1), abs=1e-6)  # old: ignored
+
+
+def test_velocity_bias_holds_through_a_reset_and_a_position_step_moves_it_little():
+    bias = VelocityBias(1.0, 0.6, 0.5)
+    pos = [0.0, 0.0]
+    for k in range(300):  # flying 1 m/s north, reporting 1.3: a bias of 0.3
+        pos[0] += 0.01
+        bias.update(k * 0.01, tuple(pos), (1.3, 0.0))
+    held = bias.bias_m_s
+    pos[0] += 1.0  # the position steps a metre (a frame jump): two states before it is confirmed
+    for k in range(300, 302):
+        pos[0] += 0.01
+        bias.update(k * 0.01, tuple(pos), (1.3, 0.0))
+    assert math.dist(bias.bias_m_s, held) <= 0.5 * 0.02 + 1e-9  # the slew limit, not the metre
+    bias.reset()  # confirmed: the window starts over, the bias holds while it fills
+    for k in range(302, 340):
+        pos[0] += 0.01
+        assert bias.update(k * 0.01, tuple(pos), (1.3, 0.0)) == pytest.approx(held, abs=0.02)

@@ -306,11 +306,18 @@ def test_following_lowers_the_reference_only_while_the_error_is_small():
 # -- out-of-sequence fixes, outliers, frame jumps -----------------------------------------------------
 
 
-def _max_command_step(loop: Loop, t0: float, t1: float, horizontal: bool = False) -> float:
-    """The largest tick-to-tick change of the velocity command (m/s) between t0 and t1."""
+def _max_command_step(
+    loop: Loop, t0: float, t1: float, horizontal: bool = False, across_phases: bool = True
+) -> float:
+    """The largest tick-to-tick change of the velocity command (m/s) between t0 and t1 (not across
+    a phase change, where the command may step: DESCEND's descent begins, unless ``across_phases``)."""
     axes = 2 if horizontal else 3
-    cmds = [np.array(o.vel_ned_m_s[:axes]) for o in loop.log if t0 <= o.t_s <= t1]
-    return max(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(cmds))
+    outs = [o for o in loop.log if t0 <= o.t_s <= t1]
+    return max(
+        float(np.linalg.norm(np.subtract(b.vel_ned_m_s[:axes], a.vel_ned_m_s[:axes])))
+        for a, b in itertools.pairwise(outs)
+        if across_phases or a.phase is b.phase
+    )
 
 
 def test_every_tag_fix_of_a_landing_is_fused_even_those_older_than_the_last_velocity():
@@ -353,7 +360,9 @@ def _wild_fix(loop: Loop, t_s: float, off: tuple[float, float, float] = (3.0, 0.
 def test_a_wild_tag_fix_while_following_is_rejected_and_does_not_step_the_command():
     loop, t_wild = _follow_then(preset("default"), _wild_fix)
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
-    assert _max_command_step(loop, t_wild - 0.05, t_wild + 0.5) < 0.15  # ungated: 1.0 m/s (the height)
+    # ungated: 1.0 m/s (the height); across DESCEND's start only the descent steps
+    assert _max_command_step(loop, t_wild - 0.05, t_wild + 0.5, across_phases=False) < 0.15
+    assert _max_command_step(loop, t_wild - 0.05, t_wild + 0.5, horizontal=True) < 0.15
     assert loop.core.estimator.stats["rejected"] == 1
     assert [o for o in loop.log if o.note and "rejected" in o.note]
 
@@ -365,8 +374,9 @@ def test_a_wrong_fix_within_the_gates_floor_is_down_weighted_and_does_not_step_t
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
     stats = loop.core.estimator.stats
     assert stats["rejected"] == 0 and stats["downweighted"] >= 1
-    step = _max_command_step(loop, t_wild - 0.05, t_wild + 0.5)
+    step = _max_command_step(loop, t_wild - 0.05, t_wild + 0.5, across_phases=False)
     assert step < 0.15  # 0.085 m/s, as with no such fix
+    assert _max_command_step(loop, t_wild - 0.05, t_wild + 0.5, horizontal=True) < 0.15
 
 
 def _frame_jump(loop: Loop, t_s: float) -> None:
@@ -552,7 +562,7 @@ def test_stale_ugv_telemetry_in_search_stops_the_chase_then_aborts_with_the_reas
     chasing = [o for o in loop.log if o.t_s < silent_from]
     assert min(math.hypot(*o.vel_ned_m_s[:2]) for o in chasing) > 1.0  # it was approaching
     held = [o for o in loop.log if stale_at + 0.02 < o.t_s]
-    assert all(o.vel_ned_m_s[:2] == (0.0, 0.0) for o in held)  # no chase of the last report
+    assert all(math.hypot(*o.vel_ned_m_s[:2]) < 1e-6 for o in held)  # no chase of the last report
     assert all(abs(o.height_m - p.search_altitude_m) < 0.1 for o in held)  # at the search altitude
     (t_note, note), *more = _notes(loop)
     assert not more and t_note == pytest.approx(stale_at, abs=0.02) and "stale" in note and "hovering" in note
@@ -563,7 +573,8 @@ def test_ugv_telemetry_fresh_again_within_the_timeout_resumes_the_approach_and_l
     loop = Loop(p, straight(0.4), ugv_silent=lambda t: 1.0 <= t < 3.0, seed=1)
     out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1
-    assert all(o.vel_ned_m_s[:2] == (0.0, 0.0) for o in loop.log if 1.0 + p.ugv_stale_s + 0.02 < o.t_s < 3.0)
+    stopped = [o for o in loop.log if 1.0 + p.ugv_stale_s + 0.02 < o.t_s < 3.0]
+    assert all(math.hypot(*o.vel_ned_m_s[:2]) < 1e-6 for o in stopped)
     assert math.hypot(*next(o for o in loop.log if o.t_s > 3.0).vel_ned_m_s[:2]) > 1.0  # the approach again
     notes = _notes(loop)
     assert [n for _, n in notes][1].endswith("resuming the approach") and len(notes) == 2
@@ -827,7 +838,8 @@ def test_a_paused_descent_holds_its_height_against_a_drifting_uav():
     paused = loop.run(1.0).height_m
     heights = [loop.run(0.5).height_m for _ in range(10)]  # 5 s more: 0.75 m of drift unheld
     assert loop.core.phase is Phase.DESCEND
-    assert max(abs(h - paused) for h in heights) < 0.15, (paused, heights)
+    # held by a P law: 0.15 m/s of drift stands it 0.1-0.25 m off; unheld it drifts 0.75 m
+    assert max(abs(h - paused) for h in heights) < 0.3, (paused, heights)
 
 
 def _deck_slides_away(monkeypatch, cap_m_s: float) -> float:

@@ -5,10 +5,11 @@ import random
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from sim_helpers import world
+from sim_helpers import airborne, world
 
 from sim_autopilot.mavlink.endpoint import VehicleEndpoint, decode_setpoint, param_from_wire, param_to_wire
 from sim_autopilot.mavlink.telemetry import MAV_TYPE_QUADROTOR, TelemetryEncoder
+from sim_autopilot.modes import FlightMode
 from sim_autopilot.params import ParamType
 from sim_autopilot.setpoints import SetpointFrame
 from sim_autopilot.world_file import DEFAULT_RATES_HZ
@@ -199,15 +200,21 @@ def test_the_origin_is_sent_once_by_itself_after_boot_as_px4_does():
 
 
 def test_ground_station_heartbeats_and_joysticks_reach_the_failsafes():
-    """A GCS-type HEARTBEAT feeds the data-link-loss check; a vehicle's HEARTBEAT does not; a
-    MANUAL_CONTROL for this system is a joystick (COM_RC_IN_MODE 1), one for another is ignored."""
-    w, ep = endpoint()
-    w.run_for(1.0)
-    send(ep, w, GCS.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 12, 0, 0, 0))
-    assert w.uav._gcs_heartbeat_s is None
-    send(ep, w, GCS.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-    assert w.uav._gcs_heartbeat_s == pytest.approx(w.time_s, abs=0.02)
-    send(ep, w, GCS.manual_control_encode(7, 0, 0, 500, 0, 0))
-    assert not w.uav._manual_control_present()
-    send(ep, w, GCS.manual_control_encode(1, 0, 0, 500, 0, 0))
-    assert w.uav._manual_control_present()
+    """A GCS-type HEARTBEAT arms the data-link-loss check, a vehicle's does not; a MANUAL_CONTROL
+    for this system is a joystick whose loss PX4 acts on, one for another system is not."""
+    for hb_type, fails in ((mavlink.MAV_TYPE_QUADROTOR, False), (mavlink.MAV_TYPE_GCS, True)):
+        w, ep = endpoint(airborne(world(uav={"params": {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5}}), 5.0))
+        send(ep, w, GCS.heartbeat_encode(hb_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        w.run_for(6.0)  # then silence
+        assert (w.uav.failsafe is not None) is fails, hb_type
+    for target, fails in ((7, False), (1, True)):
+        w, ep = endpoint(world())
+        w.run_for(4.0)
+        send(ep, w, GCS.manual_control_encode(target, 0, 0, 500, 0, 0))
+        w.uav.arm()
+        w.uav.takeoff()
+        for _ in range(60):  # the joystick for 6 s, then none
+            send(ep, w, GCS.manual_control_encode(target, 0, 0, 500, 0, 0))
+            w.run_for(0.1)
+        w.run_for(1.0)
+        assert (w.uav.nav_mode is FlightMode.RTL) is fails, target

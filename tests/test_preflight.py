@@ -40,10 +40,11 @@ def _names(findings) -> set[str]:
 def test_px4s_defaults_block_nothing_for_the_paper_speeds():
     findings = assess(PX4_DEFAULTS, Needs.of(_mission()))
     assert blocking(findings) == []
-    # said: an offboard loss with no pilot descends where it is (Hold recommended); an RC loss in
-    # Offboard flies Return
-    assert _names(findings) == {"COM_OBL_RC_ACT", "COM_RCL_EXCEPT"}
-    assert settable(findings) == {"COM_OBL_RC_ACT": 5}
+    # said: an offboard loss with no pilot descends where it is (Hold recommended); the land
+    # detector's 1.5 m/s is within 1 m/s of a 1 m/s deck (2 recommended); an RC loss in Offboard
+    # flies Return
+    assert _names(findings) == {"COM_OBL_RC_ACT", "LNDMC_XY_VEL_MAX", "COM_RCL_EXCEPT"}
+    assert settable(findings) == {"COM_OBL_RC_ACT": 5, "LNDMC_XY_VEL_MAX": 2.0}
 
 
 def test_a_deck_faster_than_the_land_detector_blocks_and_the_fix_is_above_it():
@@ -79,18 +80,23 @@ def test_dangerous_failsafe_actions_and_detector_settings_are_named_with_their_f
     assert findings["COM_OBL_RC_ACT"].recommended == 5 and "falls" in findings["COM_OBL_RC_ACT"].says
     assert findings["COM_OF_LOSS_T"].recommended == 1.0
     assert findings["COM_DISARM_LAND"].recommended == 2.0
-    assert findings["LNDMC_Z_VEL_MAX"].blocking  # AUTO.LAND's 0.7 m/s is under 1.1 x 0.7
-    assert findings["LNDMC_Z_VEL_MAX"].recommended * 1.1 <= 0.7
+    # the landing's 0.3 m/s press and AUTO.LAND's 0.7 m/s are under 1.1 x 0.7: PX4 would lower it
+    # itself (to the slower / 1.2), so said and set, not blocking
+    assert not findings["LNDMC_Z_VEL_MAX"].blocking
+    assert findings["LNDMC_Z_VEL_MAX"].recommended * 1.1 <= 0.3
     assert findings["MPC_Z_VEL_MAX_DN"].recommended == needs.max_descent_m_s
     fixed = {**bad, **settable(list(findings.values()))}
-    assert _names(assess(fixed, needs)) == {"COM_RCL_EXCEPT"}
+    assert _names(assess(fixed, needs)) == {"COM_RCL_EXCEPT"}  # said, never changed
 
 
-def test_a_parameter_the_vehicle_lacks_is_said_and_never_set():
-    values = {**PX4_DEFAULTS, "LNDMC_XY_VEL_MAX": None}
-    findings = assess(values, Needs.of(_mission(max_speed_m_s=3.0)))
-    (f,) = [f for f in findings if f.name == "LNDMC_XY_VEL_MAX"]
-    assert f.value is None and not f.blocking and "LNDMC_XY_VEL_MAX" not in settable(findings)
+def test_a_parameter_that_does_not_answer_is_never_set_and_blocks_a_landing_it_guards():
+    values = {**PX4_DEFAULTS, "LNDMC_XY_VEL_MAX": None, "NAV_DLL_ACT": None}
+    findings = {f.name: f for f in assess(values, Needs.of(_mission()))}
+    assert findings["LNDMC_XY_VEL_MAX"].blocking  # a landing on the deck cannot be checked
+    assert not findings["NAV_DLL_ACT"].blocking  # said: not checked
+    assert "LNDMC_XY_VEL_MAX" not in settable(list(findings.values()))
+    no_landing = assess(values, Needs.of(_mission(TAKEOFF_LAND)))
+    assert blocking(no_landing) == []
     assert len(PARAMS) == len(PX4_DEFAULTS)
 
 
@@ -123,7 +129,7 @@ async def test_fly_does_not_arm_on_a_blocking_parameter_and_set_params_fixes_it(
         )  # fmt: skip
         assert rc == EXIT_PREFLIGHT and "LNDMC_XY_VEL_MAX = 1.5" in out and "--set-params" in out, out
         rc, out = await _cli("preflight", "--mission", str(mission), "--set-params")
-        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5)" in out, out
+        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5" in out, out
         rc, out = await _cli("preflight", "--mission", str(mission))
         assert rc == 0 and "LNDMC_XY_VEL_MAX" not in out, out
         await sim.stop()
@@ -143,6 +149,6 @@ async def test_preflight_reads_and_sets_real_px4_parameters(tmp_path):
         rc, out = await _cli("preflight", "--mission", str(mission))
         assert rc == EXIT_PREFLIGHT and "BLOCKS LNDMC_XY_VEL_MAX = 1.5" in out, out
         rc, out = await _cli("preflight", "--mission", str(mission), "--set-params")
-        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5)" in out, out
+        assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5" in out, out
         rc, out = await _cli("preflight", "--mission", str(mission))
         assert rc == 0 and "LNDMC_XY_VEL_MAX" not in out, out  # PX4 kept it

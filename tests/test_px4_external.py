@@ -2,8 +2,9 @@
 serves the UGV (a pad at ground level, SIH's ground) and the camera from PX4's own ground truth,
 and judges the touchdown from that truth (external-UAV mode).
 
-The paper's scenario, the pad at 0.4 m/s; scripts/bench_px4_external.py measures the other speeds
-(the README has its figures). PX4 starts on an instance from 2 (its system id is not the UGV's 2),
+The pad at 0, 0.4 (the paper's scenario) and 1 m/s, each landing within 0.15 m of the marker's
+centre; scripts/bench_px4_external.py measures more runs (the README has its figures). PX4 starts
+on an instance from 2 (its system id is not the UGV's 2),
 the simulator on free ports. `fly` runs at normal priority: PX4 SITL shares the machine's two
 cores, and the app at real-time priority starves SIH's sensors. Even so PX4 SITL itself sometimes
 fails safe on this machine (its log says "Failsafe activated"); such a run is flown once more, on a
@@ -25,7 +26,7 @@ from offboard_lander.sim_process import SimProcess, free_udp_port
 pytestmark = pytest.mark.realtime
 
 WORLD = Path(__file__).parents[1] / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
-MAX_ERROR_M = 0.35  # on the pad (its half-width: 0.335 m); the figures are in the README (0.14-0.26 m)
+MAX_ERROR_M = 0.15  # from the marker's centre (the pad's half-width: 0.335 m)
 
 
 def pad_world(tmp_path: Path, speed_m_s: float) -> Path:
@@ -60,14 +61,15 @@ async def land_px4_on_the_pad(tmp_path: Path, speed_m_s: float) -> tuple[int, st
 
 
 @pytest.mark.timeout(720)  # two flights at most, each bounded
-async def test_px4_sitl_lands_on_the_pad_moving_at_0_4_m_s(tmp_path):
-    rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, 0.4)
+@pytest.mark.parametrize("speed_m_s", [0.0, 0.4, 1.0])
+async def test_px4_sitl_lands_on_the_moving_pad_within_0_15_m(tmp_path, speed_m_s):
+    rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, speed_m_s)
     if rc != 0 and failed_safe:
         warnings.warn("PX4 SITL failed safe by itself: flying once more on a fresh PX4", stacklevel=1)
-        rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, 0.4)
+        rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, speed_m_s)
     assert rc == 0 and "mission completed" in output, (failed_safe, output[-3000:])
     touchdowns = report["uav"]["touchdowns"]  # the truth, from PX4's ground truth
     assert touchdowns, report["uav"]
     first = touchdowns[0]  # the landing: the first time PX4's truth comes down after lift-off
     assert first["on_ugv_deck"] and first["marker_distance_m"] <= MAX_ERROR_M, first
-    assert report["ugv"]["distance_driven_m"] >= 0.4 * 20, report["ugv"]  # it landed on a moving pad
+    assert report["ugv"]["distance_driven_m"] >= speed_m_s * 20, report["ugv"]  # on a moving pad

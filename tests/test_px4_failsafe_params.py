@@ -105,9 +105,19 @@ def test_rc_loss_in_offboard_returns_unless_com_rcl_except_excepts_offboard():
         assert w.uav.arm() is CommandResult.ACCEPTED  # with a joystick present
         w.uav.takeoff()
         _joystick(w, 12.0)
-        _offboard(w, 1.0)  # (the joystick stops here)
-        stream(w, 1.0)  # COM_RC_LOSS_T = 0.5 s: lost; NAV_RCL_ACT = 2 (Return)
+        _joystick(w, 1.0, vel=(0.0, 0.0, 0.0))  # the joystick stays through the OFFBOARD entry
+        assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED
+        _joystick(w, 1.0, vel=(0.0, 0.0, 0.0))
+        assert w.uav.nav_mode is FlightMode.OFFBOARD and w.uav.failsafe is None
+        stream(w, 1.0)  # the joystick stops: COM_RC_LOSS_T = 0.5 s; NAV_RCL_ACT = 2 (Return)
         assert w.uav.nav_mode is expected, mask
+
+
+def test_rc_that_appears_after_arming_is_watched_from_then_on():
+    w = airborne(world(), 5.0)  # armed with no joystick
+    _joystick(w, 1.0)  # one appears (PX4 clears its "lost at arming" when manual control is back)
+    w.run_for(1.0)  # and goes: RC loss in Hold, NAV_RCL_ACT = 2
+    assert w.uav.nav_mode is FlightMode.RTL
 
 
 def test_no_rc_at_arming_means_no_rc_loss_failsafe():

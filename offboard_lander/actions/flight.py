@@ -1,13 +1,15 @@
-"""takeoff and goto: PX4's takeoff, and a velocity-commanded goto (a pure function in a shell)."""
+"""takeoff and goto: PX4's takeoff, and a velocity-commanded goto (a pure control law in a shell)."""
 
 from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from ..clock import Clock
 from ..errors import ActionError
+from ..landing.estimators import VelocityBias
 from ..vehicle.geo import home_down_m
 from ..vehicle.interface import Vehicle, VehicleState
 from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state, zero_velocity
@@ -39,17 +41,85 @@ def height_above_home_m(st: VehicleState) -> float:
 class GotoParams:
     speed_m_s: float = 3.0
     gain_per_s: float = 0.8
+    # an integral of the position error that runs only while the vehicle is within
+    # integral_radius_m and stalled (moving slower than settle_speed_m_s), and is spent on an axis
+    # once past the target there; it and the velocity bias add at most integral_max_m_s. PX4 holds
+    # its *estimated* velocity at the setpoint, so an estimate biased by b stalls a
+    # proportional-only goto b / gain_per_s short (PX4 SITL: 0.15-0.34 m/s rms, for seconds)
+    integral_per_s2: float = 0.5
+    integral_radius_m: float = 1.5
+    integral_max_m_s: float = 0.6
     arrive_m: float = 0.3
+    # ... and stopped there: the estimated position (held to GPS) moved less than this speed over
+    # settle_window_s. Not the estimated velocity: biased, it may read 0.3 m/s at a standstill
     settle_speed_m_s: float = 0.2
+    settle_window_s: float = 0.5
+    # the horizontal setpoint corrected by the EKF's velocity bias, as the landing's
+    # (estimators.VelocityBias)
+    velocity_bias_window_s: float = 1.0
+    velocity_bias_max_m_s: float = 0.6
+    velocity_bias_rate_m_s2: float = 0.5
 
 
-def goto_velocity(pos: tuple[float, float, float], target: tuple[float, float, float], p: GotoParams):
-    """NED velocity towards ``target``: proportional, limited to the speed (3D norm)."""
-    v = [p.gain_per_s * (t - c) for t, c in zip(target, pos, strict=True)]
-    n = math.sqrt(sum(x * x for x in v))
-    if n > p.speed_m_s:
-        v = [x * p.speed_m_s / n for x in v]
-    return tuple(v)
+class GotoControl:
+    """The goto's velocity law, pure: proportional and integral on the position error, limited to
+    the speed (3D norm), plus the estimate's horizontal velocity bias, the two corrections together
+    at most integral_max_m_s; and when it has arrived."""
+
+    def __init__(self, target_ned_m: tuple[float, float, float], p: GotoParams):
+        self.target, self.p = target_ned_m, p
+        self._bias = VelocityBias(
+            p.velocity_bias_window_s, p.velocity_bias_max_m_s, p.velocity_bias_rate_m_s2
+        )
+        self._integral = [0.0, 0.0, 0.0]  # m s
+        self._last_t: float | None = None
+        self._last_err: list[float] | None = None
+        self._track: deque[tuple[float, tuple[float, float, float]]] = deque()
+
+    def velocity(
+        self, t_s: float, pos: tuple[float, float, float], vel: tuple[float, float, float]
+    ) -> tuple[float, float, float]:
+        p = self.p
+        bn, be = self._bias.update(t_s, pos[:2], vel[:2])
+        err = [t - c for t, c in zip(self.target, pos, strict=True)]
+        dt = 0.0 if self._last_t is None else max(0.0, min(t_s - self._last_t, 0.1))
+        self._last_t = t_s
+        if self._last_err is not None:  # past the target on an axis: that axis's integral is spent
+            self._integral = [
+                0.0 if e * e0 < 0 else i for i, e, e0 in zip(self._integral, err, self._last_err, strict=True)
+            ]
+        self._last_err = err
+        if (
+            self._speed_m_s() < p.settle_speed_m_s
+            and math.sqrt(sum(e * e for e in err)) < p.integral_radius_m
+        ):
+            self._integral = [i + e * dt for i, e in zip(self._integral, err, strict=True)]  # stalled
+        correction = [p.integral_per_s2 * i for i in self._integral]
+        correction[0] += bn
+        correction[1] += be
+        size = math.sqrt(sum(c * c for c in correction))
+        if size > p.integral_max_m_s:
+            correction = [c * p.integral_max_m_s / size for c in correction]
+        v = [p.gain_per_s * e for e in err]
+        n = math.sqrt(sum(x * x for x in v))
+        if n > p.speed_m_s:
+            v = [x * p.speed_m_s / n for x in v]
+        return tuple(x + c for x, c in zip(v, correction, strict=True))
+
+    def arrived(self, t_s: float, pos: tuple[float, float, float]) -> bool:
+        self._track.append((t_s, pos))
+        while self._track[0][0] < t_s - self.p.settle_window_s:
+            self._track.popleft()
+        return math.dist(pos, self.target) < self.p.arrive_m and self._speed_m_s() < self.p.settle_speed_m_s
+
+    def _speed_m_s(self) -> float:
+        """The estimated position's speed over the settle window (inf until it spans most of it)."""
+        if not self._track:
+            return math.inf
+        (t0, pos0), (t1, pos1) = self._track[0], self._track[-1]
+        if t1 - t0 < 0.8 * self.p.settle_window_s:
+            return math.inf
+        return math.dist(pos1, pos0) / (t1 - t0)
 
 
 async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, float], timeout_s: float,
@@ -60,20 +130,20 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
     await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
     await uav.start_offboard()
     ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+    control = GotoControl(target_ned_m, p)
     deadline = clock.now() + timeout_s
     try:
         while True:
             st = uav.state()
             stale.check(st)
-            dist = math.dist(st.pos_ned_m, target_ned_m)
-            speed = math.sqrt(sum(v * v for v in st.vel_ned_m_s))
-            if dist < p.arrive_m and speed < p.settle_speed_m_s:
+            if control.arrived(st.t_s, st.pos_ned_m):
                 break
             if clock.now() > deadline:
+                dist = math.dist(st.pos_ned_m, target_ned_m)
                 raise ActionError(
                     f"goto {target_ned_m}: not reached within {timeout_s:.0f} s ({dist:.1f} m away)"
                 )
-            await uav.set_velocity_ned(goto_velocity(st.pos_ned_m, target_ned_m, p), yaw)
+            await uav.set_velocity_ned(control.velocity(st.t_s, st.pos_ned_m, st.vel_ned_m_s), yaw)
             await ticker.wait()
     except BaseException:
         await zero_velocity(uav)

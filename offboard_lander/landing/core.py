@@ -38,6 +38,7 @@ from .estimators import (
     ManoeuvreDetector,
     PaperLeastSquares,
     UgvEstimate,
+    VelocityBias,
 )
 from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
@@ -162,6 +163,9 @@ class LandingCore:
         self._yaw_t: float | None = None
         p = params
         self._frame = FrameJumpDetector(p.frame_jump_m, p.frame_jump_max_gap_s, p.frame_jump_jitter_s)
+        self._bias = VelocityBias(
+            p.velocity_bias_window_s, p.velocity_bias_max_m_s, p.velocity_bias_rate_m_s2
+        )
         self._jumps: deque[tuple[float, float, float, float]] = deque(maxlen=FRAME_JUMPS_KEPT)  # t, n, e, d
         self._rejections_unsaid = 0  # rejected tag fixes not said yet ...
         self._rejections_said_t = -math.inf  # ... since this tick
@@ -248,6 +252,7 @@ class LandingCore:
             )
         if jump is None:
             return uav
+        self._bias.reset()  # a step of the position, not a speed
         by = jump.shift_ned_m
         self.estimator.shift(by[0], by[1])
         # a correction is for what is in the old frame: not a tag (nor its deck) seen since the jump
@@ -327,6 +332,10 @@ class LandingCore:
         if self._phase_t0 is None:
             self._phase_t0 = t_s
         uav = self._follow_frame(inputs.uav)
+        bn, be = self._bias.update(uav.t_s, uav.pos_ned_m[:2], uav.vel_ned_m_s[:2])
+        if bn or be:  # the phases judge the UAV by its true speed; PX4 flies the biased one
+            vn, ve, vd = uav.vel_ned_m_s
+            uav = dataclasses.replace(uav, vel_ned_m_s=(vn - bn, ve - be, vd))
         if uav is not inputs.uav:
             inputs = dataclasses.replace(inputs, uav=uav)
         for tag in sorted(inputs.tags, key=lambda o: o.capture_time_s):
@@ -339,6 +348,8 @@ class LandingCore:
         est = self.estimator.estimate(t_s)
         handler = getattr(self, f"_on_{self.phase.value}")
         vel, request = handler(t_s, inputs, est)
+        if vel is not None and (bn or be):
+            vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s
         if request is not Request.NONE and request is self._requested:
             request = Request.NONE  # ask once

@@ -20,6 +20,7 @@ from __future__ import annotations
 import bisect
 import copy
 import enum
+import itertools
 import math
 import statistics
 from collections import Counter, deque
@@ -381,6 +382,70 @@ class ManoeuvreDetector:
         sn = sum((t - tm) * v for t, v, _ in r) / var
         se = sum((t - tm) * v for t, _, v in r) / var
         return math.hypot(sn, se)
+
+
+class VelocityBias:
+    """How far a vehicle's reported velocity is from the rate of its own reported position: PX4
+    holds its *estimated* velocity at the setpoint, and an EKF whose velocity disagrees with its
+    position (held to GPS) flies off by the difference (PX4 SITL's, by 0.15-0.34 m/s rms for
+    seconds at a time: scripts/px4_ekf_error.py). Over the last ``window_s``: the reported
+    velocity's mean minus how far the reported position moved, over the time, per axis (as many as
+    given), at most ``max_m_s`` in size; for a consistent estimate the two are the same however it
+    accelerates. A state whose position moved more than ``STEP_M`` off its velocity since the one
+    before (a frame jump, a GPS glitch: a step, not a speed) starts the window over. What it
+    returns follows the bias at most ``rate_m_s2`` (a bias lasts seconds: a transient moves it
+    little), from zero, and holds while the window fills. Fed the states in time order; the same
+    state again is ignored."""
+
+    STEP_M = 0.05  # per state (10-33 ms apart): a bias of 0.3 m/s moves it 3-10 mm
+
+    def __init__(self, window_s: float, max_m_s: float, rate_m_s2: float):
+        self.window_s = window_s
+        self.max_m_s = max_m_s
+        self.rate_m_s2 = rate_m_s2
+        self._states: deque[tuple[float, tuple[float, ...], tuple[float, ...]]] = deque()  # t, pos, vel
+        self._t: float | None = None
+        self.bias_m_s: tuple[float, ...] = ()
+
+    def reset(self) -> None:
+        self._states.clear()
+
+    def update(self, t_s: float, pos_m: tuple[float, ...], vel_m_s: tuple[float, ...]) -> tuple[float, ...]:
+        """The bias to correct by after this state (per axis)."""
+        if not self.bias_m_s:
+            self.bias_m_s = (0.0,) * len(pos_m)
+        r = self._states
+        if self.window_s <= 0 or (r and t_s <= r[-1][0]):
+            return self.bias_m_s
+        if r:
+            t0, p0, v0 = r[-1]
+            off = [
+                b - a - (u + w) / 2 * (t_s - t0) for a, b, u, w in zip(p0, pos_m, v0, vel_m_s, strict=True)
+            ]
+            if math.sqrt(sum(x * x for x in off)) > self.STEP_M:
+                r.clear()
+        r.append((t_s, tuple(pos_m), tuple(vel_m_s)))
+        while t_s - r[0][0] > self.window_s:
+            r.popleft()
+        target = self.bias_m_s  # hold while the window fills
+        if len(r) >= 3 and t_s - r[0][0] >= 0.66 * self.window_s:
+            span = r[-1][0] - r[0][0]
+            moved = [(b - a) / span for a, b in zip(r[0][1], r[-1][1], strict=True)]  # the position's rate
+            said = [0.0] * len(pos_m)  # the reported velocity's mean (trapezoidal): the same if consistent
+            for (t0, _, v0), (t1, _, v1) in itertools.pairwise(r):
+                for i in range(len(said)):
+                    said[i] += (v0[i] + v1[i]) / 2 * (t1 - t0) / span
+            raw = [a - b for a, b in zip(said, moved, strict=True)]
+            size = math.sqrt(sum(b * b for b in raw))
+            k = min(1.0, self.max_m_s / size) if size > 0 else 1.0
+            target = tuple(b * k for b in raw)
+        dt = 0.0 if self._t is None else min(max(t_s - self._t, 0.0), 0.1)
+        self._t = t_s
+        step = [a - b for a, b in zip(target, self.bias_m_s, strict=True)]
+        size = math.sqrt(sum(x * x for x in step))
+        k = min(1.0, self.rate_m_s2 * dt / size) if size > 0 else 1.0
+        self.bias_m_s = tuple(b + x * k for b, x in zip(self.bias_m_s, step, strict=True))
+        return self.bias_m_s
 
 
 class JumpKind(enum.StrEnum):

@@ -101,6 +101,13 @@ class LandingParams(BaseModel):
     # where it is at its stamp (its velocity x how late, at most this) for the vision's poses
     frame_jump_jitter_s: NonNeg = 0.25
     min_estimate_s: NonNeg = 1.0  # and at least this long a record before calling it converged
+    # the UAV's reported velocity minus the rate of its reported position over this window (its
+    # EKF's bias: PX4 flies the biased velocity) corrects the horizontal setpoint, by at most
+    # velocity_bias_max_m_s, changing at most velocity_bias_rate_m_s2
+    # (estimators.VelocityBias; 0: off). On PX4 SITL, whose EKF is off by 0.15-0.34 m/s rms
+    velocity_bias_window_s: NonNeg = 1.0
+    velocity_bias_max_m_s: NonNeg = 0.6
+    velocity_bias_rate_m_s2: Pos = 0.5
     fuse_ugv_velocity: bool = True  # fold in the UGV's own telemetry velocity ...
     ugv_velocity_sigma_m_s: Pos = 0.2  # ... as a measurement this noisy ...
     ugv_velocity_period_s: Pos = 0.2  # ... at most this often
@@ -189,6 +196,7 @@ PRESETS: dict[str, LandingParams] = {
         descent_pause_error_m=100.0,  # the paper descends regardless
         coast_s=0.5,
         fuse_ugv_velocity=False,  # the paper: vision only
+        velocity_bias_window_s=0.0,  # the paper flies the reported velocity as it is
     ),
 }
 

@@ -37,7 +37,8 @@ log = logging.getLogger(__name__)
 
 COMMAND_TIMEOUT_S = 10.0  # MAVSDK retries and times out a command itself well inside this
 PARAM_TIMEOUT_S = 5.0  # one parameter read or write (MAVSDK retries it itself)
-PARAM_ABSENT = {"WRONG_TYPE", "TYPE_MISMATCH", "PARAM_NAME_TOO_LONG", "TIMEOUT", "UNKNOWN", "DOES_NOT_EXIST"}
+PARAM_NO_ANSWER = {"TIMEOUT", "DOES_NOT_EXIST"}
+PARAM_WRONG_TYPE = {"WRONG_TYPE", "TYPE_MISMATCH"}
 MODE_TIMEOUT_S = 3.0
 TEARDOWN_TIMEOUT_S = 5.0
 
@@ -150,16 +151,22 @@ class MavsdkVehicle:
 
     # -- parameters -------------------------------------------------------------------------------
     async def get_param(self, name: str, integer: bool) -> float | None:
-        """A PX4 parameter's value; None if the vehicle has none of that name (and type)."""
-        get = self._params.get_param_int if integer else self._params.get_param_float
-        try:
-            return float(await asyncio.wait_for(get(name), PARAM_TIMEOUT_S))
-        except ParamError as err:
-            if err.result.name in PARAM_ABSENT:
+        """A PX4 parameter's value; None if no answer came for that name (PX4 answers no
+        PARAM_REQUEST_READ for a name it does not have: MAVSDK times out). Of the other type than
+        asked: read as that. Any other failure: LinkError."""
+        for as_int in (integer, not integer):
+            get = self._params.get_param_int if as_int else self._params.get_param_float
+            try:
+                return float(await asyncio.wait_for(get(name), PARAM_TIMEOUT_S))
+            except ParamError as err:
+                if err.result.name in PARAM_WRONG_TYPE:
+                    continue
+                if err.result.name in PARAM_NO_ANSWER:
+                    return None
+                raise LinkError(f"{self.name}: reading {name}: {err.result.name}") from None
+            except TimeoutError:
                 return None
-            raise LinkError(f"{self.name}: reading {name}: {err.result.name}") from None
-        except TimeoutError:
-            return None
+        raise LinkError(f"{self.name}: reading {name}: neither an int nor a float")
 
     async def set_param(self, name: str, value: float, integer: bool) -> None:
         p = self._params
