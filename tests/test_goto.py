@@ -55,3 +55,18 @@ def test_it_is_not_done_while_still_moving_through_the_target():
         t = k * 0.01
         pos = (TARGET[0], TARGET[1] - 0.5 + t, TARGET[2])
         assert not control.arrived(t, pos)
+
+
+def test_a_step_of_the_reported_position_is_not_read_as_a_velocity_bias():
+    """An EKF reset moves the reported position a metre at once: the bias correction holds (it
+    starts its window over) instead of reading a metre per state as a speed."""
+    control = GotoControl((0.0, 0.0, -7.0), GotoParams(integral_per_s2=1e-9))
+    steps = []
+    for k in range(400):  # hovering on the target; at 2 s the reported frame jumps 1 m north
+        t = k * 0.01
+        pos = (1.0 if t >= 2.0 else 0.0, 0.0, -7.0)
+        control.arrived(t, pos)
+        v = control.velocity(t, pos, (0.0, 0.0, 0.0))
+        correction = math.hypot(v[0] + 0.8 * pos[0], v[1])  # all but the proportional term
+        steps.append(correction)
+    assert max(steps) < 0.01
