@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import re
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,13 +30,17 @@ class Px4:
     gcs_port: int  # PX4's GCS link listens here (18570+N)
     log: Path  # PX4's console log
 
-    def failed_safe(self) -> bool:
+    def failed_safe(self, fly_output: str = "") -> bool:
         """PX4 failed safe for a reason of its own, nothing the app did: SIH's sensors timed out (on
-        a loaded machine: "No valid data from Baro 0") before its first failsafe. An offboard loss,
-        the app's doing, is not that."""
+        a loaded machine: "No valid data from Baro 0") before its first failsafe, or the failsafe
+        took the UAV out of a mode of PX4's own (fly says "went from TAKEOFF to POSCTL": a mode that
+        could not run, its estimate lost). An offboard loss, the app's doing, is neither."""
         text = self.log.read_text(errors="replace")
         first = text.find("Failsafe activated")
-        return first >= 0 and "No valid data from" in text[:first]
+        if first < 0:
+            return False
+        was = re.search(r"went from (\S+) to", fly_output)
+        return "No valid data from" in text[:first] or (was is not None and was.group(1) != "OFFBOARD")
 
 
 def require_px4() -> None:

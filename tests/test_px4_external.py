@@ -59,7 +59,7 @@ async def land_px4_on_the_pad(tmp_path: Path, speed_m_s: float) -> tuple[int, st
                     await flight.proc.wait()
             await asyncio.sleep(1.0)  # the truth of the last touchdown reaches the report
             await sim.stop()
-        return rc, flight.output, sim.report, px4.failed_safe()
+        return rc, flight.output, sim.report, px4.failed_safe(flight.output)
 
 
 @pytest.mark.timeout(720)  # two flights at most, each bounded
@@ -69,7 +69,8 @@ async def test_px4_sitl_lands_on_the_moving_pad(tmp_path, speed_m_s):
     if rc != 0 and failed_safe:
         warnings.warn("PX4 SITL failed safe by itself: flying once more on a fresh PX4", stacklevel=1)
         rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, speed_m_s)
-    assert rc == 0 and "mission completed" in output, (failed_safe, output[-3000:])
+    if rc != 0 or "mission completed" not in output:
+        pytest.fail(f"fly exit {rc} (PX4 failed safe by itself: {failed_safe}):\n{output[-3000:]}")
     touchdowns = report["uav"]["touchdowns"]  # the truth, from PX4's ground truth
     assert touchdowns, report["uav"]
     first = touchdowns[0]  # the landing: the first time PX4's truth comes down after lift-off
