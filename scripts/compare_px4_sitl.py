@@ -74,7 +74,8 @@ async def on_sim(world: Path, mission: Path, log: Path) -> tuple[int, str]:
 
 
 def actions(log: Path) -> list[dict]:
-    """The flight log cut into its actions: name, start and end time, and the positions in between."""
+    """The flight log cut into its actions: name, start and end time, and the positions in between
+    (the log names each tick's action, not its index: two actions of one name in a row are one)."""
     with log.open() as f:
         rows = [r for r in csv.DictReader(f) if r["phase"] not in ("", "idle")]
     out: list[dict] = []
