@@ -73,8 +73,7 @@ class Px4Multicopter:
         self.outbox: deque[StatusText] = deque(maxlen=64)
         self.armed = False
         self.mode = FlightMode.HOLD  # the user's intention
-        self.failsafe: FlightMode | None = None  # the mode a failsafe flies instead, while one is active
-        self._failsafe_action = failsafe.Action.NONE
+        self._failsafe_action = failsafe.Action.NONE  # the failsafe flying, while one is active
         self.detector = LandDetector()
         # PX4's local frame starts where it booted (the EKF origin, GPS_GLOBAL_ORIGIN); home is
         # where it armed last, in that frame (HOME_POSITION), and starts at the origin
@@ -104,6 +103,11 @@ class Px4Multicopter:
         self.est = self._estimate()
 
     # -- state the MAVLink layer reports ------------------------------------------------------
+    @property
+    def failsafe(self) -> FlightMode | None:
+        """The mode a failsafe flies instead of the user's, while one is active."""
+        return failsafe.MODE.get(self._failsafe_action)
+
     @property
     def nav_mode(self) -> FlightMode:
         """The mode actually flying: the failsafe overrides the user's intention."""
@@ -166,7 +170,6 @@ class Px4Multicopter:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
-        self.failsafe = None
         self._failsafe_action = failsafe.Action.NONE
         self.attitude_cmd = None
         self._say(Severity.INFO, text)
@@ -238,9 +241,12 @@ class Px4Multicopter:
         return CommandResult.ACCEPTED
 
     def _enter(self, mode: FlightMode) -> None:
-        self.failsafe = None
         self._failsafe_action = failsafe.Action.NONE
         self.mode = mode
+        self._hold_here()
+
+    def _hold_here(self) -> None:
+        """Auto modes start from where the vehicle is, as it moves."""
         est = self.est
         self._hold_target_ned_m = est.pos_ned_m.copy()
         self._hold_yaw_rad = est.yaw_rad
@@ -404,11 +410,7 @@ class Px4Multicopter:
         if action in (failsafe.Action.DISARM, failsafe.Action.TERMINATE):  # the motors stop, in the air
             self._disarm("Failsafe: motors stopped" if action is failsafe.Action.TERMINATE else "Disarmed")
             return
-        est = self.est
-        self.failsafe = failsafe.MODE[action]
-        self._hold_target_ned_m = est.pos_ned_m.copy()
-        self._hold_yaw_rad = est.yaw_rad
-        self._auto_vel_sp = est.vel_ned_m_s.copy()
+        self._hold_here()
         self._rtl_phase = "climb"
 
     def _limits(self, xy_m_s: float) -> VelocityLimits:
