@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from ..clock import Clock
 from ..errors import ActionError
+from ..landing.controller import clamp_norm
 from ..landing.estimators import VelocityBias
 from ..vehicle.geo import home_down_m
 from ..vehicle.interface import Vehicle, VehicleState
@@ -97,13 +98,8 @@ class GotoControl:
         correction = [p.integral_per_s2 * i for i in self._integral]
         correction[0] += bn
         correction[1] += be
-        size = math.sqrt(sum(c * c for c in correction))
-        if size > p.integral_max_m_s:
-            correction = [c * p.integral_max_m_s / size for c in correction]
-        v = [p.gain_per_s * e for e in err]
-        n = math.sqrt(sum(x * x for x in v))
-        if n > p.speed_m_s:
-            v = [x * p.speed_m_s / n for x in v]
+        correction = clamp_norm(correction, p.integral_max_m_s)
+        v = clamp_norm([p.gain_per_s * e for e in err], p.speed_m_s)
         return tuple(x + c for x, c in zip(v, correction, strict=True))
 
     def arrived(self, t_s: float, pos: tuple[float, float, float]) -> bool:

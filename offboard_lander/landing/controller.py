@@ -37,7 +37,7 @@ class HorizontalPid:
             + g.kd_s * error_rate_ne_m_s[i]
             for i in range(2)
         ]
-        out = _clamp_norm(raw, self.max_speed_m_s)
+        out = clamp_norm(raw, self.max_speed_m_s)
         saturated = out != raw
         for i in range(2):
             pushing_out = saturated and error_ne_m[i] * raw[i] > 0
@@ -55,6 +55,7 @@ def vertical_velocity(height_m: float, reference_m: float, gain_per_s: float, ma
     return min(max(v, -max_m_s), max_m_s)
 
 
-def _clamp_norm(v: list[float], limit: float) -> list[float]:
-    n = math.hypot(v[0], v[1])
-    return v if n <= limit else [v[0] * limit / n, v[1] * limit / n]
+def clamp_norm(v: list[float], limit: float) -> list[float]:
+    """``v`` (any length) scaled down to ``limit`` in size, if it is longer; else ``v`` itself."""
+    n = math.hypot(*v)
+    return v if n <= limit else [x * limit / n for x in v]

@@ -26,6 +26,8 @@ import statistics
 from collections import Counter, deque
 from dataclasses import dataclass
 
+from .controller import clamp_norm
+
 
 @dataclass(frozen=True, slots=True)
 class UgvEstimate:
@@ -422,7 +424,7 @@ class VelocityBias:
             off = [
                 b - a - (u + w) / 2 * (t_s - t0) for a, b, u, w in zip(p0, pos_m, v0, vel_m_s, strict=True)
             ]
-            if math.sqrt(sum(x * x for x in off)) > self.STEP_M:
+            if _norm(off) > self.STEP_M:
                 r.clear()
         r.append((t_s, tuple(pos_m), tuple(vel_m_s)))
         while t_s - r[0][0] > self.window_s:
@@ -435,16 +437,11 @@ class VelocityBias:
             for (t0, _, v0), (t1, _, v1) in itertools.pairwise(r):
                 for i in range(len(said)):
                     said[i] += (v0[i] + v1[i]) / 2 * (t1 - t0) / span
-            raw = [a - b for a, b in zip(said, moved, strict=True)]
-            size = math.sqrt(sum(b * b for b in raw))
-            k = min(1.0, self.max_m_s / size) if size > 0 else 1.0
-            target = tuple(b * k for b in raw)
+            target = tuple(clamp_norm([a - b for a, b in zip(said, moved, strict=True)], self.max_m_s))
         dt = 0.0 if self._t is None else min(max(t_s - self._t, 0.0), 0.1)
         self._t = t_s
-        step = [a - b for a, b in zip(target, self.bias_m_s, strict=True)]
-        size = math.sqrt(sum(x * x for x in step))
-        k = min(1.0, self.rate_m_s2 * dt / size) if size > 0 else 1.0
-        self.bias_m_s = tuple(b + x * k for b, x in zip(self.bias_m_s, step, strict=True))
+        step = clamp_norm(list(_sub(target, self.bias_m_s)), self.rate_m_s2 * dt)
+        self.bias_m_s = _add(self.bias_m_s, step)
         return self.bias_m_s
 
 
