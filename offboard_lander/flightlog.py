@@ -2,11 +2,12 @@
 and lockstep trials. Flat, named columns (units in the names), so that pandas (``read_csv``) and
 PlotJuggler open it directly; blank cells where a value is unknown (no tag this tick, no estimate).
 
-Columns: time and phase; the UAV's state (local NED); the UGV as reported (the UAV's local NED);
-the tags seen this tick; the estimate; the horizontal error and height; the setpoint and any
-request; the transition's reason. Extra columns (a simulator's ground truth) are appended by name.
-The landing's ticks fill them all; the other actions' ticks (phase: the action's name, such as
-takeoff or goto) fill the time, phase and states, and the velocity setpoint while in OFFBOARD.
+Columns: time and phase; the UAV's state (local NED) and flight mode; the UGV as reported (the
+UAV's local NED); the tags seen this tick; the estimate; the horizontal error and height; the
+setpoint and any request; the transition's reason. Extra columns (a simulator's ground truth) are
+appended by name. The landing's ticks fill them all; the other actions' ticks (phase: the action's
+name, such as takeoff or goto) fill the time, phase and states, and the velocity setpoint while in
+OFFBOARD.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from .vehicle.interface import VehicleState
 
 COLUMNS = (
     "t_s", "phase",
-    "uav_n_m", "uav_e_m", "uav_d_m", "uav_vn_m_s", "uav_ve_m_s", "uav_vd_m_s", "uav_yaw_rad",
+    "uav_n_m", "uav_e_m", "uav_d_m", "uav_vn_m_s", "uav_ve_m_s", "uav_vd_m_s", "uav_yaw_rad", "uav_mode",
     "ugv_n_m", "ugv_e_m", "ugv_d_m", "ugv_vn_m_s", "ugv_ve_m_s",
     "tags", "tag_n_m", "tag_e_m", "tag_d_m", "tag_capture_s",
     "est_n_m", "est_e_m", "est_vn_m_s", "est_ve_m_s", "est_sigma_m_s", "est_converged",
@@ -40,14 +41,18 @@ def _f(v: float | None, digits: int = 4) -> str:
     return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
-def tick_row(out: LandingOutput, inputs: LandingInputs) -> dict[str, str]:
-    """One tick of the landing, flattened."""
+OPTIONAL = frozenset({"uav_mode"})  # absent from the logs of older versions
+
+
+def tick_row(out: LandingOutput, inputs: LandingInputs, mode: str = "") -> dict[str, str]:
+    """One tick of the landing, flattened (``mode``: the UAV's flight mode, where known)."""
     uav, ugv, est = inputs.uav, inputs.ugv, out.estimate
     tag = max(inputs.tags, key=lambda o: o.capture_time_s) if inputs.tags else None
     row = {
         "t_s": _f(out.t_s, 3),
         "phase": str(out.phase),
         "uav_yaw_rad": _f(uav.yaw_rad),
+        "uav_mode": mode,
         "tags": str(len(inputs.tags)),
         "height_m": _f(out.height_m),
         "request": "" if out.request == "none" else str(out.request),
@@ -75,7 +80,7 @@ def state_row(
 ) -> dict[str, str]:
     """One tick outside the landing (``phase``: the action, e.g. takeoff, goto): the states, and
     the velocity setpoint (``sp_ned_m_s``) where one is being flown."""
-    row = {"t_s": _f(uav.t_s, 3), "phase": phase, "uav_yaw_rad": _f(uav.yaw_rad)}
+    row = {"t_s": _f(uav.t_s, 3), "phase": phase, "uav_yaw_rad": _f(uav.yaw_rad), "uav_mode": uav.flight_mode}
     for i, axis in enumerate("ned"):
         row[f"uav_{axis}_m"] = _f(uav.pos_ned_m[i])
         row[f"uav_v{axis}_m_s"] = _f(uav.vel_ned_m_s[i])
@@ -106,9 +111,11 @@ class FlightLog:
         self._writer.writeheader()
         return self
 
-    def write(self, out: LandingOutput, inputs: LandingInputs, extra: dict[str, float] | None = None) -> None:
+    def write(
+        self, out: LandingOutput, inputs: LandingInputs, extra: dict[str, float] | None = None, mode: str = ""
+    ) -> None:
         """A landing tick."""
-        self._emit(out.t_s, tick_row(out, inputs), extra)
+        self._emit(out.t_s, tick_row(out, inputs, mode), extra)
 
     def write_state(
         self,
@@ -142,7 +149,7 @@ def read_log(path: str | Path) -> dict[str, list[str]]:
     try:
         with p.open(newline="") as f:
             reader = csv.DictReader(f)
-            missing = set(COLUMNS) - set(reader.fieldnames or ())
+            missing = set(COLUMNS) - OPTIONAL - set(reader.fieldnames or ())
             if missing:
                 raise FlightLogError(f"{p}: not a flight log (missing columns: {', '.join(sorted(missing))})")
             columns: dict[str, list[str]] = {name: [] for name in reader.fieldnames}

@@ -152,7 +152,7 @@ async def fly_mission(
         def on_tick(out: LandingOutput, inputs: LandingInputs) -> None:
             status(out, inputs)
             if flight_log is not None:
-                flight_log.write(out, inputs)
+                flight_log.write(out, inputs, mode=vehicles["uav"].state().flight_mode)
 
         echo(f"connecting: {', '.join(f'{n} {u} (system {i})' for n, (u, i) in robots.items())}")
         vehicles = await stack.enter_async_context(

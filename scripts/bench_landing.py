@@ -21,6 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import cv2
+import yaml
 from tqdm import tqdm
 
 from offboard_lander.mission.schema import load_mission
@@ -30,6 +31,7 @@ from sim_autopilot.world_file import WorldConfig, parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
+SIH_WORLD = ROOT / "sim_autopilot" / "worlds" / "sih_quadx.yaml"
 FAST = {"shape": {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}}
 
 
@@ -91,6 +93,15 @@ ROWS: dict[str, dict] = {
                 "vel_vertical_sigma_m_s": 0.15,
                 "correlation_time_s": 4.0,
             }
+        },
+    },
+    # PX4 SITL's vehicle: SIH's airframe (1 kg, strong linear drag) and EKF, as scripts/compare_px4_sitl.py
+    # flies it (sim_autopilot/worlds/sih_quadx.yaml): the lockstep twin of scripts/bench_px4_external.py
+    "beyond: 0.4 m/s, PX4 SITL's airframe and EKF": {
+        **_straight(0.4),
+        "uav": {
+            "airframe": "sih-quadx",
+            "estimator_error": yaml.safe_load(SIH_WORLD.read_text())["uav"]["estimator_error"],
         },
     },
 }

@@ -30,6 +30,9 @@ class Airframe:
     drag_linear_n_per_m_s: float
     drag_quadratic_n_per_m2_s2: float
     size_m: float  # rotor tip to tip, for the report and contact footprint
+    # a downward distance sensor: PX4's AUTO.LAND then crawls the last MPC_LAND_ALT3 (SIH simulates
+    # one, src/modules/simulation/simulator_sih/sih.cpp; Gazebo's x500 has none, x500_lidar_down has)
+    range_sensor: bool
 
     @property
     def hover_thrust(self) -> float:
@@ -50,6 +53,7 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         drag_linear_n_per_m_s=1.0,
         drag_quadratic_n_per_m2_s2=0.0,
         size_m=0.5,
+        range_sensor=True,
     ),
     AirframeName.X500: Airframe(
         name=AirframeName.X500,
@@ -61,6 +65,7 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         drag_linear_n_per_m_s=0.25,
         drag_quadratic_n_per_m2_s2=0.05,
         size_m=0.61,
+        range_sensor=False,
     ),
 }
 

@@ -1,9 +1,15 @@
 """PX4-like estimator error: what a vehicle reports is the truth plus a slow, seeded error.
 
 Each component is a first-order Gauss-Markov process seen through a low-pass filter: biased for
-tens of seconds (reference/px4-sih/summary.md) but smooth, as an EKF's output is. (A bare
-Gauss-Markov process is not differentiable: at 100 Hz its steps would read as metres per second
-of fake velocity.) The truth is kept apart for the report.
+seconds to tens of seconds, as PX4 SITL's EKF is (scripts/px4_ekf_error.py), but smooth, as an
+EKF's output is. (A bare Gauss-Markov process is not differentiable: at 100 Hz its steps would read
+as metres per second of fake velocity.) The truth is kept apart for the report.
+
+On the ground a vehicle with a distance sensor has its height pulled to the truth: with
+``ground_converge_m_s`` the vertical position error shrinks at that rate while it stands, and the
+reported vertical velocity shows the motion (PX4 SITL's EKF, landed, reads its height sinking
+0.3-0.9 m at 0.1-0.4 m/s for seconds: its land detector waits for that vertical speed to fall
+under LNDMC_Z_VEL_MAX). In the air that correction fades at the position's correlation time.
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ class EstimatorErrorConfig:
     vel_horizontal_sigma_m_s: float = 0.05
     vel_vertical_sigma_m_s: float = 0.05
     correlation_time_s: float = 20.0
+    pos_correlation_time_s: float | None = None  # the position's, when not correlation_time_s
     smoothing_time_s: float = 2.0
+    ground_converge_m_s: float = 0.0  # on the ground: the vertical position error shrinks this fast
 
 
 class EstimatorError:
@@ -43,28 +51,50 @@ class EstimatorError:
         )
         if not c.enabled:
             sigma[:] = 0.0
+        taus = [c.pos_correlation_time_s or c.correlation_time_s] * 3 + [c.correlation_time_s] * 3
         # the low-pass filter takes a little variance away: give it back, so sigma is what it says
-        self._sigma_raw = (sigma * math.sqrt(1 + c.smoothing_time_s / c.correlation_time_s)).tolist()
+        self._sigma_raw = [
+            s * math.sqrt(1 + c.smoothing_time_s / tau) for s, tau in zip(sigma.tolist(), taus, strict=True)
+        ]
+        self._taus = taus
         self._raw = (rng.normal(0.0, 1.0, 6) * self._sigma_raw).tolist()
         self._error = list(self._raw)  # start in the stationary state
+        self._ground_fix_m = 0.0  # added to the vertical position error: the distance sensor's pull
         self.error = np.array(self._error)
         self._normals = Normals(rng, 6)
         self._dt: float | None = None  # the step's constants, for the last dt (always the same)
 
-    def step(self, dt: float) -> None:
-        if not self.config.enabled:
+    def step(self, dt: float, grounded: bool = False) -> None:
+        """Advance by ``dt`` (> 0); ``grounded``: the vehicle stands (for ground_converge_m_s)."""
+        if not self.config.enabled or dt <= 0:
             return
+        c = self.config
         if dt != self._dt:
-            c = self.config
-            phi = math.exp(-dt / c.correlation_time_s)
-            drive = math.sqrt(1 - phi * phi)
-            self._dt, self._phi, self._smooth = dt, phi, min(dt / c.smoothing_time_s, 1.0)
-            self._drive_sigma = [drive * s for s in self._sigma_raw]
-        phi, smooth = self._phi, self._smooth
+            phis = [math.exp(-dt / tau) for tau in self._taus]
+            self._dt, self._phis, self._smooth = dt, phis, min(dt / c.smoothing_time_s, 1.0)
+            self._drive_sigma = [
+                math.sqrt(1 - phi * phi) * s for phi, s in zip(phis, self._sigma_raw, strict=True)
+            ]
+        smooth = self._smooth
         noise = self._normals.next()
-        self._raw = [phi * r + ds * n for r, ds, n in zip(self._raw, self._drive_sigma, noise, strict=True)]
+        self._raw = [
+            phi * r + ds * n
+            for phi, r, ds, n in zip(self._phis, self._raw, self._drive_sigma, noise, strict=True)
+        ]
         self._error = [e + (r - e) * smooth for e, r in zip(self._error, self._raw, strict=True)]
-        self.error = np.array(self._error)
+        error = list(self._error)
+        if c.ground_converge_m_s > 0:
+            before = self._ground_fix_m
+            if grounded:  # towards cancelling the vertical error, at most at the rate
+                gap = -self._error[2] - before
+                self._ground_fix_m = before + max(
+                    -c.ground_converge_m_s * dt, min(c.ground_converge_m_s * dt, gap)
+                )
+            else:
+                self._ground_fix_m = before * self._phis[2]
+            error[2] += self._ground_fix_m
+            error[5] += (self._ground_fix_m - before) / dt  # the height's motion, in its velocity
+        self.error = np.array(error)
 
     @property
     def pos_ned_m(self) -> np.ndarray:

@@ -31,7 +31,12 @@ log = logging.getLogger(__name__)
 OFFBOARD_SIGNAL_TIMEOUT_S = 0.5  # a setpoint stream older than this cannot start OFFBOARD (> 2 Hz)
 IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKEOFF -> IN_AIR about 1 s after the climb (facts.md 6)
 TAKEOFF_PRESS_VD_M_S = 2.6  # PX4's takeoff starts pressing down at this vd setpoint ...
-TAKEOFF_PRESS_DECAY_M_S2 = 2.0  # ... falling at this rate to 0, then the climb ramp begins
+# ... falling at this rate to 0, then the climb ramp begins. PX4 SITL's truth lifts off 2.8-3.6 s
+# after its ramp starts (its recorded takeoffs; 3.3-3.6 s in fly's takeoffs on PX4 SITL,
+# scripts/compare_px4_sitl.py): later than its setpoint alone makes this model's
+# vehicle lift off, since PX4's thrust has first to undo what pressing wound into its velocity
+# integrator. The slower fall folds that in.
+TAKEOFF_PRESS_DECAY_M_S2 = 1.2
 TAKEOFF_APPROACH_ACC_M_S2 = 0.55  # the climb slows to the target altitude like sqrt(2 a d)
 TAKEOFF_DONE_M = 0.25  # the setpoint this close to the target altitude: takeoff complete
 TAKEOFF_DETECT_S = 0.75  # PX4 says "Takeoff detected" +0.6 to +0.9 s after NAV_TAKEOFF, while pressing
@@ -308,7 +313,7 @@ class Px4Multicopter:
     def control_step(self, t_s: float, dt: float) -> None:
         """Commander, navigator and position control, once per control period."""
         self._t = t_s
-        self.estimator_error.step(dt)
+        self.estimator_error.step(dt, grounded=self.body.truth.grounded)
         self.est = self._estimate()
         self._update_land_detector()
         self._check_failsafes()
@@ -468,29 +473,32 @@ class Px4Multicopter:
         return TrajectorySetpoint(vel_ned_m_s=vel, yaw_rad=self._hold_yaw_rad)
 
     def _land_speed(self) -> float:
-        """PX4's land descent speed: fast high up, MPC_LAND_SPEED below ALT2, crawl below ALT3."""
-        p = self.params
-        h = self.est.dist_bottom_m
-        slow, fast = p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"]
-        if h < p["MPC_LAND_ALT3"]:
-            frac = max(h / p["MPC_LAND_ALT3"], 0.0)
-            return p["MPC_LAND_CRWL"] + frac * (slow - p["MPC_LAND_CRWL"])
-        if h < p["MPC_LAND_ALT2"]:
-            return slow
-        if h < p["MPC_LAND_ALT1"]:
-            frac = (h - p["MPC_LAND_ALT2"]) / (p["MPC_LAND_ALT1"] - p["MPC_LAND_ALT2"])
-            return slow + frac * (fast - slow)
-        return fast
+        """PX4's AUTO.LAND descent speed (FlightTaskAuto::_prepareLandSetpoints in
+        src/modules/flight_mode_manager/tasks/Auto/FlightTaskAuto.cpp): MPC_Z_VEL_MAX_DN above
+        MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2, linear between; with a distance sensor,
+        MPC_LAND_CRWL from MPC_LAND_ALT3 down. The height is the distance sensor's, else the height
+        above home (FlightTask::_evaluateDistanceToGround)."""
+        p, est = self.params, self.est
+        ranged = self.body.frame.range_sensor
+        h = est.dist_bottom_m if ranged else self.home_ned_m[2] - est.pos_ned_m[2]
+        if ranged and h <= p["MPC_LAND_ALT3"]:
+            return p["MPC_LAND_CRWL"]
+        lo, hi = p["MPC_LAND_ALT2"], p["MPC_LAND_ALT1"]
+        frac = min(max((h - lo) / (hi - lo), 0.0), 1.0) if hi > lo else float(h > lo)
+        return p["MPC_LAND_SPEED"] + frac * (p["MPC_Z_VEL_MAX_DN"] - p["MPC_LAND_SPEED"])
 
     def _takeoff_setpoint(self, dt: float, spooling: bool) -> TrajectorySetpoint | None:
         """PX4's takeoff profile, read off its POSITION_TARGET_LOCAL_NED in takeoff_7m.csv: press on
-        the ground (vd falling from +2.6 m/s at 2 m/s^2), then a climb ramp of MPC_TKO_SPEED over
-        MPC_TKO_RAMP_T, then a square-root approach; done when the *setpoint* nears the target."""
+        the ground (vd falling from +2.6 m/s), then a climb ramp of MPC_TKO_SPEED over
+        MPC_TKO_RAMP_T, then a square-root approach; done when the *setpoint* nears the target.
+        The ramp starts once the motors have spun up (COM_SPOOLUP_TIME after arming) and the
+        takeoff is asked for, whichever is later (src/modules/mc_pos_control/Takeoff/Takeoff.cpp:
+        spoolup -> ready_for_takeoff -> rampup)."""
         p = self.params
         if spooling:
             return None
         horiz = self._goto_setpoint(self._hold_target_ned_m, dt, vertical=False)
-        since = self._t - self._takeoff_started_s
+        since = self._t - max(self._takeoff_started_s, self._armed_at_s + p["COM_SPOOLUP_TIME"])
         press_vd = TAKEOFF_PRESS_VD_M_S - TAKEOFF_PRESS_DECAY_M_S2 * since
         if press_vd > 0:
             self._takeoff_sp_down_m = float(self.est.pos_ned_m[2])

@@ -42,6 +42,8 @@ class EstimatorErrorSpec(_Strict):
     vel_horizontal_sigma_m_s: NonNegFloat = 0.05
     vel_vertical_sigma_m_s: NonNegFloat = 0.05
     correlation_time_s: PositiveFloat = 20.0
+    pos_correlation_time_s: PositiveFloat | None = None  # the position's, if not correlation_time_s
+    ground_converge_m_s: NonNegFloat = 0.0  # on the ground the height is pulled to the truth this fast
 
 
 class UavStart(_Strict):

@@ -393,6 +393,35 @@ def test_a_jump_of_the_uavs_local_frame_while_following_does_not_step_the_comman
     assert _max_command_step(blind, t_jump - 0.05, t_jump + 1.0, horizontal=True) > 2.0
 
 
+def test_the_pid_integral_fades_when_told_and_integrates_again_after():
+    pid = HorizontalPid(PidGains(kp_per_s=0.0, ki_per_s2=1.0, kd_s=0.0, integral_limit_m_s=10.0), 5.0)
+    pid.step(0.0, (1.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    pid.step(1.0, (1.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert pid.integral_m_s[0] == pytest.approx(1.0)
+    out = pid.step(1.5, (1.0, 0.0), (0.0, 0.0), (0.0, 0.0), fade_s=0.5)
+    assert out[0] == pytest.approx(1.0)  # what it had learnt, this once
+    assert pid.integral_m_s[0] == pytest.approx(math.exp(-1.0))  # faded over 0.5 s, nothing added
+    pid.step(2.0, (1.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert pid.integral_m_s[0] == pytest.approx(math.exp(-1.0) + 0.5)
+
+
+def test_while_the_ugv_brakes_the_integral_only_fades():
+    ugv = Braking(1.0, 2.0)
+    loop = Loop(preset("default"), ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 4.0)
+    ugv.t_brake_s = loop.t
+    norms = []  # the integral's size on each tick while the UGV is seen to manoeuvre
+
+    def record(_):
+        if loop.core._manoeuvre.active:
+            norms.append(math.hypot(*loop.core.pid.integral_m_s))
+        return False
+
+    loop.run(1.5, until=record)
+    assert len(norms) > 10  # the brake was seen
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(norms))  # the estimate lags: not learnt
+
+
 def _landing(loop: Loop) -> None:
     out = loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1, loop.core.transitions

@@ -53,6 +53,29 @@ BAD = {
     "no takeoff first": (uav("{action: land_on_ugv, expected_s: 5}"), "takeoff"),
     "bad system id": ("version: 1\nuav: {system_id: 0, actions: [" + T + "]}\n", "uav.system_id"),
     "bad emergency": ("version: 1\nuav: {emergency: pray, actions: [" + T + "]}\n", "uav.emergency"),
+    "velocity steps outlast expected_s": (
+        uav(f"{T}, {{action: velocity, steps: [{{north_m_s: 1, duration_s: 8}}], expected_s: 5}}"),
+        "more than expected_s",
+    ),
+    "velocity with no steps": (
+        uav(f"{T}, {{action: velocity, steps: [], expected_s: 5}}"),
+        "at least 1 item",
+    ),
+    "velocity floor over ceiling": (
+        uav(
+            f"{T}, {{action: velocity, steps: [{{duration_s: 1}}], min_altitude_m: 9, max_altitude_m: 8, "
+            "expected_s: 5}"
+        ),
+        "min_altitude_m must be below max_altitude_m",
+    ),
+    "velocity too fast a climb": (
+        uav(f"{T}, {{action: velocity, steps: [{{up_m_s: 9, duration_s: 1}}], expected_s: 5}}"),
+        "uav.actions.1.velocity.steps.0.up_m_s",
+    ),
+    "velocity before takeoff": (
+        uav("{action: velocity, steps: [{north_m_s: 1, duration_s: 1}], expected_s: 5}"),
+        "takeoff",
+    ),
     "bad ugv speed": (
         "version: 1\nugv: {actions: [{action: ugv_drive, speed_m_s: 50, duration_s: 5, expected_s: 5}]}\n",
         "ugv.actions.0.ugv_drive.speed_m_s",

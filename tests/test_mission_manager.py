@@ -9,6 +9,7 @@ import json
 import aiotools
 import pytest
 
+from offboard_lander.actions.flight import banded_vd
 from offboard_lander.mission.commands import CommandServer, handle, send_command
 from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import parse_mission
@@ -63,6 +64,58 @@ def test_actions_run_in_order_both_robots_at_once():
     assert world.ugv_body.north_m == pytest.approx(6.0, abs=0.6)  # the truth: the UGV drove there
     touchdown = world.recorder.touchdowns[-1]
     assert not world.uav.armed and abs(world.uav_body.truth.pos_ned_m[0] - (-3 + 4)) < 1.0, touchdown
+
+
+def test_velocity_steps_fly_each_setpoint_and_stop_descending_at_the_floor():
+    steps = [
+        {"north_m_s": 0.5, "duration_s": 6},  # 3 m north
+        {"east_m_s": -0.5, "up_m_s": -1.0, "duration_s": 6},  # 3 m west; 6 m down, but stops at 2 m
+    ]
+    m = mission(TAKEOFF, {"action": "velocity", "steps": steps, "min_altitude_m": 2.0, "expected_s": 12})
+    modes, start = set(), []
+
+    async def body(ls):
+        def on_state(doing, uav, ugv, sp):
+            modes.add((doing, uav.flight_mode))
+            if doing == "velocity" and not start:
+                start.append(ls.world.uav_body.truth.pos_ned_m.copy())
+
+        return await manager_for(ls, m, on_state=on_state).run(), ls.world
+
+    exact = {"start": {"on_ugv": False}, "estimator_error": {"enabled": False}}  # the floor is the estimate's
+    (result, world), _ = run_lockstep({"ugv": {"motion": None}, "uav": exact}, body)
+    assert result.outcome is Outcome.COMPLETED, result.reason
+    n, e, _ = world.uav_body.truth.pos_ned_m - start[0]
+    assert n == pytest.approx(3.0, abs=0.6) and e == pytest.approx(-3.0, abs=0.6)  # the truth flew the steps
+    assert 1.8 < -world.uav_body.truth.pos_ned_m[2] < 2.6  # slowed down to the floor (asked: 6 m down)
+    assert world.uav.armed and world.uav.nav_mode.name == "HOLD"  # and ends in Hold
+    assert ("velocity", "OFFBOARD") in modes
+
+
+def test_banded_vd_keeps_a_velocity_step_between_its_floor_and_ceiling():
+    assert banded_vd(0.5, 10.0, 2.0, 30.0) == 0.5  # well inside: as asked
+    assert banded_vd(1.0, 2.3, 2.0, 30.0) == pytest.approx(0.3)  # near the floor: slowed to 1/s x 0.3 m
+    assert banded_vd(1.0, 1.5, 2.0, 30.0) == pytest.approx(-0.5)  # below it: back up
+    assert banded_vd(0.0, 0.0, 2.0, 30.0) == pytest.approx(-1.0)  # ... at most 1 m/s
+    assert banded_vd(-3.0, 29.5, 2.0, 30.0) == pytest.approx(-0.5)  # near the ceiling
+    assert banded_vd(0.0, 31.0, 2.0, 30.0) == pytest.approx(1.0)  # above it: back down
+    assert banded_vd(-2.0, 31.0, 2.0, 30.0) == pytest.approx(1.0)  # whatever the step asks
+
+
+def test_velocity_steps_on_the_ground_fail_and_nothing_takes_off():
+    m = mission(
+        TAKEOFF,
+        {"action": "land", "expected_s": 20},
+        {"action": "velocity", "steps": [{"up_m_s": 1.0, "duration_s": 5}], "expected_s": 5},
+    )
+
+    async def body(ls):
+        return await manager_for(ls, m).run(), ls.world
+
+    (result, world), _ = run_lockstep({"ugv": {"motion": None}, "uav": {"start": {"on_ugv": False}}}, body)
+    assert result.outcome is Outcome.FAILED and "need the vehicle in the air" in result.reason
+    assert len(world.recorder.liftoffs_s) == 1  # the takeoff's only
+    assert -world.uav_body.truth.pos_ned_m[2] < 0.1
 
 
 def test_an_action_that_times_out_fails_the_run_and_the_emergency_lands():

@@ -75,8 +75,11 @@ def test_land_detection_and_auto_disarm_delays():
     assert w.uav.mode is FlightMode.HOLD  # AUTO.LOITER after the disarm
 
 
-def test_land_descends_at_px4_speeds():
-    w = airborne(world(), 7.0)
+@pytest.mark.parametrize("airframe", ["sih-quadx", "x500"])
+def test_land_descends_at_px4_speeds(airframe):
+    """FlightTaskAuto::_prepareLandSetpoints: MPC_LAND_SPEED below MPC_LAND_ALT2, faster above; the
+    crawl below MPC_LAND_ALT3 only with a distance sensor (SIH has one, Gazebo's x500 none)."""
+    w = airborne(world(uav={"airframe": airframe}), 7.0)
     w.uav.land()
     speeds = {}
     while not w.recorder.touchdowns or w.recorder.touchdowns[-1].time_s < w.time_s - 1:
@@ -85,9 +88,12 @@ def test_land_descends_at_px4_speeds():
         if w.time_s > 60:
             break
     mean = {h: sum(v) / len(v) for h, v in speeds.items() if v}
-    assert mean[3.0] == pytest.approx(0.7, abs=0.1)  # MPC_LAND_SPEED below MPC_LAND_ALT2
-    assert mean[6.0] > 0.7  # faster above 5 m
-    assert mean[0.5] < 0.55  # crawling below MPC_LAND_ALT3
+    assert mean[3.0] == pytest.approx(0.7, abs=0.1)
+    assert mean[6.0] > 0.8  # 1.5 - 0.8 x (10 - 6) / 5 = 0.86 m/s at 6 m
+    if airframe == "sih-quadx":
+        assert mean[0.5] == pytest.approx(0.3, abs=0.06)  # MPC_LAND_CRWL
+    else:
+        assert mean[0.5] > 0.55  # no crawl: MPC_LAND_SPEED to the ground
 
 
 def test_offboard_is_refused_in_the_air_without_a_setpoint_stream():

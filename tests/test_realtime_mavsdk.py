@@ -33,7 +33,7 @@ async def test_mavsdk_discovers_both_systems_flies_offboard_legs_lands_and_disar
     uav = report["uav"]
     assert uav["final_armed"] is False
     assert uav["trajectory"]["max_height_m"] == pytest.approx(plan.altitude_m + 0.39, abs=1.0)
-    assert len(uav["touchdowns"]) == 1 and uav["touchdowns"][0]["rel_speed_m_s"] < 0.6
+    assert len(uav["touchdowns"]) == 1 and uav["touchdowns"][0]["rel_speed_m_s"] < 0.8  # x500: no crawl
     end = uav["touchdowns"][0]["uav_ned_m"]
     assert math.hypot(end[0] - 8.0, end[1] - 8.0) < 2.0  # landed where the two legs ended
     # the UGV moved as scripted (0.4 m/s from 3 s after liftoff), and MAVSDK saw it move

@@ -107,7 +107,7 @@ def test_landing_on_the_deck_is_recorded_with_the_marker_distance():
     td = w.recorder.touchdowns[-1]
     assert td.on_ugv_deck and td.surface == "ugv_deck"
     assert td.marker_distance_m < 0.5
-    assert td.rel_speed_m_s < 0.6
+    assert td.rel_speed_m_s < 0.8  # MPC_LAND_SPEED 0.7 m/s: the x500 has no distance sensor to crawl on
 
 
 def test_reported_state_is_not_the_truth_but_close():
@@ -166,3 +166,25 @@ def test_reported_position_error_is_smooth_like_an_ekf():
     fake_velocity = np.diff(samples, axis=0) / 0.01
     assert np.abs(fake_velocity).max() < 0.2  # a bare Gauss-Markov process would read ~1 m/s here
     assert 0.1 < samples.std() < 0.6
+
+
+def test_on_the_ground_the_reported_height_converges_to_the_truth_at_the_given_rate():
+    cfg = EstimatorErrorConfig(
+        pos_vertical_sigma_m=0.8, pos_correlation_time_s=60.0, ground_converge_m_s=0.25
+    )
+    err = EstimatorError(cfg, np.random.default_rng(4))
+    for _ in range(100):  # a second in the air
+        err.step(0.01)
+    start = err.pos_ned_m[2]
+    assert abs(start) > 0.4  # a height error to take away
+    heights, vds = [], []
+    for _ in range(1000):  # 10 s landed
+        err.step(0.01, grounded=True)
+        heights.append(err.pos_ned_m[2])
+        vds.append(err.vel_ned_m_s[2])
+    assert abs(heights[-1]) < 0.02  # the distance sensor's truth
+    assert max(abs(v) for v in vds) == pytest.approx(0.25, abs=0.06)  # moving at the rate, and seen to
+    flying = EstimatorError(EstimatorErrorConfig(pos_vertical_sigma_m=0.8), np.random.default_rng(4))
+    for _ in range(1100):
+        flying.step(0.01, grounded=True)  # without ground_converge_m_s nothing changes
+    assert abs(flying.pos_ned_m[2]) > 0.1

@@ -35,7 +35,7 @@ def test_no_file_is_the_papers_scenario():
 
 
 @pytest.mark.parametrize(
-    "name", ["default", "ugv_0_0", "ugv_0_2", "ugv_0_4", "ugv_0_6", "ugv_0_8", "ugv_1_0"]
+    "name", ["default", "sih_quadx", "ugv_0_0", "ugv_0_2", "ugv_0_4", "ugv_0_6", "ugv_0_8", "ugv_1_0"]
 )
 def test_bundled_worlds_load_and_run(name):
     cfg = load_world(bundled_world(name))

@@ -1,4 +1,5 @@
-"""takeoff and goto: PX4's takeoff, and a velocity-commanded goto (a pure control law in a shell)."""
+"""The UAV's flight actions: PX4's takeoff, hold, land and return; a velocity-commanded goto (a pure
+control law in a shell) and a sequence of offboard velocity setpoints."""
 
 from __future__ import annotations
 
@@ -141,6 +142,60 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
                 )
             await uav.set_velocity_ned(control.velocity(st.t_s, st.pos_ned_m, st.vel_ned_m_s), yaw)
             await ticker.wait()
+    except BaseException:
+        await zero_velocity(uav)
+        raise
+    await uav.stop_offboard()
+
+
+ALTITUDE_GAIN_PER_S = 1.0  # a velocity step nears its altitude band's edge no faster than this x distance
+ALTITUDE_RETURN_MAX_M_S = 1.0  # ... and, outside it, comes back at up to this
+SETTLE_SPEED_M_S = 0.3  # after the last step: stopped when the reported speed is under this ...
+SETTLE_MAX_S = 3.0  # ... or after this long
+
+
+def banded_vd(vd_m_s: float, height_m: float, floor_m: float, ceiling_m: float) -> float:
+    """A vertical velocity (down positive) kept within [floor_m, ceiling_m] above home: towards an
+    edge no faster than ALTITUDE_GAIN_PER_S x the distance to it, back from beyond it."""
+    down_max = max(ALTITUDE_GAIN_PER_S * (height_m - floor_m), -ALTITUDE_RETURN_MAX_M_S)
+    up_max = max(ALTITUDE_GAIN_PER_S * (ceiling_m - height_m), -ALTITUDE_RETURN_MAX_M_S)
+    return max(min(vd_m_s, down_max), -up_max)
+
+
+async def velocity_steps(
+    uav: Vehicle,
+    clock: Clock,
+    steps: list[tuple[tuple[float, float, float], float]],
+    band_m: tuple[float, float],
+) -> None:
+    """Offboard velocity setpoints at 100 Hz: each (velocity NED, duration) in turn, the height
+    above home kept within ``band_m`` (banded_vd); then zero until stopped, and Hold. Not in the
+    air, or a height that is not a number: ActionError. Failed or interrupted: ``zero_velocity``."""
+    st = uav.state()
+    if not st.in_air:
+        raise ActionError(f"{uav.name}: velocity steps need the vehicle in the air")
+    yaw = st.yaw_rad
+    await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
+    await uav.start_offboard()
+    ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+
+    async def fly(vel: tuple[float, float, float], duration_s: float, stopped: bool = False) -> None:
+        end = clock.now() + duration_s
+        while clock.now() < end:
+            st = uav.state()
+            stale.check(st)
+            if stopped and math.hypot(*st.vel_ned_m_s) < SETTLE_SPEED_M_S:
+                return
+            h = height_above_home_m(st)
+            if not math.isfinite(h):
+                raise ActionError(f"{uav.name}: no height above home to keep the velocity steps within")
+            await uav.set_velocity_ned((vel[0], vel[1], banded_vd(vel[2], h, *band_m)), yaw)
+            await ticker.wait()
+
+    try:
+        for vel, duration_s in steps:
+            await fly(vel, duration_s)
+        await fly((0.0, 0.0, 0.0), SETTLE_MAX_S, stopped=True)  # Hold from a standstill
     except BaseException:
         await zero_velocity(uav)
         raise

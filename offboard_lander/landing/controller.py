@@ -2,7 +2,8 @@
 
 Units: error in m, output in m/s; kp in 1/s, ki in 1/s^2, kd in s. The horizontal output is
 clamped to a maximum speed (its norm); the integrator stops growing while the output saturates
-(anti-windup) and its contribution is bounded.
+(anti-windup), its contribution is bounded, and it fades instead of integrating when told to (the
+core does while the UGV manoeuvres).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ class HorizontalPid:
         self._t = None
 
     def step(self, t_s: float, error_ne_m: tuple[float, float], error_rate_ne_m_s: tuple[float, float],
-             feedforward_ne_m_s: tuple[float, float]) -> tuple[float, float]:  # fmt: skip
-        """v = v_ff + kp e + ki \\int e dt + kd de/dt, clamped to max speed."""
+             feedforward_ne_m_s: tuple[float, float],
+             fade_s: float | None = None) -> tuple[float, float]:  # fmt: skip
+        """v = v_ff + kp e + ki \\int e dt + kd de/dt, clamped to max speed. ``fade_s``: instead of
+        integrating, the integral fades with this time constant (what it learnt no longer holds)."""
         g = self.gains
         dt = 0.0 if self._t is None else max(t_s - self._t, 0.0)
         self._t = t_s
@@ -38,6 +41,9 @@ class HorizontalPid:
             for i in range(2)
         ]
         out = clamp_norm(raw, self.max_speed_m_s)
+        if fade_s is not None:
+            self.integral_m_s = [x * math.exp(-dt / fade_s) for x in self.integral_m_s]
+            return out[0], out[1]
         saturated = out != raw
         for i in range(2):
             pushing_out = saturated and error_ne_m[i] * raw[i] > 0

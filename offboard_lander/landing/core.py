@@ -47,6 +47,7 @@ FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight 
 REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
 REJECTIONS_SAID_EVERY_S = 1.0
 SEARCH_VERTICAL_MAX_M_S = 1.5
+INTEGRAL_FADE_S = 0.5  # the PID's integral fades this fast while the UGV manoeuvres
 PAUSE_HOLD_MAX_M_S = 0.3  # a paused descent holds its height no harder than this
 # TOUCHDOWN corrects the error at most this fast on top of the deck's velocity: a UAV at its feet is
 # not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
@@ -212,6 +213,7 @@ class LandingCore:
             if result is FixResult.REINIT:
                 why = f"{p.kalman_gate_reinit_fixes} tag fixes in a row off the track"
                 self._say(f"{why}: the UGV track restarted from them (its velocity kept)")
+                self.pid.reset()  # the error steps with the track: nothing the integral should learn
         else:
             self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1])
         self._deck_down_m = tag.local_ned_m[2]
@@ -266,7 +268,7 @@ class LandingCore:
         if jump.kind is not JumpKind.UNDONE:
             kept.append((jump.t_s, dn, de, dd))
         self._jumps = deque(sorted(kept), maxlen=FRAME_JUMPS_KEPT)
-        size = f"({dn:+.2f}, {de:+.2f}, {dd:+.2f}) m"
+        size = "({:+.2f}, {:+.2f}, {:+.2f}) m".format(*(round(x, 2) + 0.0 for x in (dn, de, dd)))  # no -0.00
         if jump.kind is JumpKind.NEW:
             self._say(f"the UAV's local frame jumped {size} (EKF reset): followed")
         elif jump.kind is JumpKind.UNDONE:
@@ -388,7 +390,9 @@ class LandingCore:
         if feedforward_ne_m_s is not None:  # and the error's rate against it, not the estimate
             ff = feedforward_ne_m_s
             rate = (ff[0] - uav.vel_ned_m_s[0], ff[1] - uav.vel_ned_m_s[1])
-        return self.pid.step(t, err, rate, ff), err
+        # a UGV that brakes or starts: the integral learnt the lag at its old speed; it fades
+        fade = INTEGRAL_FADE_S if self._manoeuvre.active else None
+        return self.pid.step(t, err, rate, ff, fade), err
 
     def _vertical_to(self, uav: UavState, height_ref: float, limit: float = SEARCH_VERTICAL_MAX_M_S) -> float:
         h = self._height(uav)

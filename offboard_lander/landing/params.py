@@ -45,7 +45,7 @@ class PidGains(BaseModel):
     kp_per_s: NonNeg = 0.45
     ki_per_s2: NonNeg = 0.05
     kd_s: NonNeg = 0.5
-    integral_limit_m_s: NonNeg = 1.0  # anti-windup: the I term never exceeds this
+    integral_limit_m_s: NonNeg = 1.0  # anti-windup: the I term never exceeds this (per axis)
 
 
 # the literal per-sample reading of the paper's gains at its 30 Hz tracker (it oscillates; see above)
@@ -118,8 +118,14 @@ class LandingParams(BaseModel):
     ugv_manoeuvre_window_s: Pos = 0.6  # (the slope over it: 5 cm/s noise at 10 Hz gives 0.12 m/s^2)
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
-    # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds
-    pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=0.5, kd_s=0.4)
+    # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds. ki 0.5 -> 1.5: SIH's
+    # airframe (strong drag, PX4's slow velocity integrator) lagged a moving pad by ~0.1 m to the
+    # touchdown (lockstep, sih-quadx with PX4 SITL's EKF, 8 seeds per pad speed 0 / 0.4 / 1 m/s:
+    # median 0.11 -> 0.03-0.08 m; the landing benchmark re-run, README; held to 0.5 m/s instead of
+    # 1, the integral lands it 0.07-0.09 m off: SIH's lag and EKF bias take more). A velocity loop
+    # slower than PX4's usual (time constant 1 s) leaves this loop ~20 deg of phase margin (~35 deg
+    # at 0.5 s): tune the gains for such a vehicle (`offboard-lander tune`)
+    pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=1.5, kd_s=0.4)
     error_source: ErrorSource = ErrorSource.PREDICTED
     max_horizontal_speed_m_s: Pos = 5.0  # per axis (the paper: 3)
     vertical_gain_per_s: Pos = 1.0  # eq. 5

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ..actions.common import Ticker, landed_and_disarmed
-from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff
+from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff, velocity_steps
 from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, ugv_report
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
@@ -317,6 +317,9 @@ class MissionManager:
                 await goto(v, clock, self._goto_target(v, act), t, GotoParams(speed_m_s=act.speed_m_s))
             case s.Hold():
                 await hold(v, clock, act.duration_s)
+            case s.Velocity():
+                steps = [((st.north_m_s, st.east_m_s, -st.up_m_s), st.duration_s) for st in act.steps]
+                await velocity_steps(v, clock, steps, (act.min_altitude_m, act.max_altitude_m))
             case s.Land():
                 await land(v, clock, t)
             case s.Return():

@@ -89,6 +89,35 @@ class Hold(_Action):
     duration_s: Pos
 
 
+class VelocityStep(_Strict):
+    """One offboard velocity setpoint (local NED, up positive), held for ``duration_s``."""
+
+    north_m_s: Annotated[float, Field(ge=-12, le=12)] = 0.0
+    east_m_s: Annotated[float, Field(ge=-12, le=12)] = 0.0
+    up_m_s: Annotated[float, Field(ge=-3, le=3)] = 0.0
+    duration_s: Annotated[float, Field(ge=0.01, le=600)]
+
+
+class Velocity(_Action):
+    """Offboard velocity setpoints at 100 Hz, one step after the other, then Hold; the height above
+    home kept between ``min_altitude_m`` and ``max_altitude_m`` (a step's climb or descent stops
+    there, its horizontal velocity goes on)."""
+
+    action: Literal["velocity"]
+    steps: Annotated[list[VelocityStep], Field(min_length=1, max_length=100)]
+    min_altitude_m: Altitude = 2.0
+    max_altitude_m: Altitude = 30.0
+
+    @model_validator(mode="after")
+    def _fits(self) -> Velocity:
+        if self.min_altitude_m >= self.max_altitude_m:
+            raise ValueError("min_altitude_m must be below max_altitude_m")
+        total = sum(step.duration_s for step in self.steps)
+        if total > self.expected_s:
+            raise ValueError(f"the steps last {total:g} s, more than expected_s ({self.expected_s:g} s)")
+        return self
+
+
 class Land(_Action):
     action: Literal["land"]
 
@@ -117,9 +146,11 @@ class UgvGoto(_Action):
     speed_m_s: Annotated[float, Field(gt=0, le=5)] = 1.0
 
 
-UavAction = Annotated[Takeoff | Goto | Hold | Land | Return | LandOnUgv, Field(discriminator="action")]
+UavAction = Annotated[
+    Takeoff | Goto | Hold | Velocity | Land | Return | LandOnUgv, Field(discriminator="action")
+]
 UgvAction = Annotated[UgvDrive | UgvGoto, Field(discriminator="action")]
-FLYING = ("goto", "hold", "land", "return", "land_on_ugv")
+FLYING = ("goto", "hold", "velocity", "land", "return", "land_on_ugv")
 
 
 # -- robots, camera, marker, landing ----------------------------------------------------------------

@@ -104,7 +104,7 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
 
     def on_tick(out, inputs) -> None:
         if log is not None:
-            log.write(out, inputs, truth_columns(world))
+            log.write(out, inputs, truth_columns(world), ls.vehicles["uav"].state().flight_mode)
         if out.phase in TRACKED:
             mn, me, _ = world.marker_ned_m()
             un, ue, _ = world.uav_body.truth.pos_ned_m
