@@ -26,7 +26,7 @@ from offboard_lander.sim_process import SimProcess, free_udp_port
 pytestmark = pytest.mark.realtime
 
 WORLD = Path(__file__).parents[1] / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
-# from the marker's centre (the pad's half-width: 0.335 m). scripts/bench_px4_external.py: 0.02-0.12 m
+# from the marker's centre (the pad's half-width: 0.335 m). scripts/bench_px4_external.py: 0.04-0.12 m
 # over 6 runs (README); lockstep on SIH's airframe with PX4 SITL's EKF: at most 0.14 m in 24 trials
 MAX_ERROR_M = 0.15
 
