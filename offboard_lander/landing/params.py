@@ -121,11 +121,11 @@ class LandingParams(BaseModel):
     # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds. ki 0.5 -> 1.5: SIH's
     # airframe (strong drag, PX4's slow velocity integrator) lagged a moving pad by ~0.1 m to the
     # touchdown (lockstep, sih-quadx with PX4 SITL's EKF, 8 seeds per pad speed 0 / 0.4 / 1 m/s:
-    # median 0.11 -> 0.03-0.08 m; the landing benchmark re-run, README; held to 0.5 m/s instead of
-    # 1, the integral lands it 0.07-0.09 m off: SIH's lag and EKF bias take more). A velocity loop
-    # slower than PX4's usual (time constant 1 s) leaves this loop ~20 deg of phase margin (~35 deg
-    # at 0.5 s): tune the gains for such a vehicle (`offboard-lander tune`)
-    pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=1.5, kd_s=0.4)
+    # median 0.11 -> 0.03-0.08 m). The I term held to 0.5 m/s (with the descent cone below; lockstep,
+    # seeds 101-108 on five benchmark rows): every row as close or closer than at 1 m/s, 0.3-0.7 s
+    # sooner. A velocity loop slower than PX4's usual (time constant 1 s) leaves this loop ~20 deg of
+    # phase margin (~35 deg at 0.5 s): tune the gains for such a vehicle (`offboard-lander tune`)
+    pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=1.5, kd_s=0.4, integral_limit_m_s=0.5)
     error_source: ErrorSource = ErrorSource.PREDICTED
     max_horizontal_speed_m_s: Pos = 5.0  # per axis (the paper: 3)
     vertical_gain_per_s: Pos = 1.0  # eq. 5
@@ -143,9 +143,11 @@ class LandingParams(BaseModel):
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this ...
     # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints in a
     # fast descent is centred before the last metre; 0: no cone), but never under descent_cone_floor_m.
-    # Off: on PX4 SITL the PID holds no better than 0.1 m, and a cone of 0.1/m stalls the descent
-    descent_cone_per_m: NonNeg = 0.0
-    descent_cone_floor_m: Pos = 0.06
+    # On PX4 SITL the UAV drifts 0.1-0.2 m off during a fast descent (its EKF's velocity error changes):
+    # this cone pauses it at 0.1 m below 0.67 m (PX4 SITL, 6 landings at 0 / 0.4 / 1 m/s: 0.04-0.12 m
+    # off without it, 0.01-0.09 m with it, 1.5 s slower). A floor under the 0.1 m the PID holds there stalls
+    descent_cone_per_m: NonNeg = 0.15
+    descent_cone_floor_m: Pos = 0.1
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
     touchdown_speed_m_s: Pos = 0.3
