@@ -1,6 +1,7 @@
 """The `offboard-lander` command: the composition root.
 
-Only this module may import sim_autopilot, and only lazily, inside the commands that run it.
+Only this module and the simulator drivers (trial.py, vehicle/inprocess.py, vision/inprocess_source.py)
+import sim_autopilot; this one lazily, inside the commands that run it (`fly` never loads it).
 Bad input ends with a one-line error and a non-zero exit code, never a traceback.
 """
 
@@ -188,13 +189,13 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
     import cv2
 
     from sim_autopilot.errors import SimError
-    from sim_autopilot.lockstep.runner import run_trial
     from sim_autopilot.world_file import load_world
 
     from .flightlog import FlightLogError
     from .landing.params import PRESETS
     from .mission.schema import MissionError, load_mission
     from .mission.vision import vision_pipeline
+    from .trial import run_trial
 
     try:
         mission = load_mission(mission_path)
@@ -487,10 +488,10 @@ def tune(
 ):
     """Tune the landing gains over lockstep landings (Optuna TPE, from the paper's gains)."""
     from sim_autopilot.errors import SimError
-    from sim_autopilot.lockstep.runner import scenario_trial
     from sim_autopilot.world_file import load_world
 
     from .demo import LAND_MISSION
+    from .trial import scenario_trial
     from .tuning.run import run_tuning
 
     mission = _load_mission_or_exit(mission_path or LAND_MISSION)

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.preflight import recommended_land_detector_xy_m_s
-from sim_autopilot.lockstep.runner import run_trial
+from offboard_lander.trial import run_trial
 from sim_autopilot.world_file import WorldConfig, parse_world
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 
 from offboard_lander.mission.schema import load_mission
-from sim_autopilot.lockstep.runner import run_trial
+from offboard_lander.trial import run_trial
 from sim_autopilot.world_file import load_world
 
 ROOT = Path(__file__).resolve().parents[1]

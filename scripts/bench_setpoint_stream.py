@@ -21,8 +21,14 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.discovery import add_connections, ground_station, systems_by_id
-from offboard_lander.vehicle.waits import poll_until, wait_for
 from sim_autopilot.mavlink.server import stream_stats
+
+
+async def until(read, done, timeout_s: float) -> None:
+    """Poll a MAVSDK getter until ``done(value)``; TimeoutError after ``timeout_s``."""
+    async with asyncio.timeout(timeout_s):
+        while not done(await read()):  # noqa: ASYNC110 (a MAVSDK getter: nothing to wait on)
+            await asyncio.sleep(0.1)
 
 
 async def stream(url: str, seconds: float) -> dict:
@@ -30,11 +36,11 @@ async def stream(url: str, seconds: float) -> dict:
         await add_connections(mavsdk, [url])
         uav = (await systems_by_id(mavsdk, {1}, 20.0))[1]
         tel, action, offboard = TelemetryAsync(uav), ActionAsync(uav), OffboardAsync(uav)
-        await wait_for(tel.subscribe_health(), lambda h: h.is_armable, 30, "armable")
+        await until(tel.health, lambda h: h.is_armable, 30)
         await action.set_takeoff_altitude(5.0)
         await action.arm()
         await action.takeoff()
-        await poll_until(tel.position, lambda p: p.relative_altitude_m > 4.4, 40, "takeoff")
+        await until(tel.position, lambda p: p.relative_altitude_m > 4.4, 40)
         sp = VelocityNedYaw(0.0, 0.0, 0.0, 0.0)
         await offboard.set_velocity_ned(sp)
         await offboard.start()

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt
 from offboard_lander.flightlog import read_log
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.plot import plot_flight
-from sim_autopilot.lockstep.runner import run_trial
+from offboard_lander.trial import run_trial
 from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,6 +4,9 @@ Layers, innermost first:
 - physics (``multicopter``, ``ugv``, ``wind``, ``world``): integer ticks, truth only;
 - PX4 behaviour (``px4_model``, ``rover_model``, ``position_control``): modes, commands,
   failsafes and setpoint handling, with no MAVLink in it;
-- ways in: ``mavlink`` (the real-time UDP endpoints) and, later, the in-process vehicle of the
-  lockstep runner. Both drive the same model, so both behave identically.
+- ways in: ``mavlink`` (the real-time UDP endpoints) and ``inprocess`` (the same PX4 called
+  directly, for lockstep trials on a virtual clock). Both drive the same model, so both behave
+  identically.
+
+It never imports the app (offboard_lander): tests/test_architecture.py holds that.
 """

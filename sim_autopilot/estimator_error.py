@@ -15,32 +15,20 @@ under LNDMC_Z_VEL_MAX). In the air that correction fades at the position's corre
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from .noise import Normals
+from .world_file import EstimatorErrorSpec
 
-
-@dataclass(frozen=True, slots=True)
-class EstimatorErrorConfig:
-    """Standard deviations of the reported-minus-true error, and its correlation time."""
-
-    enabled: bool = True
-    pos_horizontal_sigma_m: float = 0.3
-    pos_vertical_sigma_m: float = 0.3
-    vel_horizontal_sigma_m_s: float = 0.05
-    vel_vertical_sigma_m_s: float = 0.05
-    correlation_time_s: float = 20.0
-    pos_correlation_time_s: float | None = None  # the position's, when not correlation_time_s
-    smoothing_time_s: float = 2.0
-    ground_converge_m_s: float = 0.0  # on the ground: the vertical position error shrinks this fast
+SMOOTHING_TIME_S = 2.0  # the low-pass filter's time constant
 
 
 class EstimatorError:
     """Gauss-Markov error on position and velocity (NED), advanced once per control tick."""
 
-    def __init__(self, config: EstimatorErrorConfig, rng: np.random.Generator):
+    def __init__(self, config: EstimatorErrorSpec, rng: np.random.Generator):
+        """``config``: the standard deviations of the reported-minus-true error, its correlation times."""
         self.config = config
         c = config
         sigma = np.array(
@@ -54,7 +42,7 @@ class EstimatorError:
         taus = [c.pos_correlation_time_s or c.correlation_time_s] * 3 + [c.correlation_time_s] * 3
         # the low-pass filter takes a little variance away: give it back, so sigma is what it says
         self._sigma_raw = [
-            s * math.sqrt(1 + c.smoothing_time_s / tau) for s, tau in zip(sigma.tolist(), taus, strict=True)
+            s * math.sqrt(1 + SMOOTHING_TIME_S / tau) for s, tau in zip(sigma.tolist(), taus, strict=True)
         ]
         self._taus = taus
         self._raw = (rng.normal(0.0, 1.0, 6) * self._sigma_raw).tolist()
@@ -71,7 +59,7 @@ class EstimatorError:
         c = self.config
         if dt != self._dt:
             phis = [math.exp(-dt / tau) for tau in self._taus]
-            self._dt, self._phis, self._smooth = dt, phis, min(dt / c.smoothing_time_s, 1.0)
+            self._dt, self._phis, self._smooth = dt, phis, min(dt / SMOOTHING_TIME_S, 1.0)
             self._drive_sigma = [
                 math.sqrt(1 - phi * phi) * s for phi, s in zip(phis, self._sigma_raw, strict=True)
             ]

@@ -24,10 +24,12 @@ class FlightMode(enum.StrEnum):
 
 
 class LandedState(enum.IntEnum):
-    UNDEFINED = 0
+    """MAVLink's MAV_LANDED_STATE values under MAVSDK's names (Telemetry.LandedState)."""
+
+    UNKNOWN = 0
     ON_GROUND = 1
     IN_AIR = 2
-    TAKEOFF = 3
+    TAKING_OFF = 3
     LANDING = 4
 
 

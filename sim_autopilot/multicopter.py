@@ -212,7 +212,3 @@ class Multicopter:
         if dpsi:
             turned = mat_mul(exp_so3_flat((0.0, 0.0, dpsi)), tuple(tr.rot.ravel().tolist()))
             tr.rot = np.array(turned).reshape(3, 3)
-
-    @property
-    def thrust_actual(self) -> float:
-        return self._thrust_act

@@ -29,7 +29,7 @@ from .setpoints import OffboardSetpoint, SetpointFrame
 log = logging.getLogger(__name__)
 
 OFFBOARD_SIGNAL_TIMEOUT_S = 0.5  # a setpoint stream older than this cannot start OFFBOARD (> 2 Hz)
-IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKEOFF -> IN_AIR about 1 s after the climb (facts.md 6)
+IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKING_OFF -> IN_AIR about 1 s after the climb (facts.md 6)
 TAKEOFF_PRESS_VD_M_S = 2.6  # PX4's takeoff starts pressing down at this vd setpoint ...
 # ... falling at this rate to 0, then the climb ramp begins. PX4 SITL's truth lifts off 2.8-3.6 s
 # after its ramp starts (its recorded takeoffs; 3.3-3.6 s in fly's takeoffs on PX4 SITL,
@@ -129,7 +129,7 @@ class Px4Multicopter:
         if self.mode is FlightMode.TAKEOFF or (
             self._takeoff_done_s is not None and self._t - self._takeoff_done_s < IN_AIR_AFTER_TAKEOFF_S
         ):
-            return LandedState.TAKEOFF
+            return LandedState.TAKING_OFF
         if self.nav_mode is FlightMode.LAND or (self.mode is FlightMode.RTL and self._rtl_phase == "land"):
             return LandedState.LANDING
         return LandedState.IN_AIR

@@ -14,7 +14,7 @@ import numpy as np
 from .airframes import airframe
 from .camera.camera import DownwardCamera
 from .errors import SimError
-from .estimator_error import EstimatorError, EstimatorErrorConfig
+from .estimator_error import EstimatorError
 from .external_uav import ExternalUav
 from .geo import GeoPoint
 from .multicopter import Multicopter, Surface
@@ -24,7 +24,7 @@ from .rover_model import Px4Rover
 from .truth_recorder import TruthRecorder
 from .ugv import ScriptRunner, UgvBody, UgvShape
 from .wind import Wind
-from .world_file import WorldConfig
+from .world_file import EstimatorErrorSpec, WorldConfig
 
 CONTROL_HZ = 100
 GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is not
@@ -57,7 +57,7 @@ class World:
         )
         self.ugv_body = UgvBody(shape, u.start.north_m, u.start.east_m, math.radians(u.start.heading_deg))
         script = ScriptRunner(u.motion.segments, u.motion.loop) if u.motion else None
-        gps = EstimatorErrorConfig(
+        gps = EstimatorErrorSpec(
             enabled=u.gps.sigma_m > 0 or u.gps.vel_sigma_m_s > 0,
             pos_horizontal_sigma_m=u.gps.sigma_m,
             pos_vertical_sigma_m=0.0,
@@ -91,10 +91,8 @@ class World:
         uav_params = Params(overrides=a.params)
         self.uav_body = Multicopter(frame, uav_params, start, math.radians(a.start.yaw_deg))
         self.uav_body.truth.surface = self._surface_at(start[0], start[1])
-        est = EstimatorErrorConfig(**a.estimator_error.model_dump())
-        self.uav = Px4Multicopter(
-            frame, uav_params, self.uav_body, EstimatorError(est, rng), a.ready_after_s, a.healthy
-        )
+        est = EstimatorError(a.estimator_error, rng)
+        self.uav = Px4Multicopter(frame, uav_params, self.uav_body, est, a.ready_after_s, a.healthy)
 
     @property
     def camera(self) -> DownwardCamera:

@@ -13,7 +13,15 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .airframes import AirframeName
 from .errors import WorldFileError
@@ -53,26 +61,23 @@ class UavStart(_Strict):
     on_ugv: bool = True  # rest on the UGV's deck (north/east are then offsets on the deck)
 
 
-def _known_param(name: str) -> str:
-    if name not in {p.name for p in PX4_DEFAULTS}:
-        raise ValueError(f"unknown PX4 parameter {name!r}")
-    return name
+def _known_params(params: dict[str, float]) -> dict[str, float]:
+    for name in params:
+        if name not in {p.name for p in PX4_DEFAULTS}:
+            raise ValueError(f"unknown PX4 parameter {name!r}")
+    return params
+
+
+Px4Params = Annotated[dict[str, float], AfterValidator(_known_params)]  # PX4 parameters by name
 
 
 class UavSpec(_Strict):
     airframe: AirframeName = AirframeName.X500
     start: UavStart = UavStart()
-    params: dict[str, float] = {}
+    params: Px4Params = {}
     estimator_error: EstimatorErrorSpec = EstimatorErrorSpec()
     ready_after_s: NonNegFloat = 3.7  # PX4's preflight checks pass this long after boot
     healthy: bool = True  # False: the preflight checks never pass (arming is refused)
-
-    @field_validator("params")
-    @classmethod
-    def _params_known(cls, v: dict[str, float]) -> dict[str, float]:
-        for name in v:
-            _known_param(name)
-        return v
 
 
 class UgvShapeSpec(_Strict):
@@ -175,14 +180,7 @@ class UgvSpec(_Strict):
     motion: Motion | None = Motion()  # None: no script; the UGV is driven over MAVLink only
     gps: GpsNoise = GpsNoise()
     marker: MarkerSpec = MarkerSpec()
-    params: dict[str, float] = {}
-
-    @field_validator("params")
-    @classmethod
-    def _params_known(cls, v: dict[str, float]) -> dict[str, float]:
-        for name in v:
-            _known_param(name)
-        return v
+    params: Px4Params = {}
 
     @model_validator(mode="after")
     def _marker_fits(self) -> UgvSpec:

@@ -17,6 +17,7 @@ from vision_helpers import camera_world, detector, pose_uav
 from offboard_lander.errors import FrameDecodeError, FrameSourceError
 from offboard_lander.mission.schema import parse_mission
 from offboard_lander.sim_process import SimProcess, free_udp_port
+from offboard_lander.trial import lockstep
 from offboard_lander.vision import capture_source
 from offboard_lander.vision.capture_source import CaptureSource, drains_backlog
 from offboard_lander.vision.frames import Frame, LocalTimeFrames, TimeBase
@@ -24,7 +25,6 @@ from offboard_lander.vision.open_source import open_frame_source
 from offboard_lander.vision.pipeline import VisionPipeline
 from offboard_lander.vision.replay_source import FolderReplaySource, record_frames
 from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose
-from sim_autopilot.lockstep.runner import lockstep
 
 
 @pytest.fixture

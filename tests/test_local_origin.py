@@ -14,8 +14,8 @@ from offboard_lander.actions.land_on_ugv import ugv_report
 from offboard_lander.mission.manager import MissionManager
 from offboard_lander.mission.schema import Goto
 from offboard_lander.vehicle.geo import local_ned_m
+from offboard_lander.vehicle.inprocess import InProcessVehicle
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
-from sim_autopilot.lockstep.vehicle import InProcessVehicle
 
 
 def test_a_uav_armed_away_from_its_origin_still_places_the_ugv_where_it_is():

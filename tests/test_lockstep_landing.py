@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from offboard_lander.mission.schema import load_mission
-from sim_autopilot.lockstep.runner import run_trial
+from offboard_lander.trial import run_trial
 from sim_autopilot.world_file import CameraOcclusion, bundled_world, load_world
 
 TOUCHDOWN_BOUND_M = 0.10  # the bound for these scenarios

@@ -13,7 +13,7 @@ from offboard_lander.actions.flight import banded_vd
 from offboard_lander.mission.commands import CommandServer, handle, send_command
 from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import parse_mission
-from sim_autopilot.lockstep.runner import lockstep
+from offboard_lander.trial import lockstep
 from sim_autopilot.world import World
 from sim_autopilot.world_file import parse_world
 

@@ -46,10 +46,10 @@ def test_takeoff_sequence_modes_texts_and_landed_states():
     t_detect = run_until(w, lambda: not w.uav.landed, 3.0, "Takeoff detected") - t0
     assert 0.55 <= t_detect <= 0.95  # real PX4: +0.6 to +0.9 s
     assert "Takeoff detected" in texts(w)
-    assert w.uav.landed_state is LandedState.TAKEOFF
+    assert w.uav.landed_state is LandedState.TAKING_OFF
     t_hold = run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "Hold after takeoff") - t0
     assert 7.0 <= t_hold <= 9.5  # real PX4: +8.13 s for 7 m
-    assert w.uav.landed_state is LandedState.TAKEOFF
+    assert w.uav.landed_state is LandedState.TAKING_OFF
     t_in_air = run_until(w, lambda: w.uav.landed_state is LandedState.IN_AIR, 3.0, "IN_AIR") - t0
     assert 0.5 <= t_in_air - t_hold <= 1.5  # IN_AIR comes about 1 s after Hold
     assert w.recorder.liftoffs_s[0] - t0 > 1.5  # PX4 presses on the ground first (truth liftoff +2.8 s)

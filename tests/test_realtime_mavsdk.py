@@ -4,9 +4,9 @@ import asyncio
 import math
 
 import pytest
+from mavsdk_flight import DemoPlan, demo_flight
 
 from offboard_lander.clock import LoopClock
-from offboard_lander.scenarios.demo_flight import DemoPlan, demo_flight
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.mavsdk_vehicle import connect_vehicles
 

@@ -9,9 +9,9 @@ import time
 
 import pytest
 from mav_client import MavClient, mavlink
+from mavsdk_flight import DemoPlan, demo_flight
 from sim_helpers import run_cli
 
-from offboard_lander.scenarios.demo_flight import DemoPlan, demo_flight
 from offboard_lander.sim_process import SimProcess, free_udp_port
 
 pytestmark = pytest.mark.realtime

@@ -273,7 +273,7 @@ def test_a_pilot_who_switches_to_hold_during_a_goto_wins_within_a_second():
         while uav.state().pos_ned_m[0] < 5.0:
             await clock.sleep_until(clock.now() + 0.05)
         commands_before, seen["t0"] = len(uav.commands), clock.now()
-        assert uav.world.uav.set_mode(FlightMode.HOLD).name == "ACCEPTED"  # a ground station's DO_SET_MODE
+        assert ls.world.uav.set_mode(FlightMode.HOLD).name == "ACCEPTED"  # a ground station's DO_SET_MODE
         result = await run
         seen["ended"], seen["setpoints"] = clock.now(), setpoints
         seen["commands_after"] = uav.commands[commands_before:]

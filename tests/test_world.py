@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from sim_helpers import airborne, run_until, stream, world
 
-from sim_autopilot.estimator_error import EstimatorError, EstimatorErrorConfig
+from sim_autopilot.estimator_error import EstimatorError
 from sim_autopilot.modes import FlightMode
 from sim_autopilot.world import World
-from sim_autopilot.world_file import WorldConfig, parse_world
+from sim_autopilot.world_file import EstimatorErrorSpec, WorldConfig, parse_world
 
 
 def scripted(segments, **ugv) -> World:
@@ -157,7 +157,7 @@ def test_wind_pushes_a_hovering_vehicle_until_the_integrator_catches_up():
 
 
 def test_reported_position_error_is_smooth_like_an_ekf():
-    err = EstimatorError(EstimatorErrorConfig(pos_horizontal_sigma_m=0.3), np.random.default_rng(4))
+    err = EstimatorError(EstimatorErrorSpec(pos_horizontal_sigma_m=0.3), np.random.default_rng(4))
     samples = []
     for _ in range(6000):  # 60 s at 100 Hz
         err.step(0.01)
@@ -169,9 +169,7 @@ def test_reported_position_error_is_smooth_like_an_ekf():
 
 
 def test_on_the_ground_the_reported_height_converges_to_the_truth_at_the_given_rate():
-    cfg = EstimatorErrorConfig(
-        pos_vertical_sigma_m=0.8, pos_correlation_time_s=60.0, ground_converge_m_s=0.25
-    )
+    cfg = EstimatorErrorSpec(pos_vertical_sigma_m=0.8, pos_correlation_time_s=60.0, ground_converge_m_s=0.25)
     err = EstimatorError(cfg, np.random.default_rng(4))
     for _ in range(100):  # a second in the air
         err.step(0.01)
@@ -184,7 +182,7 @@ def test_on_the_ground_the_reported_height_converges_to_the_truth_at_the_given_r
         vds.append(err.vel_ned_m_s[2])
     assert abs(heights[-1]) < 0.02  # the distance sensor's truth
     assert max(abs(v) for v in vds) == pytest.approx(0.25, abs=0.06)  # moving at the rate, and seen to
-    flying = EstimatorError(EstimatorErrorConfig(pos_vertical_sigma_m=0.8), np.random.default_rng(4))
+    flying = EstimatorError(EstimatorErrorSpec(pos_vertical_sigma_m=0.8), np.random.default_rng(4))
     for _ in range(1100):
         flying.step(0.01, grounded=True)  # without ground_converge_m_s nothing changes
     assert abs(flying.pos_ned_m[2]) > 0.1

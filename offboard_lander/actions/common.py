@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 
 from ..clock import Clock
 from ..errors import ActionError
@@ -56,6 +56,20 @@ async def zero_velocity(v: Vehicle) -> None:
         st = v.state()
         if st.flight_mode == "OFFBOARD":
             await v.set_velocity_ned((0.0, 0.0, 0.0), st.yaw_rad)
+
+
+@contextlib.asynccontextmanager
+async def in_offboard(v: Vehicle, yaw_rad: float) -> AsyncIterator[None]:
+    """OFFBOARD from a zero-velocity setpoint at ``yaw_rad``; left by Hold (``stop_offboard``) when the
+    body ends; failed or interrupted: ``zero_velocity``, and the error goes on to the caller."""
+    await v.set_velocity_ned((0.0, 0.0, 0.0), yaw_rad)
+    await v.start_offboard()
+    try:
+        yield
+    except BaseException:
+        await zero_velocity(v)
+        raise
+    await v.stop_offboard()
 
 
 class Ticker:

@@ -14,7 +14,7 @@ from ..landing.controller import clamp_norm
 from ..landing.estimators import VelocityBias
 from ..vehicle.geo import home_down_m
 from ..vehicle.interface import Vehicle, VehicleState
-from .common import StaleWatch, Ticker, landed_and_disarmed, wait_state, zero_velocity
+from .common import StaleWatch, Ticker, in_offboard, landed_and_disarmed, wait_state
 
 log = logging.getLogger(__name__)
 
@@ -124,12 +124,10 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
     """Fly to a local NED point in offboard at 100 Hz; end in Hold there. Failed or interrupted: a
     zero-velocity setpoint, and the caller decides (``zero_velocity``)."""
     yaw = uav.state().yaw_rad
-    await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
-    await uav.start_offboard()
-    ticker, stale = Ticker(clock), StaleWatch(uav, clock)
-    control = GotoControl(target_ned_m, p)
-    deadline = clock.now() + timeout_s
-    try:
+    async with in_offboard(uav, yaw):
+        ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+        control = GotoControl(target_ned_m, p)
+        deadline = clock.now() + timeout_s
         while True:
             st = uav.state()
             stale.check(st)
@@ -142,10 +140,6 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
                 )
             await uav.set_velocity_ned(control.velocity(st.t_s, st.pos_ned_m, st.vel_ned_m_s), yaw)
             await ticker.wait()
-    except BaseException:
-        await zero_velocity(uav)
-        raise
-    await uav.stop_offboard()
 
 
 ALTITUDE_GAIN_PER_S = 1.0  # a velocity step nears its altitude band's edge no faster than this x distance
@@ -175,9 +169,6 @@ async def velocity_steps(
     if not st.in_air:
         raise ActionError(f"{uav.name}: velocity steps need the vehicle in the air")
     yaw = st.yaw_rad
-    await uav.set_velocity_ned((0.0, 0.0, 0.0), yaw)
-    await uav.start_offboard()
-    ticker, stale = Ticker(clock), StaleWatch(uav, clock)
 
     async def fly(vel: tuple[float, float, float], duration_s: float, stopped: bool = False) -> None:
         end = clock.now() + duration_s
@@ -192,14 +183,11 @@ async def velocity_steps(
             await uav.set_velocity_ned((vel[0], vel[1], banded_vd(vel[2], h, *band_m)), yaw)
             await ticker.wait()
 
-    try:
+    async with in_offboard(uav, yaw):
+        ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         for vel, duration_s in steps:
             await fly(vel, duration_s)
         await fly((0.0, 0.0, 0.0), SETTLE_MAX_S, stopped=True)  # Hold from a standstill
-    except BaseException:
-        await zero_velocity(uav)
-        raise
-    await uav.stop_offboard()
 
 
 async def hold(uav: Vehicle, clock: Clock, duration_s: float) -> None:

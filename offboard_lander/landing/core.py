@@ -134,6 +134,16 @@ def make_estimator(p: LandingParams):
 
 class LandingCore:
     def __init__(self, params: LandingParams):
+        self._handlers = {  # each phase's step: (t, inputs, estimate) -> (velocity setpoint, request)
+            Phase.SEARCH: self._on_search,
+            Phase.ESTIMATE: self._on_estimate,
+            Phase.FOLLOW: self._on_follow,
+            Phase.DESCEND: self._on_descend,
+            Phase.REACQUIRE: self._on_reacquire,
+            Phase.TOUCHDOWN: self._on_touchdown,
+            Phase.DONE: self._on_done,
+            Phase.ABORT: self._on_abort,
+        }
         self.p = params
         self.phase = Phase.SEARCH
         self.transitions: list[Transition] = []
@@ -348,8 +358,7 @@ class LandingCore:
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
         est = self.estimator.estimate(t_s)
-        handler = getattr(self, f"_on_{self.phase.value}")
-        vel, request = handler(t_s, inputs, est)
+        vel, request = self._handlers[self.phase](t_s, inputs, est)
         if vel is not None and (bn or be):
             vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s

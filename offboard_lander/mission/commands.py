@@ -36,7 +36,9 @@ class CommandError(LanderError):
     """The command channel: it cannot listen, or a command cannot be sent or was refused."""
 
 
-class Request(BaseModel):
+class CommandLine(BaseModel):
+    """One line of the command channel: a command and its argument."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
     command: Literal["abort", "land", "pause", "resume", "replace", "status"]
     mission: Path | None = None
@@ -45,7 +47,7 @@ class Request(BaseModel):
 def handle(manager: MissionManager, line: bytes) -> dict:
     """One request line -> its reply (pure but for what the command does to the manager)."""
     try:
-        req = Request.model_validate(json.loads(line))
+        req = CommandLine.model_validate(json.loads(line))
     except (json.JSONDecodeError, UnicodeDecodeError):
         return {"ok": False, "error": "not a JSON object"}
     except ValidationError as err:

@@ -1,7 +1,7 @@
 """The seam every action flies through: one uniform vehicle state, and the Vehicle interface.
 
-Two implementations: the MAVSDK link (real PX4 or `offboard-lander sim`) and the in-process
-vehicle of the lockstep runner (sim_autopilot.lockstep). Positions are in the vehicle's own local
+Two implementations: the MAVSDK link (real PX4 or `offboard-lander sim`: mavsdk_vehicle.py) and the
+simulator in-process, for lockstep trials (inprocess.py). Positions are in the vehicle's own local
 NED frame, whose origin is ``origin`` (PX4's EKF origin, GPS_GLOBAL_ORIGIN: where the estimator
 started, not where the vehicle last armed, which is ``home``); global positions in WGS84; times in
 the vehicle's clock.
@@ -36,7 +36,7 @@ class VehicleState:
     origin: GeoPosition  # of the local frame: project a global position from here into it
     armed: bool
     in_air: bool
-    landed_state: str  # ON_GROUND, IN_AIR, TAKEOFF, LANDING
+    landed_state: str  # MAVSDK's names: UNKNOWN, ON_GROUND, IN_AIR, TAKING_OFF, LANDING
     flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RETURN_TO_LAUNCH, MISSION ...
     armable: bool = True  # and its position estimates are healthy
     battery_pct: float = math.nan
@@ -65,8 +65,6 @@ class Vehicle(Protocol):
     async def stop_offboard(self) -> None: ...
 
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None: ...
-
-    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None: ...
 
     async def return_to_launch(self) -> None: ...
 

@@ -1,25 +1,26 @@
-"""The camera in lockstep: frames rendered on the world's clock, delivered after their latency."""
+"""The simulator's camera as a frame source, in-process: frames rendered on the world's clock
+(sim_autopilot's ``World.camera``), delivered after their latency, for trials on a virtual clock."""
 
 from __future__ import annotations
 
 import asyncio
 from collections import deque
 
-from offboard_lander.errors import FrameSourceError
-from offboard_lander.vision.frames import Frame, FrameSource, TimeBase
+from sim_autopilot.world import World
 
-from ..world import World
+from ..errors import FrameSourceError
+from .frames import Frame, FrameSource, TimeBase
 
 WATCHED_S = 1.0  # a reader within this long counts as watching
 QUEUE_FRAMES = 2  # like a real stream: the newest frames, never a backlog
 
 
-class LockstepCamera(FrameSource):
-    """Filled by the world task (``capture_if_due``) while open and read; read like any other camera.
+class InProcessCamera(FrameSource):
+    """Filled by the trial's world task (``capture_if_due``) while open and read; read like any other camera.
 
     Every ``open`` starts with no frames: none rendered before it, or for an earlier open, come out."""
 
-    name = "lockstep camera"
+    name = "in-process camera"
 
     def __init__(self, world: World):
         self.world = world

@@ -1,8 +1,10 @@
-"""Run a mission in lockstep (takeoff, goto, land_on_ugv) on a virtual clock, as fast as the CPU allows.
+"""A trial: a mission flown in lockstep against the simulator on a virtual clock, as fast as the CPU allows.
 
-The flight is the app's own code (offboard_lander.actions), through the in-process vehicle and the
-lockstep camera, with the real detector on rendered frames. The report is the simulator's
-ground truth plus the lander's phase timeline; a trial is one pure function of its inputs.
+The flight is the app's own code (the mission manager and its actions), through the in-process
+vehicle (vehicle/inprocess.py) and camera (vision/inprocess_source.py), with the real detector on
+rendered frames. No MAVLink and no wall clock: an asyncio loop whose clock jumps whenever every task
+waits, the world stepped on that clock. The report is the simulator's ground truth plus the lander's
+phase timeline; a trial is one pure function of its inputs (what `trial`, `tune` and the benchmarks run).
 """
 
 from __future__ import annotations
@@ -17,20 +19,20 @@ from pathlib import Path
 
 import aiotools
 
-from offboard_lander.clock import LoopClock
-from offboard_lander.errors import LanderError
-from offboard_lander.flightlog import FlightLog
-from offboard_lander.landing.core import Phase
-from offboard_lander.mission.manager import MissionManager, Outcome, Vision
-from offboard_lander.mission.schema import Mission
-from offboard_lander.mission.vision import vision_pipeline
-from offboard_lander.tuning.metrics import overshoot_m, settling_time_s
-from offboard_lander.vision.pipeline import VisionPipeline
+from sim_autopilot.world import World
+from sim_autopilot.world_file import WorldConfig, parse_world
 
-from ..world import World
-from ..world_file import WorldConfig, parse_world
-from .camera import LockstepCamera
-from .vehicle import InProcessVehicle
+from .clock import LoopClock
+from .errors import LanderError
+from .flightlog import FlightLog
+from .landing.core import Phase
+from .mission.manager import MissionManager, Outcome, Vision
+from .mission.schema import Mission
+from .mission.vision import vision_pipeline
+from .tuning.metrics import overshoot_m, settling_time_s
+from .vehicle.inprocess import InProcessVehicle
+from .vision.inprocess_source import InProcessCamera
+from .vision.pipeline import VisionPipeline
 
 WORLD_STEP_S = 0.01
 
@@ -61,7 +63,7 @@ class Lockstep:
     world: World
     clock: LoopClock
     vehicles: dict[str, InProcessVehicle]
-    camera: LockstepCamera
+    camera: InProcessCamera
     vision: VisionPipeline
 
 
@@ -75,7 +77,7 @@ async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
         world,
         clock,
         {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
-        LockstepCamera(world),
+        InProcessCamera(world),
         vision_pipeline(mission, in_thread=False),
     )
 

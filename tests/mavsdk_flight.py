@@ -1,30 +1,70 @@
-"""The demo flight: take off, fly two offboard velocity legs (north, then east), hold, land.
+"""A flight on MAVSDK alone, for the protocol tests: take off, fly two offboard velocity legs (north,
+then east), hold, land; none of the app's flight path (actions, mission manager) in between.
 
-An importable scenario: it runs against the built-in simulator or a real PX4 alike, and returns
-what it measured from the vehicle's own telemetry. Every wait has a timeout; the 100 Hz setpoint
+It runs against the built-in simulator or a real PX4 alike, and returns what it measured from the
+vehicle's own telemetry. Every wait has a timeout; the 100 Hz setpoint
 loop runs on absolute deadlines and skips, not bursts, when late; on any failure after takeoff
 it stops offboard and commands a landing before re-raising.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import math
+from collections.abc import AsyncGenerator, Callable
 from dataclasses import asdict, dataclass, field
+from typing import TypeVar
 
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-from ..actions.common import Ticker
-from ..clock import LoopClock
-from ..vehicle.discovery import add_connections, ground_station, systems_by_id
-from ..vehicle.waits import poll_until, wait_for
+from offboard_lander.actions.common import Ticker
+from offboard_lander.clock import LoopClock
+from offboard_lander.errors import LinkError
+from offboard_lander.vehicle.discovery import add_connections, ground_station, systems_by_id
 
 log = logging.getLogger(__name__)
 
 SETPOINT_HZ = 100.0
+T = TypeVar("T")
+
+
+async def wait_for(
+    stream: AsyncGenerator[T, None], done: Callable[[T], bool], timeout_s: float, what: str
+) -> T:
+    """Consume ``stream`` until ``done(value)``; LinkError after ``timeout_s``. The stream is closed."""
+    last = None
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for value in stream:
+                last = value
+                if done(value):
+                    return value
+    except TimeoutError:
+        raise LinkError(f"timed out after {timeout_s:.0f} s waiting for {what} (last seen: {last})") from None
+    finally:
+        with contextlib.suppress(Exception):
+            await stream.aclose()
+    raise LinkError(f"telemetry ended while waiting for {what}")
+
+
+async def poll_until(read: Callable, done: Callable, timeout_s: float, what: str, period_s: float = 0.1):
+    """Poll a cached getter (``await telemetry.flight_mode()``) until ``done(value)``."""
+    value = None
+    try:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                value = await read()
+                if done(value):
+                    return value
+                await asyncio.sleep(period_s)
+    except TimeoutError:
+        raise LinkError(
+            f"timed out after {timeout_s:.0f} s waiting for {what} (last seen: {value})"
+        ) from None
 
 
 @dataclass(frozen=True, slots=True)

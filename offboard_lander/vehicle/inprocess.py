@@ -1,0 +1,105 @@
+"""The Vehicle interface over the simulator's in-process API (sim_autopilot.inprocess): what MAVSDK
+would see of the simulator's PX4, called directly, for trials on a virtual clock (offboard_lander.trial)."""
+
+from __future__ import annotations
+
+from sim_autopilot.geo import GeoPoint
+from sim_autopilot.inprocess import Ack, SimVehicle
+from sim_autopilot.modes import CommandResult, FlightMode
+from sim_autopilot.world import World
+
+from ..errors import CommandRefused
+from .interface import GeoPosition, VehicleState
+
+# the simulator's modes as MAVSDK's Telemetry names them
+MODE_NAMES = {
+    FlightMode.HOLD: "HOLD",
+    FlightMode.TAKEOFF: "TAKEOFF",
+    FlightMode.LAND: "LAND",
+    FlightMode.RTL: "RETURN_TO_LAUNCH",
+    FlightMode.MISSION: "MISSION",
+    FlightMode.OFFBOARD: "OFFBOARD",
+    FlightMode.POSCTL: "POSCTL",
+    FlightMode.ALTCTL: "ALTCTL",
+    FlightMode.STABILIZED: "STABILIZED",
+    FlightMode.MANUAL: "MANUAL",
+}
+
+
+def _geo(p: GeoPoint) -> GeoPosition:
+    return GeoPosition(p.lat_deg, p.lon_deg, p.alt_amsl_m)
+
+
+class InProcessVehicle:
+    def __init__(self, world: World, which: str):
+        self.sim = SimVehicle(world, which)
+        self.name = which
+        self.commands: list[str] = []  # every command sent, in order
+        self.last_velocity_ned_m_s: tuple[float, float, float] | None = None
+        self._origin = _geo(self.sim.origin)
+        self._state: tuple[object, VehicleState] | None = None
+
+    def state(self) -> VehicleState:
+        """What the vehicle reports now (the same object within one world tick)."""
+        r = self.sim.reported()
+        if self._state is not None and self._state[0] is r:
+            return self._state[1]
+        state = VehicleState(
+            t_s=r.t_s,
+            pos_ned_m=r.pos_ned_m,
+            vel_ned_m_s=r.vel_ned_m_s,
+            roll_rad=r.roll_rad,
+            pitch_rad=r.pitch_rad,
+            yaw_rad=r.yaw_rad,
+            position=_geo(r.position),
+            home=_geo(r.home),
+            origin=self._origin,
+            armed=r.armed,
+            in_air=not r.landed,
+            landed_state=r.landed_state.name,
+            flight_mode=MODE_NAMES[r.mode],
+            armable=r.armable,
+        )
+        self._state = (r, state)
+        return state
+
+    def _check(self, what: str, ack: Ack) -> None:
+        self.commands.append(what)
+        if ack.result is not CommandResult.ACCEPTED:
+            raise CommandRefused(
+                f"{self.name}: {what} refused ({ack.result.name}): {ack.text or 'no reason given'}"
+            )
+
+    async def arm(self) -> None:
+        self._check("arm", self.sim.arm())
+
+    async def disarm(self) -> None:
+        self._check("disarm", self.sim.disarm())
+
+    async def takeoff(self, altitude_m: float) -> None:
+        self._check("takeoff", self.sim.takeoff(altitude_m))
+
+    async def land(self) -> None:
+        self._check("land", self.sim.land())
+
+    async def hold(self) -> None:
+        self._check("hold", self.sim.set_mode(FlightMode.HOLD))
+
+    async def start_offboard(self) -> None:
+        self._check("offboard start", self.sim.set_mode(FlightMode.OFFBOARD))
+
+    async def stop_offboard(self) -> None:
+        self._check("offboard stop", self.sim.set_mode(FlightMode.HOLD))
+
+    async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
+        self.last_velocity_ned_m_s = tuple(vel_ned_m_s)
+        self.sim.velocity_setpoint(self.last_velocity_ned_m_s, yaw_rad)
+
+    async def return_to_launch(self) -> None:
+        self._check("return", self.sim.return_to_launch())
+
+    def local_time(self, t_vehicle_s: float) -> float:
+        return t_vehicle_s  # one clock: the world's
+
+    def last_status_text(self, since_s: float) -> str | None:
+        return self.sim.last_status_text()

@@ -1,0 +1,120 @@
+"""The simulator's in-process API: one vehicle's PX4 as its MAVLink link would show it, without MAVLink.
+
+What a ground station would read (the estimate, never the truth) and the commands and setpoints it
+would send, called directly on the world's models. Step the world with ``World.run_for``, render a
+frame with ``World.camera``; a driver of another program wraps these (offboard_lander's in-process
+vehicle and camera do)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .geo import GeoPoint, ned_to_geo
+from .modes import CommandResult, FlightMode, LandedState
+from .setpoints import OffboardSetpoint, SetpointFrame
+from .world import World
+
+
+@dataclass(frozen=True, slots=True)
+class Reported:
+    """What the vehicle reports (its estimator's view), in its local NED frame."""
+
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    position: GeoPoint
+    home: GeoPoint  # where it armed last (PX4 moves it on every arming)
+    origin: GeoPoint  # of its local frame
+    armed: bool
+    landed: bool  # its land detector's verdict (a rover: always)
+    landed_state: LandedState
+    mode: FlightMode
+    armable: bool  # PX4's preflight checks pass
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    """A command's result, and PX4's last status text (its reason when it refuses)."""
+
+    result: CommandResult
+    text: str | None
+
+
+class SimVehicle:
+    """The UAV (``which="uav"``) or the UGV of a world, as its PX4 answers."""
+
+    def __init__(self, world: World, which: str):
+        if which not in ("uav", "ugv"):
+            raise ValueError(f"no vehicle {which!r} in the world (uav or ugv)")
+        self.world = world
+        self.which = which
+        self.model = world.uav if which == "uav" else world.ugv
+        self.origin = ned_to_geo(world.home, *self.model.origin_ned_m)  # of its local frame
+        self._cached: tuple[int, Reported] | None = None
+        self._home: tuple[tuple[float, ...], GeoPoint] | None = None  # moves on arming only
+
+    def reported(self) -> Reported:
+        """What the vehicle reports now (the same object within one world tick)."""
+        if self._cached is not None and self._cached[0] == self.world.tick:
+            return self._cached[1]
+        m = self.model
+        e = m.est
+        state = Reported(
+            t_s=self.world.time_s,
+            pos_ned_m=tuple(e.pos_ned_m.tolist()),
+            vel_ned_m_s=tuple(e.vel_ned_m_s.tolist()),
+            roll_rad=e.roll_rad,
+            pitch_rad=e.pitch_rad,
+            yaw_rad=e.yaw_rad,
+            position=ned_to_geo(self.origin, *e.pos_ned_m),
+            home=self._home_position(),
+            origin=self.origin,
+            armed=m.armed,
+            landed=m.landed,
+            landed_state=m.landed_state,
+            mode=m.nav_mode,
+            armable=m.preflight_ok(),
+        )
+        self._cached = (self.world.tick, state)
+        return state
+
+    def _home_position(self) -> GeoPoint:
+        key = tuple(self.model.home_ned_m.tolist())
+        if self._home is None or self._home[0] != key:
+            self._home = (key, ned_to_geo(self.origin, *key))
+        return self._home[1]
+
+    def _ack(self, result: CommandResult) -> Ack:
+        return Ack(result, self.model.outbox[-1].text if self.model.outbox else None)
+
+    def arm(self) -> Ack:
+        return self._ack(self.model.arm())
+
+    def disarm(self) -> Ack:
+        return self._ack(self.model.disarm())
+
+    def takeoff(self, altitude_m: float) -> Ack:
+        """PX4's takeoff to ``altitude_m`` above home (MIS_TAKEOFF_ALT)."""
+        self.model.params.set("MIS_TAKEOFF_ALT", altitude_m)
+        return self._ack(self.model.takeoff())
+
+    def land(self) -> Ack:
+        return self._ack(self.model.land())
+
+    def return_to_launch(self) -> Ack:
+        return self._ack(self.model.return_to_launch())
+
+    def set_mode(self, mode: FlightMode) -> Ack:
+        return self._ack(self.model.set_mode(mode))
+
+    def velocity_setpoint(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
+        """An offboard velocity setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
+        self.model.offboard_setpoint(
+            OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=vel_ned_m_s, yaw_rad=yaw_rad)
+        )
+
+    def last_status_text(self) -> str | None:
+        return self.model.outbox[-1].text if self.model.outbox else None  # the outbox keeps no times
