@@ -66,3 +66,32 @@ def test_the_flight_path_loads_no_simulator_code():
     out = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120, cwd=SIM.parent)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "[]"
+
+
+ALLOWED_SIM_IMPORTERS = {  # the `sim` and `trial` commands, and the drivers and trial of lockstep
+    "offboard_lander/cli.py",
+    "offboard_lander/trial.py",
+    "offboard_lander/vehicle/inprocess.py",
+    "offboard_lander/vision/inprocess_source.py",
+}
+
+
+def test_only_the_drivers_and_the_trial_import_the_simulator():
+    """The flight path (landing/, actions/, mission/, vision/, vehicle/) never reaches for the
+    simulator, lazily or not, and nothing but cli.py reaches for the trial."""
+    app = SIM.parent / "offboard_lander"
+    sim_importers, trial_importers = set(), set()
+    for path in sorted(app.rglob("*.py")):
+        name = str(path.relative_to(SIM.parent))
+        modules = imported_modules(path)
+        source = path.read_text()
+        if any(m.split(".")[0] == "sim_autopilot" for m in modules) or "import_module(" in source:
+            sim_importers.add(name)
+        if (
+            "offboard_lander.trial" in modules
+            or "from .trial import" in source
+            or "from ..trial import" in source
+        ):
+            trial_importers.add(name)
+    assert sim_importers == ALLOWED_SIM_IMPORTERS
+    assert trial_importers <= {"offboard_lander/cli.py"}

@@ -20,14 +20,28 @@ from vision_helpers import camera_world, pose_uav
 
 import offboard_lander.vision.transform as lander_transform
 import sim_autopilot.camera.camera as sim_camera
+from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetection
+from offboard_lander.vision.prediction import project_ned
 from offboard_lander.vision.transform import CameraMount, VehiclePose, observe
-from sim_autopilot.camera.renderer import intrinsics
 from sim_autopilot.rotation import euler_to_matrix, matrix_to_euler, matrix_to_quaternion
 
 HEIGHT_M = 5.0
 TOL_PX = 0.5  # the detector on a rendered 0.4 m marker at 5 m: 0.12-0.26 px off the projection
 TOL_M = 1e-9
+
+
+def camera_matrix(spec) -> np.ndarray:
+    """The pinhole of a camera given as width, height and horizontal field of view, from its
+    definition: f = (width / 2) / tan(hfov / 2), the principal point at the image centre."""
+    f = (spec.width_px / 2) / math.tan(math.radians(spec.hfov_deg) / 2)
+    return np.array([[f, 0.0, spec.width_px / 2], [0.0, f, spec.height_px / 2], [0.0, 0.0, 1.0]])
+
+
+def test_the_default_camera_matrix_is_pinned():
+    """640 x 480 px, 82 deg across: f = 320 / tan(41 deg) = 368.12 px, the centre (320, 240)."""
+    k = camera_matrix(camera_world().config.camera)
+    assert np.allclose(k, [[368.118, 0, 320], [0, 368.118, 240], [0, 0, 1]], atol=1e-3)
 
 
 def axis_rotation(axis: int, angle_rad: float) -> np.ndarray:
@@ -89,14 +103,14 @@ def rendered_marker_centre_px(roll_deg, pitch_deg, yaw_deg, offset_ne_m, **camer
     truth = w.uav_body.truth
     r = ned_from_body_reference(*attitude)
     cam_pos = truth.pos_ned_m + r @ np.asarray(w.config.camera.mount_offset_m)
-    k = intrinsics(w.config.camera)
+    k = camera_matrix(w.config.camera)
     return found, reference_pixel(k, cam_pos, r, marker), k
 
 
 @pytest.mark.parametrize(("attitude", "offset", "duv"), PINNED)
 def test_the_reference_itself_gives_the_pinned_examples(attitude, offset, duv):
     w = camera_world()
-    k = intrinsics(w.config.camera)
+    k = camera_matrix(w.config.camera)
     r = ned_from_body_reference(*[math.radians(a) for a in attitude])
     px = reference_pixel(k, (0.0, 0.0, -HEIGHT_M), r, (offset[0], offset[1], 0.0))
     assert np.allclose(px, pinned_pixel(k, duv), atol=1e-6)
@@ -106,7 +120,7 @@ def test_the_reference_rolls_right_wing_down_and_pitches_nose_up():
     """Pinned: roll +10 deg (right wing down) turns the lens to the left, so a point below the UAV is
     right of the centre by f tan(10 deg); pitch +10 deg (nose up) turns it forward, so the point is
     below the centre; yaw +90 deg turns the nose from north to east."""
-    k = intrinsics(camera_world().config.camera)
+    k = camera_matrix(camera_world().config.camera)
     f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
     below = (0.0, 0.0, 0.0)
     rolled = reference_pixel(k, (0.0, 0.0, -HEIGHT_M), ned_from_body_reference(math.radians(10), 0, 0), below)
@@ -150,7 +164,7 @@ def lander_error_m(cases) -> float:
     """The largest distance between where the lander puts a marker (from its camera-frame position,
     as solvePnP gives it) and the truth, over ``cases`` of attitude and offset."""
     worst = 0.0
-    mount = CameraMount(lander_transform.R_BODY_FROM_CAM_DOWN, (0.05, -0.03, -0.10))
+    mount = CameraMount(offset_body_m=(0.05, -0.03, -0.10))  # as the app builds it (mission/vision.py)
     for (roll, pitch, yaw), (north, east) in cases:
         attitude = [math.radians(a) for a in (roll, pitch, yaw)]
         uav = np.array([3.0, -2.0, -HEIGHT_M])
@@ -190,6 +204,28 @@ def test_the_simulators_euler_code_and_quaternions_are_the_references():
         assert np.allclose(q * np.sign(q[0]), expected, atol=1e-12)  # q and -q: the same rotation
 
 
+def lander_prediction_error_px(cases) -> float:
+    """The largest distance between where the lander's search region puts a point in the image
+    (vision/prediction.py, its own NED -> pixel path) and where OpenCV projects it."""
+    worst = 0.0
+    cal = pinhole()
+    k = camera_matrix(camera_world().config.camera)
+    mount = CameraMount(offset_body_m=(0.05, -0.03, -0.10))
+    for (roll, pitch, yaw), (north, east) in cases:
+        attitude = [math.radians(a) for a in (roll, pitch, yaw)]
+        uav = np.array([3.0, -2.0, -HEIGHT_M])
+        point = uav + np.array([north, east, HEIGHT_M])
+        r = ned_from_body_reference(*attitude)
+        expected = reference_pixel(k, uav + r @ np.asarray(mount.offset_body_m), r, point)
+        got = project_ned(np.array([point]), VehiclePose(0.0, *attitude, tuple(uav)), mount, cal)[0]
+        worst = max(worst, float(np.hypot(*(got - expected))))
+    return worst
+
+
+def test_the_landers_search_region_projects_where_opencv_does():
+    assert lander_prediction_error_px([(a, o) for a, o, _ in PINNED] + SIM_CASES) <= 1e-6
+
+
 # two convention errors a camera rotation can carry that are still rotations (an image still
 # decodes): turned 180 deg about the lens (image top = the tail), and the inverse rotation
 WRONG_CAMERA_ROTATIONS = {
@@ -215,7 +251,9 @@ def test_a_sign_error_in_the_landers_euler_code_is_caught(monkeypatch, which):
         return real(roll_rad * flip[0], pitch_rad * flip[1], yaw_rad * flip[2])
 
     monkeypatch.setattr(lander_transform, "ned_from_body", wrong)
+    monkeypatch.setattr("offboard_lander.vision.prediction.ned_from_body", wrong)
     assert lander_error_m(SIM_CASES) > 0.05
+    assert lander_prediction_error_px(SIM_CASES) > 20 * TOL_PX
 
 
 @pytest.mark.parametrize("error", WRONG_CAMERA_ROTATIONS)
@@ -223,3 +261,4 @@ def test_a_sign_error_in_the_landers_camera_rotation_is_caught(monkeypatch, erro
     wrong = WRONG_CAMERA_ROTATIONS[error](lander_transform.R_BODY_FROM_CAM_DOWN)
     monkeypatch.setattr(lander_transform, "R_BODY_FROM_CAM_DOWN", wrong)
     assert lander_error_m(SIM_CASES) > 0.05
+    assert lander_prediction_error_px(SIM_CASES) > 20 * TOL_PX

@@ -895,3 +895,61 @@ def _deck_slides_away(monkeypatch, cap_m_s: float) -> float:
 def test_a_touchdown_never_dashes_after_a_deck_that_slid_away(monkeypatch):
     assert _deck_slides_away(monkeypatch, 100.0) > 2.0  # uncapped: kp x 2 m, up to the 5 m/s clamp
     assert _deck_slides_away(monkeypatch, 1.0) <= 1.0 + 1e-6
+
+
+def _paused_low_then_blind(params):
+    """Descending through 0.5 m, the deck darts aside (0.5 m/s east, its own reports gone quiet): the
+    error leaves the cone and the descent pauses; the UAV sinks on below the blind height before
+    the pause holds it, and there the tag is lost."""
+    ugv = straight(0.4)
+    loop = Loop(params, ugv, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.5)
+    t0 = loop.t
+
+    def darting(t):
+        (n, e), (vn, ve) = ugv(t)
+        return (n, e + 0.5 * max(t - t0, 0.0)), (vn, ve + 0.5)
+
+    loop.ugv, loop.ugv_silent = darting, (lambda t: True)
+
+    def paused_low(o):
+        return o.phase is Phase.DESCEND and abs(o.vel_ned_m_s[2]) < 0.2 and o.height_m < params.blind_height_m
+
+    out = loop.run(1.0, until=paused_low)
+    assert paused_low(out), f"not paused below the blind height: {out.phase} {out.height_m} {out.vel_ned_m_s}"
+    loop.visible = lambda t: False
+    start = len(loop.log)
+    loop.run(4.0, until=lambda o: o.phase is not Phase.DESCEND)
+    return loop, loop.log[start:]
+
+
+def test_a_descent_paused_outside_the_cone_does_not_go_down_blind_when_the_tag_goes():
+    """Below blind_height_m the last centimetres may go on without the tag, but not from a pause: the
+    error that paused it was outside the cone. It holds, and goes around once blind too long."""
+    # (its velocity-mismatch check off: the rule under test alone)
+    loop, after = _paused_low_then_blind(preset("default", blind_velocity_mismatch_m_s=100.0))
+    blind = [o for o in after if o.phase is Phase.DESCEND]
+    assert blind and max(o.vel_ned_m_s[2] for o in blind) < 0.2, max(o.vel_ned_m_s[2] for o in blind)
+    assert not loop.landed and Phase.TOUCHDOWN not in loop.phases()
+    assert after[-1].phase is Phase.REACQUIRE, [tr.reason for tr in loop.core.transitions]
+
+
+def test_a_descent_that_stays_out_of_the_cone_goes_around_not_hovers_to_the_timeout():
+    """Held outside the cone (a UAV that cannot be centred: here, any error is too much) the descent
+    goes around after descent_pause_max_s instead of hovering over the deck till the descend
+    timeout aborts it."""
+    loop = Loop(
+        preset("default", descent_pause_error_m=0.001, descent_pause_max_s=3.0), straight(0.4), seed=1
+    )
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND)
+    loop.run(10, until=lambda o: o.phase is not Phase.DESCEND)
+    trs = loop.core.transitions
+    around = next((tr for tr in trs if tr.new is Phase.REACQUIRE), None)
+    assert around is not None and "cone" in around.reason, [tr.reason for tr in trs]
+    entered = next(tr.t_s for tr in trs if tr.new is Phase.DESCEND)
+    assert 3.0 <= around.t_s - entered < 4.0
+
+
+def test_the_paper_preset_descends_regardless_of_the_error():
+    p = preset("paper")
+    assert p.descent_cone_per_m == 0.0 and p.descent_pause_error_m >= 100.0

@@ -159,7 +159,8 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._blind_since: float | None = None
-        self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height
+        self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
+        self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
         self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
@@ -191,7 +192,7 @@ class LandingCore:
         self._centered_since = None
         self._contact_since = None
         self._blind_since = None
-        self._pause_h = None
+        self._pause_h = self._paused_since = None
         self._settle = False
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
             self.pid.reset()
@@ -636,13 +637,14 @@ class LandingCore:
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
                 return self._go_around(t, inputs, est, f"at {h:.2f} m {why}", settle=True)
         if not self._fresh(t):
-            self._pause_h = None
             if h is not None and h < p.blind_height_m:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
                     return self._go_around(
                         t, inputs, est, f"blind for {p.blind_max_s} s below {p.blind_height_m} m"
                     )
+                if self._pause_h is not None:  # paused outside the cone when the tag went: not down blind
+                    return (vn, ve, self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S)), Request.NONE
                 return (
                     vn,
                     ve,
@@ -654,10 +656,14 @@ class LandingCore:
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
         if math.hypot(*err) <= self._allowed_error_m(h):
-            self._pause_h = None
+            self._pause_h = self._paused_since = None
             return (vn, ve, self._descent_speed(h)), Request.NONE
         if self._pause_h is None:  # paused: the height held where it paused, on the tag's height (an
-            self._pause_h = h  # EKF's vertical drift, 0.1-0.2 m/s on PX4 SITL near the ground, is felt)
+            self._pause_h, self._paused_since = h, t  # EKF's vertical drift, 0.1-0.2 m/s near the ground)
+        elif t - self._paused_since > p.descent_pause_max_s:
+            return self._go_around(
+                t, inputs, est, f"not back in the descent's cone within {p.descent_pause_max_s:.0f} s"
+            )
         hold = self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S) if h is not None else 0.0
         return (vn, ve, hold), Request.NONE
 

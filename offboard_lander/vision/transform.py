@@ -26,7 +26,7 @@ MAX_EXTRAPOLATION_S = 0.05
 class CameraMount:
     """How the camera sits on the vehicle: its rotation and its offset (body FRD, m)."""
 
-    r_body_cam: np.ndarray = field(default_factory=R_BODY_FROM_CAM_DOWN.copy)
+    r_body_cam: np.ndarray = field(default_factory=lambda: R_BODY_FROM_CAM_DOWN.copy())  # noqa: PLW0108 (the constant as it is when made)
     offset_body_m: tuple[float, float, float] = (0.0, 0.0, -0.10)
 
 
