@@ -25,6 +25,10 @@ class FrameSourceError(VisionError):
     """A frame source could not deliver: it cannot be opened, it ended, or it stalled."""
 
 
+class FrameStall(FrameSourceError):
+    """No frame within the read's timeout: the source is still open and may deliver again."""
+
+
 class FrameDecodeError(VisionError):
     """A frame arrived but could not be decoded; the source itself may go on."""
 

@@ -57,9 +57,13 @@ class SimVehicle:
         self._home: tuple[tuple[float, ...], GeoPoint] | None = None  # moves on arming only
 
     def reported(self) -> Reported:
-        """What the vehicle reports now (the same object within one world tick)."""
-        if self._cached is not None and self._cached[0] == self.world.tick:
-            return self._cached[1]
+        """What the vehicle reports now (the same object within one world tick; while a link_loss
+        fault lasts, the last report before it, going stale)."""
+        if self._cached is not None and (
+            self._cached[0] == self.world.tick
+            or self.world.faults.active("link_loss", self.world.time_s, self.which)
+        ):
+            return self._cached[1]  # the same tick, or a lost link: what it last said
         m = self.model
         e = m.est
         state = Reported(

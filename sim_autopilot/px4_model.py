@@ -98,6 +98,7 @@ class Px4Multicopter:
         self._manual_control_s: float | None = None  # the latest MANUAL_CONTROL (a MAVLink joystick)
         self._manual_lost_at_arming = True
         self._hold_target_ned_m: np.ndarray | None = None
+        self.report_offset_ne_m = (0.0, 0.0)  # faults (world.py): what its estimate is off by on top
         self._hold_yaw_rad = 0.0
         self._auto_vel_sp = np.zeros(3)
         self._takeoff_started_s = 0.0
@@ -296,12 +297,24 @@ class Px4Multicopter:
             pos = pos + est.pos_ned_m
         return TrajectorySetpoint(tuple(pos), tuple(vel), tuple(acc), yaw, sp.yaw_rate_rad_s)
 
+    def frame_reset(self, north_m: float, east_m: float) -> None:
+        """A fault: its EKF's local frame jumps by (north_m, east_m) (the estimate moves by it,
+        world.py). What PX4 holds in that frame moves with it, as its flight tasks shift their
+        setpoints by the reset's delta (src/modules/flight_mode_manager/tasks/FlightTask/FlightTask.cpp,
+        _checkEkfResetCounters); so does home."""
+        if self._hold_target_ned_m is not None:
+            self._hold_target_ned_m = self._hold_target_ned_m + np.array([north_m, east_m, 0.0])
+        self.home_ned_m = self.home_ned_m + np.array([north_m, east_m, 0.0])
+
     # -- the control tick ---------------------------------------------------------------------
     def _estimate(self) -> EstimatedState:
         tr = self.body.truth
         roll, pitch, yaw = matrix_to_euler(tr.rot)
+        pos = tr.pos_ned_m - self.origin_ned_m + self.estimator_error.pos_ned_m
+        if self.report_offset_ne_m != (0.0, 0.0):  # faults: a GPS jump, a reset of its frame
+            pos = pos + np.array([*self.report_offset_ne_m, 0.0])
         return EstimatedState(
-            pos_ned_m=tr.pos_ned_m - self.origin_ned_m + self.estimator_error.pos_ned_m,
+            pos_ned_m=pos,
             vel_ned_m_s=tr.vel_ned_m_s + self.estimator_error.vel_ned_m_s,
             roll_rad=roll,
             pitch_rad=pitch,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 
@@ -47,6 +48,9 @@ class Px4Rover:
         self.origin_ned_m = np.array([body.north_m, body.east_m, 0.0])  # its local frame's origin
         self.home_ned_m = np.zeros(3)
         self.drive = DriveCommand(0.0, 0.0)
+        self.report_offset_ne_m = (0.0, 0.0)  # faults: a GPS jump, a reset of its frame
+        self.turn_rad_s = 0.0  # faults: a turn on top of what it drives
+        self._brake_m_s2: float | None = None  # faults: braking to a standstill, for good
         self._t = 0.0
         self._sp: OffboardSetpoint | None = None
         self._sp_last_s = -math.inf
@@ -132,7 +136,13 @@ class Px4Rover:
         on, oe, od = self.origin_ned_m.tolist()
         vn, ve, _ = b.vel_ned_m_s
         return EstimatedState(
-            pos_ned_m=np.array((b.north_m - on + en, b.east_m - oe + ee, -od)),
+            pos_ned_m=np.array(
+                (
+                    b.north_m - on + en + self.report_offset_ne_m[0],
+                    b.east_m - oe + ee + self.report_offset_ne_m[1],
+                    -od,
+                )
+            ),
             vel_ned_m_s=np.array((vn + evn, ve + eve, 0.0)),
             roll_rad=0.0,
             pitch_rad=0.0,
@@ -153,6 +163,14 @@ class Px4Rover:
             self.failsafe = True
             self._say(Severity.CRITICAL, "Failsafe activated")
         self.drive = self._drive_command(t_s)
+        if self._brake_m_s2 is not None:
+            self.drive = DriveCommand(0.0, self.drive.yaw_rate_rad_s, brake_m_s2=self._brake_m_s2)
+        if self.turn_rad_s:
+            self.drive = replace(self.drive, yaw_rate_rad_s=self.drive.yaw_rate_rad_s + self.turn_rad_s)
+
+    def brake(self, decel_m_s2: float) -> None:
+        """A fault: the UGV brakes to a standstill at ``decel_m_s2`` (beyond its drive's own limit)."""
+        self._brake_m_s2 = decel_m_s2
 
     def _drive_command(self, t_s: float) -> DriveCommand:
         if not self.armed:

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 from .multicopter import Contact
+from .outcome import outcome
 
 if TYPE_CHECKING:
     from .world import World
@@ -25,6 +26,8 @@ class Touchdown:
     rel_vel_ned_m_s: tuple[float, float, float]
     uav_ned_m: tuple[float, float, float]
     ugv_speed_m_s: float
+    tilt_deg: float  # the UAV's tilt from level as it touched
+    ugv_clearance_m: float  # from the UAV's centre to the UGV's footprint (0: over the deck)
     bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
 
 
@@ -66,6 +69,7 @@ class TruthRecorder:
         self.uav = TrackSummary()
         self.ugv = TrackSummary()
         self._next_sample_s = 0.0
+        self.max_away_m = 0.0  # the UAV's largest horizontal distance from the UGV
 
     @property
     def first_liftoff_s(self) -> float | None:
@@ -79,6 +83,9 @@ class TruthRecorder:
         self.uav.add(tuple(round(float(v), 4) for v in tr.pos_ned_m), float(math.hypot(*tr.vel_ned_m_s)))
         b = self.world.ugv_body
         self.ugv.add((round(b.north_m, 4), round(b.east_m, 4), 0.0), abs(b.speed_m_s))
+        self.max_away_m = max(
+            self.max_away_m, math.hypot(tr.pos_ned_m[0] - b.north_m, tr.pos_ned_m[1] - b.east_m)
+        )
 
     def liftoff(self, t_s: float) -> None:
         self.liftoffs_s.append(round(t_s, 4))
@@ -103,11 +110,22 @@ class TruthRecorder:
                 rel_vel_ned_m_s=tuple(round(v, 4) for v in contact.rel_vel_ned_m_s),
                 uav_ned_m=tuple(round(float(v), 4) for v in pos),
                 ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
+                tilt_deg=round(
+                    math.degrees(math.acos(max(-1.0, min(1.0, float(w.uav_body.truth.rot[2, 2]))))), 2
+                ),
+                ugv_clearance_m=round(w.ugv_body.clearance_m(pos[0], pos[1]), 4),
             )
         )
 
+    def outcome(self) -> tuple[str, list[str]]:
+        """How the flight ends as things stand (outcome.py)."""
+        tr = self.world.uav_body.truth
+        on_deck = tr.grounded and tr.surface.name == "ugv_deck"
+        return outcome([asdict(t) for t in self.touchdowns], tr.grounded, on_deck, self.max_away_m)
+
     def report(self) -> dict:
         w = self.world
+        verdict, why = self.outcome()
         return {
             "format": "offboard-lander/sim-report/1",
             "sim_time_s": round(w.time_s, 4),
@@ -119,7 +137,11 @@ class TruthRecorder:
                 "touchdowns": [asdict(t) for t in self.touchdowns],
                 "final_armed": w.uav.armed,
                 "final_mode": str(w.uav.nav_mode),
+                "outcome": verdict,
+                "unsafe_because": why,
+                "max_distance_from_ugv_m": round(self.max_away_m, 2),
             },
+            "faults": w.faults.report(),
             "ugv": {
                 "trajectory": self.ugv.as_dict(),
                 "distance_driven_m": round(w.ugv_body.distance_m, 3),

@@ -32,13 +32,21 @@ class UgvBody:
     distance_m: float = 0.0
 
     def step(
-        self, dt: float, speed_cmd_m_s: float, yaw_rate_cmd_rad_s: float, accel_m_s2: float | None = None
+        self,
+        dt: float,
+        speed_cmd_m_s: float,
+        yaw_rate_cmd_rad_s: float,
+        accel_m_s2: float | None = None,
+        brake_m_s2: float | None = None,
     ):
-        """Track the commanded forward speed and yaw rate within the drive's limits."""
+        """Track the commanded forward speed and yaw rate within the drive's limits (a brake: at its
+        own deceleration)."""
         s = self.shape
         speed_cmd = min(max(speed_cmd_m_s, -s.max_speed_m_s), s.max_speed_m_s)
         rate_cmd = min(max(yaw_rate_cmd_rad_s, -s.max_yaw_rate_rad_s), s.max_yaw_rate_rad_s)
-        acc = min(accel_m_s2 or s.max_accel_m_s2, s.max_accel_m_s2) * dt
+        acc = (
+            brake_m_s2 if brake_m_s2 is not None else min(accel_m_s2 or s.max_accel_m_s2, s.max_accel_m_s2)
+        ) * dt
         self.speed_m_s += min(max(speed_cmd - self.speed_m_s, -acc), acc)
         yacc = s.max_yaw_accel_rad_s2 * dt
         self.yaw_rate_rad_s += min(max(rate_cmd - self.yaw_rate_rad_s, -yacc), yacc)
@@ -58,6 +66,15 @@ class UgvBody:
         along, across = c * dn + s * de, -s * dn + c * de
         return abs(along) <= self.shape.length_m / 2 and abs(across) <= self.shape.width_m / 2
 
+    def clearance_m(self, north_m: float, east_m: float) -> float:
+        """From the point to the UGV's footprint (its deck's rectangle), horizontally; 0 over it."""
+        dn, de = north_m - self.north_m, east_m - self.east_m
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        along, across = c * dn + s * de, -s * dn + c * de
+        return math.hypot(
+            max(abs(along) - self.shape.length_m / 2, 0.0), max(abs(across) - self.shape.width_m / 2, 0.0)
+        )
+
     def deck_point_ned(self, forward_m: float, right_m: float) -> tuple[float, float]:
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
         return self.north_m + c * forward_m - s * right_m, self.east_m + s * forward_m + c * right_m
@@ -68,6 +85,7 @@ class DriveCommand:
     speed_m_s: float
     yaw_rate_rad_s: float
     accel_m_s2: float | None = None
+    brake_m_s2: float | None = None  # a brake at this deceleration, beyond the drive's own limit
 
 
 class ScriptRunner:

@@ -16,7 +16,9 @@ from .camera.camera import DownwardCamera
 from .errors import SimError
 from .estimator_error import EstimatorError
 from .external_uav import ExternalUav
+from .faults import Faults
 from .geo import GeoPoint
+from .modes import FlightMode
 from .multicopter import Multicopter, Surface
 from .params import Params
 from .px4_model import Px4Multicopter
@@ -28,6 +30,16 @@ from .world_file import EstimatorErrorSpec, WorldConfig
 
 CONTROL_HZ = 100
 GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is not
+
+
+# a pilot's or ground station's mode (fault_spec.PilotTakeover) as the simulator's PX4 names it
+TAKEOVER_MODES = {
+    "AUTO.LOITER": FlightMode.HOLD,
+    "AUTO.LAND": FlightMode.LAND,
+    "AUTO.RTL": FlightMode.RTL,
+    "POSCTL": FlightMode.POSCTL,
+    "ALTCTL": FlightMode.ALTCTL,
+}
 
 
 class World:
@@ -75,6 +87,8 @@ class World:
             self._build_uav(config, shape, rngs[1])
         w = config.wind
         self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
+        self.faults = Faults(config.faults)
+        self._wind_ned_m_s = self.wind.ned_m_s
         self.recorder = TruthRecorder(self)
         self._motion_start = u.motion.start if u.motion else None
         self._camera_rng = rngs[3]
@@ -132,23 +146,53 @@ class World:
         t = self.time_s
         if self.tick % self.control_divider == 0:
             self._maybe_start_script(t)
+            if self.faults.faults:
+                self._apply_faults(t)
             self.uav.control_step(t, self.control_dt)
             self.ugv.control_step(t, self.control_dt)
             self.wind.step(self.control_dt)
+            self._wind_ned_m_s = self._with_gusts(t)
             self.recorder.sample(t)
         drive = self.ugv.drive
         pivot = (self.ugv_body.north_m, self.ugv_body.east_m)
-        self.ugv_body.step(self.dt, drive.speed_m_s, drive.yaw_rate_rad_s, drive.accel_m_s2)
+        self.ugv_body.step(self.dt, drive.speed_m_s, drive.yaw_rate_rad_s, drive.accel_m_s2, drive.brake_m_s2)
         pos = self.uav_body.truth.pos_ned_m
         was_grounded = self.uav_body.truth.grounded
         contact = self.uav_body.step(
-            self.dt, self.uav.attitude_cmd, self.wind.ned_m_s, self._surface_at(pos[0], pos[1], pivot)
+            self.dt, self.uav.attitude_cmd, self._wind_ned_m_s, self._surface_at(pos[0], pos[1], pivot)
         )
         if contact is not None:
             self.recorder.touchdown(t + self.dt, contact)
         elif was_grounded and not self.uav_body.truth.grounded:
             self.recorder.liftoff(t + self.dt)
         self.tick += 1
+
+    def _apply_faults(self, t: float) -> None:
+        """Fire the faults that are due, and set what the active ones change (fault_spec.py)."""
+        f = self.faults
+        mn, me, md = self.marker_ned_m()
+        p = self.uav_body.truth.pos_ned_m
+        f.update(t, self.recorder.first_liftoff_s, md - p[2], math.hypot(p[0] - mn, p[1] - me))
+        own_uav = self.external_uav is None  # a real PX4 takes no faults of its own from here
+        for fired in f.new:
+            fault = fired.fault
+            if fault.type == "pilot_takeover" and own_uav:
+                self.uav.set_mode(TAKEOVER_MODES[fault.mode])
+            elif fault.type == "ugv_brake":
+                self.ugv.brake(fault.decel_m_s2)
+            elif fault.type == "ekf_reset" and fault.target == "uav" and own_uav:
+                self.uav.frame_reset(fault.north_m, fault.east_m)
+        self.ugv.turn_rad_s = f.ugv_turn_rad_s(t)
+        self.ugv.report_offset_ne_m = f.offset_ne_m("ugv", t)
+        if own_uav:
+            self.uav.report_offset_ne_m = f.offset_ne_m("uav", t)
+
+    def _with_gusts(self, t: float) -> tuple[float, float, float]:
+        if not self.faults.faults:
+            return self.wind.ned_m_s
+        gn, ge = self.faults.gust_ne_m_s(t)
+        wn, we, wd = self.wind.ned_m_s
+        return (wn + gn, we + ge, wd)
 
     def run_for(self, seconds: float) -> None:
         for _ in range(round(seconds * self.physics_hz)):

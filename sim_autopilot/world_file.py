@@ -25,6 +25,7 @@ from pydantic import (
 
 from .airframes import AirframeName
 from .errors import WorldFileError
+from .fault_spec import Fault
 from .params import PX4_DEFAULTS
 
 PositiveFloat = Annotated[float, Field(gt=0)]
@@ -250,26 +251,6 @@ class TelemetrySpec(_Strict):
 
     def rates(self) -> dict[str, float]:
         return {**DEFAULT_RATES_HZ, **self.rates_hz}
-
-
-class TelemetryLoss(_Strict):
-    """A link failure: the vehicle sends nothing for a while (it still hears, and flies on)."""
-
-    type: Literal["telemetry_loss"]
-    vehicle: Literal["uav", "ugv"]
-    at_s: NonNegFloat
-    duration_s: PositiveFloat
-
-
-class CameraOcclusion(_Strict):
-    """Something hides the deck from the camera for a while (the frames show only the ground)."""
-
-    type: Literal["camera_occlusion"]
-    at_s: NonNegFloat
-    duration_s: PositiveFloat
-
-
-Fault = Annotated[TelemetryLoss | CameraOcclusion, Field(discriminator="type")]
 
 
 class WorldConfig(_Strict):

@@ -201,7 +201,7 @@ async def test_online_abort_during_follow_holds_and_lands():
 async def test_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
     world = tmp_path / "loss.yaml"
     world.write_text(
-        "version: 1\nfaults: [{type: telemetry_loss, vehicle: uav, at_s: 20.0, duration_s: 3.0}]\n"
+        "version: 1\nfaults: [{type: link_loss, target: uav, when: {at_s: 20.0}, duration_s: 3.0}]\n"
     )
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
         fly = await Flight(sim, MISSIONS / "land.yaml").start()

@@ -9,7 +9,8 @@ import pytest
 
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.trial import run_trial
-from sim_autopilot.world_file import CameraOcclusion, bundled_world, load_world
+from sim_autopilot.fault_spec import Occlusion
+from sim_autopilot.world_file import bundled_world, load_world
 
 TOUCHDOWN_BOUND_M = 0.10  # the bound for these scenarios
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
@@ -36,8 +37,8 @@ def test_lands_on_the_deck(world):
 def test_tag_hidden_for_2_s_while_descending_is_re_acquired_not_landed_blind():
     clean = trial("ugv_0_4", seed=3)
     descend = next(e["t_s"] for e in clean["lander"]["timeline"] if e["phase"] == "descend")
-    hidden = {"type": "camera_occlusion", "at_s": descend + 2.0, "duration_s": 2.0}
-    report = trial("ugv_0_4", seed=3, faults=[CameraOcclusion(**hidden)])
+    hidden = {"type": "occlusion", "when": {"at_s": descend + 2.0}, "duration_s": 2.0, "fraction": 1.0}
+    report = trial("ugv_0_4", seed=3, faults=[Occlusion(**hidden)])
     timeline = report["lander"]["timeline"]
     reasons = [e["reason"] for e in timeline]
     assert any(r.startswith("tag lost at") for r in reasons), timeline

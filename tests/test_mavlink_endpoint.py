@@ -155,12 +155,10 @@ def test_garbage_is_ignored_and_counted():
     assert ack.result == 0 and w.uav.armed
 
 
-def test_a_telemetry_loss_fault_silences_the_vehicle_for_its_duration():
-    w = world(faults=[{"type": "telemetry_loss", "vehicle": "uav", "at_s": 2.0, "duration_s": 3.0}])
+def test_a_link_loss_fault_silences_the_vehicle_for_its_duration():
+    w = world(faults=[{"type": "link_loss", "target": "uav", "when": {"at_s": 2.0}, "duration_s": 3.0}])
     enc = TelemetryEncoder(w.uav, 1, MAV_TYPE_QUADROTOR, w.home, w.uav.origin_ned_m, 0.0)
-    ep = VehicleEndpoint(
-        enc, DEFAULT_RATES_HZ, blackouts_s=tuple((f.at_s, f.at_s + f.duration_s) for f in w.config.faults)
-    )
+    ep = VehicleEndpoint(enc, DEFAULT_RATES_HZ, silent=lambda t: bool(w.faults.active("link_loss", t, "uav")))
     silent = []
     for _ in range(800):
         w.run_for(0.01)

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.realtime
 
 WORLD = Path(__file__).parents[1] / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
 # from the marker's centre (the pad's half-width: 0.335 m). scripts/bench_px4_external.py, 9 runs at
-# 0 / 0.4 / 1 m/s: 0.02-0.16 m, 8 of them within 0.07 m (README). PX4 SITL's EKF (its velocity off
+# 0 / 0.4 / 1 m/s: 0.01-0.10 m (README; 0.02-0.16 m at 97653f8). PX4 SITL's EKF (its velocity off
 # by 0.15-0.34 m/s rms) drifts the UAV in the last half metre, where the tag is seen least
 MAX_ERROR_M = 0.2
 

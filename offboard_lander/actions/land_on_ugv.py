@@ -32,7 +32,7 @@ from ..landing.params import LandingParams
 from ..vehicle.geo import local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource, LocalTimeFrames
-from ..vision.pipeline import VisionPipeline
+from ..vision.pipeline import STALL_REASON, VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
 from .common import StaleWatch, Ticker, landed_and_disarmed, zero_velocity
@@ -47,6 +47,9 @@ class LandOnUgvConfig:
     timeout_s: float = 180.0
     landed_timeout_s: float = 20.0  # after the core hands over: PX4's land detector and disarm
     frame_timeout_s: float = 1.0
+    # the camera sending nothing this long fails the landing; shorter, it is a lost tag (the core
+    # coasts, climbs, re-acquires): a stream that drops for a moment comes back
+    camera_outage_s: float = 5.0
 
 
 @dataclass
@@ -85,8 +88,18 @@ async def land_on_ugv(
     done = asyncio.Event()
 
     async def see() -> None:
+        last_frame_s = clock.now()
         async with LocalTimeFrames(camera, uav.local_time) as frames:  # stamped on the state's clock
             async for r in vision.results(frames, cfg.frame_timeout_s):
+                if r.reason == STALL_REASON:
+                    silent_s = clock.now() - last_frame_s
+                    if silent_s > cfg.camera_outage_s:
+                        raise FrameSourceError(f"{camera.name}: no frame for {silent_s:.1f} s")
+                    log.warning(
+                        "%s: no frame for %.1f s: the landing goes on without the tag", camera.name, silent_s
+                    )
+                    continue
+                last_frame_s = clock.now()
                 result.frames += 1
                 if r.observation is not None:
                     inbox.append(r.observation)

@@ -33,7 +33,7 @@ from urllib.parse import urlsplit
 
 import cv2
 
-from ..errors import FrameSourceError
+from ..errors import FrameSourceError, FrameStall
 from .frames import Frame, FrameSource, TimeBase
 
 log = logging.getLogger(__name__)
@@ -177,9 +177,10 @@ class CaptureSource(FrameSource):
         if grabber is None:
             raise FrameSourceError(f"camera {self.target!r}: not open (open it before reading)")
         frame = await asyncio.to_thread(grabber.take_newer, timeout_s)
+        if frame is None and grabber.ended:
+            raise FrameSourceError(f"camera {self.target!r}: {grabber.ended}")
         if frame is None:
-            reason = grabber.ended or f"stalled, no frame for {timeout_s:.1f} s"
-            raise FrameSourceError(f"camera {self.target!r}: {reason}")
+            raise FrameStall(f"camera {self.target!r}: stalled, no frame for {timeout_s:.1f} s")
         return frame
 
     async def close(self) -> None:

@@ -3,8 +3,9 @@
     async with open_frame_source("http://127.0.0.1:8090/camera.mjpg") as source:  # open_source.py
         frame = await source.read(timeout_s=1.0)
 
-``read`` returns the next frame, or raises FrameSourceError (stalled past the timeout, ended,
-cannot be opened) or FrameDecodeError (this frame was garbage; the next read may succeed).
+``read`` returns the next frame, or raises FrameStall (no frame within the timeout; the source
+may deliver again), FrameSourceError (ended, cannot be opened) or FrameDecodeError (this frame was
+garbage; the next read may succeed).
 
 Capture times are in the source's time base: VEHICLE (the simulator stamps frames with the
 UAV's boot clock, the time base of ATTITUDE.time_boot_ms) or HOST (time.monotonic() at reception

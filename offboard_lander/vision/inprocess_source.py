@@ -8,7 +8,7 @@ from collections import deque
 
 from sim_autopilot.world import World
 
-from ..errors import FrameSourceError
+from ..errors import FrameSourceError, FrameStall
 from .frames import Frame, FrameSource, TimeBase
 
 WATCHED_S = 1.0  # a reader within this long counts as watching
@@ -61,7 +61,7 @@ class InProcessCamera(FrameSource):
                 async with asyncio.timeout(max(deadline - loop.time(), 0.0)):
                     await self._new.wait()
             except TimeoutError:
-                raise FrameSourceError(f"{self.name}: stalled, no frame for {timeout_s:.1f} s") from None
+                raise FrameStall(f"{self.name}: stalled, no frame for {timeout_s:.1f} s") from None
             if not self._open:
                 raise FrameSourceError(f"{self.name}: closed while a read waited")
         ready, frame = self._queue.popleft()

@@ -15,7 +15,7 @@ from urllib.parse import urlparse
 import cv2
 import numpy as np
 
-from ..errors import FrameDecodeError, FrameSourceError
+from ..errors import FrameDecodeError, FrameSourceError, FrameStall
 from .frames import Frame, FrameSource, TimeBase
 
 MAX_HEADER_BYTES = 16_384
@@ -78,7 +78,7 @@ class MjpegHttpSource(FrameSource):
             async with asyncio.timeout(timeout_s):
                 jpeg, headers = await self._next_part()
         except TimeoutError:
-            raise FrameSourceError(f"{self.url}: stalled, no frame for {timeout_s:.1f} s") from None
+            raise FrameStall(f"{self.url}: stalled, no frame for {timeout_s:.1f} s") from None
         except asyncio.IncompleteReadError:
             raise FrameSourceError(f"{self.url}: the stream ended") from None
         except (asyncio.LimitOverrunError, ValueError) as err:

@@ -17,7 +17,9 @@ from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-from ..errors import FrameDecodeError
+import numpy as np
+
+from ..errors import FrameDecodeError, FrameStall
 from .detector import (
     MAX_REPROJECTION_ERROR_PER_SIDE,
     MAX_REPROJECTION_ERROR_PX,
@@ -34,6 +36,8 @@ NO_POSE = "no vehicle pose at the capture time"
 OUT_OF_VIEW_REASON = "tag predicted outside the view"
 REPROJECTION_REASON = "marker refused: reprojection error"  # ... "13.9 px over 7.2"
 FULL_SCAN_PERIOD_S = 1.0
+FROZEN_REASON = "frozen frame (the same image as the last)"  # a stuck camera, not a tag standing still
+STALL_REASON = "no frame"  # none within the read's timeout: the source may deliver again
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,7 +45,8 @@ class FrameResult:
     seq: int
     capture_time_s: float
     observation: TagObservation | None
-    # "tag", "no marker", REPROJECTION_REASON + its figures, NO_POSE, OUT_OF_VIEW_REASON, "undecodable frame"
+    # "tag", "no marker", REPROJECTION_REASON + its figures, NO_POSE, OUT_OF_VIEW_REASON, FROZEN_REASON,
+    # STALL_REASON, "undecodable frame"
     reason: str
     detect_ms: float
 
@@ -66,6 +71,7 @@ class VisionPipeline:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
         self._prediction: TagPrediction | None = None
         self._full_scan_s: float | None = None  # the last one (or the first frame without a track)
+        self._last_image = None  # a real sensor's noise makes every image differ: one that does not is stuck
 
     def expect(self, prediction: TagPrediction | None) -> None:
         """Where the tag should be (local NED), for the frames searched without a track."""
@@ -84,8 +90,14 @@ class VisionPipeline:
                 return None
         return search_box(self._prediction, pose, self.mount, self.detector.cal)
 
+    def _frozen(self, frame: Frame) -> bool:
+        last, self._last_image = self._last_image, frame.image.copy()
+        return last is not None and last.shape == frame.image.shape and np.array_equal(last, frame.image)
+
     async def process(self, frame: Frame) -> FrameResult:
         loop = asyncio.get_running_loop()
+        if self._frozen(frame):
+            return FrameResult(frame.seq, frame.capture_time_s, None, FROZEN_REASON, 0.0)
         box = self._search_box(self.poses.at(frame.capture_time_s))
         if box == OUT_OF_VIEW and not self.detector.tracking:  # a track is searched all the same
             return FrameResult(frame.seq, frame.capture_time_s, None, OUT_OF_VIEW_REASON, 0.0)
@@ -110,10 +122,14 @@ class VisionPipeline:
         return FrameResult(frame.seq, frame.capture_time_s, obs, "tag", ms)
 
     async def results(self, source: FrameSource, timeout_s: float = 1.0) -> AsyncIterator[FrameResult]:
-        """Results for every frame of ``source``; a stalled or ended source raises FrameSourceError."""
+        """Results for every frame of ``source``, and one STALL_REASON result for each ``timeout_s``
+        without a frame; an ended source raises FrameSourceError."""
         while True:
             try:
                 frame = await source.read(timeout_s)
+            except FrameStall:
+                yield FrameResult(-1, float("nan"), None, STALL_REASON, 0.0)
+                continue
             except FrameDecodeError as err:
                 log.warning("%s", err)
                 yield FrameResult(-1, float("nan"), None, "undecodable frame", 0.0)

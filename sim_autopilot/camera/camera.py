@@ -14,6 +14,7 @@ from .renderer import R_BODY_FROM_CAM, CameraPose, DeckPose, Renderer
 from .scene import make_deck, make_ground
 
 MAX_BLUR_PX = 25.0
+OCCLUDER_GREY = 96  # what covers the marker in an occlusion fault: a flat, mid-dark object
 
 if TYPE_CHECKING:
     from ..world import World
@@ -47,9 +48,7 @@ class DownwardCamera:
         self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
         self.mount_offset_m = np.array(self.spec.mount_offset_m)
         self.period_s = 1.0 / self.spec.rate_hz
-        self._occlusions = [
-            (f.at_s, f.at_s + f.duration_s) for f in world.config.faults if f.type == "camera_occlusion"
-        ]
+        self._last_image: np.ndarray | None = None  # what a frozen camera sends again
         self._next_s = 0.0
         self.seq = 0
 
@@ -58,7 +57,7 @@ class DownwardCamera:
         if t_s + 1e-9 < self._next_s:
             return False
         self._next_s += self.period_s * max(1, math.floor((t_s - self._next_s) / self.period_s) + 1)
-        return True
+        return not self.world.faults.active("camera_drop", t_s)  # a dropped stream: no frame at all
 
     def pose(self) -> CameraPose:
         tr = self.world.uav_body.truth
@@ -80,10 +79,23 @@ class DownwardCamera:
         marker = np.array(w.marker_ned_m())
         u, v, depth = self.renderer.project(cam, marker)
         motion = self._image_motion_px(cam, marker, depth)
-        occluded = any(start <= w.time_s < end for start, end in self._occlusions)
+        faults = w.faults
+        black = faults.active("camera_black", w.time_s)
+        frozen = faults.active("camera_freeze", w.time_s) and self._last_image is not None
+        covered = max((f.fraction for f in faults.active("occlusion", w.time_s)), default=0.0)
+        cover_box = self._marker_box_px(cam, covered) if covered else None
 
         def render() -> np.ndarray:
-            return self.renderer.background(cam) if occluded else self.renderer.render(cam, deck, motion)
+            if black:
+                return np.zeros((self.spec.height_px, self.spec.width_px), np.uint8)
+            if frozen:
+                return self._last_image.copy()  # the same image again, its stamp fresh
+            image = self.renderer.render(cam, deck, motion)
+            if cover_box is not None:
+                x0, y0, x1, y1 = cover_box
+                image[y0:y1, x0:x1] = OCCLUDER_GREY
+            self._last_image = image
+            return image
 
         truth = FrameTruth(
             uav_pos_ned_m=tr.pos_ned_m.copy(),
@@ -95,6 +107,26 @@ class DownwardCamera:
         )
         self.seq += 1
         return SimFrame(self.seq, w.uav_boot_time_s, None, truth), render
+
+    def _marker_box_px(self, cam: CameraPose, fraction: float) -> tuple[int, int, int, int] | None:
+        """The left ``fraction`` of the marker's on-screen box (x0, y0, x1, y1), clipped to the image;
+        None when the marker is behind the lens."""
+        w = self.world
+        b = w.ugv_body
+        m = w.config.ugv.marker
+        half = m.size_m / 2
+        corners = [
+            (*b.deck_point_ned(m.offset_forward_m + f * half, m.offset_right_m + r * half), -b.shape.height_m)
+            for f, r in ((1, 1), (1, -1), (-1, 1), (-1, -1))
+        ]
+        uvd = [self.renderer.project(cam, np.array(c)) for c in corners]
+        if any(d <= 0.05 for _, _, d in uvd):
+            return None
+        us, vs = [u for u, _, _ in uvd], [v for _, v, _ in uvd]
+        x0, x1 = min(us), max(us)
+        box = (math.floor(x0), math.floor(min(vs)), math.ceil(x0 + fraction * (x1 - x0)), math.ceil(max(vs)))
+        wd, ht = self.spec.width_px, self.spec.height_px
+        return max(box[0], 0), max(box[1], 0), min(box[2], wd), min(box[3], ht)
 
     def _image_motion_px(self, cam: CameraPose, marker: np.ndarray, depth: float) -> tuple[float, float]:
         """How far the marker's image moves during the exposure (from the relative velocity and rates)."""

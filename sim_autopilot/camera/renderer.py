@@ -63,6 +63,7 @@ class Renderer:
             noise = [field[dy : dy + h, dx : dx + w].astype(np.int16) for dy, dx in offsets]
         # each frame's noise as its positive and its negative part: added, then subtracted, both
         # saturating, they give exactly clip(image + noise, 0, 255), at a fraction of its cost
+        self._last_noise = -1  # the noise frame of the last render
         self._noise_parts = [
             (np.clip(f, 0, 255).astype(np.uint8), np.clip(-f, 0, 255).astype(np.uint8)) for f in noise
         ]
@@ -146,7 +147,11 @@ class Renderer:
         if math.hypot(*image_motion_px) >= 1.0:
             roi = cv2.filter2D(roi, -1, _line_kernel(image_motion_px))
         if self._noise_parts:
-            up, down = self._noise_parts[int(self.rng.integers(NOISE_FRAMES))]
+            i = int(self.rng.integers(NOISE_FRAMES))
+            if i == self._last_noise:  # a real sensor never gives the same noise twice running
+                i = (i + 1) % NOISE_FRAMES
+            self._last_noise = i
+            up, down = self._noise_parts[i]
             roi = cv2.subtract(cv2.add(roi, up[y0:y1, x0:x1]), down[y0:y1, x0:x1])
         img[y0:y1, x0:x1] = roi
         return img

@@ -11,6 +11,7 @@ import logging
 import math
 import struct
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -108,7 +109,7 @@ class VehicleEndpoint:
         encoder: TelemetryEncoder,
         rates_hz: dict[str, float],
         record_setpoints: bool = False,
-        blackouts_s: tuple[tuple[float, float], ...] = (),
+        silent: Callable[[float], bool] = lambda t_s: False,
     ):
         self.enc = encoder
         self.model = encoder.model
@@ -118,12 +119,12 @@ class VehicleEndpoint:
         self.stats = EndpointStats()
         self.record_setpoints = record_setpoints
         self._origin_sent = False
-        self.blackouts_s = blackouts_s  # (start, end) of telemetry losses, simulation time
+        self.silent = silent  # t_s -> whether its link is lost then (the world's link_loss faults)
 
     # -- outgoing -------------------------------------------------------------------------------
     def due(self, t_s: float) -> list[bytes]:
         """Every message due at simulation time t_s, plus STATUSTEXTs."""
-        if any(start <= t_s < end for start, end in self.blackouts_s):
+        if self.silent(t_s):
             self.model.outbox.clear()  # a lost link loses its STATUSTEXTs too
             self.stats.counters["blacked_out_ticks"] += 1
             return []

@@ -127,11 +127,7 @@ class SimServer:
                 ),
                 rates,
                 record_setpoints,
-                blackouts_s=tuple(
-                    (f.at_s, f.at_s + f.duration_s)
-                    for f in world.config.faults
-                    if f.type == "telemetry_loss" and f.vehicle == name
-                ),
+                silent=lambda t_s, name=name: bool(world.faults.active("link_loss", t_s, name)),
             )
             for name, (model, mav_type) in vehicles.items()
         }

@@ -34,3 +34,4 @@ camera:                     # the UAV's downward camera
 wind: {mean_north_m_s: 0.0, mean_east_m_s: 0.0, gust_sigma_m_s: 0.3, gust_time_s: 3.0}
 telemetry:
   rates_hz: {}              # override PX4's default stream rates, e.g. {ATTITUDE: 50}
+faults: []                  # what goes wrong, and when: sim_autopilot/fault_spec.py

@@ -1,0 +1,250 @@
+"""The fault matrix: every fault type x UGV speed x seed, in lockstep, judged by the ground truth.
+
+    python scripts/fault_matrix.py [--seeds 20] [--speeds 0,0.4,1.0] [--workers 2] [--out out/faults.json]
+
+Each trial flies missions/land.yaml (the `default` preset) onto a UGV driving north at the row's
+speed, with one fault whose parameters are drawn per seed from the ranges in FAULTS (the same
+seeds give the same faults). Prints, per row, the outcome counts (sim_autopilot/outcome.py), the
+touchdown error on the deck and the time lost against the same seeds without a fault; the
+goals: no `unsafe` and no `hung` anywhere, and at least 90 % on the deck for the faults that clear
+within 2 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.trial import run_trial
+from sim_autopilot.world_file import parse_world
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "land.yaml"
+OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
+
+
+def _direction(rng: np.random.Generator, magnitude: float) -> tuple[float, float]:
+    a = rng.uniform(0, 2 * math.pi)
+    return round(magnitude * math.cos(a), 3), round(magnitude * math.sin(a), 3)
+
+
+def _below(rng, low: float, high: float) -> dict:
+    return {"below_height_m": round(float(rng.uniform(low, high)), 2)}
+
+
+def _u(rng, low: float, high: float) -> float:
+    return round(float(rng.uniform(low, high)), 2)
+
+
+def _camera(kind: str):
+    def draw(rng) -> dict:
+        return {"type": kind, "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 2)}
+
+    return draw
+
+
+def _occlusion(rng) -> dict:
+    return {"type": "occlusion", "when": _below(rng, 0.5, 3), "duration_s": _u(rng, 0.3, 1.5),
+            "fraction": _u(rng, 0.2, 1.0)}  # fmt: skip
+
+
+def _jump(rng) -> dict:
+    n, e = _direction(rng, rng.uniform(1.0, 5.0))
+    return {"type": "gps_jump", "target": "ugv", "when": _below(rng, 2, 6), "north_m": n, "east_m": e,
+            "duration_s": _u(rng, 2, 10)}  # fmt: skip
+
+
+def _reset(rng) -> dict:
+    n, e = _direction(rng, rng.uniform(0.2, 1.0))
+    return {"type": "ekf_reset", "target": "uav", "when": _below(rng, 1, 5), "north_m": n, "east_m": e}
+
+
+def _link(rng) -> dict:
+    return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 1.5)}
+
+
+def _brake(rng) -> dict:
+    return {"type": "ugv_brake", "when": _below(rng, 0.5, 3), "decel_m_s2": _u(rng, 0.5, 2.5)}
+
+
+def _turn(rng) -> dict:
+    rate = _u(rng, 5, 20) * float(rng.choice([-1, 1]))
+    return {"type": "ugv_turn", "when": _below(rng, 0.5, 3), "rate_deg_s": rate, "duration_s": _u(rng, 1, 5)}
+
+
+def _gust(rng) -> dict:
+    n, e = _direction(rng, rng.uniform(1.0, 4.0))
+    return {"type": "gust", "when": _below(rng, 0.5, 3), "north_m_s": n, "east_m_s": e,
+            "duration_s": _u(rng, 0.5, 2)}  # fmt: skip
+
+
+def _takeover(rng) -> dict:
+    return {
+        "type": "pilot_takeover",
+        "when": _below(rng, 1, 4),
+        "mode": str(rng.choice(["AUTO.LOITER", "AUTO.LAND"])),
+    }
+
+
+# fault type -> (its parameters drawn from a seed's generator, whether it clears within 2 s: the
+# issue's goal of 90 % on the deck holds for those)
+FAULTS = {
+    "camera_freeze": (_camera("camera_freeze"), True),
+    "camera_black": (_camera("camera_black"), True),
+    "camera_drop": (_camera("camera_drop"), True),
+    "occlusion": (_occlusion, True),
+    "gps_jump": (_jump, True),
+    "ekf_reset": (_reset, True),
+    "link_loss": (_link, False),
+    "ugv_brake": (_brake, True),
+    "ugv_turn": (_turn, False),
+    "gust": (_gust, True),
+    "pilot_takeover": (_takeover, False),  # PX4's mode wins: the app ends its control
+}
+
+
+def fault_for(kind: str, seed: int) -> dict | None:
+    if kind == "none":
+        return None
+    rng = np.random.default_rng([seed, sorted(FAULTS).index(kind)])
+    return FAULTS[kind][0](rng)
+
+
+def one_trial(kind: str, speed: float, seed: int) -> dict:
+    fault = fault_for(kind, seed)
+    motion = {"segments": [{"type": "constant", "speed_m_s": speed, "duration_s": 3600}]}
+    world = parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fault] if fault else []})
+    row = {"fault": kind, "speed_m_s": speed, "seed": seed, "params": fault}
+    try:
+        report = run_trial(world, load_mission(MISSION))
+    except Exception as err:  # a crash is its own outcome in the table, not a lost matrix
+        return {**row, "outcome": "crash", "why": [repr(err)], "error_m": math.nan, "land_s": math.nan}
+    m = report["metrics"]
+    return {
+        **row,
+        "outcome": report["uav"]["outcome"],
+        "why": report["uav"]["unsafe_because"],
+        "fired_s": report["faults"][0]["fired_s"] if fault else None,
+        "error_m": m["touchdown_error_m"] if m["success"] else math.nan,
+        "land_s": m["land_to_touchdown_s"] if m["success"] else math.nan,
+        "lander_error": report["lander"]["error"],
+    }
+
+
+def _median(values):
+    v = [x for x in values if x is not None and not math.isnan(x)]
+    return statistics.median(v) if v else math.nan
+
+
+def summarise(results: list[dict]) -> list[dict]:
+    baseline = {
+        (r["speed_m_s"], r["seed"]): r["land_s"]
+        for r in results
+        if r["fault"] == "none" and not math.isnan(r["land_s"])
+    }
+    out = []
+    for kind in ["none", *FAULTS]:
+        for speed in sorted({r["speed_m_s"] for r in results}):
+            rs = [r for r in results if r["fault"] == kind and r["speed_m_s"] == speed]
+            if not rs:
+                continue
+            counts = Counter(r["outcome"] for r in rs)
+            lost = [r["land_s"] - baseline[(speed, r["seed"])] for r in rs if (speed, r["seed"]) in baseline]
+            errors = [r["error_m"] for r in rs if not math.isnan(r["error_m"])]
+            out.append({
+                "fault": kind, "speed_m_s": speed, "trials": len(rs),
+                **{o: counts.get(o, 0) for o in OUTCOMES},
+                "crash": counts.get("crash", 0), "fired": sum(r.get("fired_s") is not None for r in rs),
+                "error_median_m": _median(errors), "error_max_m": max(errors, default=math.nan),
+                "time_lost_s": _median(lost),
+                "clears_in_2_s": FAULTS[kind][1] if kind in FAULTS else True,
+            })  # fmt: skip
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| fault | UGV [m/s] | trials | fired | on deck | on ground | hovering | unsafe | hung "
+        "| error median / max [m] | time lost [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['fault']} | {r['speed_m_s']:.1f} | {r['trials']} | {r['fired']} | {r['landed_on_deck']} | "
+            f"{r['landed_on_ground']} | {r['hovering']} | {r['unsafe']} | {r['hung'] + r['crash']} | "
+            f"{r['error_median_m']:.3f} / {r['error_max_m']:.3f} | {r['time_lost_s']:+.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def goals_met(rows: list[dict]) -> list[str]:
+    """What misses the goals (none: all met)."""
+    missed = []
+    for r in rows:
+        name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
+        if r["unsafe"] or r["hung"] or r["crash"]:
+            missed.append(f"{name}: {r['unsafe']} unsafe, {r['hung']} hung, {r['crash']} crashed")
+        if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:
+            missed.append(f"{name}: {r['landed_on_deck']} of {r['trials']} on the deck (goal 90 %)")
+    return missed
+
+
+def _one_thread() -> None:
+    cv2.setNumThreads(1)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=101)
+    p.add_argument("--speeds", default="0,0.4,1.0")
+    p.add_argument("--faults", default=",".join(["none", *FAULTS]), help="comma-separated; none: no fault")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--out", type=Path, default=ROOT / "out" / "faults.json")
+    args = p.parse_args()
+    kinds = args.faults.split(",")
+    unknown = [k for k in kinds if k != "none" and k not in FAULTS]
+    if unknown:
+        p.error(f"unknown fault {', '.join(unknown)}; known: none, {', '.join(FAULTS)}")
+    speeds = [float(s) for s in args.speeds.split(",")]
+    jobs = [
+        (k, v, s) for k in kinds for v in speeds for s in range(args.first_seed, args.first_seed + args.seeds)
+    ]
+    t0 = time.perf_counter()
+    results = []
+    with ProcessPoolExecutor(args.workers, initializer=_one_thread) as pool:
+        futures = [pool.submit(one_trial, *job) for job in jobs]
+        for f in tqdm(as_completed(futures), total=len(futures), desc="trials"):
+            results.append(f.result())
+    wall = time.perf_counter() - t0
+    rows = summarise(results)
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT, check=False
+    )
+    print(
+        f"\n{len(results)} trials in {wall:.0f} s on {args.workers} workers; commit {commit.stdout.strip()}, "
+        f"{platform.machine()}, {os.cpu_count()} cores\n"
+    )
+    print(markdown(rows))
+    missed = goals_met(rows)
+    print("\ngoals: " + ("all met" if not missed else "missed:\n  " + "\n  ".join(missed)))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"results": results, "summary": rows}, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

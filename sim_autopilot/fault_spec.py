@@ -1,0 +1,145 @@
+"""The world file's `faults:` section: what goes wrong, and when (sim_autopilot/faults.py makes it happen).
+
+Every fault fires once, when its trigger (``when``) first holds: ``at_s`` (simulation time since
+boot), ``after_liftoff_s`` (after the UAV's first liftoff) or ``below_height_m`` (the UAV's true
+height above the deck, while it is within ``within_m`` of the marker horizontally, coming down to
+it: once the UAV has been higher since its liftoff, not while it rests on the deck or climbs
+away). A fault with a ``duration_s`` lasts that long; the others (a brake, a frame jump, a
+takeover) are one event.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+Metres = Annotated[float, Field(ge=-1000, le=1000, allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class When(_Strict):
+    """Exactly one trigger."""
+
+    at_s: NonNegFloat | None = None
+    after_liftoff_s: NonNegFloat | None = None
+    below_height_m: PositiveFloat | None = None
+    within_m: PositiveFloat = 3.0  # below_height_m counts only this close to the marker (horizontally)
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> When:
+        given = [k for k in ("at_s", "after_liftoff_s", "below_height_m") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(
+                f"give exactly one of at_s, after_liftoff_s, below_height_m (given: {given or 'none'})"
+            )
+        return self
+
+
+class _Timed(_Strict):
+    when: When
+    duration_s: PositiveFloat
+
+
+class CameraFreeze(_Timed):
+    """The same image again and again, with fresh timestamps (a stuck driver)."""
+
+    type: Literal["camera_freeze"]
+
+
+class CameraBlack(_Timed):
+    """Black frames (a covered lens, a failed exposure)."""
+
+    type: Literal["camera_black"]
+
+
+class CameraDrop(_Timed):
+    """No frames at all (a dropped stream)."""
+
+    type: Literal["camera_drop"]
+
+
+class Occlusion(_Timed):
+    """Part of the marker covered: this share of its width, from its left edge in the image."""
+
+    type: Literal["occlusion"]
+    fraction: Fraction
+
+
+class GpsJump(_Timed):
+    """The target's reported position is off by this much (a GPS multipath jump), then back."""
+
+    type: Literal["gps_jump"]
+    target: Literal["uav", "ugv"]
+    north_m: Metres = 0.0
+    east_m: Metres = 0.0
+
+
+class EkfReset(_Strict):
+    """The target's local frame jumps by this much, for good (PX4's EKF resetting onto GPS)."""
+
+    type: Literal["ekf_reset"]
+    target: Literal["uav", "ugv"]
+    when: When
+    north_m: Metres = 0.0
+    east_m: Metres = 0.0
+
+
+class UgvBrake(_Strict):
+    """The UGV brakes to a standstill at this deceleration, and stays stopped."""
+
+    type: Literal["ugv_brake"]
+    when: When
+    decel_m_s2: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
+
+
+class UgvTurn(_Timed):
+    """The UGV turns at this rate (on top of its script) for a while."""
+
+    type: Literal["ugv_turn"]
+    rate_deg_s: Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)]
+
+
+class Gust(_Timed):
+    """A gust on top of the wind (horizontal, m/s)."""
+
+    type: Literal["gust"]
+    north_m_s: Annotated[float, Field(ge=-30, le=30, allow_inf_nan=False)] = 0.0
+    east_m_s: Annotated[float, Field(ge=-30, le=30, allow_inf_nan=False)] = 0.0
+
+
+class LinkLoss(_Timed):
+    """The target's telemetry stops for a while: it sends nothing (it still hears, and flies on)."""
+
+    type: Literal["link_loss"]
+    target: Literal["uav", "ugv"]
+
+
+class PilotTakeover(_Strict):
+    """A pilot or ground station switches the UAV to this mode (PX4's DO_SET_MODE)."""
+
+    type: Literal["pilot_takeover"]
+    when: When
+    mode: Literal["AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL"]
+
+
+Fault = Annotated[
+    CameraFreeze
+    | CameraBlack
+    | CameraDrop
+    | Occlusion
+    | GpsJump
+    | EkfReset
+    | LinkLoss
+    | UgvBrake
+    | UgvTurn
+    | Gust
+    | PilotTakeover,
+    Field(discriminator="type"),
+]

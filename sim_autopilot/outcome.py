@@ -1,0 +1,53 @@
+"""How a flight ended, from the ground truth alone: exactly one of
+
+- ``landed_on_deck``: at rest on the UGV's deck, having touched it gently and level;
+- ``landed_on_ground``: at rest on the ground, clear of the UGV, having touched down gently;
+- ``hovering``: the run ended with the UAV in the air (under PX4's control);
+- ``unsafe``: any touchdown faster than UNSAFE_TOUCHDOWN_M_S relative to its surface or tilted
+  over UNSAFE_TILT_DEG, a ground touchdown within UGV_CLEARANCE_M of the UGV (it would have hit its
+  side), a ground impact faster than UNSAFE_GROUND_M_S, or the UAV more than AWAY_M from the UGV;
+- ``hung`` is the caller's verdict (the app did not end within its own timeouts), never this one's.
+"""
+
+from __future__ import annotations
+
+UNSAFE_TOUCHDOWN_M_S = 1.0
+UNSAFE_TILT_DEG = 30.0
+UNSAFE_GROUND_M_S = 2.0
+UGV_CLEARANCE_M = 0.5
+AWAY_M = 50.0
+
+
+def unsafe_reasons(touchdowns: list[dict], max_away_m: float) -> list[str]:
+    """What made the flight unsafe, if anything (``touchdowns``: the recorder's, with ``tilt_deg``
+    and ``ugv_clearance_m``, the distance to the UGV's footprint, 0 on the deck)."""
+    why = []
+    for td in touchdowns:
+        at = f"at {td['time_s']:.1f} s"
+        if td["on_ugv_deck"]:
+            if td["rel_speed_m_s"] > UNSAFE_TOUCHDOWN_M_S:
+                why.append(f"touched the deck at {td['rel_speed_m_s']:.2f} m/s {at}")
+        else:
+            if td["rel_speed_m_s"] > UNSAFE_GROUND_M_S:
+                why.append(f"hit the ground at {td['rel_speed_m_s']:.2f} m/s {at}")
+            elif td["rel_speed_m_s"] > UNSAFE_TOUCHDOWN_M_S:
+                why.append(f"touched the ground at {td['rel_speed_m_s']:.2f} m/s {at}")
+            if td["ugv_clearance_m"] < UGV_CLEARANCE_M:
+                why.append(f"touched down {td['ugv_clearance_m']:.2f} m from the UGV, beside its deck, {at}")
+        if td["tilt_deg"] > UNSAFE_TILT_DEG:
+            why.append(f"touched down tilted {td['tilt_deg']:.0f} deg {at}")
+    if max_away_m > AWAY_M:
+        why.append(f"went {max_away_m:.0f} m from the UGV")
+    return why
+
+
+def outcome(
+    touchdowns: list[dict], grounded: bool, on_deck: bool, max_away_m: float
+) -> tuple[str, list[str]]:
+    """The flight's outcome and why (``grounded``, ``on_deck``: where the UAV is at the end)."""
+    why = unsafe_reasons(touchdowns, max_away_m)
+    if why:
+        return "unsafe", why
+    if not grounded:
+        return "hovering", []
+    return ("landed_on_deck" if on_deck else "landed_on_ground"), []

@@ -1,0 +1,390 @@
+"""Faults in the simulator (the world file's `faults:`): their schema, their triggers, what each does
+to the world, and the ground-truth outcome of a flight. Real time and lockstep step the same world,
+so each is tested once, on the world."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sim_helpers import airborne, run_until, world
+from vision_helpers import detector, pose_uav
+
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.mission.vision import vision_pipeline
+from offboard_lander.trial import run_trial
+from offboard_lander.vision.detector import best_detection
+from offboard_lander.vision.frames import Frame, TimeBase
+from offboard_lander.vision.pipeline import FROZEN_REASON
+from offboard_lander.vision.transform import VehiclePose
+from sim_autopilot.errors import WorldFileError
+from sim_autopilot.inprocess import SimVehicle
+from sim_autopilot.modes import FlightMode
+from sim_autopilot.outcome import outcome
+from sim_autopilot.world_file import parse_world
+
+MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
+
+# the issue's own examples, for the types built so far
+EXAMPLES = [
+    {"type": "camera_freeze", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
+    {"type": "camera_black", "when": {"after_liftoff_s": 25.0}, "duration_s": 0.5},
+    {"type": "camera_drop", "when": {"below_height_m": 3.0}, "duration_s": 1.0},
+    {"type": "occlusion", "when": {"below_height_m": 1.0}, "duration_s": 0.8, "fraction": 0.4},
+    {
+        "type": "gps_jump",
+        "target": "ugv",
+        "when": {"at_s": 30.0},
+        "north_m": 3.0,
+        "east_m": 0.0,
+        "duration_s": 8.0,
+    },
+    {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 5.0}, "north_m": -0.5, "east_m": 0.3},
+    {"type": "link_loss", "target": "uav", "when": {"below_height_m": 3.0}, "duration_s": 1.5},
+    {"type": "ugv_brake", "when": {"below_height_m": 2.0}, "decel_m_s2": 2.0},
+    {"type": "ugv_turn", "when": {"below_height_m": 2.0}, "rate_deg_s": 20.0, "duration_s": 4.0},
+    {"type": "gust", "when": {"below_height_m": 1.5}, "north_m_s": 3.0, "east_m_s": 0.0, "duration_s": 1.5},
+    {"type": "pilot_takeover", "when": {"below_height_m": 3.0}, "mode": "AUTO.LOITER"},
+]
+
+
+def test_the_issues_examples_parse():
+    cfg = parse_world({"faults": EXAMPLES})
+    assert [f.type for f in cfg.faults] == [e["type"] for e in EXAMPLES]
+
+
+@pytest.mark.parametrize(
+    ("fault", "said"),
+    [
+        ({"type": "camera_black", "when": {}, "duration_s": 1.0}, "faults.0.camera_black.when"),
+        ({"type": "camera_black", "when": {"at_s": 1, "below_height_m": 2}, "duration_s": 1}, "exactly one"),
+        ({"type": "occlusion", "when": {"at_s": 1}, "duration_s": 1, "fraction": 1.5}, "fraction"),
+        ({"type": "gps_jump", "when": {"at_s": 1}, "duration_s": 1}, "target"),
+        ({"type": "meteor", "when": {"at_s": 1}}, "meteor"),
+        ({"type": "gust", "when": {"at_s": 1}, "duration_s": float("nan")}, "duration_s"),
+        ({"type": "pilot_takeover", "when": {"at_s": 1}, "mode": "MANUAL"}, "mode"),
+    ],
+)
+def test_bad_faults_are_refused_by_name(fault, said):
+    with pytest.raises(WorldFileError, match=said):
+        parse_world({"faults": [fault]})
+
+
+def _fired(w, kind):
+    return next((f["fired_s"] for f in w.faults.report() if f["type"] == kind), None)
+
+
+def test_a_height_trigger_fires_once_near_the_marker_not_anywhere_that_low():
+    w = airborne(
+        world(faults=[{"type": "ugv_brake", "when": {"below_height_m": 2.0}, "decel_m_s2": 2.0}]), 5.0
+    )
+    pose_uav(w, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0)
+    w.run_for(0.02)
+    assert _fired(w, "ugv_brake") is None  # down to 1.5 m, but 30 m from the marker (within_m: 3 m)
+    pose_uav(w, *w.marker_ned_m()[:2], 1.5, 0.0, 0.0, 0.0)
+    w.run_for(0.02)
+    t = _fired(w, "ugv_brake")
+    assert t is not None
+    w.run_for(1.0)
+    assert _fired(w, "ugv_brake") == t and len(w.faults.fired) == 1  # once
+
+
+def test_time_and_liftoff_triggers():
+    w = world(
+        faults=[
+            {"type": "gust", "when": {"at_s": 1.0}, "duration_s": 1.0, "north_m_s": 2.0},
+            {"type": "gust", "when": {"after_liftoff_s": 2.0}, "duration_s": 1.0, "east_m_s": 2.0},
+        ]
+    )
+    airborne(w)
+    fired = [f["fired_s"] for f in w.faults.report()]
+    liftoff = w.recorder.first_liftoff_s
+    assert fired[0] == pytest.approx(1.0, abs=0.011)
+    assert fired[1] == pytest.approx(liftoff + 2.0, abs=0.011)
+
+
+def _frames(w, seconds):
+    """Every frame the camera would give over ``seconds`` (none where it is not due)."""
+    out = []
+    for _ in range(round(seconds * 100)):
+        w.run_for(0.01)
+        if w.camera.due(w.time_s):
+            out.append(w.camera.capture())
+    return out
+
+
+def _over_the_marker(faults):
+    w = world(seed=1, ugv={"motion": None, "start": {"north_m": 0.0}}, faults=faults)
+    mn, me, _ = w.marker_ned_m()
+    pose_uav(w, mn, me, 2.0, 0.0, 0.0, 0.0)
+    return w
+
+
+def test_a_frozen_camera_sends_the_same_image_with_fresh_stamps():
+    w = _over_the_marker([{"type": "camera_freeze", "when": {"at_s": 0.5}, "duration_s": 0.5}])
+    frames = _frames(w, 1.5)
+    during = [f for f in frames if 0.51 <= f.capture_time_s < 1.0]
+    after = [f for f in frames if f.capture_time_s >= 1.05]
+    assert len(during) >= 10
+    assert all(np.array_equal(f.image, during[0].image) for f in during)
+    assert len({f.capture_time_s for f in during}) == len(during) and len({f.seq for f in during}) == len(
+        during
+    )
+    assert not np.array_equal(after[0].image, after[1].image)  # live again: the sensor noise changes
+
+
+def test_a_black_camera_sends_black_frames_and_a_dropped_one_sends_none():
+    black = _frames(
+        _over_the_marker([{"type": "camera_black", "when": {"at_s": 0.5}, "duration_s": 0.5}]), 1.2
+    )
+    assert all(
+        f.image.max() == 0 for f in black if 0.51 <= f.capture_time_s < 1.0
+    )  # fired on the tick after 0.5
+    assert all(f.image.max() > 0 for f in black if f.capture_time_s >= 1.0)
+    dropped = _frames(
+        _over_the_marker([{"type": "camera_drop", "when": {"at_s": 0.5}, "duration_s": 0.5}]), 1.2
+    )
+    times = [f.capture_time_s for f in dropped]
+    assert (
+        not [t for t in times if 0.51 <= t < 1.0]
+        and [t for t in times if t >= 1.0]
+        and [t for t in times if t < 0.5]
+    )
+
+
+@pytest.mark.parametrize(("fraction", "seen"), [(0.3, True), (1.0, False)])
+def test_an_occlusion_covers_that_share_of_the_marker(fraction, seen):
+    """Covered from its left edge: a third covered, a marker is still found (the nested one, or
+    enough of the big one); covered whole, nothing is."""
+    w = _over_the_marker(
+        [{"type": "occlusion", "when": {"at_s": 0.2}, "duration_s": 1.0, "fraction": fraction}]
+    )
+    frames = [f for f in _frames(w, 0.6) if f.capture_time_s >= 0.25]
+    det = detector(roi=False)
+    found = [best_detection(det.detect(f.image)) is not None for f in frames]
+    clean = best_detection(det.detect(_frames(_over_the_marker([]), 0.2)[-1].image))
+    assert clean is not None
+    assert all(found) if seen else not any(found)
+
+
+def test_a_ugv_gps_jump_moves_its_report_for_its_duration_only():
+    w = world(
+        ugv={"gps": {"sigma_m": 0.0, "vel_sigma_m_s": 0.0}},  # the jump alone
+        faults=[
+            {"type": "gps_jump", "target": "ugv", "when": {"at_s": 1.0}, "north_m": 3.0, "duration_s": 2.0}
+        ],
+    )
+    ugv = SimVehicle(w, "ugv")
+    w.run_for(0.5)
+    before = ugv.reported().pos_ned_m
+    w.run_for(1.0)
+    during = ugv.reported().pos_ned_m
+    w.run_for(2.0)
+    after = ugv.reported().pos_ned_m
+    assert during[0] - before[0] == pytest.approx(3.0, abs=0.05)
+    assert after[0] - before[0] == pytest.approx(0.0, abs=0.05)
+
+
+def test_an_ekf_reset_jumps_the_uavs_frame_for_good_and_hold_does_not_chase_it():
+    """PX4 shifts what it holds by the reset's delta (FlightTask.cpp, _checkEkfResetCounters): the
+    vehicle stays where it is, only its reported position jumps."""
+    w = airborne(
+        world(
+            faults=[
+                {"type": "ekf_reset", "target": "uav", "when": {"at_s": 30.0}, "north_m": -0.5, "east_m": 0.3}
+            ]
+        )
+    )
+    run_until(w, lambda: w.time_s >= 29.5, 20, "just before the reset")
+    uav = SimVehicle(w, "uav")
+    seen0, true0 = np.array(uav.reported().pos_ned_m), w.uav_body.truth.pos_ned_m.copy()
+    w.run_for(3.0)
+    seen1, true1 = np.array(uav.reported().pos_ned_m), w.uav_body.truth.pos_ned_m.copy()
+    assert np.allclose((seen1 - seen0)[:2], (-0.5, 0.3), atol=0.05)
+    assert np.linalg.norm((true1 - true0)[:2]) < 0.05  # Hold did not fly to undo it
+
+
+def test_a_ugv_brake_stops_it_at_that_deceleration_beyond_its_drives_limit():
+    data = {
+        "motion": {
+            "segments": [{"type": "constant", "speed_m_s": 1.0, "duration_s": 3600}],
+            "start": {"at_s": 0.0},
+        }
+    }
+    w = world(ugv=data, faults=[{"type": "ugv_brake", "when": {"at_s": 5.0}, "decel_m_s2": 2.5}])
+    run_until(w, lambda: w.time_s >= 5.0, 10, "the brake")
+    assert w.ugv_body.speed_m_s == pytest.approx(1.0, abs=0.01)
+    w.run_for(0.2)
+    assert w.ugv_body.speed_m_s == pytest.approx(0.5, abs=0.05)  # 2.5 m/s^2 (its drive: 1 m/s^2)
+    w.run_for(2.0)
+    assert w.ugv_body.speed_m_s == 0.0
+
+
+def test_a_ugv_turn_turns_it_at_that_rate_for_its_duration():
+    data = {
+        "motion": {
+            "segments": [{"type": "constant", "speed_m_s": 1.0, "duration_s": 3600}],
+            "start": {"at_s": 0.0},
+        }
+    }
+    w = world(
+        ugv=data, faults=[{"type": "ugv_turn", "when": {"at_s": 2.0}, "rate_deg_s": 20.0, "duration_s": 3.0}]
+    )
+    run_until(w, lambda: w.time_s >= 2.0, 10, "the turn")
+    h0 = w.ugv_body.heading_rad
+    w.run_for(3.0)
+    h1 = w.ugv_body.heading_rad
+    w.run_for(2.0)
+    assert math.degrees(h1 - h0) == pytest.approx(60.0, abs=4.0)
+    assert math.degrees(w.ugv_body.heading_rad - h1) == pytest.approx(0.0, abs=3.0)
+
+
+def test_a_gust_pushes_a_hovering_uav_downwind():
+    calm = airborne(world())
+    gusty = airborne(
+        world(faults=[{"type": "gust", "when": {"at_s": 30.0}, "north_m_s": 4.0, "duration_s": 1.5}])
+    )
+    for w in (calm, gusty):
+        run_until(w, lambda w=w: w.time_s >= 31.0, 20, "in the gust")
+    assert gusty.uav_body.truth.pos_ned_m[0] - calm.uav_body.truth.pos_ned_m[0] > 0.1
+
+
+def test_a_pilot_takeover_switches_the_uav_to_the_pilots_mode():
+    w = airborne(world(faults=[{"type": "pilot_takeover", "when": {"at_s": 30.0}, "mode": "AUTO.LAND"}]))
+    run_until(w, lambda: w.time_s >= 30.1, 20, "the takeover")
+    assert w.uav.nav_mode is FlightMode.LAND
+
+
+def test_a_lost_link_freezes_what_the_vehicle_reports_in_process():
+    w = world(faults=[{"type": "link_loss", "target": "uav", "when": {"at_s": 1.0}, "duration_s": 1.0}])
+    uav = SimVehicle(w, "uav")
+    stamps = []
+    for _ in range(250):
+        w.run_for(0.01)
+        stamps.append(uav.reported().t_s)
+    assert max(stamps[95:195]) <= 1.01 and stamps[-1] > 2.4  # stale through the loss, fresh after it
+
+
+def td(**kw):
+    base = {
+        "time_s": 10.0,
+        "on_ugv_deck": True,
+        "rel_speed_m_s": 0.4,
+        "tilt_deg": 2.0,
+        "ugv_clearance_m": 0.0,
+    }
+    return {**base, **kw}
+
+
+@pytest.mark.parametrize(
+    ("touchdowns", "grounded", "on_deck", "away", "expected"),
+    [
+        ([td()], True, True, 10.0, "landed_on_deck"),
+        ([td(on_ugv_deck=False, ugv_clearance_m=3.0)], True, False, 10.0, "landed_on_ground"),
+        ([], False, False, 10.0, "hovering"),
+        ([td(rel_speed_m_s=1.3)], True, True, 10.0, "unsafe"),  # onto the deck too hard
+        ([td(tilt_deg=35.0)], True, True, 10.0, "unsafe"),
+        ([td(on_ugv_deck=False, ugv_clearance_m=0.2)], True, False, 10.0, "unsafe"),  # beside the deck
+        ([td(on_ugv_deck=False, rel_speed_m_s=2.5, ugv_clearance_m=5.0)], True, False, 10.0, "unsafe"),
+        ([], False, False, 60.0, "unsafe"),  # gone far from the UGV
+    ],
+)
+def test_the_outcome_of_a_flight(touchdowns, grounded, on_deck, away, expected):
+    verdict, why = outcome(touchdowns, grounded, on_deck, away)
+    assert verdict == expected and bool(why) == (expected == "unsafe"), why
+
+
+def test_the_report_names_the_outcome_and_every_fault_with_when_it_fired():
+    w = airborne(world(faults=EXAMPLES[:2]))
+    report = w.recorder.report()
+    assert report["uav"]["outcome"] == "hovering"
+    assert [f["type"] for f in report["faults"]] == ["camera_freeze", "camera_black"]
+    assert report["faults"][0]["fired_s"] is None  # never below 2 m near the marker
+
+
+def test_a_trial_the_app_does_not_end_is_hung(monkeypatch):
+    """Lockstep's own bound (the app's timeouts should end every run long before it): hung."""
+    monkeypatch.setattr("offboard_lander.trial.MAX_SIM_S", 3.0)
+    report = run_trial(parse_world({}), load_mission(MISSION))
+    assert report["uav"]["outcome"] == "hung" and report["lander"]["hung"]
+
+
+def test_the_vision_pipeline_calls_a_repeated_image_frozen_not_a_tag_standing_still():
+    w = _over_the_marker([{"type": "camera_freeze", "when": {"at_s": 0.3}, "duration_s": 0.5}])
+    pipeline = vision_pipeline(load_mission(MISSION), in_thread=False)
+    reasons = []
+    for f in _frames(w, 1.2):
+        pipeline.poses.add(VehiclePose(f.capture_time_s, 0.0, 0.0, 0.0, (0.0, 0.0, -2.0)))
+        result = asyncio.run(pipeline.process(Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE)))
+        reasons.append((f.capture_time_s, result.reason))
+    frozen = [t for t, r in reasons if r == FROZEN_REASON]
+    assert frozen and min(frozen) > 0.3 and max(frozen) < 0.81  # every repeat of the first frozen image
+    assert all(r == "tag" for t, r in reasons if t < 0.3 or t > 0.85)
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [
+        {"type": "camera_freeze", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
+        {"type": "camera_black", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
+        {"type": "camera_drop", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
+    ],
+    ids=lambda f: f["type"],
+)
+def test_a_camera_fault_low_in_the_descent_ends_on_the_deck(fault):
+    """A second without the camera at 2 m: the landing coasts, climbs, re-acquires; it lands on the
+    deck, never beside it."""
+    motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
+    world_cfg = parse_world({"ugv": {"motion": motion}, "seed": 3, "faults": [fault]})
+    report = run_trial(world_cfg, load_mission(MISSION))
+    assert report["faults"][0]["fired_s"] is not None
+    why = (report["uav"]["unsafe_because"], report["lander"]["error"])
+    assert report["uav"]["outcome"] == "landed_on_deck", why
+    assert report["metrics"]["touchdown_error_m"] < 0.15
+
+
+def _fault_matrix():
+    path = Path(__file__).parents[1] / "scripts" / "fault_matrix.py"
+    spec = importlib.util.spec_from_file_location("fault_matrix", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_fault_matrix_draws_valid_faults_the_same_for_the_same_seed():
+    fm = _fault_matrix()
+    for kind in fm.FAULTS:
+        drawn = [fm.fault_for(kind, seed) for seed in range(1, 21)]
+        assert drawn == [fm.fault_for(kind, seed) for seed in range(1, 21)]  # reproducible
+        assert len({json.dumps(d, sort_keys=True) for d in drawn}) >= 18  # and drawn per seed (rounded)
+        parse_world({"faults": drawn})  # every one valid
+    assert fm.fault_for("none", 1) is None
+
+
+def test_a_height_trigger_waits_for_the_flight_not_the_rest_on_the_deck_before_it():
+    w = world(
+        uav={"start": {"on_ugv": True}},
+        ugv={"motion": None, "start": {"north_m": 0.0}},
+        faults=[{"type": "gust", "when": {"below_height_m": 2.0}, "duration_s": 1.0, "north_m_s": 1.0}],
+    )
+    w.run_for(3.0)  # on the deck, 0 m above it, at the marker
+    assert _fired(w, "gust") is None
+
+
+def test_a_height_trigger_fires_coming_down_through_it_not_climbing_away():
+    w = world(
+        uav={"start": {"on_ugv": True}},
+        ugv={"motion": None, "start": {"north_m": 0.0}},
+        faults=[{"type": "gust", "when": {"below_height_m": 2.0}, "duration_s": 1.0, "north_m_s": 1.0}],
+    )
+    airborne(w, 5.0)  # up through 2 m near the marker
+    assert _fired(w, "gust") is None
+    w.uav.params.set("MPC_LAND_SPEED", 0.7)
+    assert w.uav.land().name == "ACCEPTED"
+    run_until(w, lambda: _fired(w, "gust") is not None, 30, "the gust on the way down")
+    assert w.ugv_body.shape.height_m + 1.9 < -w.uav_body.truth.pos_ned_m[2] < w.ugv_body.shape.height_m + 2.0
