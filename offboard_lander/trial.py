@@ -147,12 +147,13 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
                 final_phase=str(landing.final_phase), frames=landing.frames, observations=landing.observations
             )
 
+    bound = asyncio.timeout(MAX_SIM_S)
     try:
-        async with asyncio.timeout(MAX_SIM_S):
+        async with bound:
             await mission_task()
     except (LanderError, TimeoutError) as err:
         outcome["error"] = str(err) or "the trial ran out of simulated time"
-        outcome["hung"] = isinstance(err, TimeoutError)  # the app did not end within its own timeouts
+        outcome["hung"] = bound.expired()  # the app did not end within its own timeouts
     outcome["rendered_frames"] = ls.camera.rendered
     outcome["settling_time_s"] = settling_time_s(*trace)
     outcome["overshoot_m"] = overshoot_m(trace[1])
@@ -187,7 +188,7 @@ def run_trial(config: WorldConfig, mission: Mission, log_path: Path | None = Non
         "wall_s": round(wall, 3),
         "speed_x": round(world.time_s / wall, 1) if wall else None,
     }
-    if outcome.get("hung"):
+    if outcome.get("hung") and report["uav"]["outcome"] != "unsafe":  # unsafe says more
         report["uav"]["outcome"] = "hung"
     report["metrics"] = trial_metrics(report, world)
     return report

@@ -122,11 +122,12 @@ class LinkLoss(_Timed):
 
 
 class PilotTakeover(_Strict):
-    """A pilot or ground station switches the UAV to this mode (PX4's DO_SET_MODE)."""
+    """A ground station switches the UAV to this mode (PX4's DO_SET_MODE). Only the auto modes: PX4
+    without RC refuses the manual ones, and a pilot on the sticks is not emulated."""
 
     type: Literal["pilot_takeover"]
     when: When
-    mode: Literal["AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL"]
+    mode: Literal["AUTO.LOITER", "AUTO.LAND", "AUTO.RTL"]
 
 
 Fault = Annotated[

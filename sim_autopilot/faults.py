@@ -29,13 +29,23 @@ class Faults:
         self._pending = list(faults)
         self.fired: list[Fired] = []
         self.new: list[Fired] = []  # what fired at the last update (one-shot effects act on it)
-        self._highest_m = -math.inf  # the UAV's greatest height above the deck since its liftoff
+        self._highest_m = -math.inf  # the UAV's greatest height above the deck since it last lifted off
 
-    def update(self, t_s: float, liftoff_s: float | None, height_m: float, off_marker_m: float) -> None:
+    def update(
+        self,
+        t_s: float,
+        liftoff_s: float | None,
+        height_m: float,
+        off_marker_m: float,
+        descending: bool,
+        grounded: bool,
+    ) -> None:
         """Fire what is due: ``height_m``, the UAV's true height above the deck; ``off_marker_m``, its
-        horizontal distance to the marker."""
+        horizontal distance to the marker; ``descending``, coming down; ``grounded``, resting."""
         self.new = []
-        if liftoff_s is not None:
+        if grounded:  # a height trigger is for the next descent, from higher up than it
+            self._highest_m = -math.inf
+        elif liftoff_s is not None:
             self._highest_m = max(self._highest_m, height_m)
         for fault in list(self._pending):
             w = fault.when
@@ -48,6 +58,7 @@ class Faults:
                 )
                 or (
                     w.below_height_m is not None
+                    and descending
                     and self._highest_m > w.below_height_m  # coming down to it, not climbing through it
                     and height_m < w.below_height_m
                     and off_marker_m <= w.within_m

@@ -34,6 +34,7 @@ class Contact:
 
     surface: Surface
     rel_vel_ned_m_s: tuple[float, float, float]
+    tilt_deg: float = 0.0  # from level as it touched (before it settles level on the surface)
 
     @property
     def rel_speed_m_s(self) -> float:
@@ -171,8 +172,9 @@ class Multicopter:
         tr.pos_ned_m = np.array((pn, pe, pd))
         if pd >= surface.down_m and vd >= 0.0:
             sn, se, sd = surface.vel_ned_m_s
+            tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, float(tr.rot[2, 2])))))
             self._settle_on(surface)
-            return Contact(surface=surface, rel_vel_ned_m_s=(vn - sn, ve - se, vd - sd))
+            return Contact(surface=surface, rel_vel_ned_m_s=(vn - sn, ve - se, vd - sd), tilt_deg=tilt_deg)
         tr.surface = surface
         return None
 

@@ -98,7 +98,10 @@ class Px4Multicopter:
         self._manual_control_s: float | None = None  # the latest MANUAL_CONTROL (a MAVLink joystick)
         self._manual_lost_at_arming = True
         self._hold_target_ned_m: np.ndarray | None = None
-        self.report_offset_ne_m = (0.0, 0.0)  # faults (world.py): what its estimate is off by on top
+        # faults (world.py): what its estimate is off by on top. An EKF reset moves the local frame and
+        # nothing held in it: in an auto mode PX4 re-projects the navigator's global setpoint every cycle
+        # (FlightTaskAuto's reset handler only re-seeds its smoothing), so Hold flies the reset's delta
+        self.report_offset_ne_m = (0.0, 0.0)
         self._hold_yaw_rad = 0.0
         self._auto_vel_sp = np.zeros(3)
         self._takeoff_started_s = 0.0
@@ -296,15 +299,6 @@ class Px4Multicopter:
         if sp.frame is not SetpointFrame.LOCAL_NED:
             pos = pos + est.pos_ned_m
         return TrajectorySetpoint(tuple(pos), tuple(vel), tuple(acc), yaw, sp.yaw_rate_rad_s)
-
-    def frame_reset(self, north_m: float, east_m: float) -> None:
-        """A fault: its EKF's local frame jumps by (north_m, east_m) (the estimate moves by it,
-        world.py). What PX4 holds in that frame moves with it, as its flight tasks shift their
-        setpoints by the reset's delta (src/modules/flight_mode_manager/tasks/FlightTask/FlightTask.cpp,
-        _checkEkfResetCounters); so does home."""
-        if self._hold_target_ned_m is not None:
-            self._hold_target_ned_m = self._hold_target_ned_m + np.array([north_m, east_m, 0.0])
-        self.home_ned_m = self.home_ned_m + np.array([north_m, east_m, 0.0])
 
     # -- the control tick ---------------------------------------------------------------------
     def _estimate(self) -> EstimatedState:

@@ -164,7 +164,7 @@ class Px4Rover:
             self._say(Severity.CRITICAL, "Failsafe activated")
         self.drive = self._drive_command(t_s)
         if self._brake_m_s2 is not None:
-            self.drive = DriveCommand(0.0, self.drive.yaw_rate_rad_s, brake_m_s2=self._brake_m_s2)
+            self.drive = DriveCommand(0.0, 0.0, brake_m_s2=self._brake_m_s2)  # straight, to a standstill
         if self.turn_rad_s:
             self.drive = replace(self.drive, yaw_rate_rad_s=self.drive.yaw_rate_rad_s + self.turn_rad_s)
 

@@ -69,7 +69,8 @@ class TruthRecorder:
         self.uav = TrackSummary()
         self.ugv = TrackSummary()
         self._next_sample_s = 0.0
-        self.max_away_m = 0.0  # the UAV's largest horizontal distance from the UGV
+        self.max_away_m = 0.0  # the UAV's largest horizontal distance from the UGV, once it has flown
+        self.bounce_contacts: list[Touchdown] = []  # the contacts of bounces (each touchdown's own)
 
     @property
     def first_liftoff_s(self) -> float | None:
@@ -96,32 +97,33 @@ class TruthRecorder:
             if t_s - last_off < self.BOUNCE_S and 0 <= last_off - self.touchdowns[-1].time_s < self.BOUNCE_S:
                 self.liftoffs_s.pop()
                 self.touchdowns[-1].bounces += 1
+                self.bounce_contacts.append(self._contact(t_s, contact))  # judged as any touchdown
                 return
+        self.touchdowns.append(self._contact(t_s, contact))
+
+    def _contact(self, t_s: float, contact: Contact) -> Touchdown:
         w = self.world
         pos = w.uav_body.truth.pos_ned_m
         mn, me, _ = w.marker_ned_m()
-        self.touchdowns.append(
-            Touchdown(
-                time_s=round(t_s, 4),
-                on_ugv_deck=contact.surface.name == "ugv_deck",
-                surface=contact.surface.name,
-                marker_distance_m=round(math.hypot(pos[0] - mn, pos[1] - me), 4),
-                rel_speed_m_s=round(contact.rel_speed_m_s, 4),
-                rel_vel_ned_m_s=tuple(round(v, 4) for v in contact.rel_vel_ned_m_s),
-                uav_ned_m=tuple(round(float(v), 4) for v in pos),
-                ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
-                tilt_deg=round(
-                    math.degrees(math.acos(max(-1.0, min(1.0, float(w.uav_body.truth.rot[2, 2]))))), 2
-                ),
-                ugv_clearance_m=round(w.ugv_body.clearance_m(pos[0], pos[1]), 4),
-            )
+        return Touchdown(
+            time_s=round(t_s, 4),
+            on_ugv_deck=contact.surface.name == "ugv_deck",
+            surface=contact.surface.name,
+            marker_distance_m=round(math.hypot(pos[0] - mn, pos[1] - me), 4),
+            rel_speed_m_s=round(contact.rel_speed_m_s, 4),
+            rel_vel_ned_m_s=tuple(round(v, 4) for v in contact.rel_vel_ned_m_s),
+            uav_ned_m=tuple(round(float(v), 4) for v in pos),
+            ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
+            tilt_deg=round(contact.tilt_deg, 2),
+            ugv_clearance_m=round(w.ugv_body.clearance_m(pos[0], pos[1]), 4),
         )
 
     def outcome(self) -> tuple[str, list[str]]:
         """How the flight ends as things stand (outcome.py)."""
         tr = self.world.uav_body.truth
         on_deck = tr.grounded and tr.surface.name == "ugv_deck"
-        return outcome([asdict(t) for t in self.touchdowns], tr.grounded, on_deck, self.max_away_m)
+        contacts = [asdict(t) for t in (*self.touchdowns, *self.bounce_contacts)]
+        return outcome(contacts, tr.grounded, on_deck, self.max_away_m)
 
     def report(self) -> dict:
         w = self.world

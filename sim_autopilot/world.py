@@ -37,9 +37,10 @@ TAKEOVER_MODES = {
     "AUTO.LOITER": FlightMode.HOLD,
     "AUTO.LAND": FlightMode.LAND,
     "AUTO.RTL": FlightMode.RTL,
-    "POSCTL": FlightMode.POSCTL,
-    "ALTCTL": FlightMode.ALTCTL,
 }
+
+
+DESCENDING_M_S = 0.05  # a height trigger fires coming down faster than this
 
 
 class World:
@@ -171,8 +172,17 @@ class World:
         """Fire the faults that are due, and set what the active ones change (fault_spec.py)."""
         f = self.faults
         mn, me, md = self.marker_ned_m()
-        p = self.uav_body.truth.pos_ned_m
-        f.update(t, self.recorder.first_liftoff_s, md - p[2], math.hypot(p[0] - mn, p[1] - me))
+        tr = self.uav_body.truth
+        p = tr.pos_ned_m
+        descending = tr.vel_ned_m_s[2] > DESCENDING_M_S
+        f.update(
+            t,
+            self.recorder.first_liftoff_s,
+            md - p[2],
+            math.hypot(p[0] - mn, p[1] - me),
+            descending,
+            tr.grounded,
+        )
         own_uav = self.external_uav is None  # a real PX4 takes no faults of its own from here
         for fired in f.new:
             fault = fired.fault
@@ -180,8 +190,6 @@ class World:
                 self.uav.set_mode(TAKEOVER_MODES[fault.mode])
             elif fault.type == "ugv_brake":
                 self.ugv.brake(fault.decel_m_s2)
-            elif fault.type == "ekf_reset" and fault.target == "uav" and own_uav:
-                self.uav.frame_reset(fault.north_m, fault.east_m)
         self.ugv.turn_rad_s = f.ugv_turn_rad_s(t)
         self.ugv.report_offset_ne_m = f.offset_ne_m("ugv", t)
         if own_uav:

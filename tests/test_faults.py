@@ -25,7 +25,9 @@ from offboard_lander.vision.transform import VehiclePose
 from sim_autopilot.errors import WorldFileError
 from sim_autopilot.inprocess import SimVehicle
 from sim_autopilot.modes import FlightMode
+from sim_autopilot.multicopter import Contact
 from sim_autopilot.outcome import outcome
+from sim_autopilot.world import GROUND
 from sim_autopilot.world_file import parse_world
 
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
@@ -68,6 +70,7 @@ def test_the_issues_examples_parse():
         ({"type": "meteor", "when": {"at_s": 1}}, "meteor"),
         ({"type": "gust", "when": {"at_s": 1}, "duration_s": float("nan")}, "duration_s"),
         ({"type": "pilot_takeover", "when": {"at_s": 1}, "mode": "MANUAL"}, "mode"),
+        ({"type": "pilot_takeover", "when": {"at_s": 1}, "mode": "POSCTL"}, "mode"),  # no RC: refused
     ],
 )
 def test_bad_faults_are_refused_by_name(fault, said):
@@ -83,10 +86,10 @@ def test_a_height_trigger_fires_once_near_the_marker_not_anywhere_that_low():
     w = airborne(
         world(faults=[{"type": "ugv_brake", "when": {"below_height_m": 2.0}, "decel_m_s2": 2.0}]), 5.0
     )
-    pose_uav(w, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0)
+    pose_uav(w, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0, vel=(0.0, 0.0, 0.5))
     w.run_for(0.02)
     assert _fired(w, "ugv_brake") is None  # down to 1.5 m, but 30 m from the marker (within_m: 3 m)
-    pose_uav(w, *w.marker_ned_m()[:2], 1.5, 0.0, 0.0, 0.0)
+    pose_uav(w, *w.marker_ned_m()[:2], 1.5, 0.0, 0.0, 0.0, vel=(0.0, 0.0, 0.5))  # coming down
     w.run_for(0.02)
     t = _fired(w, "ugv_brake")
     assert t is not None
@@ -190,23 +193,22 @@ def test_a_ugv_gps_jump_moves_its_report_for_its_duration_only():
     assert after[0] - before[0] == pytest.approx(0.0, abs=0.05)
 
 
-def test_an_ekf_reset_jumps_the_uavs_frame_for_good_and_hold_does_not_chase_it():
-    """PX4 shifts what it holds by the reset's delta (FlightTask.cpp, _checkEkfResetCounters): the
-    vehicle stays where it is, only its reported position jumps."""
-    w = airborne(
-        world(
-            faults=[
-                {"type": "ekf_reset", "target": "uav", "when": {"at_s": 30.0}, "north_m": -0.5, "east_m": 0.3}
-            ]
-        )
-    )
+def test_an_ekf_reset_jumps_the_uavs_frame_for_good_and_hold_flies_its_delta():
+    """PX4 in Hold re-projects its global setpoint into the local frame every cycle (FlightTaskAuto's
+    reset handler only re-seeds its smoothing): after the estimate jumps by the delta, the vehicle
+    flies back to where it believes the hold point is, moving by minus the delta."""
+    fault = {"type": "ekf_reset", "target": "uav", "when": {"at_s": 30.0}, "north_m": -0.5, "east_m": 0.3}
+    w = airborne(world(faults=[fault]))
     run_until(w, lambda: w.time_s >= 29.5, 20, "just before the reset")
     uav = SimVehicle(w, "uav")
     seen0, true0 = np.array(uav.reported().pos_ned_m), w.uav_body.truth.pos_ned_m.copy()
-    w.run_for(3.0)
+    w.run_for(0.6)
+    jumped = np.array(uav.reported().pos_ned_m)
+    w.run_for(10.0)
     seen1, true1 = np.array(uav.reported().pos_ned_m), w.uav_body.truth.pos_ned_m.copy()
-    assert np.allclose((seen1 - seen0)[:2], (-0.5, 0.3), atol=0.05)
-    assert np.linalg.norm((true1 - true0)[:2]) < 0.05  # Hold did not fly to undo it
+    assert np.linalg.norm((jumped - seen0)[:2] - (-0.5, 0.3)) < 0.15  # the jump, before Hold has moved
+    assert np.allclose((seen1 - seen0)[:2], (0.0, 0.0), atol=0.1)  # back on its hold point, as it sees it
+    assert np.allclose((true1 - true0)[:2], (0.5, -0.3), atol=0.1)  # by truly moving minus the delta
 
 
 def test_a_ugv_brake_stops_it_at_that_deceleration_beyond_its_drives_limit():
@@ -333,8 +335,9 @@ def test_the_vision_pipeline_calls_a_repeated_image_frozen_not_a_tag_standing_st
         {"type": "camera_freeze", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
         {"type": "camera_black", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
         {"type": "camera_drop", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
+        {"type": "camera_drop", "when": {"below_height_m": 2.0}, "duration_s": 2.5},  # reads time out
     ],
-    ids=lambda f: f["type"],
+    ids=lambda f: f"{f['type']}_{f['duration_s']}",
 )
 def test_a_camera_fault_low_in_the_descent_ends_on_the_deck(fault):
     """A second without the camera at 2 m: the landing coasts, climbs, re-acquires; it lands on the
@@ -388,3 +391,30 @@ def test_a_height_trigger_fires_coming_down_through_it_not_climbing_away():
     assert w.uav.land().name == "ACCEPTED"
     run_until(w, lambda: _fired(w, "gust") is not None, 30, "the gust on the way down")
     assert w.ugv_body.shape.height_m + 1.9 < -w.uav_body.truth.pos_ned_m[2] < w.ugv_body.shape.height_m + 2.0
+
+
+@pytest.mark.parametrize("kind", ["camera_freeze", "camera_drop"])
+def test_a_camera_dead_for_longer_than_its_outage_fails_the_landing_safely(kind):
+    """8 s stuck or silent at 2 m: the landing coasts, climbs, then fails on the camera (not on the
+    tag) and the emergency holds and lands; nothing unsafe."""
+    motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
+    fault = {"type": kind, "when": {"below_height_m": 2.0}, "duration_s": 8.0}
+    report = run_trial(
+        parse_world({"ugv": {"motion": motion}, "seed": 3, "faults": [fault]}), load_mission(MISSION)
+    )
+    assert "no live frame" in (report["lander"]["error"] or ""), report["lander"]["error"]
+    assert report["uav"]["outcome"] in ("landed_on_ground", "landed_on_deck", "hovering"), report["uav"]
+
+
+def test_a_bounce_is_judged_as_any_touchdown_and_the_tilt_is_the_one_at_contact():
+    """A hop off the deck's edge and a fall beside it: the bounce's own contact makes it unsafe; the
+    tilt reported is the attitude as it touched, not the level pose it settles into."""
+    w = world()
+    deck = w._surface_at(w.ugv_body.north_m, w.ugv_body.east_m)
+    w.recorder.touchdown(10.0, Contact(deck, (0.0, 0.0, 0.4), tilt_deg=35.0))
+    w.recorder.liftoff(10.1)
+    w.recorder.touchdown(10.4, Contact(GROUND, (0.0, 0.0, 2.8)))  # 0.3 s later: a bounce
+    td = w.recorder.touchdowns
+    assert len(td) == 1 and td[0].bounces == 1 and td[0].tilt_deg == 35.0
+    verdict, why = w.recorder.outcome()
+    assert verdict == "unsafe" and any("2.80 m/s" in y for y in why) and any("tilted" in y for y in why), why

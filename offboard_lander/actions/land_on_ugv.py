@@ -32,12 +32,13 @@ from ..landing.params import LandingParams
 from ..vehicle.geo import local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource, LocalTimeFrames
-from ..vision.pipeline import STALL_REASON, VisionPipeline
+from ..vision.pipeline import FROZEN_REASON, STALL_REASON, UNDECODABLE_REASON, VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
 from .common import StaleWatch, Ticker, landed_and_disarmed, zero_velocity
 
 log = logging.getLogger(__name__)
+NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON)  # what counts towards a camera outage
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,18 +89,20 @@ async def land_on_ugv(
     done = asyncio.Event()
 
     async def see() -> None:
-        last_frame_s = clock.now()
         async with LocalTimeFrames(camera, uav.local_time) as frames:  # stamped on the state's clock
+            last_frame_s = clock.now()  # the last live frame: not a stall, a frozen or a garbled one
             async for r in vision.results(frames, cfg.frame_timeout_s):
-                if r.reason == STALL_REASON:
+                if r.reason in NO_LIVE_FRAME:
                     silent_s = clock.now() - last_frame_s
                     if silent_s > cfg.camera_outage_s:
-                        raise FrameSourceError(f"{camera.name}: no frame for {silent_s:.1f} s")
-                    log.warning(
-                        "%s: no frame for %.1f s: the landing goes on without the tag", camera.name, silent_s
-                    )
-                    continue
-                last_frame_s = clock.now()
+                        raise FrameSourceError(
+                            f"{camera.name}: no live frame for {silent_s:.1f} s ({r.reason})"
+                        )
+                    if r.reason == STALL_REASON:
+                        log.warning("%s: no frame for %.1f s: on without the tag", camera.name, silent_s)
+                        continue
+                else:
+                    last_frame_s = clock.now()
                 result.frames += 1
                 if r.observation is not None:
                     inbox.append(r.observation)

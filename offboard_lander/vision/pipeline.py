@@ -38,6 +38,7 @@ REPROJECTION_REASON = "marker refused: reprojection error"  # ... "13.9 px over 
 FULL_SCAN_PERIOD_S = 1.0
 FROZEN_REASON = "frozen frame (the same image as the last)"  # a stuck camera, not a tag standing still
 STALL_REASON = "no frame"  # none within the read's timeout: the source may deliver again
+UNDECODABLE_REASON = "undecodable frame"
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +47,7 @@ class FrameResult:
     capture_time_s: float
     observation: TagObservation | None
     # "tag", "no marker", REPROJECTION_REASON + its figures, NO_POSE, OUT_OF_VIEW_REASON, FROZEN_REASON,
-    # STALL_REASON, "undecodable frame"
+    # STALL_REASON, UNDECODABLE_REASON
     reason: str
     detect_ms: float
 
@@ -132,7 +133,7 @@ class VisionPipeline:
                 continue
             except FrameDecodeError as err:
                 log.warning("%s", err)
-                yield FrameResult(-1, float("nan"), None, "undecodable frame", 0.0)
+                yield FrameResult(-1, float("nan"), None, UNDECODABLE_REASON, 0.0)
                 continue
             yield await self.process(frame)
 

@@ -97,7 +97,10 @@ class _Link:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
                     sec, nsec = struct.unpack("qq", payload[:16])  # CLOCK_REALTIME
                     arrived = read - (time.time() - (sec + nsec * 1e-9))
-            for reply in self.endpoint.receive(data, self.world.time_s, min(arrived, read), read):
+            replies = self.endpoint.receive(data, self.world.time_s, min(arrived, read), read)
+            if self.endpoint.silent(self.world.time_s):
+                continue  # a lost link: it hears and acts, but says nothing, acks included
+            for reply in replies:
                 self.sendto(reply, addr)
 
     def sendto(self, data: bytes, addr) -> None:
