@@ -180,7 +180,8 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
 
 
 # -- failures in flight ---------------------------------------------------------------------------------
-async def test_online_abort_during_follow_holds_and_lands():
+# three flights at once (as the landings above): each scenario asserts its own behaviour
+async def _online_abort_during_follow_holds_and_lands():
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         fly = await Flight(sim, MISSIONS / "land.yaml").start()
         await fly.wait_for("-> follow")
@@ -198,7 +199,7 @@ async def test_online_abort_during_follow_holds_and_lands():
     assert "-> descend" not in fly.output  # it did not go on landing on the UGV
 
 
-async def test_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
+async def _telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
     world = tmp_path / "loss.yaml"
     world.write_text(
         "version: 1\nfaults: [{type: link_loss, target: uav, when: {at_s: 20.0}, duration_s: 3.0}]\n"
@@ -214,7 +215,7 @@ async def test_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
     assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
 
 
-async def test_ctrl_c_during_descent_stops_offboard_and_lands():
+async def _ctrl_c_during_descent_stops_offboard_and_lands():
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         fly = await Flight(sim, MISSIONS / "land.yaml").start()
         await fly.wait_for("-> descend")
@@ -226,3 +227,12 @@ async def test_ctrl_c_during_descent_stops_offboard_and_lands():
     report = sim.report
     assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
     assert report["uav"]["final_mode"] != "OFFBOARD" and report["uav"]["touchdowns"]
+
+
+async def test_an_online_abort_a_telemetry_loss_and_ctrl_c_each_end_in_a_landing(tmp_path):
+    """An abort during FOLLOW holds and lands; telemetry lost mid-flight fails the action and lands;
+    Ctrl-C in the descent stops offboard and lands. A failing one cancels the others."""
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(_online_abort_during_follow_holds_and_lands())
+        tg.create_task(_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path))
+        tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())
