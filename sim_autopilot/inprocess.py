@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .geo import GeoPoint, ned_to_geo
+from .geo import GeoPoint, geo_to_ned, ned_to_geo
 from .modes import CommandResult, FlightMode, LandedState
 from .setpoints import OffboardSetpoint, SetpointFrame
 from .world import World
@@ -37,9 +37,10 @@ class Reported:
 
 @dataclass(frozen=True, slots=True)
 class Ack:
-    """A command's result, and PX4's last status text (its reason when it refuses)."""
+    """A command's result, and PX4's last status text (its reason when it refuses). ``result`` None:
+    no answer came back (a link_loss fault: the vehicle obeyed, its acknowledgement was lost)."""
 
-    result: CommandResult
+    result: CommandResult | None
     text: str | None
 
 
@@ -56,13 +57,14 @@ class SimVehicle:
         self._cached: tuple[int, Reported] | None = None
         self._home: tuple[tuple[float, ...], GeoPoint] | None = None  # moves on arming only
 
+    def _link_lost(self) -> bool:
+        """A link_loss fault on this vehicle lasts now: nothing it sends arrives."""
+        return bool(self.world.faults.active("link_loss", self.world.time_s, self.which))
+
     def reported(self) -> Reported:
         """What the vehicle reports now (the same object within one world tick; while a link_loss
         fault lasts, the last report before it, going stale)."""
-        if self._cached is not None and (
-            self._cached[0] == self.world.tick
-            or self.world.faults.active("link_loss", self.world.time_s, self.which)
-        ):
+        if self._cached is not None and (self._cached[0] == self.world.tick or self._link_lost()):
             return self._cached[1]  # the same tick, or a lost link: what it last said
         m = self.model
         e = m.est
@@ -92,6 +94,8 @@ class SimVehicle:
         return self._home[1]
 
     def _ack(self, result: CommandResult) -> Ack:
+        if self._link_lost():
+            return Ack(None, None)
         return Ack(result, self.model.outbox[-1].text if self.model.outbox else None)
 
     def arm(self) -> Ack:
@@ -110,6 +114,11 @@ class SimVehicle:
 
     def return_to_launch(self) -> Ack:
         return self._ack(self.model.return_to_launch())
+
+    def goto(self, position: GeoPoint) -> Ack:
+        """DO_REPOSITION to a global position (heading kept): PX4 flies there in AUTO.LOITER."""
+        n, e, d = geo_to_ned(self.origin, position.lat_deg, position.lon_deg, position.alt_amsl_m)
+        return self._ack(self.model.goto((n, e, d)))
 
     def set_mode(self, mode: FlightMode) -> Ack:
         return self._ack(self.model.set_mode(mode))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from offboard_lander.vehicle.geo import EARTH_RADIUS_M, local_ned_m
+from offboard_lander.vehicle.geo import EARTH_RADIUS_M, global_from_local, local_ned_m
 from offboard_lander.vehicle.interface import GeoPosition
 from sim_autopilot.geo import GeoPoint, ned_to_geo
 
@@ -42,3 +42,16 @@ def test_positions_from_the_simulators_gps_come_back_where_they_were(north, east
     g = ned_to_geo(GeoPoint(HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m), north, east, -5.0)
     n, e, d = local_ned_m(HOME, g.lat_deg, g.lon_deg, g.alt_amsl_m)
     assert (n, e, d) == pytest.approx((north, east, -5.0), abs=0.01)
+
+
+@pytest.mark.parametrize(
+    "north, east, down", [(3.0, -2.5, -1.5), (-150.0, 80.0, 0.0), (0, 0, 4.0), (2e4, 3e4, 0)]
+)
+def test_global_from_local_is_the_inverse_of_the_projection(north, east, down):
+    p = global_from_local(HOME, north, east, down)
+    back = local_ned_m(HOME, p.lat_deg, p.lon_deg, p.alt_amsl_m)
+    assert back == pytest.approx((north, east, down), abs=1e-6)
+    distance, bearing = great_circle(HOME, p.lat_deg, p.lon_deg)  # written independently of both
+    assert distance == pytest.approx(math.hypot(north, east), rel=1e-9, abs=1e-9)
+    if north or east:
+        assert bearing == pytest.approx(math.atan2(east, north), abs=1e-9)

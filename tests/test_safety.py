@@ -26,6 +26,7 @@ from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
 from offboard_lander.mission.manager import Outcome
 from offboard_lander.mission.schema import parse_mission
 from offboard_lander.vehicle.authority import GuardedVehicle
+from offboard_lander.vehicle.geo import global_from_local, local_ned_m
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
 from sim_autopilot.modes import FlightMode
 
@@ -39,14 +40,17 @@ class ScriptedVehicle:
 
     def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
                  in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = (),
-                 vz_m_s: float = 0.0):  # fmt: skip
+                 vz_m_s: float = 0.0, unanswered: tuple = (), goes_there: bool = True):  # fmt: skip
         self.name, self.log, self.refuse, self.vz_m_s, self.t_s = name, log, refuse, vz_m_s, 0.0
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
+        self.unanswered, self.goes_there = unanswered, goes_there
+        self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
 
     def state(self) -> VehicleState:
+        here = global_from_local(HERE, *self.pos_ned_m)
         return VehicleState(
-            self.t_s, (0.0, 0.0, -5.0), (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, HERE, HERE, HERE,
+            self.t_s, self.pos_ned_m, (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, here, HERE, HERE,
             self.armed, self.in_air, self.landed_state, self.mode,
         )  # fmt: skip
 
@@ -56,6 +60,13 @@ class ScriptedVehicle:
             raise CommandRefused(f"{self.name}: {what} refused (DENIED)")
         if mode is not None:
             self.mode = mode
+        if what in self.unanswered:  # obeyed, its acknowledgement lost
+            raise LinkError(f"{self.name}: no answer to {what}")
+
+    async def goto_location(self, target: GeoPosition):
+        await self._do("goto", "HOLD")
+        if self.goes_there:
+            self.pos_ned_m = local_ned_m(HERE, target.lat_deg, target.lon_deg, target.alt_amsl_m)
 
     async def arm(self):
         await self._do("arm")

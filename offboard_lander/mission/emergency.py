@@ -13,21 +13,37 @@
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers
   even if PX4 refuses Hold), then Hold, a pause, then Land (or Return, as the mission says), the
   other one if PX4 refuses the first, and a clear report if it refuses both.
+- In the air over or near the UGV (``clear_of_ugv``): a Land straight down would set it on the
+  UGV, whose deck has stopped or goes on moving under it, or beside it. Instead of the Hold it moves
+  aside first: PX4's reposition (its own position control, which goes on if the app's link dies) to
+  ``clearance_m`` beside the UGV's track, no lower than ``CLEAR_ABOVE_DECK_M`` above the deck; once
+  there (or after the time it needs, if the telemetry is stale), Land or Return. A reposition left
+  unanswered may have been obeyed: the same. One PX4 refuses: Hold there, and no Land.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 
 from ..clock import Clock
-from ..errors import TakenOver
+from ..errors import CommandRefused, LanderError, TakenOver
 from ..vehicle.authority import GuardedVehicle
+from ..vehicle.geo import global_from_local, local_ned_m
+from ..vehicle.interface import GeoPosition, VehicleState
 
 log = logging.getLogger(__name__)
 
 HOLD_BEFORE_LAND_S = 1.0
 LANDING_MODES = ("LAND", "RETURN_TO_LAUNCH")
+CLEAR_ABOVE_DECK_M = 1.5  # the move aside never flies lower than this above the deck
+UGV_DECEL_MIN_M_S2 = 0.5  # the UGV's stop after the emergency: the least braking assumed of it
+CLEAR_ARRIVED_M = 0.5  # within this of the point aside (which is this much beyond the clearance)
+CLEAR_STILL_M_S = 0.3  # and slower than this, horizontally: there (PX4 creeps the last metre)
+CLEAR_SPEED_MIN_M_S = 1.0  # the move aside gets its distance at this speed, plus CLEAR_EXTRA_S
+CLEAR_EXTRA_S = 4.0
 
 
 class Report(list[str]):
@@ -48,13 +64,94 @@ class Report(list[str]):
         return True
 
 
-async def halt(v: GuardedVehicle, report: Report) -> bool:
-    """Stop where it is: a zero-velocity setpoint if in OFFBOARD, then Hold. True if Hold was accepted."""
+@dataclass(frozen=True, slots=True)
+class UgvSeen:
+    """The UGV as the app last knew it: where it was from the UAV, its heading, speed and deck."""
+
+    rel_ne_m: tuple[float, float]  # the UAV minus the UGV's centre, horizontal
+    yaw_rad: float  # its heading
+    vel_ne_m_s: tuple[float, float]
+    deck_alt_amsl_m: float
+
+
+def ugv_seen_by_gps(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvSeen:
+    """The UGV from both vehicles' own position reports: within their GPS errors (metres)."""
+    g = ugv.position
+    n, e, _ = local_ned_m(uav.origin, g.lat_deg, g.lon_deg, g.alt_amsl_m)
+    rel = (uav.pos_ned_m[0] - n, uav.pos_ned_m[1] - e)
+    return UgvSeen(rel, ugv.yaw_rad, ugv.vel_ned_m_s[:2], g.alt_amsl_m + deck_height_m)
+
+
+def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> GeoPosition | None:
+    """Where the UAV's emergency moves before it lands, if the UGV is, or will be once it has
+    stopped, within ``clearance_m`` of the point under the UAV: ``clearance_m + CLEAR_ARRIVED_M`` to
+    the side of the UGV's track (the side the UAV is on; arrived within CLEAR_ARRIVED_M of it, it is
+    at least the clearance away), at the UAV's place along it, no lower than ``CLEAR_ABOVE_DECK_M``
+    above the deck. None when the UAV is clear of the UGV already."""
+    values = (*uav.pos_ned_m, *ugv.rel_ne_m, ugv.yaw_rad, *ugv.vel_ne_m_s, ugv.deck_alt_amsl_m)
+    if not all(math.isfinite(x) for x in values):
+        return None
+    fwd = (math.cos(ugv.yaw_rad), math.sin(ugv.yaw_rad))
+    right = (-fwd[1], fwd[0])
+    along = ugv.rel_ne_m[0] * fwd[0] + ugv.rel_ne_m[1] * fwd[1]
+    lateral = ugv.rel_ne_m[0] * right[0] + ugv.rel_ne_m[1] * right[1]
+    speed = max(0.0, ugv.vel_ne_m_s[0] * fwd[0] + ugv.vel_ne_m_s[1] * fwd[1])
+    stop_m = speed**2 / (2.0 * UGV_DECEL_MIN_M_S2)  # how far ahead it may still go
+    if abs(lateral) >= clearance_m or not -clearance_m < along < clearance_m + stop_m:
+        return None
+    aside_m = (1.0 if lateral >= 0.0 else -1.0) * (clearance_m + CLEAR_ARRIVED_M) - lateral  # straight aside
+    north, east, down = uav.pos_ned_m
+    at = global_from_local(uav.origin, north + aside_m * right[0], east + aside_m * right[1], down)
+    return GeoPosition(at.lat_deg, at.lon_deg, max(at.alt_amsl_m, ugv.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M))
+
+
+async def move_clear(uav: GuardedVehicle, to: GeoPosition, clock: Clock, report: Report) -> bool:
+    """PX4's reposition to ``to``, and the wait until the UAV is there (bounded; through stale
+    telemetry, the whole bound). False if PX4 refused it: the UAV then holds where it is."""
+    st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
+    north, east, down = local_ned_m(st.origin, to.lat_deg, to.lon_deg, to.alt_amsl_m)
+    d_n, d_e = north - st.pos_ned_m[0], east - st.pos_ned_m[1]
+    what = f"uav move aside of the UGV ({d_n:+.1f} m north, {d_e:+.1f} m east)"
+    try:
+        await uav.goto_location(to)
+    except TakenOver:
+        report.append(f"{what} not sent: taken over")
+        raise
+    except CommandRefused as err:
+        report.append(f"{what} refused ({err}): holding over the UGV, no Land: land it by hand")
+        await halt(uav, report)
+        return False
+    except LanderError as err:  # no answer: it may have been obeyed (the link's downlink lost)
+        report.append(f"{what} unanswered ({err}): landing after the time it needs")
+    else:
+        report.append(f"{what} accepted")
+    far_m = math.dist(st.pos_ned_m, (north, east, down))
+    deadline = clock.now() + far_m / CLEAR_SPEED_MIN_M_S + CLEAR_EXTRA_S
+    while clock.now() < deadline:
+        now = uav.state()
+        if uav.taken_over is not None:
+            raise TakenOver(f"uav: {uav.taken_over}")
+        (n, e, _), (vn, ve, _) = now.pos_ned_m, now.vel_ned_m_s
+        if math.hypot(n - north, e - east) < CLEAR_ARRIVED_M and math.hypot(vn, ve) < CLEAR_STILL_M_S:
+            return True
+        await clock.sleep_until(clock.now() + 0.1)
+    report.append("uav: not seen aside of the UGV in time (stale telemetry?): landing all the same")
+    return True
+
+
+async def stop_setpoint(v: GuardedVehicle, report: Report) -> VehicleState:
+    """In OFFBOARD, a zero-velocity setpoint (MAVSDK streams it on); the state it was sent in."""
     st = v.state()
     if st.flight_mode == "OFFBOARD":
         await report.attempt(
             f"{v.name} zero-velocity setpoint", lambda: v.set_velocity_ned((0.0, 0.0, 0.0), st.yaw_rad)
         )
+    return st
+
+
+async def halt(v: GuardedVehicle, report: Report) -> bool:
+    """Stop where it is: a zero-velocity setpoint if in OFFBOARD, then Hold. True if Hold was accepted."""
+    await stop_setpoint(v, report)
     return await report.attempt(f"{v.name} hold", v.hold)
 
 
@@ -66,11 +163,13 @@ async def make_uav_safe(
     land_now: bool = False,
     prefer_return: bool = False,
     on_deck: bool = False,
+    clear_to: GeoPosition | None = None,
     hold_s: float = HOLD_BEFORE_LAND_S,
 ) -> bool:
     """The UAV's emergency (the module's rules); True if PX4 accepted a Land or a Return, so that the
     caller may wait for the touchdown. ``land_now``: no Hold first (an emergency-land command, or
-    the last centimetres of a landing); ``on_deck``: the landing touched down."""
+    the last centimetres of a landing); ``on_deck``: the landing touched down; ``clear_to``: where
+    to move first, aside of the UGV (``clear_of_ugv``)."""
     if uav.taken_over is not None:
         report.append("uav: left to whoever took it over, nothing sent")
         return False
@@ -91,7 +190,10 @@ async def make_uav_safe(
         if st.flight_mode in LANDING_MODES:
             report.append(f"uav: already in {st.flight_mode}, left to PX4")
             return True
-        if not land_now:
+        if not land_now and clear_to is not None:
+            if not await move_clear(uav, clear_to, clock, report):
+                return False
+        elif not land_now:
             await halt(uav, report)
             await clock.sleep_until(clock.now() + hold_s)
         steps = [("uav land", uav.land), ("uav return", uav.return_to_launch)]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import enum
 import logging
 import math
@@ -36,15 +37,16 @@ from ..errors import LanderError, TakenOver, first_error
 from ..landing.core import LandingInputs, LandingOutput, Phase, UgvReport
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
-from ..vehicle.interface import Vehicle, VehicleState
+from ..vehicle.interface import GeoPosition, Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
 from . import schema as s
-from .emergency import Report, halt, make_uav_safe, stop_ugv
+from .emergency import Report, clear_of_ugv, halt, make_uav_safe, stop_ugv, ugv_seen_by_gps
 
 log = logging.getLogger(__name__)
 
 EMERGENCY_LAND_TIMEOUT_S = 90.0
+DECK_SEEN_MAX_AGE_S = 2.0  # the landing's view of the deck, this recent, places the UGV for the emergency
 TAKEOVER_POLL_S = 0.05  # how often every vehicle's mode is looked at, whatever the actions do
 
 
@@ -96,6 +98,7 @@ class MissionManager:
         self.on_state = on_state
         self._in_emergency = False
         self._landing_phase: Phase | None = None  # the landing's latest phase, while it runs
+        self._landing_out: LandingOutput | None = None  # and its latest output
         self._handed_over = asyncio.Event()  # the landing touched down: PX4 finishes, unlogged by it
         self._landing_wait: asyncio.Task | None = None  # the emergency waiting for the touchdown
         self.result = MissionResult()
@@ -276,7 +279,7 @@ class MissionManager:
                 return
             act = self._queues[robot][0]
             if robot == "uav":
-                self._landing_phase = None  # a new action: whatever an earlier landing reached is past
+                self._landing_phase = self._landing_out = None  # a new action: an earlier landing is past
                 self._handed_over.clear()
             if self.on_action is not None:
                 self.on_action(robot, act)
@@ -352,6 +355,7 @@ class MissionManager:
 
     def _landing_tick(self, out: LandingOutput, inputs: LandingInputs) -> None:
         self._landing_phase = out.phase  # the emergency never holds once the landing touched down
+        self._landing_out = out  # and moves aside of the deck as it saw it last
         if out.phase is Phase.DONE:
             self._handed_over.set()
         if self.on_tick is not None:
@@ -382,6 +386,7 @@ class MissionManager:
             land_now=how == "land" or phase is Phase.TOUCHDOWN,
             prefer_return=self.mission.uav.emergency == "return",
             on_deck=phase is Phase.DONE,
+            clear_to=self._aside(uav, ugv),
         )  # fmt: skip
         await stop_ugv(ugv, report)
         if landing and how in ("emergency", "land"):
@@ -396,6 +401,24 @@ class MissionManager:
                 report.append(f"the landing was not seen to end: {err}")
         log.warning("emergency: %s", "; ".join(report) or "nothing to do")
         self.result.emergency = list(report)
+
+    def _aside(self, uav: GuardedVehicle, ugv: GuardedVehicle | None) -> GeoPosition | None:
+        """Where the emergency moves the UAV before it lands, if it is over or near the UGV: from the
+        landing's last view of the deck (the camera's, to centimetres) if it is recent, else from
+        both vehicles' last position reports (stale or not: within their GPS errors)."""
+        if ugv is None:
+            return None
+        m = self.mission.ugv
+        with contextlib.suppress(LanderError):
+            st = uav.state()
+            seen = ugv_seen_by_gps(st, ugv.state(), m.deck_height_m)
+            out = self._landing_out
+            if out is not None and out.error_ne_m is not None and st.t_s - out.t_s <= DECK_SEEN_MAX_AGE_S:
+                vel = out.estimate.vel_ne_m_s if out.estimate is not None else seen.vel_ne_m_s
+                rel = (-out.error_ne_m[0], -out.error_ne_m[1])  # the marker, at the deck's centre
+                seen = dataclasses.replace(seen, rel_ne_m=rel, vel_ne_m_s=vel)
+            return clear_of_ugv(st, seen, m.clearance_m)
+        return None
 
     async def _until_down(self, uav: GuardedVehicle) -> None:
         """On the ground and disarmed (through a telemetry outage if need be), or let go of."""

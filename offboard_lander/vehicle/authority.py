@@ -26,7 +26,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
 from ..errors import CommandRefused, TakenOver
-from .interface import Vehicle, VehicleState
+from .interface import GeoPosition, Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +37,7 @@ MODES_AFTER: dict[str, frozenset[str]] = {
     "takeoff": frozenset({"TAKEOFF", "HOLD"}),  # PX4 holds at the takeoff altitude by itself
     "land": frozenset({"LAND"}),
     "hold": frozenset({"HOLD"}),
+    "goto": frozenset({"HOLD"}),  # PX4 repositions in AUTO.LOITER
     "return": frozenset({"RETURN_TO_LAUNCH"}),
     "offboard start": frozenset({"OFFBOARD"}),
     "offboard stop": frozenset({"HOLD"}),  # MAVSDK's offboard.stop() asks for Hold
@@ -157,6 +158,9 @@ class GuardedVehicle:
 
     async def hold(self) -> None:
         await self._mode_command("hold", self.inner.hold)
+
+    async def goto_location(self, target: GeoPosition) -> None:
+        await self._mode_command("goto", lambda: self.inner.goto_location(target))
 
     async def return_to_launch(self) -> None:
         await self._mode_command("return", self.inner.return_to_launch)

@@ -33,3 +33,18 @@ def home_down_m(origin: GeoPosition, home: GeoPosition) -> float:
     """Home's down coordinate in the local frame: the level that altitudes above home start from
     (not 0 when the vehicle armed higher or lower than where its local frame began)."""
     return local_ned_m(origin, home.lat_deg, home.lon_deg, home.alt_amsl_m)[2]
+
+
+def global_from_local(origin: GeoPosition, north_m: float, east_m: float, down_m: float) -> GeoPosition:
+    """The global position of a point in the local frame about ``origin``: the inverse of
+    ``local_ned_m`` (PX4's MapProjection::reproject, src/lib/geo/geo.cpp)."""
+    lat0, lon0 = math.radians(origin.lat_deg), math.radians(origin.lon_deg)
+    x, y = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    if c < 1e-15:
+        lat, lon = lat0, lon0
+    else:
+        sin_c, cos_c = math.sin(c), math.cos(c)
+        lat = math.asin(cos_c * math.sin(lat0) + x * sin_c * math.cos(lat0) / c)
+        lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
+    return GeoPosition(math.degrees(lat), math.degrees(lon), origin.alt_amsl_m - down_m)

@@ -8,7 +8,7 @@ from sim_autopilot.inprocess import Ack, SimVehicle
 from sim_autopilot.modes import CommandResult, FlightMode
 from sim_autopilot.world import World
 
-from ..errors import CommandRefused
+from ..errors import CommandRefused, LinkError
 from .interface import GeoPosition, VehicleState
 
 # the simulator's modes as MAVSDK's Telemetry names them
@@ -65,6 +65,8 @@ class InProcessVehicle:
 
     def _check(self, what: str, ack: Ack) -> None:
         self.commands.append(what)
+        if ack.result is None:
+            raise LinkError(f"{self.name}: no answer to {what} (the link is lost)")
         if ack.result is not CommandResult.ACCEPTED:
             raise CommandRefused(
                 f"{self.name}: {what} refused ({ack.result.name}): {ack.text or 'no reason given'}"
@@ -94,6 +96,9 @@ class InProcessVehicle:
     async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
         self.last_velocity_ned_m_s = tuple(vel_ned_m_s)
         self.sim.velocity_setpoint(self.last_velocity_ned_m_s, yaw_rad)
+
+    async def goto_location(self, target: GeoPosition) -> None:
+        self._check("goto", self.sim.goto(GeoPoint(target.lat_deg, target.lon_deg, target.alt_amsl_m)))
 
     async def return_to_launch(self) -> None:
         self._check("return", self.sim.return_to_launch())

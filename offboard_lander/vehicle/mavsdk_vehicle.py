@@ -30,7 +30,7 @@ from ..clock import Clock
 from ..errors import CommandRefused, LinkError
 from ..sched import make_realtime_since, native_threads
 from .discovery import add_connections, check_url, ground_station, systems_by_id
-from .interface import VehicleState
+from .interface import GeoPosition, VehicleState
 from .state_node import StateNode
 
 log = logging.getLogger(__name__)
@@ -112,6 +112,11 @@ class MavsdkVehicle:
 
     async def return_to_launch(self) -> None:
         await self._command("return", self._action.return_to_launch)
+
+    async def goto_location(self, target: GeoPosition) -> None:
+        lat, lon, alt = target.lat_deg, target.lon_deg, target.alt_amsl_m
+        yaw = math.nan  # PX4 keeps the heading (MAVLink's DO_REPOSITION, param 4)
+        await self._command("goto", lambda: self._action.goto_location(lat, lon, alt, yaw))
 
     async def start_offboard(self) -> None:
         if self._last_setpoint is None:

@@ -1,0 +1,170 @@
+"""The emergency over or near the UGV moves aside before it lands: a Land straight down would set the
+UAV on the UGV, which stops or drives on under it, or on its edge.
+
+The geometry is checked on its own (pure); the steps against scripted vehicles (what PX4 accepts,
+refuses or leaves unanswered is set per test); and whole flights in lockstep whose link is lost low
+over the deck, judged by the simulator's ground truth."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+
+import aiotools
+import pytest
+from test_safety import HERE, ScriptedVehicle, guarded
+
+from offboard_lander.clock import LoopClock
+from offboard_lander.mission.emergency import (
+    CLEAR_ABOVE_DECK_M,
+    CLEAR_ARRIVED_M,
+    CLEAR_EXTRA_S,
+    Report,
+    UgvSeen,
+    clear_of_ugv,
+    make_uav_safe,
+)
+from offboard_lander.mission.schema import load_mission
+from offboard_lander.trial import run_trial
+from offboard_lander.vehicle.geo import local_ned_m
+from offboard_lander.vehicle.interface import VehicleState
+from sim_autopilot.world_file import parse_world
+
+MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
+CLEAR_M = 2.5
+DECK_ALT_M = HERE.alt_amsl_m + 0.39
+
+
+def uav_at(north_m: float, east_m: float, height_m: float) -> VehicleState:
+    """Hovering ``height_m`` above the deck, at (north, east) of the local frame (origin HERE)."""
+    v = ScriptedVehicle("uav", [])
+    v.pos_ned_m = (north_m, east_m, HERE.alt_amsl_m - DECK_ALT_M - height_m)
+    return v.state()
+
+
+def move(uav: VehicleState, ugv: UgvSeen) -> tuple[float, float, float] | None:
+    """Where clear_of_ugv sends the UAV, as (north, east, height above the deck), or None."""
+    to = clear_of_ugv(uav, ugv, CLEAR_M)
+    if to is None:
+        return None
+    n, e, _ = local_ned_m(uav.origin, to.lat_deg, to.lon_deg, to.alt_amsl_m)
+    return n, e, to.alt_amsl_m - ugv.deck_alt_amsl_m
+
+
+def seen(rel_ne_m, yaw_deg=0.0, speed_m_s=1.0) -> UgvSeen:
+    yaw = math.radians(yaw_deg)
+    return UgvSeen(rel_ne_m, yaw, (speed_m_s * math.cos(yaw), speed_m_s * math.sin(yaw)), DECK_ALT_M)
+
+
+# -- where to -------------------------------------------------------------------------------------------
+AIM_M = CLEAR_M + CLEAR_ARRIVED_M  # arrived within CLEAR_ARRIVED_M of it: at least the clearance away
+
+
+@pytest.mark.parametrize("east_of_centre_m, to_east_m", [(0.2, AIM_M), (-0.3, -AIM_M), (0.0, AIM_M)])
+def test_over_a_deck_driving_north_it_moves_straight_east_or_west_to_the_clearance(
+    east_of_centre_m, to_east_m
+):
+    uav = uav_at(10.0, 4.0 + east_of_centre_m, 0.5)
+    n, e, h = move(uav, seen((0.0, east_of_centre_m)))
+    assert n == pytest.approx(10.0, abs=1e-6)  # along the track: where it is
+    assert e - 4.0 == pytest.approx(to_east_m, abs=1e-6)  # aside: beyond the clearance from the centre line
+    assert h == pytest.approx(CLEAR_ABOVE_DECK_M, abs=1e-6)  # climbing to it, from 0.5 m
+
+
+def test_heading_east_aside_is_north_or_south_and_a_higher_uav_keeps_its_height():
+    uav = uav_at(0.0, 0.0, 6.0)
+    n, e, h = move(uav, seen((0.4, -0.2), yaw_deg=90.0))  # 0.4 m north of the track: to its left
+    assert n == pytest.approx(AIM_M - 0.4, abs=1e-6) and e == pytest.approx(0.0, abs=1e-6)
+    assert h == pytest.approx(6.0, abs=1e-6)  # never lower than it is
+
+
+@pytest.mark.parametrize(
+    "rel_ne_m, speed_m_s, moves",
+    [
+        ((0.0, CLEAR_M + 0.1), 1.0, False),  # beside the track, clear of it
+        ((-CLEAR_M - 0.1, 0.0), 1.0, False),  # behind the UGV, clear of it
+        ((CLEAR_M + 0.5, 0.0), 1.0, True),  # ahead: the UGV may still brake that far (1 m at 1 m/s)
+        ((CLEAR_M + 0.5, 0.0), 0.0, False),  # ahead of a UGV standing still
+        ((CLEAR_M + 1.5, 0.0), 1.0, False),  # further ahead than it can go
+    ],
+)
+def test_only_a_uav_over_near_or_ahead_of_the_ugv_moves(rel_ne_m, speed_m_s, moves):
+    assert (move(uav_at(0.0, 0.0, 3.0), seen(rel_ne_m, speed_m_s=speed_m_s)) is not None) is moves
+
+
+def test_an_unknown_ugv_position_moves_nothing():
+    assert move(uav_at(0.0, 0.0, 1.0), seen((math.nan, 0.0))) is None
+
+
+# -- the steps --------------------------------------------------------------------------------------------
+def emergency_aside(uav, to, **kw) -> tuple[bool, Report, float]:
+    async def main():
+        with aiotools.VirtualClock().patch_loop():
+            report, clock = Report(), LoopClock()
+            t0 = clock.now()
+            landing = await make_uav_safe(uav, clock, report, clear_to=to, **kw)
+            return landing, report, clock.now() - t0
+
+    return asyncio.run(main())
+
+
+def aside_of(v: ScriptedVehicle, east_m: float = 2.0):
+    return clear_of_ugv(v.state(), seen((0.0, AIM_M - east_m), speed_m_s=0.0), CLEAR_M)
+
+
+def test_over_the_ugv_it_stops_following_moves_aside_then_lands_and_never_holds_over_it():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log)
+    landing, _, took_s = emergency_aside(guarded(v), aside_of(v))
+    assert log == ["uav setpoint (0.0, 0.0, 0.0)", "uav goto", "uav land"], log
+    assert landing and v.pos_ned_m[1] == pytest.approx(2.0, abs=1e-6)
+    assert took_s < 1.0  # there at once: no wait
+
+
+def test_a_move_aside_left_unanswered_waits_the_time_it_needs_then_lands():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, unanswered=("goto",), goes_there=False)  # stale: never seen there
+    landing, report, took_s = emergency_aside(guarded(v), aside_of(v))
+    assert log[-2:] == ["uav goto", "uav land"] and landing
+    assert 2.0 + CLEAR_EXTRA_S - 0.2 <= took_s <= 2.0 + CLEAR_EXTRA_S + 0.5  # 2 m at 1 m/s, + the margin
+    assert "unanswered" in " ".join(report) and "not seen aside" in " ".join(report)
+
+
+def test_a_refused_move_aside_holds_and_never_lands_on_the_ugv():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, refuse=("goto",))
+    landing, report, _ = emergency_aside(guarded(v), aside_of(v))
+    assert not landing and "uav land" not in log and log[-1] == "uav hold"
+    assert "land it by hand" in " ".join(report)
+
+
+def test_an_emergency_land_command_lands_at_once_even_over_the_ugv():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log)
+    landing, _, _ = emergency_aside(guarded(v), aside_of(v), land_now=True)
+    assert landing and log == ["uav land"]
+
+
+# -- whole flights, judged by the ground truth ---------------------------------------------------------------
+@pytest.mark.parametrize(
+    "speed_m_s, seed, below_m, lost_s",
+    [(0.0, 117, 3.29, 1.39), (0.0, 107, 2.78, 0.65), (0.4, 113, 1.03, 0.89), (0.4, 110, 1.44, 0.73)],
+)
+def test_a_link_lost_low_over_the_deck_ends_clear_of_the_ugv_never_beside_it(
+    speed_m_s, seed, below_m, lost_s
+):
+    """The telemetry stale for more than 0.5 s, low over a deck: the emergency moves aside (by the
+    camera's last view of the deck, not the GPS's metres) and lands; the touchdown is on the ground,
+    clear of the UGV's footprint by the outcome's margin, or on the deck, never on its edge."""
+    motion = {"segments": [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]}
+    fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": below_m}, "duration_s": lost_s}
+    report = run_trial(
+        parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fault]}), load_mission(MISSION)
+    )
+    uav = report["uav"]
+    assert report["faults"][0]["fired_s"] is not None
+    assert "telemetry stale" in (report["lander"]["error"] or "")
+    assert uav["outcome"] == "landed_on_ground", (uav["outcome"], uav["unsafe_because"])
+    last = uav["touchdowns"][-1]
+    assert last["ugv_clearance_m"] >= 1.0  # the clearance (2.5 m from the centre line) less the half width
