@@ -139,6 +139,7 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
             on_state if log is not None else None,
         )
         result = await manager.run()
+        outcome["emergency"] = result.emergency  # what it sent, and the answers
         if result.outcome is not Outcome.COMPLETED:
             raise LanderError(f"{result.outcome}: {result.reason}")
         if result.landing is not None:

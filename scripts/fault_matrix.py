@@ -20,6 +20,7 @@ import platform
 import statistics
 import subprocess
 import time
+import zlib
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -77,6 +78,11 @@ def _link(rng) -> dict:
     return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 1.5)}
 
 
+def _packets(rng) -> dict:
+    return {"type": "packet_loss", "target": str(rng.choice(["uav", "ugv"])), "when": {"after_liftoff_s": 2.0},
+            "duration_s": 120.0, "fraction": round(float(rng.uniform(0.05, 0.3)), 3)}  # fmt: skip
+
+
 def _brake(rng) -> dict:
     return {"type": "ugv_brake", "when": _below(rng, 0.5, 3), "decel_m_s2": _u(rng, 0.5, 2.5)}
 
@@ -110,6 +116,7 @@ FAULTS = {
     "gps_jump": (_jump, True),
     "ekf_reset": (_reset, True),
     "link_loss": (_link, False),
+    "packet_loss": (_packets, True),  # up to 30 % of the packets, all the landing long
     "ugv_brake": (_brake, True),
     "ugv_turn": (_turn, False),
     "gust": (_gust, True),
@@ -120,7 +127,7 @@ FAULTS = {
 def fault_for(kind: str, seed: int) -> dict | None:
     if kind == "none":
         return None
-    rng = np.random.default_rng([seed, sorted(FAULTS).index(kind)])
+    rng = np.random.default_rng([seed, zlib.crc32(kind.encode())])  # a kind's draws: its own
     return FAULTS[kind][0](rng)
 
 

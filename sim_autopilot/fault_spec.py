@@ -121,6 +121,14 @@ class LinkLoss(_Timed):
     target: Literal["uav", "ugv"]
 
 
+class PacketLoss(_Timed):
+    """This share of the target's MAVLink packets lost, each way, each packet on its own draw."""
+
+    type: Literal["packet_loss"]
+    target: Literal["uav", "ugv"]
+    fraction: Fraction
+
+
 class PilotTakeover(_Strict):
     """A ground station switches the UAV to this mode (PX4's DO_SET_MODE). Only the auto modes: PX4
     without RC refuses the manual ones, and a pilot on the sticks is not emulated."""
@@ -138,6 +146,7 @@ Fault = Annotated[
     | GpsJump
     | EkfReset
     | LinkLoss
+    | PacketLoss
     | UgvBrake
     | UgvTurn
     | Gust

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .fault_spec import Fault
 
 
@@ -24,8 +26,9 @@ class Fired:
 
 
 class Faults:
-    def __init__(self, faults: list[Fault]):
+    def __init__(self, faults: list[Fault], rng: np.random.Generator | None = None):
         self.faults = list(faults)
+        self.rng = rng if rng is not None else np.random.default_rng(0)  # packet_loss's draws
         self._pending = list(faults)
         self.fired: list[Fired] = []
         self.new: list[Fired] = []  # what fired at the last update (one-shot effects act on it)
@@ -78,6 +81,12 @@ class Faults:
             and f.active(t_s)
             and (target is None or getattr(f.fault, "target", None) == target)
         ]
+
+    def packet_lost(self, target: str, t_s: float) -> bool:
+        """Whether one packet to or from the target is lost now (its packet_loss faults; a lost link
+        is handled by its own rule: it hears, and says nothing)."""
+        losses = self.active("packet_loss", t_s, target)
+        return bool(losses) and self.rng.random() < 1.0 - math.prod(1.0 - f.fraction for f in losses)
 
     def offset_ne_m(self, target: str, t_s: float) -> tuple[float, float]:
         """What the target's reported position is off by now: its GPS jumps while they last, and

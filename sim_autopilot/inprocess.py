@@ -55,16 +55,31 @@ class SimVehicle:
         self.model = world.uav if which == "uav" else world.ugv
         self.origin = ned_to_geo(world.home, *self.model.origin_ned_m)  # of its local frame
         self._cached: tuple[int, Reported] | None = None
+        self._loss_draw: tuple[int, bool] = (-1, False)  # (tick, its report lost)
         self._home: tuple[tuple[float, ...], GeoPoint] | None = None  # moves on arming only
 
     def _link_lost(self) -> bool:
         """A link_loss fault on this vehicle lasts now: nothing it sends arrives."""
         return bool(self.world.faults.active("link_loss", self.world.time_s, self.which))
 
+    def _packet_lost(self) -> bool:
+        """A packet_loss fault loses this one (a report, a setpoint). Commands are not lost here:
+        MAVSDK resends one until it is answered, so a command lost on every try is rare (0.2 of
+        the packets lost: 1 in 625 for four tries), and a lost acknowledgement is link_loss's case."""
+        return self.world.faults.packet_lost(self.which, self.world.time_s)
+
+    def _report_lost(self) -> bool:
+        """This tick's report lost to a packet_loss fault (one draw a tick)."""
+        if self._loss_draw[0] != self.world.tick:
+            self._loss_draw = (self.world.tick, self._packet_lost())
+        return self._loss_draw[1]
+
     def reported(self) -> Reported:
         """What the vehicle reports now (the same object within one world tick; while a link_loss
         fault lasts, the last report before it, going stale)."""
-        if self._cached is not None and (self._cached[0] == self.world.tick or self._link_lost()):
+        if self._cached is not None and (
+            self._cached[0] == self.world.tick or self._link_lost() or self._report_lost()
+        ):
             return self._cached[1]  # the same tick, or a lost link: what it last said
         m = self.model
         e = m.est
@@ -125,6 +140,8 @@ class SimVehicle:
 
     def velocity_setpoint(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         """An offboard velocity setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
+        if self._packet_lost():
+            return
         self.model.offboard_setpoint(
             OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=vel_ned_m_s, yaw_rad=yaw_rad)
         )

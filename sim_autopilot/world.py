@@ -57,7 +57,7 @@ class World:
         self.control_divider = config.physics_hz // CONTROL_HZ
         self.control_dt = 1.0 / CONTROL_HZ
         self.home = GeoPoint(config.home.lat_deg, config.home.lon_deg, config.home.alt_amsl_m)
-        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(4)]
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(5)]
 
         u = config.ugv
         shape = UgvShape(
@@ -88,7 +88,7 @@ class World:
             self._build_uav(config, shape, rngs[1])
         w = config.wind
         self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
-        self.faults = Faults(config.faults)
+        self.faults = Faults(config.faults, rngs[4])
         self._wind_ned_m_s = self.wind.ned_m_s
         self.recorder = TruthRecorder(self)
         self._motion_start = u.motion.start if u.motion else None

@@ -16,14 +16,18 @@ import pytest
 from test_safety import HERE, ScriptedVehicle, guarded
 
 from offboard_lander.clock import LoopClock
+from offboard_lander.landing.core import LandingOutput, Phase, Request
+from offboard_lander.landing.estimators import UgvEstimate
 from offboard_lander.mission.emergency import (
     CLEAR_ABOVE_DECK_M,
     CLEAR_ARRIVED_M,
+    CLEAR_CLIMB_MAX_M,
     CLEAR_EXTRA_S,
     Report,
     UgvSeen,
     clear_of_ugv,
     make_uav_safe,
+    ugv_seen_by_camera,
 )
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.trial import run_trial
@@ -45,16 +49,18 @@ def uav_at(north_m: float, east_m: float, height_m: float) -> VehicleState:
 
 def move(uav: VehicleState, ugv: UgvSeen) -> tuple[float, float, float] | None:
     """Where clear_of_ugv sends the UAV, as (north, east, height above the deck), or None."""
-    to = clear_of_ugv(uav, ugv, CLEAR_M)
-    if to is None:
+    aside = clear_of_ugv(uav, ugv, CLEAR_M)
+    if aside is None:
         return None
+    to = aside.to
     n, e, _ = local_ned_m(uav.origin, to.lat_deg, to.lon_deg, to.alt_amsl_m)
     return n, e, to.alt_amsl_m - ugv.deck_alt_amsl_m
 
 
-def seen(rel_ne_m, yaw_deg=0.0, speed_m_s=1.0) -> UgvSeen:
+def seen(rel_ne_m, yaw_deg=0.0, speed_m_s=1.0, stops=True, deck_alt_m=DECK_ALT_M) -> UgvSeen:
     yaw = math.radians(yaw_deg)
-    return UgvSeen(rel_ne_m, yaw, (speed_m_s * math.cos(yaw), speed_m_s * math.sin(yaw)), DECK_ALT_M)
+    vel = (speed_m_s * math.cos(yaw), speed_m_s * math.sin(yaw))
+    return UgvSeen(rel_ne_m, yaw, vel, deck_alt_m, stops, "GPS")
 
 
 # -- where to -------------------------------------------------------------------------------------------
@@ -93,6 +99,37 @@ def test_only_a_uav_over_near_or_ahead_of_the_ugv_moves(rel_ne_m, speed_m_s, mov
     assert (move(uav_at(0.0, 0.0, 3.0), seen(rel_ne_m, speed_m_s=speed_m_s)) is not None) is moves
 
 
+def test_ahead_of_a_ugv_the_app_does_not_stop_it_moves_aside_of_all_the_way_it_drives():
+    ahead = seen((3.0, 0.0), speed_m_s=0.4, stops=False)  # 0.4 m/s for 10 s: 4 m ahead in its way
+    assert move(uav_at(0.0, 0.0, 3.0), ahead) is not None
+    assert move(uav_at(0.0, 0.0, 3.0), seen((3.0, 0.0), speed_m_s=0.4, stops=True)) is None  # it stops
+
+
+def test_the_climb_is_bounded_whatever_altitude_gps_gives_the_deck():
+    *_, h = move(uav_at(0.0, 0.0, 0.5), seen((0.0, 0.0), deck_alt_m=DECK_ALT_M + 20.0))
+    assert h == pytest.approx(0.5 - 20.0 + CLEAR_CLIMB_MAX_M, abs=1e-6)  # 3 m up, not 21.5
+
+
+def landing_output(error_ne_m, height_m, est_vel=(0.4, 0.0), converged=True) -> LandingOutput:
+    est = UgvEstimate(10.0, (0.0, 0.0), est_vel, 0.05, 30, converged)
+    return LandingOutput(
+        10.0, Phase.DESCEND, (0, 0, 0), 0.0, Request.NONE, error_ne_m, height_m, est, None, True
+    )
+
+
+def test_the_camera_places_the_ugv_by_the_tag_minus_the_uav_and_the_deck_by_its_height():
+    uav = uav_at(5.0, 5.0, 0.8)
+    gps = seen((1.5, -1.0), speed_m_s=1.0)  # GPS metres off
+    by_camera = ugv_seen_by_camera(gps, uav, landing_output((0.0, 0.3), 1.2))  # the tag 0.3 m east
+    assert by_camera.rel_ne_m == (-0.0, -0.3) and by_camera.placed_by == "the camera"
+    assert by_camera.deck_alt_amsl_m == pytest.approx(uav.position.alt_amsl_m - 1.2)
+    assert by_camera.vel_ne_m_s == (0.4, 0.0) and by_camera.yaw_rad == gps.yaw_rad
+    _, e, _ = move(uav, by_camera)
+    assert e - 5.0 == pytest.approx(-(AIM_M - 0.3), abs=1e-6)  # the UAV is west of the deck: west
+    unconverged = ugv_seen_by_camera(gps, uav, landing_output((0.0, 0.3), 1.2, converged=False))
+    assert unconverged.vel_ne_m_s == gps.vel_ne_m_s  # an estimate not converged is not used
+
+
 def test_an_unknown_ugv_position_moves_nothing():
     assert move(uav_at(0.0, 0.0, 1.0), seen((math.nan, 0.0))) is None
 
@@ -124,7 +161,7 @@ def test_over_the_ugv_it_stops_following_moves_aside_then_lands_and_never_holds_
 
 def test_a_move_aside_left_unanswered_waits_the_time_it_needs_then_lands():
     log: list[str] = []
-    v = ScriptedVehicle("uav", log, unanswered=("goto",), goes_there=False)  # stale: never seen there
+    v = ScriptedVehicle("uav", log, unanswered=("goto",))  # stale: never seen there
     landing, report, took_s = emergency_aside(guarded(v), aside_of(v))
     assert log[-2:] == ["uav goto", "uav land"] and landing
     assert 2.0 + CLEAR_EXTRA_S - 0.2 <= took_s <= 2.0 + CLEAR_EXTRA_S + 0.5  # 2 m at 1 m/s, + the margin
@@ -154,9 +191,9 @@ def test_an_emergency_land_command_lands_at_once_even_over_the_ugv():
 def test_a_link_lost_low_over_the_deck_ends_clear_of_the_ugv_never_beside_it(
     speed_m_s, seed, below_m, lost_s
 ):
-    """The telemetry stale for more than 0.5 s, low over a deck: the emergency moves aside (by the
-    camera's last view of the deck, not the GPS's metres) and lands; the touchdown is on the ground,
-    clear of the UGV's footprint by the outcome's margin, or on the deck, never on its edge."""
+    """The telemetry stale for more than 0.5 s, low over a deck: the emergency moves aside, the UGV
+    placed by the camera's last view of the deck (not by GPS, metres off), and lands on the ground
+    beyond the clearance from the UGV's centre line, never on the deck's edge or beside it."""
     motion = {"segments": [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]}
     fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": below_m}, "duration_s": lost_s}
     report = run_trial(
@@ -166,5 +203,6 @@ def test_a_link_lost_low_over_the_deck_ends_clear_of_the_ugv_never_beside_it(
     assert report["faults"][0]["fired_s"] is not None
     assert "telemetry stale" in (report["lander"]["error"] or "")
     assert uav["outcome"] == "landed_on_ground", (uav["outcome"], uav["unsafe_because"])
-    last = uav["touchdowns"][-1]
-    assert last["ugv_clearance_m"] >= 1.0  # the clearance (2.5 m from the centre line) less the half width
+    assert "placed by the camera" in " ".join(report["lander"]["emergency"]), report["lander"]["emergency"]
+    half_width_m = 0.67 / 2  # the default world's UGV
+    assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - half_width_m - 0.3  # PX4 within 0.3 m

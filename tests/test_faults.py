@@ -48,6 +48,13 @@ EXAMPLES = [
     },
     {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 5.0}, "north_m": -0.5, "east_m": 0.3},
     {"type": "link_loss", "target": "uav", "when": {"below_height_m": 3.0}, "duration_s": 1.5},
+    {
+        "type": "packet_loss",
+        "target": "uav",
+        "when": {"after_liftoff_s": 2.0},
+        "duration_s": 30.0,
+        "fraction": 0.2,
+    },
     {"type": "ugv_brake", "when": {"below_height_m": 2.0}, "decel_m_s2": 2.0},
     {"type": "ugv_turn", "when": {"below_height_m": 2.0}, "rate_deg_s": 20.0, "duration_s": 4.0},
     {"type": "gust", "when": {"below_height_m": 1.5}, "north_m_s": 3.0, "east_m_s": 0.0, "duration_s": 1.5},
@@ -270,6 +277,48 @@ def test_a_lost_link_freezes_what_the_vehicle_reports_in_process():
         w.run_for(0.01)
         stamps.append(uav.reported().t_s)
     assert max(stamps[95:195]) <= 1.01 and stamps[-1] > 2.4  # stale through the loss, fresh after it
+
+
+def test_packet_loss_loses_that_share_of_reports_and_setpoints_in_process_for_its_duration_only():
+    fault = {
+        "type": "packet_loss",
+        "target": "uav",
+        "when": {"at_s": 1.0},
+        "duration_s": 2.0,
+        "fraction": 0.3,
+    }
+    w = world(faults=[fault])
+    uav, ugv = SimVehicle(w, "uav"), SimVehicle(w, "ugv")
+    fresh = {"before": [], "during": [], "after": [], "ugv": []}
+    for _ in range(400):
+        w.run_for(0.01)
+        phase = "before" if w.time_s < 1.0 else "during" if w.time_s < 3.0 else "after"
+        fresh[phase].append(uav.reported().t_s == w.time_s)
+        fresh["ugv"].append(ugv.reported().t_s == w.time_s)
+    share = {k: sum(v) / len(v) for k, v in fresh.items()}
+    assert share["before"] == 1.0 and share["after"] == 1.0 and share["ugv"] == 1.0, share
+    assert 0.6 < share["during"] < 0.8, share  # 0.3 of them lost
+    assert all(uav.reported() is uav.reported() for _ in range(5))  # one draw a tick, not a call
+
+
+def test_packet_loss_drops_that_share_of_the_setpoints_in_process():
+    fault = {
+        "type": "packet_loss",
+        "target": "uav",
+        "when": {"at_s": 0.0},
+        "duration_s": 60.0,
+        "fraction": 0.5,
+    }
+    w = world(faults=[fault])
+    uav = SimVehicle(w, "uav")
+    w.run_for(0.01)
+    arrived = 0
+    for _ in range(400):
+        before = w.uav._sp_last_s
+        uav.velocity_setpoint((0.0, 0.0, 0.0), 0.0)
+        arrived += w.uav._sp_last_s != before
+        w.run_for(0.01)
+    assert 0.4 < arrived / 400 < 0.6
 
 
 def td(**kw):

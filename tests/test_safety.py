@@ -40,10 +40,10 @@ class ScriptedVehicle:
 
     def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
                  in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = (),
-                 vz_m_s: float = 0.0, unanswered: tuple = (), goes_there: bool = True):  # fmt: skip
+                 vz_m_s: float = 0.0, unanswered: tuple = ()):  # fmt: skip
         self.name, self.log, self.refuse, self.vz_m_s, self.t_s = name, log, refuse, vz_m_s, 0.0
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
-        self.unanswered, self.goes_there = unanswered, goes_there
+        self.unanswered = unanswered
         self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
 
@@ -64,9 +64,8 @@ class ScriptedVehicle:
             raise LinkError(f"{self.name}: no answer to {what}")
 
     async def goto_location(self, target: GeoPosition):
-        await self._do("goto", "HOLD")
-        if self.goes_there:
-            self.pos_ned_m = local_ned_m(HERE, target.lat_deg, target.lon_deg, target.alt_amsl_m)
+        await self._do("goto", "HOLD")  # unanswered: it raised, never seen to move
+        self.pos_ned_m = local_ned_m(HERE, target.lat_deg, target.lon_deg, target.alt_amsl_m)
 
     async def arm(self):
         await self._do("arm")

@@ -8,7 +8,7 @@ import math
 from collections.abc import AsyncIterator, Callable
 
 from ..clock import Clock
-from ..errors import ActionError
+from ..errors import ActionError, CommandRefused
 from ..vehicle.interface import Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
@@ -16,6 +16,8 @@ log = logging.getLogger(__name__)
 SETPOINT_PERIOD_S = 0.01  # 100 Hz
 DISARM_WAIT_S = 10.0
 STALE_TELEMETRY_S = 0.5
+OFFBOARD_START_TRIES = 3
+OFFBOARD_RETRY_S = 0.3  # a refused start: the setpoint streamed this long, then asked again
 
 
 async def wait_state(vehicle: Vehicle, clock: Clock, done: Callable[[VehicleState], bool], timeout_s: float,
@@ -58,12 +60,33 @@ async def zero_velocity(v: Vehicle) -> None:
             await v.set_velocity_ned((0.0, 0.0, 0.0), st.yaw_rad)
 
 
+async def start_offboard(v: Vehicle, clock: Clock, yaw_rad: float) -> None:
+    """OFFBOARD from a zero-velocity setpoint at ``yaw_rad``. PX4 refuses the switch until it has
+    seen a setpoint (src/modules/commander: the offboard signal); one lost on the way (a lossy
+    link) gets it refused: the setpoint is streamed at 100 Hz for OFFBOARD_RETRY_S and the switch
+    asked again, OFFBOARD_START_TRIES times in all, then the refusal goes on to the caller."""
+    for attempt in range(1, OFFBOARD_START_TRIES + 1):
+        await v.set_velocity_ned((0.0, 0.0, 0.0), yaw_rad)
+        try:
+            await v.start_offboard()
+            return
+        except CommandRefused as err:
+            if attempt == OFFBOARD_START_TRIES:
+                raise
+            log.warning(
+                "%s (try %d of %d): streaming the setpoint, then again", err, attempt, OFFBOARD_START_TRIES
+            )
+        until = clock.now() + OFFBOARD_RETRY_S
+        while clock.now() < until:
+            await v.set_velocity_ned((0.0, 0.0, 0.0), yaw_rad)
+            await clock.sleep_until(clock.now() + SETPOINT_PERIOD_S)
+
+
 @contextlib.asynccontextmanager
-async def in_offboard(v: Vehicle, yaw_rad: float) -> AsyncIterator[None]:
-    """OFFBOARD from a zero-velocity setpoint at ``yaw_rad``; left by Hold (``stop_offboard``) when the
-    body ends; failed or interrupted: ``zero_velocity``, and the error goes on to the caller."""
-    await v.set_velocity_ned((0.0, 0.0, 0.0), yaw_rad)
-    await v.start_offboard()
+async def in_offboard(v: Vehicle, clock: Clock, yaw_rad: float) -> AsyncIterator[None]:
+    """OFFBOARD (``start_offboard``); left by Hold (``stop_offboard``) when the body ends; failed or
+    interrupted: ``zero_velocity``, and the error goes on to the caller."""
+    await start_offboard(v, clock, yaw_rad)
     try:
         yield
     except BaseException:

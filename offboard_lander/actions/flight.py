@@ -124,7 +124,7 @@ async def goto(uav: Vehicle, clock: Clock, target_ned_m: tuple[float, float, flo
     """Fly to a local NED point in offboard at 100 Hz; end in Hold there. Failed or interrupted: a
     zero-velocity setpoint, and the caller decides (``zero_velocity``)."""
     yaw = uav.state().yaw_rad
-    async with in_offboard(uav, yaw):
+    async with in_offboard(uav, clock, yaw):
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         control = GotoControl(target_ned_m, p)
         deadline = clock.now() + timeout_s
@@ -183,7 +183,7 @@ async def velocity_steps(
             await uav.set_velocity_ned((vel[0], vel[1], banded_vd(vel[2], h, *band_m)), yaw)
             await ticker.wait()
 
-    async with in_offboard(uav, yaw):
+    async with in_offboard(uav, clock, yaw):
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         for vel, duration_s in steps:
             await fly(vel, duration_s)

@@ -35,7 +35,7 @@ from ..vision.frames import FrameSource, LocalTimeFrames
 from ..vision.pipeline import FROZEN_REASON, STALL_REASON, UNDECODABLE_REASON, VisionPipeline
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
-from .common import StaleWatch, Ticker, landed_and_disarmed, zero_velocity
+from .common import StaleWatch, Ticker, landed_and_disarmed, start_offboard, zero_velocity
 
 log = logging.getLogger(__name__)
 NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON)  # what counts towards a camera outage
@@ -113,9 +113,7 @@ async def land_on_ugv(
     async def fly() -> None:
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         deadline = clock.now() + cfg.timeout_s
-        first = uav.state()
-        await uav.set_velocity_ned((0.0, 0.0, 0.0), first.yaw_rad)
-        await uav.start_offboard()
+        await start_offboard(uav, clock, uav.state().yaw_rad)
         while True:
             st = uav.state()
             stale.check(st)

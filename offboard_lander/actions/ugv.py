@@ -8,7 +8,7 @@ import math
 from ..clock import Clock
 from ..errors import ActionError
 from ..vehicle.interface import Vehicle
-from .common import StaleWatch, Ticker, wait_state, zero_velocity
+from .common import StaleWatch, Ticker, start_offboard, wait_state, zero_velocity
 
 ARRIVE_M = 0.5
 GAIN_PER_S = 0.5
@@ -18,8 +18,7 @@ async def _start(ugv: Vehicle, clock: Clock) -> None:
     await wait_state(ugv, clock, lambda s: s.armable, 30.0, "the UGV to be armable")
     if not ugv.state().armed:
         await ugv.arm()
-    await ugv.set_velocity_ned((0.0, 0.0, 0.0), ugv.state().yaw_rad)
-    await ugv.start_offboard()
+    await start_offboard(ugv, clock, ugv.state().yaw_rad)
 
 
 async def ugv_drive(

@@ -13,16 +13,19 @@
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers
   even if PX4 refuses Hold), then Hold, a pause, then Land (or Return, as the mission says), the
   other one if PX4 refuses the first, and a clear report if it refuses both.
-- In the air over or near the UGV (``clear_of_ugv``): a Land straight down would set it on the
-  UGV, whose deck has stopped or goes on moving under it, or beside it. Instead of the Hold it moves
-  aside first: PX4's reposition (its own position control, which goes on if the app's link dies) to
-  ``clearance_m`` beside the UGV's track, no lower than ``CLEAR_ABOVE_DECK_M`` above the deck; once
-  there (or after the time it needs, if the telemetry is stale), Land or Return. A reposition left
-  unanswered may have been obeyed: the same. One PX4 refuses: Hold there, and no Land.
+- In the air over, near or ahead of the UGV (``clear_of_ugv``): a Land straight down would set it
+  on the UGV, whose deck has stopped or goes on moving under it, or on its edge. Instead of the
+  Hold it moves aside first: PX4's reposition (its own position control: once PX4 has it, it goes
+  on whatever the app's link does) to beyond ``clearance_m`` from the UGV's track; once there (or
+  after the time it needs, when it is not seen there), Land or Return. The UGV placed by the
+  camera when the landing saw the tag in the last 2 s (the caller judges), else by both GPS
+  positions. A reposition left unanswered may have been obeyed: the same. One PX4 refuses: Hold
+  there, and no Land.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Awaitable, Callable
@@ -30,6 +33,7 @@ from dataclasses import dataclass
 
 from ..clock import Clock
 from ..errors import CommandRefused, LanderError, TakenOver
+from ..landing.core import LandingOutput
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import global_from_local, local_ned_m
 from ..vehicle.interface import GeoPosition, VehicleState
@@ -44,6 +48,9 @@ CLEAR_ARRIVED_M = 0.5  # within this of the point aside (which is this much beyo
 CLEAR_STILL_M_S = 0.3  # and slower than this, horizontally: there (PX4 creeps the last metre)
 CLEAR_SPEED_MIN_M_S = 1.0  # the move aside gets its distance at this speed, plus CLEAR_EXTRA_S
 CLEAR_EXTRA_S = 4.0
+CLEAR_WAIT_MAX_S = 10.0  # and never more than this (Ctrl-C waits for it too, before the Land)
+CLEAR_CLIMB_MAX_M = 3.0
+UGV_UNSTOPPED_S = 10.0  # a UGV the app does not drive goes on this long ahead of the emergency
 
 
 class Report(list[str]):
@@ -72,22 +79,48 @@ class UgvSeen:
     yaw_rad: float  # its heading
     vel_ne_m_s: tuple[float, float]
     deck_alt_amsl_m: float
+    stops: bool  # the app drives it: its interrupted action left it a zero-velocity setpoint
+    placed_by: str  # "GPS" or "the camera"
 
 
-def ugv_seen_by_gps(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvSeen:
+@dataclass(frozen=True, slots=True)
+class Aside:
+    """Where the emergency moves the UAV before it lands, and what placed the UGV."""
+
+    to: GeoPosition
+    placed_by: str
+
+
+def ugv_seen_by_gps(uav: VehicleState, ugv: VehicleState, deck_height_m: float, stops: bool) -> UgvSeen:
     """The UGV from both vehicles' own position reports: within their GPS errors (metres)."""
     g = ugv.position
     n, e, _ = local_ned_m(uav.origin, g.lat_deg, g.lon_deg, g.alt_amsl_m)
     rel = (uav.pos_ned_m[0] - n, uav.pos_ned_m[1] - e)
-    return UgvSeen(rel, ugv.yaw_rad, ugv.vel_ned_m_s[:2], g.alt_amsl_m + deck_height_m)
+    return UgvSeen(rel, ugv.yaw_rad, ugv.vel_ned_m_s[:2], g.alt_amsl_m + deck_height_m, stops, "GPS")
 
 
-def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> GeoPosition | None:
-    """Where the UAV's emergency moves before it lands, if the UGV is, or will be once it has
-    stopped, within ``clearance_m`` of the point under the UAV: ``clearance_m + CLEAR_ARRIVED_M`` to
-    the side of the UGV's track (the side the UAV is on; arrived within CLEAR_ARRIVED_M of it, it is
-    at least the clearance away), at the UAV's place along it, no lower than ``CLEAR_ABOVE_DECK_M``
-    above the deck. None when the UAV is clear of the UGV already."""
+def ugv_seen_by_camera(gps: UgvSeen, uav: VehicleState, out: LandingOutput) -> UgvSeen:
+    """The UGV where the landing's output puts the marker (``error_ne_m``: the tag minus the UAV, in
+    the UAV's frame; the marker taken for the deck's centre), with its estimated velocity once
+    converged and its height above the deck; heading and the rest as by GPS."""
+    est = out.estimate
+    vel = est.vel_ne_m_s if est is not None and est.converged else gps.vel_ne_m_s
+    deck = gps.deck_alt_amsl_m if out.height_m is None else uav.position.alt_amsl_m - out.height_m
+    rel = (-out.error_ne_m[0], -out.error_ne_m[1])
+    return dataclasses.replace(
+        gps, rel_ne_m=rel, vel_ne_m_s=vel, deck_alt_amsl_m=deck, placed_by="the camera"
+    )
+
+
+def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> Aside | None:
+    """Where the UAV's emergency moves before it lands, if the UGV is, or will be, within
+    ``clearance_m`` of the point under the UAV: ``clearance_m + CLEAR_ARRIVED_M`` to the side of the
+    UGV's track (the side the UAV is on; arrived within CLEAR_ARRIVED_M of it, it is at least the
+    clearance away), at the UAV's place along it, no lower than ``CLEAR_ABOVE_DECK_M`` above the
+    deck (climbing CLEAR_CLIMB_MAX_M at most: the deck's altitude may be GPS's, metres off), never
+    lower than it is. "Will be": ahead of a UGV the app stops, its stopping distance at
+    UGV_DECEL_MIN_M_S2; of one it does not, the way it drives in UGV_UNSTOPPED_S. None when the
+    UAV is clear of the UGV already."""
     values = (*uav.pos_ned_m, *ugv.rel_ne_m, ugv.yaw_rad, *ugv.vel_ne_m_s, ugv.deck_alt_amsl_m)
     if not all(math.isfinite(x) for x in values):
         return None
@@ -96,37 +129,42 @@ def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> GeoPosi
     along = ugv.rel_ne_m[0] * fwd[0] + ugv.rel_ne_m[1] * fwd[1]
     lateral = ugv.rel_ne_m[0] * right[0] + ugv.rel_ne_m[1] * right[1]
     speed = max(0.0, ugv.vel_ne_m_s[0] * fwd[0] + ugv.vel_ne_m_s[1] * fwd[1])
-    stop_m = speed**2 / (2.0 * UGV_DECEL_MIN_M_S2)  # how far ahead it may still go
-    if abs(lateral) >= clearance_m or not -clearance_m < along < clearance_m + stop_m:
+    ahead_m = speed**2 / (2.0 * UGV_DECEL_MIN_M_S2) if ugv.stops else speed * UGV_UNSTOPPED_S
+    if abs(lateral) >= clearance_m or not -clearance_m < along < clearance_m + ahead_m:
         return None
     aside_m = (1.0 if lateral >= 0.0 else -1.0) * (clearance_m + CLEAR_ARRIVED_M) - lateral  # straight aside
     north, east, down = uav.pos_ned_m
     at = global_from_local(uav.origin, north + aside_m * right[0], east + aside_m * right[1], down)
-    return GeoPosition(at.lat_deg, at.lon_deg, max(at.alt_amsl_m, ugv.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M))
+    alt = min(max(at.alt_amsl_m, ugv.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M), at.alt_amsl_m + CLEAR_CLIMB_MAX_M)
+    return Aside(GeoPosition(at.lat_deg, at.lon_deg, alt), ugv.placed_by)
 
 
-async def move_clear(uav: GuardedVehicle, to: GeoPosition, clock: Clock, report: Report) -> bool:
-    """PX4's reposition to ``to``, and the wait until the UAV is there (bounded; through stale
-    telemetry, the whole bound). False if PX4 refused it: the UAV then holds where it is."""
+async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
+    """PX4's reposition aside, and the wait until the UAV is there (bounded by the time it needs at
+    CLEAR_SPEED_MIN_M_S plus CLEAR_EXTRA_S, CLEAR_WAIT_MAX_S at most; the whole bound when it is not
+    seen there: stale telemetry). False if PX4 refused it: the UAV then holds where it is."""
     st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
-    north, east, down = local_ned_m(st.origin, to.lat_deg, to.lon_deg, to.alt_amsl_m)
-    d_n, d_e = north - st.pos_ned_m[0], east - st.pos_ned_m[1]
-    what = f"uav move aside of the UGV ({d_n:+.1f} m north, {d_e:+.1f} m east)"
+    north, east, down = local_ned_m(st.origin, aside.to.lat_deg, aside.to.lon_deg, aside.to.alt_amsl_m)
+    d_n, d_e, d_d = north - st.pos_ned_m[0], east - st.pos_ned_m[1], down - st.pos_ned_m[2]
+    what = (
+        f"uav move aside of the UGV placed by {aside.placed_by} "
+        f"({d_n:+.1f} m north, {d_e:+.1f} m east, {-d_d:+.1f} m up)"
+    )
     try:
-        await uav.goto_location(to)
+        await uav.goto_location(aside.to)
     except TakenOver:
         report.append(f"{what} not sent: taken over")
         raise
     except CommandRefused as err:
         report.append(f"{what} refused ({err}): holding over the UGV, no Land: land it by hand")
-        await halt(uav, report)
+        await report.attempt("uav hold", uav.hold)
         return False
     except LanderError as err:  # no answer: it may have been obeyed (the link's downlink lost)
         report.append(f"{what} unanswered ({err}): landing after the time it needs")
     else:
         report.append(f"{what} accepted")
-    far_m = math.dist(st.pos_ned_m, (north, east, down))
-    deadline = clock.now() + far_m / CLEAR_SPEED_MIN_M_S + CLEAR_EXTRA_S
+    need_s = math.dist((0.0, 0.0, 0.0), (d_n, d_e, d_d)) / CLEAR_SPEED_MIN_M_S + CLEAR_EXTRA_S
+    deadline = clock.now() + (min(need_s, CLEAR_WAIT_MAX_S) if math.isfinite(need_s) else CLEAR_WAIT_MAX_S)
     while clock.now() < deadline:
         now = uav.state()
         if uav.taken_over is not None:
@@ -163,7 +201,7 @@ async def make_uav_safe(
     land_now: bool = False,
     prefer_return: bool = False,
     on_deck: bool = False,
-    clear_to: GeoPosition | None = None,
+    clear_to: Aside | None = None,
     hold_s: float = HOLD_BEFORE_LAND_S,
 ) -> bool:
     """The UAV's emergency (the module's rules); True if PX4 accepted a Land or a Return, so that the

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import enum
 import logging
 import math
@@ -37,11 +36,20 @@ from ..errors import LanderError, TakenOver, first_error
 from ..landing.core import LandingInputs, LandingOutput, Phase, UgvReport
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
-from ..vehicle.interface import GeoPosition, Vehicle, VehicleState
+from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
 from . import schema as s
-from .emergency import Report, clear_of_ugv, halt, make_uav_safe, stop_ugv, ugv_seen_by_gps
+from .emergency import (
+    Aside,
+    Report,
+    clear_of_ugv,
+    halt,
+    make_uav_safe,
+    stop_ugv,
+    ugv_seen_by_camera,
+    ugv_seen_by_gps,
+)
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +107,7 @@ class MissionManager:
         self._in_emergency = False
         self._landing_phase: Phase | None = None  # the landing's latest phase, while it runs
         self._landing_out: LandingOutput | None = None  # and its latest output
+        self._tag_seen_s: float | None = None  # when (the app's clock) it last had a fresh tag
         self._handed_over = asyncio.Event()  # the landing touched down: PX4 finishes, unlogged by it
         self._landing_wait: asyncio.Task | None = None  # the emergency waiting for the touchdown
         self.result = MissionResult()
@@ -279,7 +288,9 @@ class MissionManager:
                 return
             act = self._queues[robot][0]
             if robot == "uav":
-                self._landing_phase = self._landing_out = None  # a new action: an earlier landing is past
+                self._landing_phase = self._landing_out = self._tag_seen_s = (
+                    None  # an earlier landing is past
+                )
                 self._handed_over.clear()
             if self.on_action is not None:
                 self.on_action(robot, act)
@@ -356,6 +367,8 @@ class MissionManager:
     def _landing_tick(self, out: LandingOutput, inputs: LandingInputs) -> None:
         self._landing_phase = out.phase  # the emergency never holds once the landing touched down
         self._landing_out = out  # and moves aside of the deck as it saw it last
+        if out.tag_fresh:
+            self._tag_seen_s = self.clock.now()
         if out.phase is Phase.DONE:
             self._handed_over.set()
         if self.on_tick is not None:
@@ -402,21 +415,21 @@ class MissionManager:
         log.warning("emergency: %s", "; ".join(report) or "nothing to do")
         self.result.emergency = list(report)
 
-    def _aside(self, uav: GuardedVehicle, ugv: GuardedVehicle | None) -> GeoPosition | None:
-        """Where the emergency moves the UAV before it lands, if it is over or near the UGV: from the
-        landing's last view of the deck (the camera's, to centimetres) if it is recent, else from
-        both vehicles' last position reports (stale or not: within their GPS errors)."""
+    def _aside(self, uav: GuardedVehicle, ugv: GuardedVehicle | None) -> Aside | None:
+        """Where the emergency moves the UAV before it lands, if it is over, near or ahead of the UGV:
+        placed by the landing's view of the deck if it saw the tag in the last DECK_SEEN_MAX_AGE_S
+        (on the app's clock: the camera places it to centimetres), else by both vehicles' last
+        position reports (stale or not; their GPS errors: metres)."""
         if ugv is None:
             return None
         m = self.mission.ugv
-        with contextlib.suppress(LanderError):
+        with contextlib.suppress(LanderError):  # no UGV position ever: nothing to move aside of
             st = uav.state()
-            seen = ugv_seen_by_gps(st, ugv.state(), m.deck_height_m)
-            out = self._landing_out
-            if out is not None and out.error_ne_m is not None and st.t_s - out.t_s <= DECK_SEEN_MAX_AGE_S:
-                vel = out.estimate.vel_ne_m_s if out.estimate is not None else seen.vel_ne_m_s
-                rel = (-out.error_ne_m[0], -out.error_ne_m[1])  # the marker, at the deck's centre
-                seen = dataclasses.replace(seen, rel_ne_m=rel, vel_ne_m_s=vel)
+            seen = ugv_seen_by_gps(st, ugv.state(), m.deck_height_m, stops=ugv.in_command)
+            out, tag_s = self._landing_out, self._tag_seen_s
+            fresh = tag_s is not None and self.clock.now() - tag_s <= DECK_SEEN_MAX_AGE_S
+            if fresh and out is not None and out.error_ne_m is not None:
+                seen = ugv_seen_by_camera(seen, st, out)
             return clear_of_ugv(st, seen, m.clearance_m)
         return None
 
@@ -448,5 +461,11 @@ def replaced(running: s.Mission, new: s.Mission) -> s.Mission:
             "cannot change in flight (land, then fly the new file)"
         )
     uav = running.uav.model_copy(update={"emergency": new.uav.emergency, "actions": new.uav.actions})
-    ugv = running.ugv.model_copy(update={"deck_height_m": new.ugv.deck_height_m, "actions": new.ugv.actions})
+    ugv = running.ugv.model_copy(
+        update={
+            "deck_height_m": new.ugv.deck_height_m,
+            "clearance_m": new.ugv.clearance_m,
+            "actions": new.ugv.actions,
+        }
+    )
     return running.model_copy(update={"name": new.name, "landing": new.landing, "uav": uav, "ugv": ugv})

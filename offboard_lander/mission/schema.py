@@ -183,7 +183,7 @@ class Ugv(_Strict):
     max_speed_m_s: Annotated[float, Field(ge=0, le=30)] = 1.0
     # the UAV's emergency never lands closer than this to the UGV's centre line: over or near the
     # UGV, it moves this far aside first (half the UGV's width, the UAV's own radius, and a margin)
-    clearance_m: Annotated[float, Field(ge=0.5, le=50)] = 2.5
+    clearance_m: Annotated[float, Field(ge=1.0, le=10)] = 2.5
     actions: list[UgvAction] = []
 
 

@@ -73,7 +73,8 @@ class _Link:
     """One vehicle's UDP socket. Each datagram is stamped by the kernel when it arrives, so the
     setpoint stream's timing is the sender's, not the moment this loop got round to reading it."""
 
-    def __init__(self, endpoint: VehicleEndpoint, world: World, bind_host: str):
+    def __init__(self, name: str, endpoint: VehicleEndpoint, world: World, bind_host: str):
+        self.name = name  # the vehicle's, for its packet_loss faults
         self.endpoint = endpoint
         self.world = world
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -92,6 +93,8 @@ class _Link:
                 self.endpoint.stats.counters["socket_errors"] += 1
                 return  # the socket stays readable if more is queued
             read = time.monotonic()
+            if self._lost():
+                continue
             arrived = read
             for level, kind, payload in ancillary:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
@@ -103,7 +106,16 @@ class _Link:
             for reply in replies:
                 self.sendto(reply, addr)
 
+    def _lost(self) -> bool:
+        """A packet_loss fault loses this datagram (either way)."""
+        if self.world.faults.packet_lost(self.name, self.world.time_s):
+            self.endpoint.stats.counters["packets_lost"] += 1
+            return True
+        return False
+
     def sendto(self, data: bytes, addr) -> None:
+        if self._lost():
+            return
         try:
             self.sock.sendto(data, addr)
         except OSError:  # a full buffer or nobody listening: UDP drops it, as the network would
@@ -154,7 +166,7 @@ class SimServer:
             targets = [(p.host, port)] + ([(p.host, p.gcs)] if p.gcs else [])
             self._links[name] = []
             for target in targets:
-                self._links[name].append((_Link(self.endpoints[name], self.world, p.bind_host), target))
+                self._links[name].append((_Link(name, self.endpoints[name], self.world, p.bind_host), target))
 
     async def _close(self) -> None:
         self._encoder.shutdown(wait=False, cancel_futures=True)
