@@ -2,8 +2,9 @@
 what will go wrong with the values a vehicle has. Pure: values in, findings out.
 
 Where each parameter acts, in PX4-Autopilot:
-- COM_OF_LOSS_T, COM_OBL_RC_ACT, NAV_DLL_ACT, NAV_RCL_ACT, COM_RCL_EXCEPT, COM_RC_IN_MODE:
-  src/modules/commander/failsafe/failsafe.cpp (checkStateAndMode, checkModeFallback);
+- COM_OF_LOSS_T, COM_OBL_RC_ACT, NAV_DLL_ACT, NAV_RCL_ACT, COM_RCL_EXCEPT, COM_RC_IN_MODE,
+  COM_LOW_BAT_ACT: src/modules/commander/failsafe/failsafe.cpp (checkStateAndMode,
+  checkModeFallback, fromBatteryWarningActParam);
 - MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_DN: src/modules/mc_pos_control/MulticopterPositionControl.cpp
   (velocity setpoints are clamped to them, offboard ones too);
 - LNDMC_XY_VEL_MAX, LNDMC_Z_VEL_MAX: src/modules/land_detector/MulticopterLandDetector.cpp
@@ -34,6 +35,7 @@ PARAMS: tuple[tuple[str, bool], ...] = (
     ("LNDMC_XY_VEL_MAX", False),
     ("LNDMC_Z_VEL_MAX", False),
     ("COM_DISARM_LAND", False),
+    ("COM_LOW_BAT_ACT", True),
 )
 INTEGER = {name for name, integer in PARAMS if integer}
 
@@ -112,7 +114,7 @@ def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
                 )
             else:
                 out.append(Finding(name, None, f"{why}: not checked"))
-    out += _offboard_loss(v) + _links(v) + _speeds(v, needs) + _land_detector(v, needs)
+    out += _offboard_loss(v) + _links(v) + _battery(v) + _speeds(v, needs) + _land_detector(v, needs)
     disarm = v.get("COM_DISARM_LAND")
     if disarm is not None and disarm <= 0:
         out.append(
@@ -173,6 +175,21 @@ def _offboard_loss(v: dict) -> list[Finding]:
             )
         )
     return out
+
+
+def _battery(v: dict) -> list[Finding]:
+    act = v.get("COM_LOW_BAT_ACT")
+    if act is None or int(act) != 2:
+        return []
+    return [
+        Finding(
+            "COM_LOW_BAT_ACT",
+            act,
+            "at a critical battery PX4 holds where it is for COM_FAIL_ACT_T, then lands there: over a "
+            "moving deck, onto whatever is under it by then",
+            3,
+        )
+    ]
 
 
 def _links(v: dict) -> list[Finding]:

@@ -79,8 +79,9 @@ def _link(rng) -> dict:
 
 
 def _packets(rng) -> dict:
-    return {"type": "packet_loss", "target": str(rng.choice(["uav", "ugv"])), "when": {"after_liftoff_s": 2.0},
-            "duration_s": 120.0, "fraction": round(float(rng.uniform(0.05, 0.3)), 3)}  # fmt: skip
+    target = str(rng.choice(["uav", "ugv"]))
+    return {"type": "packet_loss", "target": target, "when": {"after_liftoff_s": 2.0}, "duration_s": 120.0,
+            "fraction": round(float(rng.uniform(0.05, 0.3)), 3)}  # fmt: skip
 
 
 def _brake(rng) -> dict:
@@ -96,6 +97,10 @@ def _gust(rng) -> dict:
     n, e = _direction(rng, rng.uniform(1.0, 4.0))
     return {"type": "gust", "when": _below(rng, 0.5, 3), "north_m_s": n, "east_m_s": e,
             "duration_s": _u(rng, 0.5, 2)}  # fmt: skip
+
+
+def _battery(rng) -> dict:
+    return {"type": "battery_critical", "when": _below(rng, 1, 4)}
 
 
 def _takeover(rng) -> dict:
@@ -120,6 +125,7 @@ FAULTS = {
     "ugv_brake": (_brake, True),
     "ugv_turn": (_turn, False),
     "gust": (_gust, True),
+    "battery_critical": (_battery, False),  # PX4's failsafe (Hold, then Return) wins: the app ends
     "pilot_takeover": (_takeover, False),  # PX4's mode wins: the app ends its control
 }
 

@@ -37,6 +37,10 @@ OFFBOARD_LOSS = {
     6: Action.TERMINATE,
     7: Action.DISARM,
 }
+# COM_LOW_BAT_ACT at the critical level (Failsafe::fromBatteryWarningActParam: 1 Return, 2 Land,
+# 3 Return at critical and Land at emergency); 0 and others only warn. PX4 defers it: Hold first, for
+# COM_FAIL_ACT_T (FailsafeBase, framework.cpp: "Failsafe activated: entering Hold for 5 seconds")
+BATTERY_CRITICAL = {1: Action.RTL, 2: Action.LAND, 3: Action.RTL}
 # NAV_DLL_ACT and NAV_RCL_ACT (Failsafe::fromNavDllOrRclActParam); others: no action
 LINK_LOSS = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.DISARM}
 

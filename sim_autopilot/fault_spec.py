@@ -129,6 +129,14 @@ class PacketLoss(_Timed):
     fraction: Fraction
 
 
+class BatteryCritical(_Strict):
+    """The UAV's battery at PX4's critical level from then on: PX4's battery failsafe acts
+    (COM_LOW_BAT_ACT, after COM_FAIL_ACT_T of Hold)."""
+
+    type: Literal["battery_critical"]
+    when: When
+
+
 class PilotTakeover(_Strict):
     """A ground station switches the UAV to this mode (PX4's DO_SET_MODE). Only the auto modes: PX4
     without RC refuses the manual ones, and a pilot on the sticks is not emulated."""
@@ -150,6 +158,7 @@ Fault = Annotated[
     | UgvBrake
     | UgvTurn
     | Gust
+    | BatteryCritical
     | PilotTakeover,
     Field(discriminator="type"),
 ]

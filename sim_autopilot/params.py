@@ -81,6 +81,8 @@ PX4_DEFAULTS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OBL_RC_ACT", 0, _I),
     ParamSpec("COM_OBC_LOSS_T", 5.0),
     ParamSpec("COM_FAIL_ACT_T", 5.0),
+    ParamSpec("COM_LOW_BAT_ACT", 3, _I),
+    ParamSpec("BAT_CRIT_THR", 0.07),
     ParamSpec("COM_DISARM_LAND", 2.0),
     ParamSpec("COM_DISARM_PRFLT", 10.0),
     ParamSpec("COM_SPOOLUP_TIME", 1.0),

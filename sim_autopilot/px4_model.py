@@ -98,6 +98,7 @@ class Px4Multicopter:
         self._manual_control_s: float | None = None  # the latest MANUAL_CONTROL (a MAVLink joystick)
         self._manual_lost_at_arming = True
         self._hold_target_ned_m: np.ndarray | None = None
+        self.battery_critical_s: float | None = None  # when its battery went critical (a fault)
         # faults (world.py): what its estimate is off by on top. An EKF reset moves the local frame and
         # nothing held in it: in an auto mode PX4 re-projects the navigator's global setpoint every cycle
         # (FlightTaskAuto's reset handler only re-seeds its smoothing), so Hold flies the reset's delta
@@ -405,6 +406,9 @@ class Px4Multicopter:
             and self.mode is not FlightMode.LAND
         ):
             out.append(dll)
+        battery = self._battery_action()
+        if battery is not None:
+            out.append(battery)
         rcl = failsafe.LINK_LOSS.get(int(p["NAV_RCL_ACT"]), failsafe.Action.NONE)
         if (
             rcl
@@ -416,9 +420,30 @@ class Px4Multicopter:
             out.append(rcl)
         return out
 
+    def battery_critical(self) -> None:
+        """The battery at its critical level from now on (a battery_critical fault)."""
+        if self.battery_critical_s is None:
+            self.battery_critical_s = self._t
+            self._say(Severity.EMERGENCY, "Critical battery")
+
+    def _battery_action(self) -> failsafe.Action | None:
+        """At a critical battery, COM_LOW_BAT_ACT's action, deferred: Hold for COM_FAIL_ACT_T first
+        (failsafe.py's BATTERY_CRITICAL). None: only a warning."""
+        p, since = self.params, self.battery_critical_s
+        action = failsafe.BATTERY_CRITICAL.get(int(p["COM_LOW_BAT_ACT"])) if since is not None else None
+        if action is None:
+            return None
+        delay_s = p["COM_FAIL_ACT_T"]
+        return failsafe.Action.HOLD if delay_s > 0.1 and self._t - since < delay_s else action
+
     def _engage(self, action: failsafe.Action) -> None:
         self._failsafe_action = action
-        self._say(Severity.CRITICAL, "Failsafe activated")
+        delaying = action is failsafe.Action.HOLD and self._battery_action() is failsafe.Action.HOLD
+        hold_s = self.params["COM_FAIL_ACT_T"]
+        self._say(
+            Severity.CRITICAL,
+            f"Failsafe activated: entering Hold for {hold_s:g} seconds" if delaying else "Failsafe activated",
+        )
         if action in (failsafe.Action.DISARM, failsafe.Action.TERMINATE):  # the motors stop, in the air
             self._disarm("Failsafe: motors stopped" if action is failsafe.Action.TERMINATE else "Disarmed")
             return

@@ -188,6 +188,8 @@ class World:
             fault = fired.fault
             if fault.type == "pilot_takeover" and own_uav:
                 self.uav.set_mode(TAKEOVER_MODES[fault.mode])
+            elif fault.type == "battery_critical" and own_uav:
+                self.uav.battery_critical()
             elif fault.type == "ugv_brake":
                 self.ugv.brake(fault.decel_m_s2)
         self.ugv.turn_rad_s = f.ugv_turn_rad_s(t)

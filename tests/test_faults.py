@@ -32,7 +32,7 @@ from sim_autopilot.world_file import parse_world
 
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 
-# the issue's own examples, for the types built so far
+# the issue's own examples, for the types built so far (false_marker is not)
 EXAMPLES = [
     {"type": "camera_freeze", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
     {"type": "camera_black", "when": {"after_liftoff_s": 25.0}, "duration_s": 0.5},
@@ -58,6 +58,7 @@ EXAMPLES = [
     {"type": "ugv_brake", "when": {"below_height_m": 2.0}, "decel_m_s2": 2.0},
     {"type": "ugv_turn", "when": {"below_height_m": 2.0}, "rate_deg_s": 20.0, "duration_s": 4.0},
     {"type": "gust", "when": {"below_height_m": 1.5}, "north_m_s": 3.0, "east_m_s": 0.0, "duration_s": 1.5},
+    {"type": "battery_critical", "when": {"below_height_m": 4.0}},
     {"type": "pilot_takeover", "when": {"below_height_m": 3.0}, "mode": "AUTO.LOITER"},
 ]
 

@@ -24,7 +24,7 @@ TAKEOFF_LAND = ROOT / "missions" / "takeoff_land.yaml"
 PX4_DEFAULTS = {
     "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_RC_IN_MODE": 1, "COM_RCL_EXCEPT": 0, "NAV_RCL_ACT": 2,
     "NAV_DLL_ACT": 0, "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_DN": 1.5, "MPC_LAND_SPEED": 0.7,
-    "LNDMC_XY_VEL_MAX": 1.5, "LNDMC_Z_VEL_MAX": 0.25, "COM_DISARM_LAND": 2.0,
+    "LNDMC_XY_VEL_MAX": 1.5, "LNDMC_Z_VEL_MAX": 0.25, "COM_DISARM_LAND": 2.0, "COM_LOW_BAT_ACT": 3,
 }  # fmt: skip
 
 
@@ -74,12 +74,13 @@ def test_dangerous_failsafe_actions_and_detector_settings_are_named_with_their_f
     needs = Needs.of(_mission())
     bad = {
         **PX4_DEFAULTS, "COM_OBL_RC_ACT": 7, "COM_OF_LOSS_T": 5.0, "COM_DISARM_LAND": -1.0,
-        "LNDMC_Z_VEL_MAX": 0.7, "MPC_Z_VEL_MAX_DN": 0.5,
+        "LNDMC_Z_VEL_MAX": 0.7, "MPC_Z_VEL_MAX_DN": 0.5, "COM_LOW_BAT_ACT": 2,
     }  # fmt: skip
     findings = {f.name: f for f in assess(bad, needs)}
     assert findings["COM_OBL_RC_ACT"].recommended == 5 and "falls" in findings["COM_OBL_RC_ACT"].says
     assert findings["COM_OF_LOSS_T"].recommended == 1.0
     assert findings["COM_DISARM_LAND"].recommended == 2.0
+    assert findings["COM_LOW_BAT_ACT"].recommended == 3 and "lands there" in findings["COM_LOW_BAT_ACT"].says
     # the landing's 0.3 m/s press and AUTO.LAND's 0.7 m/s are under 1.1 x 0.7: PX4 would lower it
     # itself (to the slower / 1.2), so said and set, not blocking
     assert not findings["LNDMC_Z_VEL_MAX"].blocking

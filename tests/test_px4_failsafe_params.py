@@ -10,6 +10,7 @@ import math
 import pytest
 from sim_helpers import airborne, height_m, run_until, stream, texts, world
 
+from sim_autopilot.mavlink.telemetry import TelemetryEncoder
 from sim_autopilot.modes import CommandResult, FlightMode
 
 DECK_2_M_S = {"start": {"at_s": 0.0}, "segments": [{"type": "constant", "speed_m_s": 2.0, "duration_s": 600}]}
@@ -169,3 +170,39 @@ def test_the_land_detector_never_fires_on_a_deck_faster_than_lndmc_xy_vel_max():
         assert math.hypot(*w.uav.est.vel_ned_m_s[:2]) > 1.8  # riding the deck
         results[limit] = w.uav.landed
     assert results == {1.5: False, 3.0: True}
+
+
+@pytest.mark.parametrize(
+    ("value", "then"),
+    [(3, FlightMode.RTL), (1, FlightMode.RTL), (2, FlightMode.LAND), (0, None)],
+)
+def test_a_critical_battery_holds_com_fail_act_t_then_flies_what_com_low_bat_act_names(value, then):
+    """As PX4 SITL (main of 2025-02) did with its battery drained in OFFBOARD: "Critical battery",
+    "Failsafe activated: entering Hold for 5 seconds", Hold, then Return (COM_LOW_BAT_ACT 3, its
+    default); 0 only warns."""
+    w = airborne(world(uav={"params": {"COM_LOW_BAT_ACT": value}}), 5.0)
+    _offboard(w)
+    texts(w)
+    w.uav.battery_critical()
+    stream(w, 0.2)
+    said = texts(w)
+    assert "Critical battery" in said
+    if then is None:
+        stream(w, 6.0)
+        assert w.uav.nav_mode is FlightMode.OFFBOARD and not any("Failsafe" in t for t in said + texts(w))
+        return
+    assert w.uav.nav_mode is FlightMode.HOLD and "Failsafe activated: entering Hold for 5 seconds" in said
+    stream(w, 4.5)
+    assert w.uav.nav_mode is FlightMode.HOLD and height_m(w) == pytest.approx(5.0, abs=0.4)
+    stream(w, 0.6)
+    assert w.uav.nav_mode is then and "Failsafe activated" in texts(w)
+
+
+def test_a_critical_battery_without_a_delay_acts_at_once_and_is_reported_at_the_critical_level():
+    w = airborne(world(uav={"params": {"COM_FAIL_ACT_T": 0.0}}), 5.0)
+    enc = TelemetryEncoder(w.uav, 1, 2, w.home, w.uav.origin_ned_m, 0.0)
+    assert enc.battery_remaining(w.time_s) > 90
+    w.uav.battery_critical()
+    w.run_for(0.1)
+    assert w.uav.nav_mode is FlightMode.RTL
+    assert enc.battery_remaining(w.time_s) == 7  # BAT_CRIT_THR 0.07

@@ -98,7 +98,11 @@ class TelemetryEncoder:
         )
 
     def battery_remaining(self, t_s: float) -> int:
-        return max(0, 100 - int(t_s / 36.0))  # about an hour of battery
+        """About an hour of battery; a battery_critical fault: at PX4's critical level (BAT_CRIT_THR)."""
+        remaining = max(0, 100 - int(t_s / 36.0))
+        if getattr(self.model, "battery_critical_s", None) is not None:
+            remaining = min(remaining, round(100 * self.model.params["BAT_CRIT_THR"]))
+        return remaining
 
     def voltage_mv(self, t_s: float) -> int:
         return int(16200 - 12 * (100 - self.battery_remaining(t_s)))
