@@ -63,6 +63,11 @@ def _occlusion(rng) -> dict:
             "fraction": _u(rng, 0.2, 1.0)}  # fmt: skip
 
 
+def _false_marker(rng) -> dict:
+    n, e = _direction(rng, rng.uniform(4.5, 10.0))  # from the UGV's start: beyond the acquisition gate
+    return {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": n, "east_m": e}
+
+
 def _jump(rng) -> dict:
     n, e = _direction(rng, rng.uniform(1.0, 5.0))
     return {"type": "gps_jump", "target": "ugv", "when": _below(rng, 2, 6), "north_m": n, "east_m": e,
@@ -118,6 +123,7 @@ FAULTS = {
     "camera_black": (_camera("camera_black"), True),
     "camera_drop": (_camera("camera_drop"), True),
     "occlusion": (_occlusion, True),
+    "false_marker": (_false_marker, True),  # the tag's id on the ground, all flight
     "gps_jump": (_jump, True),
     "ekf_reset": (_reset, True),
     "link_loss": (_link, False),

@@ -72,6 +72,19 @@ class Occlusion(_Timed):
     fraction: Fraction
 
 
+class FalseMarker(_Strict):
+    """A second marker on the ground, all flight long: the landing tag's id (or another), its own
+    size, at (north, east) metres from home (the world frame's origin), flat, in a white border as
+    the deck's marker (of the deck's dictionary, without a nested marker). No trigger: it is there
+    from the start."""
+
+    type: Literal["false_marker"]
+    id: Annotated[int, Field(ge=0)] = 16
+    size_m: Annotated[float, Field(gt=0.02, le=5, allow_inf_nan=False)] = 0.4
+    north_m: Metres = 0.0
+    east_m: Metres = 0.0
+
+
 class GpsJump(_Timed):
     """The target's reported position is off by this much (a GPS multipath jump), then back."""
 
@@ -147,7 +160,8 @@ class PilotTakeover(_Strict):
 
 
 Fault = Annotated[
-    CameraFreeze
+    FalseMarker
+    | CameraFreeze
     | CameraBlack
     | CameraDrop
     | Occlusion

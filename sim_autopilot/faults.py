@@ -51,8 +51,8 @@ class Faults:
         elif liftoff_s is not None:
             self._highest_m = max(self._highest_m, height_m)
         for fault in list(self._pending):
-            w = fault.when
-            due = (
+            w = getattr(fault, "when", None)
+            due = w is None or (
                 (w.at_s is not None and t_s >= w.at_s)
                 or (
                     w.after_liftoff_s is not None

@@ -55,6 +55,9 @@ class Loop:
     # (PX4 SITL's SIH quadrotor in a 1.5 m/s descent: 0.2-0.3 m/s)
     descent_drift_m_s: tuple[float, float] = (0.0, 0.0)
     vertical_drift_m_s: float = 0.0  # NED down: the UAV drifts off its vertical setpoints so (an EKF's bias)
+    false_markers: list[tuple[float, float]] = field(
+        default_factory=list
+    )  # (n, e) m: the tag's id, on the ground
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
@@ -72,11 +75,15 @@ class Loop:
 
     def _tag(self, t: float) -> TagObservation | None:
         (n, e), _ = self.ugv(t)
-        rel = np.array([n, e, DECK_DOWN_M]) - self.uav_pos
+        if not self.visible(t):
+            return None
+        return self._sighting(t, np.array([n, e, DECK_DOWN_M]))
+
+    def _sighting(self, t: float, point_ned_m: np.ndarray) -> TagObservation | None:
+        """A fix of a marker at ``point_ned_m`` (truth) if it is in the camera's view cone."""
+        rel = point_ned_m - self.uav_pos
         height = rel[2]
         if height <= 0.05 or math.hypot(rel[0], rel[1]) > math.tan(VIEW_HALF_ANGLE_RAD) * height + 0.2:
-            return None
-        if not self.visible(t):
             return None
         noise = self.rng.normal(0, self.noise_m * max(height, 0.3) / 3, 3)
         rel_seen = rel + noise  # local: from the poses held when it is processed (_located)
@@ -105,6 +112,10 @@ class Loop:
                 tag = self._tag(t)
                 if tag is not None:
                     self.pending.append(tag)
+                for n_m, e_m in self.false_markers:  # the same id, lying on the ground
+                    fake = self._sighting(t, np.array([n_m, e_m, 0.0]))
+                    if fake is not None:
+                        self.pending.append(fake)
             ready = [o for o in self.pending if o.capture_time_s + self.latency_s <= t]
             self.pending = [o for o in self.pending if o not in ready]
             tags = tuple(o for o in map(self._located, ready) if o is not None)  # on the poses held by now

@@ -32,8 +32,9 @@ from sim_autopilot.world_file import parse_world
 
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 
-# the issue's own examples, for the types built so far (false_marker is not)
+# the issue's own examples
 EXAMPLES = [
+    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0},
     {"type": "camera_freeze", "when": {"below_height_m": 2.0}, "duration_s": 1.0},
     {"type": "camera_black", "when": {"after_liftoff_s": 25.0}, "duration_s": 0.5},
     {"type": "camera_drop", "when": {"below_height_m": 3.0}, "duration_s": 1.0},
@@ -79,11 +80,48 @@ def test_the_issues_examples_parse():
         ({"type": "gust", "when": {"at_s": 1}, "duration_s": float("nan")}, "duration_s"),
         ({"type": "pilot_takeover", "when": {"at_s": 1}, "mode": "MANUAL"}, "mode"),
         ({"type": "pilot_takeover", "when": {"at_s": 1}, "mode": "POSCTL"}, "mode"),  # no RC: refused
+        ({"type": "false_marker", "size_m": 0.0}, "faults.0.false_marker.size_m"),
+        ({"type": "false_marker", "when": {"at_s": 1}}, "faults.0.false_marker.when"),  # all flight: none
+        (
+            {"type": "packet_loss", "target": "uav", "when": {"at_s": 1}, "duration_s": 1, "fraction": 0},
+            "fraction",
+        ),
+        ({"type": "battery_critical"}, "faults.0.battery_critical.when"),
     ],
 )
 def test_bad_faults_are_refused_by_name(fault, said):
     with pytest.raises(WorldFileError, match=said):
         parse_world({"faults": [fault]})
+
+
+def test_a_false_marker_lies_on_the_ground_and_the_detector_keeps_the_one_where_the_tag_should_be():
+    fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -2.0, "east_m": 2.0}
+    w = world(seed=1, ugv={"motion": None, "start": {"north_m": 0.0}}, faults=[fake])
+    w.run_for(0.05)
+    assert _fired(w, "false_marker") == 0.0  # there from the start, no trigger
+    mn, me, md = w.marker_ned_m()
+    pose_uav(w, -1.0, 1.0, 6.0, 0.0, 0.0, 0.0)  # between the deck and it: both in view
+    frame, cam, r = w.camera.capture(), w.camera.pose(), w.camera.renderer
+    for point in ((mn, me, md), (-2.0, 2.0, 0.0)):
+        u, v, _ = r.project(cam, np.array(point))
+        (found,) = [
+            d for d in detector(roi=False).detect(frame.image, None, np.array([u, v])) if d.marker_id == 16
+        ]
+        assert np.hypot(*(found.corners_px.mean(axis=0) - (u, v))) < 3.0  # that one, of the two
+    plain = world(seed=1, ugv={"motion": None, "start": {"north_m": 0.0}})
+    pose_uav(plain, -1.0, 1.0, 6.0, 0.0, 0.0, 0.0)
+    u, v, _ = r.project(cam, np.array((-2.0, 2.0, 0.0)))
+    found = [d for d in detector(roi=False).detect(plain.camera.capture().image, None, np.array([u, v]))]
+    assert all(np.hypot(*(d.corners_px.mean(axis=0) - (u, v))) > 50 for d in found)  # no fault: nothing there
+
+
+def test_a_false_marker_on_the_ground_is_never_chased():
+    motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
+    fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0}
+    report = run_trial(
+        parse_world({"seed": 2, "ugv": {"motion": motion}, "faults": [fake]}), load_mission(MISSION)
+    )
+    assert report["uav"]["outcome"] == "landed_on_deck" and report["metrics"]["touchdown_error_m"] < 0.1
 
 
 def _fired(w, kind):
@@ -352,7 +390,7 @@ def test_the_outcome_of_a_flight(touchdowns, grounded, on_deck, away, expected):
 
 
 def test_the_report_names_the_outcome_and_every_fault_with_when_it_fired():
-    w = airborne(world(faults=EXAMPLES[:2]))
+    w = airborne(world(faults=EXAMPLES[1:3]))
     report = w.recorder.report()
     assert report["uav"]["outcome"] == "hovering"
     assert [f["type"] for f in report["faults"]] == ["camera_freeze", "camera_black"]

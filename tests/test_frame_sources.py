@@ -207,9 +207,9 @@ async def test_pipeline_detects_off_the_event_loop_and_uses_the_pose_at_capture_
     threads = set()
     original = det.detect
 
-    def spy(image, search_box=None):
+    def spy(image, search_box=None, prefer_px=None):
         threads.add(threading.current_thread().name)
-        return original(image, search_box)
+        return original(image, search_box, prefer_px)
 
     det.detect = spy
     pipeline = VisionPipeline(det, CameraMount(), poses)

@@ -953,3 +953,47 @@ def test_a_descent_that_stays_out_of_the_cone_goes_around_not_hovers_to_the_time
 def test_the_paper_preset_descends_regardless_of_the_error():
     p = preset("paper")
     assert p.descent_cone_per_m == 0.0 and p.descent_pause_error_m >= 100.0
+
+
+def test_a_fix_that_may_not_start_a_track_joins_one_but_never_starts_or_restarts_it():
+    kf = KalmanTracker(0.25, 0.02, 0.1, 5, 1.0, 13.82, 5, 0.2, 0.5)
+    assert kf.update(0.0, 5.0, 5.0, may_start=False).value == "rejected" and kf.t is None
+    for i in range(10):
+        kf.update(0.1 * i, 0.04 * i, 0.0)  # a track at 0.4 m/s north
+    assert kf.update(1.0, 0.4, 0.0, may_start=False).value == "fused"
+    for i in range(10):  # off it, far: rejected every time, never a new track from them
+        assert kf.update(1.1 + 0.1 * i, 6.0, 6.0, may_start=False).value == "rejected"
+    assert abs(kf.pn) < 1.0
+    results = [kf.update(2.2 + 0.1 * i, 6.0, 6.0).value for i in range(5)]  # as may-start: the 5th restarts
+    assert results[-1] == "reinit" and kf.pn == pytest.approx(6.0, abs=0.1)
+
+
+@pytest.mark.parametrize("where", [(-8.0, 17.0), (4.0, 3.0)])
+def test_a_second_marker_with_the_tags_id_on_the_ground_is_never_chased(where):
+    """One under the UAV's start (seen before the deck) and one beside the UGV's track: fixes far from
+    the UGV's reported deck start no track; the landing ends on the deck. With the gate off, the
+    marker seen first is chased."""
+    loop = Loop(preset("default"), straight(0.4), seed=1, false_markers=[where])
+    loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    assert loop.core.estimator.stats["rejected"] > 0
+    assert [o for o in loop.log if o.note and "no new track from it" in o.note]
+    if where == (-8.0, 17.0):
+        chased = Loop(preset("default", acquire_gate_m=1e6), straight(0.4), seed=1, false_markers=[where])
+        chased.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+        assert not (chased.log[-1].phase is Phase.DONE and getattr(chased, "touchdown_error_m", 9) < 0.1)
+
+
+def test_a_marker_lying_still_near_a_moving_ugv_is_dropped_once_its_velocity_disagrees():
+    """Within the acquisition gate of the UGV's GPS and seen first (on the UAV's way in): its track
+    starts, converges at about 0 m/s while the UGV reports 0.4, and is dropped; the landing ends on
+    the deck. With the check off, the landing chases it (and aborts)."""
+    where = [(2.0, 3.0)]
+    loop = Loop(preset("default"), straight(0.4), seed=1, false_markers=where)
+    loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+    assert any("not its deck" in tr.reason for tr in loop.core.transitions)
+    off = preset("default", track_velocity_mismatch_m_s=1e6)
+    chased = Loop(off, straight(0.4), seed=1, false_markers=where)
+    chased.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert not (chased.log[-1].phase is Phase.DONE and getattr(chased, "touchdown_error_m", 9) < 0.1)

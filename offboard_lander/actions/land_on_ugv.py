@@ -39,6 +39,7 @@ from .common import StaleWatch, Ticker, landed_and_disarmed, start_offboard, zer
 
 log = logging.getLogger(__name__)
 NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON)  # what counts towards a camera outage
+TRACK_PREDICTION_RADIUS_M = 1.0  # the tag expected this close to the landing's converged track
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +69,22 @@ def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> Ug
     p = ugv.position
     n, e, d = local_ned_m(uav.origin, p.lat_deg, p.lon_deg, p.alt_amsl_m)
     return UgvReport(ugv.t_s, (n, e, d - deck_height_m), ugv.vel_ned_m_s)
+
+
+def _tag_prediction(
+    last: LandingOutput | None, report: UgvReport, t_s: float, p: LandingParams
+) -> TagPrediction | None:
+    """Where the camera should find the tag: on the landing's converged track, within
+    TRACK_PREDICTION_RADIUS_M (a UGV GPS jump does not move it); else at the UGV's fresh reported
+    deck, within ``tag_search_radius_m``; else nowhere in particular (None)."""
+    est = last.estimate if last is not None else None
+    if est is not None and est.converged:
+        dt = t_s - est.t_s
+        at = (est.pos_ne_m[0] + est.vel_ne_m_s[0] * dt, est.pos_ne_m[1] + est.vel_ne_m_s[1] * dt)
+        return TagPrediction((*at, report.deck_ned_m[2]), TRACK_PREDICTION_RADIUS_M)
+    if t_s - report.t_s <= p.ugv_stale_s:  # stale, it points nowhere useful
+        return TagPrediction(report.deck_ned_m, p.tag_search_radius_m)
+    return None
 
 
 def _core_state(st: VehicleState) -> UavState:
@@ -114,6 +131,7 @@ async def land_on_ugv(
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         deadline = clock.now() + cfg.timeout_s
         await start_offboard(uav, clock, uav.state().yaw_rad)
+        out: LandingOutput | None = None
         while True:
             st = uav.state()
             stale.check(st)
@@ -122,9 +140,7 @@ async def land_on_ugv(
             vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, pose_ned_m))
             ugv_st = ugv.state()
             report = ugv_report(st, ugv_st, cfg.deck_height_m)
-            fresh = st.t_s - report.t_s <= cfg.params.ugv_stale_s  # stale, it points nowhere useful:
-            prediction = TagPrediction(report.deck_ned_m, cfg.params.tag_search_radius_m) if fresh else None
-            vision.expect(prediction)  # None: the whole frame is searched
+            vision.expect(_tag_prediction(out, report, st.t_s, cfg.params))  # None: the whole frame
             tags = tuple(inbox)
             inbox.clear()
             inputs = LandingInputs(uav_st, report, tags)

@@ -171,6 +171,7 @@ class LandingCore:
         self._pending: Transition | None = None
         self._notes: list[str] = []  # for this tick's output
         self._ugv_stale_since: float | None = None
+        self._ugv_report: UgvReport | None = None  # this step's
         self._yaw_sp_rad: float | None = None  # the yaw setpoint, from the first step's yaw
         self._yaw_t: float | None = None
         p = params
@@ -212,11 +213,15 @@ class LandingCore:
                 + p.kalman_meas_sigma_per_m * max(tag.rel_ned_m[2], 0.0)
                 + p.kalman_meas_sigma_off_axis * tag.horizontal_distance_m
             )
-            result = self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma)
+            far = self._far_from_ugv(tag, t)
+            result = self.estimator.update(stamp, tag.local_ned_m[0], tag.local_ned_m[1], sigma, not far)
             if result is FixResult.REJECTED:  # an outlier: not a sighting at all (nor a deck height)
                 if self._rejections_unsaid == 0 and t - self._rejections_said_t >= REJECTIONS_SAID_EVERY_S:
                     when = f"tag fix at {tag.capture_time_s:.2f} s"
-                    self._say(f"{when} rejected: off the track (innovation gate)")
+                    why = "off the track (innovation gate)" if self.estimator.t is not None else "no track"
+                    if far:
+                        why += f", {far:.1f} m from the UGV's reported deck: no new track from it"
+                    self._say(f"{when} rejected: {why}")
                     self._rejections_said_t = t
                 else:  # said with the count, at most once every REJECTIONS_SAID_EVERY_S
                     self._rejections_unsaid += 1
@@ -240,6 +245,14 @@ class LandingCore:
                 self._prev_err = (stamp, err)
             self._last_tag = tag
             self._tag_t = tag.capture_time_s
+
+    def _far_from_ugv(self, tag: TagObservation, t: float) -> float:
+        """How far the fix is from the UGV's fresh reported deck, if beyond ``acquire_gate_m`` (else 0)."""
+        ugv = self._ugv_report
+        if ugv is None or self._ugv_stale(t, ugv):
+            return 0.0
+        d = math.hypot(tag.local_ned_m[0] - ugv.deck_ned_m[0], tag.local_ned_m[1] - ugv.deck_ned_m[1])
+        return d if d > self.p.acquire_gate_m else 0.0
 
     def _follow_frame(self, uav: UavState) -> UavState:
         """Follow a jump of the UAV's local frame: PX4 shifts its local position when its EKF resets
@@ -351,6 +364,7 @@ class LandingCore:
             uav = dataclasses.replace(uav, vel_ned_m_s=(vn - bn, ve - be, vd))
         if uav is not inputs.uav:
             inputs = dataclasses.replace(inputs, uav=uav)
+        self._ugv_report = inputs.ugv
         for tag in sorted(inputs.tags, key=lambda o: o.capture_time_s):
             self._ingest(tag, t_s)
         self._say_rejections(t_s)
@@ -568,6 +582,17 @@ class LandingCore:
         p, uav = self.p, inputs.uav
         if est is not None and est.converged and self._elapsed(t) >= p.min_estimate_s:
             v = est.vel_ne_m_s
+            said = self._ugv_velocity_ne(t, inputs.ugv)
+            if (
+                said is not None
+                and math.hypot(v[0] - said[0], v[1] - said[1]) > p.track_velocity_mismatch_m_s
+            ):
+                self.estimator.reset()  # a second marker with the tag's id, lying still beside a moving UGV
+                self._go(t, Phase.SEARCH, (
+                    f"the tag's track moves at ({v[0]:+.2f}, {v[1]:+.2f}) m/s, the UGV reports "
+                    f"({said[0]:+.2f}, {said[1]:+.2f}): not its deck, the track dropped"
+                ))  # fmt: skip
+                return self._on_search(t, inputs, None)
             why = f"UGV velocity ({v[0]:+.2f}, {v[1]:+.2f}) m/s converged (+-{est.vel_sigma_m_s:.3f})"
             self._go(t, Phase.FOLLOW, f"{why} after {est.samples} samples")
             self._href = self._height(uav)

@@ -166,6 +166,7 @@ class KalmanTracker:
         self._rejected: list[tuple] = []  # the fixes rejected in a row
         self._start_vel: tuple[float, float, float] | None = None  # a restarted track's (vn, ve, p11)
         self._off_gate = 0  # the fixes in a row that passed the gate only on its floor
+        self._may_start = True  # the fix being fused may start a track
 
     # -- the filter on floats -------------------------------------------------------------------------
     def _state(self) -> tuple | None:
@@ -285,6 +286,8 @@ class KalmanTracker:
         return FixResult.FUSED
 
     def _reject(self, m: tuple) -> FixResult:
+        if not self._may_start:  # off the track, and it may not restart one either
+            return FixResult.REJECTED
         self._rejected.append(m)
         if len(self._rejected) < self.gate_reinit_fixes:
             return FixResult.REJECTED
@@ -297,10 +300,15 @@ class KalmanTracker:
             self._fuse(f)
         return FixResult.REINIT
 
-    def update(self, t_s: float, north_m: float, east_m: float, meas_sigma_m: float | None = None
-               ) -> FixResult:  # fmt: skip
-        """A tag fix (local NED, m) captured at ``t_s``, in any order within the history."""
+    def update(self, t_s: float, north_m: float, east_m: float, meas_sigma_m: float | None = None,
+               may_start: bool = True) -> FixResult:  # fmt: skip
+        """A tag fix (local NED, m) captured at ``t_s``, in any order within the history.
+        ``may_start`` False: it may join the track, never start one (a first fix, or a restart)."""
         r = self.r if meas_sigma_m is None else meas_sigma_m**2
+        if not may_start and self.t is None:
+            self.stats[FixResult.REJECTED.value] += 1
+            return FixResult.REJECTED
+        self._may_start = may_start
         result = self._fuse((t_s, _POS, north_m, east_m, r))
         self.stats[result.value] += 1
         return result

@@ -92,6 +92,13 @@ class LandingParams(BaseModel):
     kalman_gate_sigma_floor_m: NonNeg = 0.2
     kalman_gate_reinit_fixes: Annotated[int, Field(ge=1)] = 5  # this many rejected in a row: a new track
     kalman_reinit_vel_sigma_m_s: Pos = 0.5  # ... keeping the velocity, with this added to its 1-sigma
+    # a fix farther than this from where the UGV says its deck is (a fresh report) may join the
+    # track, never start one: a second marker with the tag's id elsewhere is never chased (the
+    # GPS of both vehicles: 1-3 m apart; a UGV GPS jump once the tag is tracked changes nothing)
+    acquire_gate_m: Pos = 4.0
+    # ... and a converged track whose velocity is this far from the UGV's fresh reported one is not
+    # the deck's (a marker lying still beside a moving UGV): dropped, the search goes on
+    track_velocity_mismatch_m_s: Pos = 0.25
     frame_jump_m: Pos = 0.25  # the UAV's position off its velocity by this in one sample: its frame jumped
     # (an EKF reset) ... judged only across samples this close in time: a state 0.2 s late comes 0.21 s
     # after the one before it (dead reckoning over 0.3 s at 3 m/s^2: 3 cm off)

@@ -104,9 +104,11 @@ class MarkerDetector:
         box: tuple[int, int, int, int] | None,
         min_side_px: float = 0.0,
         tracked: bool = False,
+        prefer_px: np.ndarray | None = None,
     ) -> dict[int, np.ndarray]:
         """Markers with a side of at least ``min_side_px`` in ``box``; ``tracked``: a marker seen in
-        the last frame, searched with one adaptive-threshold window only."""
+        the last frame, searched with one adaptive-threshold window only. Of two markers with one id,
+        the one nearest ``prefer_px`` (where the tag should be), else the first OpenCV lists."""
         x0, y0 = (box[0], box[1]) if box else (0, 0)
         img = gray[box[1] : box[3], box[0] : box[2]] if box else gray
         p = self._params
@@ -120,10 +122,15 @@ class MarkerDetector:
         if ids is None:
             return found
         offset = np.array([x0, y0], dtype=np.float32)
-        for raw_id, c in zip(ids.ravel(), corners, strict=True):
+        for raw_id, raw in zip(ids.ravel(), corners, strict=True):
             mid = int(raw_id)
-            if mid in self.table.sizes_m and mid not in found:
-                found[mid] = c.reshape(4, 2) + offset
+            if mid not in self.table.sizes_m:
+                continue
+            c = raw.reshape(4, 2) + offset
+            if mid not in found or (
+                prefer_px is not None and _off(c, prefer_px) < _off(found[mid], prefer_px)
+            ):
+                found[mid] = c
         return found
 
     def _box_around(self, corners: np.ndarray, growth: float, shape) -> tuple[int, int, int, int]:
@@ -188,9 +195,14 @@ class MarkerDetector:
         return self.roi_tracking and self._roi is not None
 
     def detect(
-        self, image: np.ndarray, search_box: tuple[int, int, int, int] | None = None
+        self,
+        image: np.ndarray,
+        search_box: tuple[int, int, int, int] | None = None,
+        prefer_px: np.ndarray | None = None,
     ) -> list[MarkerDetection]:
-        """All known markers in the frame, each with its pose (camera frame).
+        """All known markers in the frame, each with its pose (camera frame); of two with one id,
+        the one nearest ``prefer_px``, the pixel where the tag should be (a second marker with the
+        tag's id elsewhere is not the deck's).
 
         The region around the last detection is searched first. Without one, or when it misses,
         ``search_box`` (x0, y0, x1, y1) limits the search to where the tag is expected
@@ -202,10 +214,10 @@ class MarkerDetector:
             found = self._track(gray)
             self.stats["roi_hit" if found else "roi_miss"] += 1
         if not found and search_box is None:
-            found = self._detect_in(gray, None)
+            found = self._detect_in(gray, None, prefer_px=prefer_px)
             self.stats["full_frame"] += 1
         elif not found and search_box[2] > search_box[0] and search_box[3] > search_box[1]:
-            found = self._detect_in(gray, search_box)
+            found = self._detect_in(gray, search_box, prefer_px=prefer_px)
             self.stats["predicted_box"] += 1
         self._outer_of_nested(gray, found)
         detections = [self.pose(mid, c, gray.shape) for mid, c in found.items()]
@@ -235,6 +247,11 @@ class MarkerDetector:
         err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img_pts) ** 2, axis=1))))
         side = float(np.mean(np.linalg.norm(np.roll(img_pts, -1, axis=0) - img_pts, axis=1)))
         return MarkerDetection(marker_id, s, corners, tvec.ravel(), err, side, _fully_visible(img_pts, shape))
+
+
+def _off(corners_px: np.ndarray, px: np.ndarray) -> float:
+    """How far a marker's centre is from ``px`` (pixels)."""
+    return float(np.linalg.norm(corners_px.mean(axis=0) - px))
 
 
 def _fully_visible(corners_px: np.ndarray, shape, margin_px: float = EDGE_PX) -> bool:

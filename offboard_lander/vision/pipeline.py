@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
@@ -28,7 +29,7 @@ from .detector import (
     reprojection_bound_px,
 )
 from .frames import Frame, FrameSource
-from .prediction import OUT_OF_VIEW, TagPrediction, search_box
+from .prediction import OUT_OF_VIEW, TagPrediction, project_ned, search_box
 from .transform import CameraMount, PoseHistory, TagObservation, observe
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,7 @@ NO_POSE = "no vehicle pose at the capture time"
 OUT_OF_VIEW_REASON = "tag predicted outside the view"
 REPROJECTION_REASON = "marker refused: reprojection error"  # ... "13.9 px over 7.2"
 FULL_SCAN_PERIOD_S = 1.0
+SAME_TAG_M = 0.5  # two markers' positions this close: one tag (the nested pair), farther: two
 FROZEN_REASON = "frozen frame (the same image as the last)"  # a stuck camera, not a tag standing still
 STALL_REASON = "no frame"  # none within the read's timeout: the source may deliver again
 UNDECODABLE_REASON = "undecodable frame"
@@ -91,6 +93,30 @@ class VisionPipeline:
                 return None
         return search_box(self._prediction, pose, self.mount, self.detector.cal)
 
+    def _predicted_px(self, pose) -> np.ndarray | None:
+        """The pixel where the tag should be (None: no prediction, or behind the lens)."""
+        if self._prediction is None or pose is None:
+            return None
+        uv = project_ned(np.array([self._prediction.local_ned_m]), pose, self.mount, self.detector.cal)
+        return None if uv is None else uv[0]
+
+    def _nearest_tag(self, detections: list, pose, capture_time_s: float) -> list:
+        """Of several markers of the landing tag's ids in one frame, those of the one nearest where
+        the tag should be (a second marker with the same id elsewhere is not the deck's): the
+        detections within SAME_TAG_M of the nearest (the nested pair is one tag). Without a
+        prediction, all of them."""
+        if self._prediction is None:
+            return detections
+        want = self._prediction.local_ned_m
+        at = [observe(d, pose, self.mount, capture_time_s).local_ned_m for d in detections]
+        off = [math.hypot(p[0] - want[0], p[1] - want[1]) for p in at]
+        near = at[off.index(min(off))]
+        return [
+            d
+            for d, p in zip(detections, at, strict=True)
+            if math.hypot(p[0] - near[0], p[1] - near[1]) <= SAME_TAG_M
+        ]
+
     def _frozen(self, frame: Frame) -> bool:
         last, self._last_image = self._last_image, frame.image.copy()
         return last is not None and last.shape == frame.image.shape and np.array_equal(last, frame.image)
@@ -99,15 +125,21 @@ class VisionPipeline:
         loop = asyncio.get_running_loop()
         if self._frozen(frame):
             return FrameResult(frame.seq, frame.capture_time_s, None, FROZEN_REASON, 0.0)
-        box = self._search_box(self.poses.at(frame.capture_time_s))
+        seen_from = self.poses.at(frame.capture_time_s)
+        box = self._search_box(seen_from)
         if box == OUT_OF_VIEW and not self.detector.tracking:  # a track is searched all the same
             return FrameResult(frame.seq, frame.capture_time_s, None, OUT_OF_VIEW_REASON, 0.0)
+        prefer = self._predicted_px(seen_from)
         t0 = time.perf_counter()
         if self._executor is None:
-            detections = self.detector.detect(frame.image, box)
+            detections = self.detector.detect(frame.image, box, prefer)
         else:
-            detections = await loop.run_in_executor(self._executor, self.detector.detect, frame.image, box)
+            detect = self.detector.detect
+            detections = await loop.run_in_executor(self._executor, detect, frame.image, box, prefer)
         ms = (time.perf_counter() - t0) * 1000
+        pose = self.poses.at(frame.capture_time_s)  # after the detection: the history has grown
+        if len(detections) > 1 and pose is not None:
+            detections = self._nearest_tag(detections, pose, frame.capture_time_s)
         best = best_detection(detections, *self.reprojection_bound)
         if best is None and detections:
             least = min(detections, key=lambda d: d.reprojection_error_px)
@@ -116,7 +148,6 @@ class VisionPipeline:
             return FrameResult(frame.seq, frame.capture_time_s, None, why, ms)
         if best is None:
             return FrameResult(frame.seq, frame.capture_time_s, None, "no marker", ms)
-        pose = self.poses.at(frame.capture_time_s)  # after the detection: the history has grown
         if pose is None:
             return FrameResult(frame.seq, frame.capture_time_s, None, NO_POSE, ms)
         obs = observe(best, pose, self.mount, frame.capture_time_s)

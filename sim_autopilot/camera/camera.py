@@ -11,7 +11,7 @@ import numpy as np
 
 from ..rotation import cross3
 from .renderer import R_BODY_FROM_CAM, CameraPose, DeckPose, Renderer
-from .scene import make_deck, make_ground
+from .scene import make_deck, make_ground, make_pad
 
 MAX_BLUR_PX = 25.0
 OCCLUDER_GREY = 96  # what covers the marker in an occlusion fault: a flat, mid-dark object
@@ -46,6 +46,12 @@ class DownwardCamera:
         self.spec = world.config.camera
         u = world.config.ugv
         self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
+        self.on_ground = [  # false markers, on the ground all flight
+            (make_pad(u.marker.model_copy(update={"id": f.id, "size_m": f.size_m, "nested": None})),
+             DeckPose(f.north_m, f.east_m, 0.0, 0.0))
+            for f in world.config.faults
+            if f.type == "false_marker"
+        ]  # fmt: skip
         self.mount_offset_m = np.array(self.spec.mount_offset_m)
         self.period_s = 1.0 / self.spec.rate_hz
         self._last_image: np.ndarray | None = None  # what a frozen camera sends again
@@ -90,7 +96,7 @@ class DownwardCamera:
                 return np.zeros((self.spec.height_px, self.spec.width_px), np.uint8)
             if frozen:
                 return self._last_image.copy()  # the same image again, its stamp fresh
-            image = self.renderer.render(cam, deck, motion)
+            image = self.renderer.render(cam, deck, motion, self.on_ground)
             if cover_box is not None:
                 x0, y0, x1, y1 = cover_box
                 image[y0:y1, x0:x1] = OCCLUDER_GREY

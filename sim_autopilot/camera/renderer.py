@@ -9,6 +9,7 @@ motion during the exposure. Frames are greyscale uint8 (what ArUco detection use
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -75,14 +76,14 @@ class Renderer:
             g = cv2.add(g, _tiled(noise[0], n + h, n + w), dtype=cv2.CV_8U)  # saturated: 0..255
         self._ground_noisy = np.ascontiguousarray(g)
 
-    def _plane_homography(self, cam: CameraPose, deck: DeckPose, ppm: float) -> np.ndarray:
-        """Deck texture pixel (col, row, 1) -> image pixel (homogeneous)."""
-        c, s = math.cos(deck.heading_rad), math.sin(deck.heading_rad)
+    def _plane_homography(self, cam: CameraPose, tex: DeckTexture, pose: DeckPose, ppm: float) -> np.ndarray:
+        """Texture pixel (col, row, 1) -> image pixel (homogeneous), for a plate at ``pose``."""
+        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
         fwd = np.array([c, s, 0.0])
         right = np.array([-s, c, 0.0])
-        half_l, half_w = self.deck.length_m / 2, self.deck.width_m / 2
+        half_l, half_w = tex.length_m / 2, tex.width_m / 2
         origin = (
-            np.array([deck.north_m, deck.east_m, deck.down_m]) + half_l * fwd - half_w * right
+            np.array([pose.north_m, pose.east_m, pose.down_m]) + half_l * fwd - half_w * right
         )  # texture (0,0)
         a = right / ppm  # one column to the right
         b = -fwd / ppm  # one row towards the back
@@ -90,19 +91,19 @@ class Renderer:
         m = np.column_stack([r_cam_ned @ a, r_cam_ned @ b, r_cam_ned @ (origin - cam.pos_ned_m)])
         return self.k @ m
 
-    def _deck_bbox(self, cam: CameraPose, deck: DeckPose) -> tuple[int, int, int, int] | None:
-        c, s = math.cos(deck.heading_rad), math.sin(deck.heading_rad)
+    def _bbox(self, cam: CameraPose, tex: DeckTexture, pose: DeckPose) -> tuple[int, int, int, int] | None:
+        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
         pts = []
         for f in (-1, 1):
             for r in (-1, 1):
-                n = deck.north_m + c * f * self.deck.length_m / 2 - s * r * self.deck.width_m / 2
-                e = deck.east_m + s * f * self.deck.length_m / 2 + c * r * self.deck.width_m / 2
-                pts.append(cam.r_ned_cam.T @ (np.array([n, e, deck.down_m]) - cam.pos_ned_m))
+                n = pose.north_m + c * f * tex.length_m / 2 - s * r * tex.width_m / 2
+                e = pose.east_m + s * f * tex.length_m / 2 + c * r * tex.width_m / 2
+                pts.append(cam.r_ned_cam.T @ (np.array([n, e, pose.down_m]) - cam.pos_ned_m))
         pts = np.array(pts)
         w, h = self.spec.width_px, self.spec.height_px
         if (pts[:, 2] <= 0.02).all():
             return None
-        if (pts[:, 2] <= 0.02).any():  # the deck reaches behind the lens: render the whole frame
+        if (pts[:, 2] <= 0.02).any():  # the plate reaches behind the lens: render the whole frame
             return 0, 0, w, h
         uv = (self.k @ pts.T).T
         uv = uv[:, :2] / uv[:, 2:3]
@@ -121,31 +122,50 @@ class Renderer:
         return self._ground_noisy[y : y + h, x : x + w].copy()
 
     def render(
-        self, cam: CameraPose, deck: DeckPose, image_motion_px: tuple[float, float] = (0.0, 0.0)
+        self,
+        cam: CameraPose,
+        deck: DeckPose,
+        image_motion_px: tuple[float, float] = (0.0, 0.0),
+        on_ground: Sequence[tuple[DeckTexture, DeckPose]] = (),
     ) -> np.ndarray:
+        """The ground, the plates lying on it (``on_ground``: a false marker), then the deck."""
         img = self.background(cam)
-        box = self._deck_bbox(cam, deck)
+        for tex, pose in on_ground:
+            self._draw(img, cam, tex, pose, image_motion_px)
+        self._draw(img, cam, self.deck, deck, image_motion_px)
+        return img
+
+    def _draw(
+        self,
+        img: np.ndarray,
+        cam: CameraPose,
+        tex: DeckTexture,
+        pose: DeckPose,
+        motion_px: tuple[float, float],
+    ) -> None:
+        """A plate into the image: warped, blurred by the motion, with the sensor's noise."""
+        box = self._bbox(cam, tex, pose)
         if box is None:
-            return img
+            return
         x0, y0, x1, y1 = box
         depth = float(
-            (cam.r_ned_cam.T @ (np.array([deck.north_m, deck.east_m, deck.down_m]) - cam.pos_ned_m))[2]
+            (cam.r_ned_cam.T @ (np.array([pose.north_m, pose.east_m, pose.down_m]) - cam.pos_ned_m))[2]
         )
         screen_ppm = self.k[0, 0] / max(depth, 0.05)
-        tex, ppm = self.deck.level_for(screen_ppm)
-        h_img = self._plane_homography(cam, deck, ppm)
+        level, ppm = tex.level_for(screen_ppm)
+        h_img = self._plane_homography(cam, tex, pose, ppm)
         shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
         roi = img[y0:y1, x0:x1].copy()  # contiguous, so OpenCV writes into it
         cv2.warpPerspective(
-            tex,
+            level,
             shift @ h_img,
             (x1 - x0, y1 - y0),
             dst=roi,
             flags=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_TRANSPARENT,
         )
-        if math.hypot(*image_motion_px) >= 1.0:
-            roi = cv2.filter2D(roi, -1, _line_kernel(image_motion_px))
+        if math.hypot(*motion_px) >= 1.0:
+            roi = cv2.filter2D(roi, -1, _line_kernel(motion_px))
         if self._noise_parts:
             i = int(self.rng.integers(NOISE_FRAMES))
             if i == self._last_noise:  # a real sensor never gives the same noise twice running
@@ -154,7 +174,6 @@ class Renderer:
             up, down = self._noise_parts[i]
             roi = cv2.subtract(cv2.add(roi, up[y0:y1, x0:x1]), down[y0:y1, x0:x1])
         img[y0:y1, x0:x1] = roi
-        return img
 
     def project(self, cam: CameraPose, point_ned_m: np.ndarray) -> tuple[float, float, float]:
         """(u, v, depth) of a world point."""

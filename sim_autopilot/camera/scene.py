@@ -50,9 +50,19 @@ class DeckTexture:
 
 def make_deck(shape: UgvShapeSpec, marker: MarkerSpec) -> DeckTexture:
     """The top plate: grey, a white square (marker + border), the marker, and the nested marker."""
+    return _plate(shape.length_m, shape.width_m, marker, DECK_GREY)
+
+
+def make_pad(marker: MarkerSpec) -> DeckTexture:
+    """A marker lying on the ground: the white square (marker + border) alone."""
+    side_m = marker.size_m + 2 * marker.border_m
+    return _plate(side_m, side_m, marker, 255)
+
+
+def _plate(length_m: float, width_m: float, marker: MarkerSpec, grey: int) -> DeckTexture:
     ppm = DECK_PX_PER_M
-    h, w = round(shape.length_m * ppm), round(shape.width_m * ppm)
-    img = np.full((h, w), DECK_GREY, np.uint8)
+    h, w = round(length_m * ppm), round(width_m * ppm)
+    img = np.full((h, w), grey, np.uint8)
     d = aruco_dictionary(marker.dictionary)
     cy = h / 2 - marker.offset_forward_m * ppm
     cx = w / 2 + marker.offset_right_m * ppm
@@ -87,7 +97,7 @@ def make_deck(shape: UgvShapeSpec, marker: MarkerSpec) -> DeckTexture:
     levels = [img]
     while min(levels[-1].shape) > 16:
         levels.append(cv2.pyrDown(levels[-1]))
-    return DeckTexture(tuple(levels), shape.length_m, shape.width_m)
+    return DeckTexture(tuple(levels), length_m, width_m)
 
 
 def make_ground(rng: np.random.Generator) -> np.ndarray:
