@@ -58,6 +58,9 @@ class Loop:
     false_markers: list[tuple[float, float]] = field(
         default_factory=list
     )  # (n, e) m: the tag's id, on the ground
+    gps_jumps: list[tuple[float, float, tuple[float, float]]] = field(
+        default_factory=list
+    )  # (from s, to s, (n, e) m)
 
     def __post_init__(self):
         self.core = LandingCore(self.params)
@@ -121,7 +124,9 @@ class Loop:
             tags = tuple(o for o in map(self._located, ready) if o is not None)  # on the poses held by now
             (n, e), (vn, ve) = self.ugv(t)
             if self.report is None or not self.ugv_silent(t):
-                self.report = UgvReport(t, (n + 0.8, e - 0.5, DECK_DOWN_M), (vn, ve, 0.0))  # GPS off by ~1 m
+                jn, je = sum((np.array(j) for t0, t1, j in self.gps_jumps if t0 <= t < t1), np.zeros(2))
+                at = (n + 0.8 + jn, e - 0.5 + je, DECK_DOWN_M)  # GPS off by about 1 m, and any jump
+                self.report = UgvReport(t, at, (vn, ve, 0.0))
             ugv = self.report
             out = self.core.step(LandingInputs(uav, ugv, tags), uav.t_s)  # as the app: on the state's stamp
             self.log.append(out)

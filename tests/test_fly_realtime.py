@@ -199,20 +199,21 @@ async def _online_abort_during_follow_holds_and_lands():
     assert "-> descend" not in fly.output  # it did not go on landing on the UGV
 
 
-async def _telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path):
+async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path):
     world = tmp_path / "loss.yaml"
     world.write_text(
-        "version: 1\nfaults: [{type: link_loss, target: uav, when: {at_s: 20.0}, duration_s: 3.0}]\n"
+        "version: 1\nfaults: [{type: link_loss, target: uav, when: {below_height_m: 1.5}, duration_s: 1.5}]\n"
     )
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
         fly = await Flight(sim, MISSIONS / "land.yaml").start()
         rc = await fly.finish(timeout_s=150)
         await sim.stop()
     assert rc == EXIT_FAILED and "telemetry stale" in fly.output, fly.output
-    assert "emergency" in fly.output
+    assert "move aside of the UGV placed by the camera" in fly.output, fly.output
     report = sim.report
     assert report["uav"]["touchdowns"] and report["uav"]["final_armed"] is False
     assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
+    assert report["uav"]["outcome"] == "landed_on_ground", report["uav"]  # clear of the UGV, never beside it
 
 
 async def _ctrl_c_during_descent_stops_offboard_and_lands():
@@ -230,9 +231,10 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands():
 
 
 async def test_an_online_abort_a_telemetry_loss_and_ctrl_c_each_end_in_a_landing(tmp_path):
-    """An abort during FOLLOW holds and lands; telemetry lost mid-flight fails the action and lands;
+    """An abort during FOLLOW holds and lands; telemetry lost low over the deck fails the action,
+    and the UAV moves aside of the UGV and lands;
     Ctrl-C in the descent stops offboard and lands. A failing one cancels the others."""
     async with asyncio.TaskGroup() as tg:
         tg.create_task(_online_abort_during_follow_holds_and_lands())
-        tg.create_task(_telemetry_loss_mid_flight_fails_the_action_and_lands(tmp_path))
+        tg.create_task(_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path))
         tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from landing_loop import Braking, Loop, straight, turning
+from landing_loop import DT, Braking, Loop, straight, turning
 
 from offboard_lander.fly import LiveStatus
 from offboard_lander.landing.controller import HorizontalPid, vertical_velocity
@@ -997,3 +997,94 @@ def test_a_marker_lying_still_near_a_moving_ugv_is_dropped_once_its_velocity_dis
     chased = Loop(off, straight(0.4), seed=1, false_markers=where)
     chased.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert not (chased.log[-1].phase is Phase.DONE and getattr(chased, "touchdown_error_m", 9) < 0.1)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_it_never_descends_without_a_fresh_tag_fix_above_the_blind_segment(seed):
+    """The tag comes and goes (dropouts of 0.1-1.5 s): every command to go down above
+    blind_height_m is given with a fresh fix; below it, for at most blind_max_s."""
+    rng = np.random.default_rng(seed)
+    gaps = [(t, t + rng.uniform(0.1, 1.5)) for t in np.cumsum(rng.uniform(0.5, 3.0, 60))]
+    loop = Loop(
+        preset("default"), straight(0.4), seed=seed, visible=lambda t: not any(a <= t < b for a, b in gaps)
+    )
+    loop.run(200, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    p = loop.core.p
+    down = [o for o in loop.log if o.vel_ned_m_s[2] > 0.02 and o.phase is not Phase.DONE]
+    assert down, "it never descended"
+    high = [o for o in down if o.height_m is None or o.height_m > p.blind_height_m]
+    assert all(o.tag_fresh for o in high), [(o.t_s, o.phase, o.height_m) for o in high if not o.tag_fresh][:5]
+    blind = [
+        o.t_s for o in down if not o.tag_fresh and o.height_m is not None and o.height_m <= p.blind_height_m
+    ]
+    runs = np.split(np.array(blind), np.where(np.diff(blind) > 0.015)[0] + 1) if blind else []
+    assert all(r[-1] - r[0] <= p.blind_max_s + 0.02 for r in runs)
+
+
+def test_a_ugv_gps_jump_in_search_is_a_bounded_detour_and_once_tracked_changes_nothing():
+    jump = (5.0, 0.0)
+
+    def fly(loop: Loop) -> list[np.ndarray]:
+        path = []
+
+        def watch(o):
+            path.append(loop.uav_pos[:2].copy())
+            return o.phase in (Phase.DONE, Phase.ABORT)
+
+        loop.run(150, until=watch)
+        return path
+
+    search = Loop(preset("default"), straight(0.4), seed=1, gps_jumps=[(1.0, 4.0, jump)])
+    plain = Loop(preset("default"), straight(0.4), seed=1)
+    detour = [np.hypot(*(a - b)) for a, b in zip(fly(search), fly(plain), strict=False)]
+    assert search.log[-1].phase is Phase.DONE and search.touchdown_error_m < 0.1
+    assert (
+        search.core.transitions[0].new is Phase.ESTIMATE and search.core.transitions[0].t_s > 4.0
+    )  # in SEARCH
+    assert 0.5 < max(detour) < math.hypot(*jump) + 0.5  # towards the jumped report, no farther than it
+
+    def jumped(loop: Loop, t_s: float) -> None:
+        loop.gps_jumps.append((t_s, t_s + 3.0, jump))
+
+    tracked, t_jump = _follow_then(preset("default"), jumped)
+    assert tracked.log[-1].phase is Phase.DONE and tracked.touchdown_error_m < 0.1
+    assert _max_command_step(tracked, t_jump - 0.05, t_jump + 3.0, horizontal=True) < 0.15  # no dash
+
+
+def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_if_it_stays_out():
+    """A push 0.75 m off the deck at 1.5 m: while the error it sees is out of the cone no command goes
+    down, and the height holds till it is back inside; held out longer than descent_pause_max_s
+    (a wind it cannot beat), the descent is given up upward: it climbs back to the follow altitude
+    before it follows again."""
+    loop = Loop(preset("default"), straight(0.4), seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 1.5)
+    loop.vel[1] += 2.5  # a gust's kick: 2.5 m/s east, decaying in tau (0.3 s): 0.75 m
+    t_push, h_push = loop.t, loop.log[-1].height_m
+    out = loop.run(20, until=lambda o: o.t_s > t_push + 0.1 and math.hypot(*o.error_ne_m) < 0.1)
+    p = loop.core.p
+
+    def cone_m(h: float) -> float:
+        return min(p.descent_pause_error_m, max(p.descent_cone_floor_m, p.descent_cone_per_m * h))
+
+    after = [o for o in loop.log if t_push <= o.t_s < out.t_s]
+    outside = [o for o in after if math.hypot(*o.error_ne_m) > cone_m(o.height_m) + 0.01]
+    assert outside and all(o.vel_ned_m_s[2] <= 0.05 for o in outside)  # not down while it sees itself out
+    # it sinks on only for the fix's latency and the vertical lag (0.1 s + tau at its descent speed)
+    assert min(o.height_m for o in after) > h_push - 0.6
+    loop.run(90, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+
+    held = Loop(preset("default"), straight(0.4), seed=1)
+    held.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 1.5)
+
+    def windy(o):  # from here a 1.6 m/s wind it cannot beat (its velocity loop loses 1.6 m/s east)
+        held.vel[1] += 1.6 * DT / held.tau_s
+        return o.phase is Phase.REACQUIRE
+
+    out = held.run(30, until=windy)
+    said = [tr.reason for tr in held.core.transitions]
+    assert out.phase is Phase.REACQUIRE and "not back in the descent's cone" in said[-1], said
+    assert out.height_m < 2.0
+    h_given_up = out.height_m
+    back = held.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
+    assert back.height_m > max(h_given_up, held.core.p.follow_altitude_m) - 0.25  # up, then FOLLOW

@@ -43,6 +43,7 @@ from .estimators import (
 from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
 CLIMB_MAX_M_S = 1.5
+CLIMBED_TOLERANCE_M = 0.2  # a go-around that climbs to a height is there this close under it
 FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight from before them
 REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
 REJECTIONS_SAID_EVERY_S = 1.0
@@ -162,6 +163,7 @@ class LandingCore:
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
         self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
         self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
+        self._climb_to_m: float | None = None  # ... or climbs to this height above the deck first
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
@@ -195,6 +197,7 @@ class LandingCore:
         self._blind_since = None
         self._pause_h = self._paused_since = None
         self._settle = False
+        self._climb_to_m = None
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
             self.pid.reset()
         if new is Phase.ESTIMATE:
@@ -686,19 +689,22 @@ class LandingCore:
         if self._pause_h is None:  # paused: the height held where it paused, on the tag's height (an
             self._pause_h, self._paused_since = h, t  # EKF's vertical drift, 0.1-0.2 m/s near the ground)
         elif t - self._paused_since > p.descent_pause_max_s:
-            return self._go_around(
-                t, inputs, est, f"not back in the descent's cone within {p.descent_pause_max_s:.0f} s"
-            )
+            return self._go_around(  # upward: back to the follow altitude, to centre and come down again
+                t, inputs, est, f"not back in the descent's cone within {p.descent_pause_max_s:.0f} s",
+                climb_to_m=max(p.follow_altitude_m, h or 0.0),
+            )  # fmt: skip
         hold = self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S) if h is not None else 0.0
         return (vn, ve, hold), Request.NONE
 
-    def _go_around(self, t: float, inputs: LandingInputs, est, why: str, settle: bool = False):
+    def _go_around(self, t: float, inputs: LandingInputs, est, why: str, settle: bool = False,
+                   climb_to_m: float | None = None):  # fmt: skip
         """REACQUIRE (climbing) for ``why``, or ABORT once the re-acquisitions are used up. ``settle``:
-        the UGV's reports contradict the estimate; REACQUIRE climbs on till they have stopped."""
+        the UGV's reports contradict the estimate; REACQUIRE climbs on till they have stopped.
+        ``climb_to_m``: it climbs to this height above the deck before FOLLOW, tag in view or not."""
         self._retry(t, why)
         if self.phase is Phase.ABORT:
             return self._on_abort(t, inputs, est)
-        self._settle = settle
+        self._settle, self._climb_to_m = settle, climb_to_m
         return self._on_reacquire(t, inputs, est)
 
     def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
@@ -739,6 +745,9 @@ class LandingCore:
         if self._settle:  # a go-around for a brake (or a UGV that contradicts the estimate) climbs on
             self._estimate_contradicted(t, inputs.ugv, est)
             settled = t - self._contradicted_t >= p.go_around_settle_s
+        h = self._height(uav)
+        if self._climb_to_m is not None and (h is None or h < self._climb_to_m - CLIMBED_TOLERANCE_M):
+            settled = False
         if self._fresh(t) and settled:
             self._go(t, Phase.FOLLOW, f"tag {self._last_tag.marker_id} re-acquired")
             self._href = self._height(uav)
