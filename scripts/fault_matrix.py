@@ -35,6 +35,7 @@ from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
+FALSE_MARKER_AT_S = 15.0  # the UGV's way from its start by the landing's search (it starts 3 s after liftoff)
 OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
 
 
@@ -64,7 +65,7 @@ def _occlusion(rng) -> dict:
 
 
 def _false_marker(rng) -> dict:
-    n, e = _direction(rng, rng.uniform(4.5, 10.0))  # from the UGV's start: beyond the acquisition gate
+    n, e = _direction(rng, rng.uniform(4.5, 10.0))  # from where the UGV is as the landing goes on
     return {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": n, "east_m": e}
 
 
@@ -145,6 +146,8 @@ def fault_for(kind: str, seed: int) -> dict | None:
 
 def one_trial(kind: str, speed: float, seed: int) -> dict:
     fault = fault_for(kind, seed)
+    if kind == "false_marker":  # drawn about the UGV as the landing goes on, not about its start
+        fault = {**fault, "north_m": round(fault["north_m"] + speed * FALSE_MARKER_AT_S, 3)}
     motion = {"segments": [{"type": "constant", "speed_m_s": speed, "duration_s": 3600}]}
     world = parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fault] if fault else []})
     row = {"fault": kind, "speed_m_s": speed, "seed": seed, "params": fault}

@@ -99,6 +99,7 @@ class Px4Multicopter:
         self._manual_lost_at_arming = True
         self._hold_target_ned_m: np.ndarray | None = None
         self.battery_critical_s: float | None = None  # when its battery went critical (a fault)
+        self._battery_taken_over = False  # a mode change since took over from its failsafe
         # faults (world.py): what its estimate is off by on top. An EKF reset moves the local frame and
         # nothing held in it: in an auto mode PX4 re-projects the navigator's global setpoint every cycle
         # (FlightTaskAuto's reset handler only re-seeds its smoothing), so Hold flies the reset's delta
@@ -251,6 +252,8 @@ class Px4Multicopter:
         return CommandResult.ACCEPTED
 
     def _enter(self, mode: FlightMode) -> None:
+        if self._failsafe_action is not failsafe.Action.NONE and self.battery_critical_s is not None:
+            self._battery_taken_over = True  # a mode change takes over from the battery failsafe, for good
         self._failsafe_action = failsafe.Action.NONE
         self.mode = mode
         self._hold_here()
@@ -428,11 +431,14 @@ class Px4Multicopter:
 
     def _battery_action(self) -> failsafe.Action | None:
         """At a critical battery, COM_LOW_BAT_ACT's action, deferred: Hold for COM_FAIL_ACT_T first
-        (failsafe.py's BATTERY_CRITICAL). None: only a warning."""
+        (failsafe.py's BATTERY_CRITICAL). None: only a warning, or a mode change since took over from
+        it (PX4 lets a mode switch take over), or PX4 lands already."""
         p, since = self.params, self.battery_critical_s
         action = failsafe.BATTERY_CRITICAL.get(int(p["COM_LOW_BAT_ACT"])) if since is not None else None
-        if action is None:
+        if action is None or self._battery_taken_over:
             return None
+        if self.mode is FlightMode.LAND:
+            return None  # already landing: PX4 only warns (FailsafeBase: a Return never replaces a Land)
         delay_s = p["COM_FAIL_ACT_T"]
         return failsafe.Action.HOLD if delay_s > 0.1 and self._t - since < delay_s else action
 

@@ -206,3 +206,19 @@ def test_a_critical_battery_without_a_delay_acts_at_once_and_is_reported_at_the_
     w.run_for(0.1)
     assert w.uav.nav_mode is FlightMode.RTL
     assert enc.battery_remaining(w.time_s) == 7  # BAT_CRIT_THR 0.07
+
+
+def test_a_mode_change_during_the_battery_hold_takes_over_for_good_and_a_landing_is_not_turned_away():
+    w = airborne(world(), 5.0)
+    _offboard(w)
+    w.uav.battery_critical()
+    stream(w, 1.0)
+    assert w.uav.nav_mode is FlightMode.HOLD  # the failsafe's delay
+    assert w.uav.set_mode(FlightMode.LAND) is CommandResult.ACCEPTED  # a ground station lands it
+    w.run_for(6.0)
+    assert w.uav.nav_mode is FlightMode.LAND  # no Hold again, no Return after the delay
+    landing = airborne(world(), 5.0)
+    assert landing.uav.land() is CommandResult.ACCEPTED
+    landing.uav.battery_critical()
+    landing.run_for(6.0)
+    assert landing.uav.nav_mode is FlightMode.LAND  # PX4 goes on landing: a Return never replaces it

@@ -18,8 +18,9 @@ import pytest
 import yaml
 from test_mission_manager import TAKEOFF, manager_for, mission, run_lockstep
 
+from offboard_lander.actions.common import OFFBOARD_START_TRIES, start_offboard
 from offboard_lander.clock import LoopClock
-from offboard_lander.errors import CommandRefused, LanderError, LinkError
+from offboard_lander.errors import CommandRefused, LanderError, LinkError, TakenOver
 from offboard_lander.interrupts import Interrupts
 from offboard_lander.landing.core import Phase
 from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
@@ -378,3 +379,53 @@ def test_an_interrupt_in_the_last_centimetres_lands_without_a_hold():
     assert result.outcome is Outcome.INTERRUPTED
     assert "hold" not in seen["after"] and seen["after"][:1] == ["land"], seen["after"]
     assert world.recorder.touchdowns and world.recorder.touchdowns[-1].on_ugv_deck
+
+
+class _RefusesOffboard(ScriptedVehicle):
+    """Refuses its first ``n`` offboard starts (PX4 had not seen the setpoint: a lost packet)."""
+
+    def __init__(self, log, n: int, error=CommandRefused):
+        super().__init__("uav", log, mode="HOLD")
+        self.n, self.error = n, error
+
+    async def start_offboard(self):
+        self.log.append("uav offboard start")
+        if self.n > 0:
+            self.n -= 1
+            raise self.error("uav: offboard start refused (TEMPORARILY_REJECTED)")
+        self.mode = "OFFBOARD"
+
+
+@pytest.mark.parametrize(("refusals", "started"), [(0, True), (2, True), (3, False)])
+def test_a_refused_offboard_start_streams_the_setpoint_and_asks_again_three_times_in_all(refusals, started):
+    log: list[str] = []
+    v = _RefusesOffboard(log, refusals)
+
+    async def main():
+        with aiotools.VirtualClock().patch_loop():
+            await start_offboard(v, LoopClock(), 0.0)
+
+    if started:
+        asyncio.run(main())
+        assert v.mode == "OFFBOARD"
+    else:
+        with pytest.raises(CommandRefused):
+            asyncio.run(main())
+    starts = log.count("uav offboard start")
+    assert starts == min(refusals + 1, OFFBOARD_START_TRIES)
+    between = log[log.index("uav offboard start") + 1 :]
+    assert refusals == 0 or between[0].startswith("uav setpoint")  # streamed before it asked again
+
+
+@pytest.mark.parametrize("error", [TakenOver, LinkError])
+def test_an_offboard_start_taken_over_or_unanswered_is_never_asked_again(error):
+    log: list[str] = []
+    v = _RefusesOffboard(log, 1, error)
+
+    async def main():
+        with aiotools.VirtualClock().patch_loop():
+            await start_offboard(v, LoopClock(), 0.0)
+
+    with pytest.raises(error):
+        asyncio.run(main())
+    assert log.count("uav offboard start") == 1

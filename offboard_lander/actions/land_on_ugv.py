@@ -72,16 +72,18 @@ def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> Ug
 
 
 def _tag_prediction(
-    last: LandingOutput | None, report: UgvReport, t_s: float, p: LandingParams
+    last: LandingOutput | None, report: UgvReport, uav_down_m: float, t_s: float, p: LandingParams
 ) -> TagPrediction | None:
     """Where the camera should find the tag: on the landing's converged track, within
-    TRACK_PREDICTION_RADIUS_M (a UGV GPS jump does not move it); else at the UGV's fresh reported
-    deck, within ``tag_search_radius_m``; else nowhere in particular (None)."""
+    TRACK_PREDICTION_RADIUS_M, at the deck's height as the tag puts it (a UGV GPS jump or its
+    altitude's error moves neither); else at the UGV's fresh reported deck, within
+    ``tag_search_radius_m``; else nowhere in particular (None)."""
     est = last.estimate if last is not None else None
     if est is not None and est.converged:
         dt = t_s - est.t_s
         at = (est.pos_ne_m[0] + est.vel_ne_m_s[0] * dt, est.pos_ne_m[1] + est.vel_ne_m_s[1] * dt)
-        return TagPrediction((*at, report.deck_ned_m[2]), TRACK_PREDICTION_RADIUS_M)
+        down = uav_down_m + last.height_m if last.height_m is not None else report.deck_ned_m[2]
+        return TagPrediction((*at, down), TRACK_PREDICTION_RADIUS_M)
     if t_s - report.t_s <= p.ugv_stale_s:  # stale, it points nowhere useful
         return TagPrediction(report.deck_ned_m, p.tag_search_radius_m)
     return None
@@ -140,7 +142,7 @@ async def land_on_ugv(
             vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, pose_ned_m))
             ugv_st = ugv.state()
             report = ugv_report(st, ugv_st, cfg.deck_height_m)
-            vision.expect(_tag_prediction(out, report, st.t_s, cfg.params))  # None: the whole frame
+            vision.expect(_tag_prediction(out, report, pose_ned_m[2], st.t_s, cfg.params))  # None: anywhere
             tags = tuple(inbox)
             inbox.clear()
             inputs = LandingInputs(uav_st, report, tags)

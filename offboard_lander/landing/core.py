@@ -44,6 +44,8 @@ from .params import ErrorSource, EstimatorKind, LandingParams, YawMode
 
 CLIMB_MAX_M_S = 1.5
 CLIMBED_TOLERANCE_M = 0.2  # a go-around that climbs to a height is there this close under it
+STALE_SPREAD_M_S = 1.0  # a stale UGV report's acquisition gate widens by its speed plus this, a second
+TRACK_MISMATCH_S = 0.5  # the track off the UGV's reported velocity this long: not the deck's
 FRAME_JUMPS_KEPT = 8  # the last frame jumps, for the tag fixes still in flight from before them
 REFINED_SAID_M = 0.05  # a frame jump's size corrected by more than this is said
 REJECTIONS_SAID_EVERY_S = 1.0
@@ -164,6 +166,9 @@ class LandingCore:
         self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
         self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
         self._climb_to_m: float | None = None  # ... or climbs to this height above the deck first
+        self._mismatch_since: float | None = None  # the track off the UGV's reported velocity since
+        self._mismatch_said: tuple = ((0.0, 0.0), (0.0, 0.0))  # (the track's, the UGV's) when dropped
+        self._track_dropped = False  # this step dropped the track: its output has no estimate
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
@@ -221,7 +226,9 @@ class LandingCore:
             if result is FixResult.REJECTED:  # an outlier: not a sighting at all (nor a deck height)
                 if self._rejections_unsaid == 0 and t - self._rejections_said_t >= REJECTIONS_SAID_EVERY_S:
                     when = f"tag fix at {tag.capture_time_s:.2f} s"
-                    why = "off the track (innovation gate)" if self.estimator.t is not None else "no track"
+                    why = (
+                        "off the track (innovation gate)" if self.estimator.t is not None else "no track yet"
+                    )
                     if far:
                         why += f", {far:.1f} m from the UGV's reported deck: no new track from it"
                     self._say(f"{when} rejected: {why}")
@@ -250,12 +257,18 @@ class LandingCore:
             self._tag_t = tag.capture_time_s
 
     def _far_from_ugv(self, tag: TagObservation, t: float) -> float:
-        """How far the fix is from the UGV's fresh reported deck, if beyond ``acquire_gate_m`` (else 0)."""
+        """How far the fix is from the UGV's reported deck, if beyond ``acquire_gate_m`` (else 0). A
+        stale report widens the gate by how far the UGV may have gone since: its reported speed plus
+        STALE_SPREAD_M_S, over the report's age (no report ever: no gate)."""
         ugv = self._ugv_report
-        if ugv is None or self._ugv_stale(t, ugv):
+        if ugv is None:
             return 0.0
+        gate = self.p.acquire_gate_m
+        if self._ugv_stale(t, ugv):
+            speed = math.hypot(*ugv.vel_ned_m_s[:2]) if ugv.vel_ned_m_s is not None else 0.0
+            gate += (t - ugv.t_s) * (speed + STALE_SPREAD_M_S)
         d = math.hypot(tag.local_ned_m[0] - ugv.deck_ned_m[0], tag.local_ned_m[1] - ugv.deck_ned_m[1])
-        return d if d > self.p.acquire_gate_m else 0.0
+        return d if d > gate else 0.0
 
     def _follow_frame(self, uav: UavState) -> UavState:
         """Follow a jump of the UAV's local frame: PX4 shifts its local position when its EKF resets
@@ -377,6 +390,8 @@ class LandingCore:
         uav = inputs.uav
         est = self.estimator.estimate(t_s)
         vel, request = self._handlers[self.phase](t_s, inputs, est)
+        if self._track_dropped:
+            est, self._track_dropped = None, False
         if vel is not None and (bn or be):
             vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s
@@ -447,7 +462,7 @@ class LandingCore:
         n, since = self._rejections_unsaid, self._rejections_said_t
         if n and t - since >= REJECTIONS_SAID_EVERY_S:
             fixes = "fix" if n == 1 else "fixes"
-            self._say(f"{n} more tag {fixes} rejected in {t - since:.1f} s: off the track (innovation gate)")
+            self._say(f"{n} more tag {fixes} rejected in {t - since:.1f} s (off the track, or no track)")
             self._rejections_unsaid, self._rejections_said_t = 0, t
 
     def _ugv_stale(self, t: float, ugv: UgvReport | None) -> bool:
@@ -585,17 +600,12 @@ class LandingCore:
         p, uav = self.p, inputs.uav
         if est is not None and est.converged and self._elapsed(t) >= p.min_estimate_s:
             v = est.vel_ne_m_s
-            said = self._ugv_velocity_ne(t, inputs.ugv)
-            if (
-                said is not None
-                and math.hypot(v[0] - said[0], v[1] - said[1]) > p.track_velocity_mismatch_m_s
-            ):
-                self.estimator.reset()  # a second marker with the tag's id, lying still beside a moving UGV
-                self._go(t, Phase.SEARCH, (
-                    f"the tag's track moves at ({v[0]:+.2f}, {v[1]:+.2f}) m/s, the UGV reports "
-                    f"({said[0]:+.2f}, {said[1]:+.2f}): not its deck, the track dropped"
-                ))  # fmt: skip
-                return self._on_search(t, inputs, None)
+            agrees = self._track_agrees(t, inputs.ugv, est)
+            if agrees is None:
+                return self._drop_track(t, inputs)
+            if not agrees:  # converged, but not (yet) moving as the UGV says it does: wait, no lower
+                vn, ve = (0.0, 0.0) if p.hold_still_while_estimating else self._track(t, uav, est)[0]
+                return (vn, ve, 0.0), Request.NONE
             why = f"UGV velocity ({v[0]:+.2f}, {v[1]:+.2f}) m/s converged (+-{est.vel_sigma_m_s:.3f})"
             self._go(t, Phase.FOLLOW, f"{why} after {est.samples} samples")
             self._href = self._height(uav)
@@ -630,6 +640,8 @@ class LandingCore:
 
     def _on_follow(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
+        if self._track_agrees(t, inputs.ugv, est) is None:
+            return self._drop_track(t, inputs)
         if self._lost(t):
             return self._go_around(t, inputs, est, "tag lost while following")
         if self._elapsed(t) > p.follow_timeout_s:
@@ -659,6 +671,8 @@ class LandingCore:
         if self._elapsed(t) > p.descend_timeout_s:
             self._go(t, Phase.ABORT, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)")
             return self._on_abort(t, inputs, est)
+        if (h is None or h >= p.blind_height_m) and self._track_agrees(t, inputs.ugv, est) is None:
+            return self._drop_track(t, inputs)
         (vn, ve), err = self._track(t, uav, est)
         if h is not None and h < p.blind_height_m:
             why = self._estimate_contradicted(t, inputs.ugv, est)
@@ -695,6 +709,45 @@ class LandingCore:
             )  # fmt: skip
         hold = self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S) if h is not None else 0.0
         return (vn, ve, hold), Request.NONE
+
+    def _track_agrees(self, t: float, ugv: UgvReport | None, est) -> bool | None:
+        """Whether the converged track moves as the UGV's fresh reports say it does: True; False while
+        it has been off by more than track_velocity_mismatch_m_s for less than TRACK_MISMATCH_S; None
+        once for longer (not the deck's: a marker lying still beside a moving UGV). Not judged (True)
+        without a converged track or a fresh report, or while the UGV manoeuvres (the track lags a
+        brake or a start)."""
+        said = self._ugv_velocity_ne(t, ugv)
+        if said is None or est is None or not est.converged or self._manoeuvre.active:
+            self._mismatch_since = None
+            return True
+        v = est.vel_ne_m_s
+        if math.hypot(v[0] - said[0], v[1] - said[1]) <= self.p.track_velocity_mismatch_m_s:
+            self._mismatch_since = None
+            return True
+        if self._mismatch_since is None:
+            self._mismatch_since = t
+        if t - self._mismatch_since < TRACK_MISMATCH_S:
+            return False
+        self._mismatch_said = (v, said)
+        return None
+
+    def _drop_track(self, t: float, inputs: LandingInputs):
+        """The track is not the deck's: forget it and its last tag, back to SEARCH (climbing to the
+        search altitude); it uses one of max_retries (used up: ABORT)."""
+        v, said = self._mismatch_said
+        why = (
+            f"the tag's track moves at ({v[0]:+.2f}, {v[1]:+.2f}) m/s, the UGV reports "
+            f"({said[0]:+.2f}, {said[1]:+.2f}): not its deck, the track dropped"
+        )
+        self.estimator.reset()
+        self._last_tag, self._tag_t, self._mismatch_since = None, -math.inf, None
+        self._track_dropped = True
+        self.retries += 1
+        if self.retries > self.p.max_retries:
+            self._go(t, Phase.ABORT, f"{why}; {self.p.max_retries} re-acquisitions used up")
+            return self._on_abort(t, inputs, None)
+        self._go(t, Phase.SEARCH, why)
+        return self._on_search(t, inputs, None)
 
     def _go_around(self, t: float, inputs: LandingInputs, est, why: str, settle: bool = False,
                    climb_to_m: float | None = None):  # fmt: skip

@@ -162,7 +162,7 @@ class MarkerDetector:
                 found[big] = outer[big] + np.array([box[0], box[1]], dtype=np.float32)
                 self.stats["nested_second_pass"] += 1
 
-    def _track(self, gray: np.ndarray) -> dict[int, np.ndarray]:
+    def _track(self, gray: np.ndarray, prefer_px: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """The region around the last detection: first for markers about as big as it was, then,
         when none of them is fully visible (the big marker leaving the view), for every marker."""
         side = self._roi_side_px
@@ -173,16 +173,17 @@ class MarkerDetector:
             x1, y1 = x0 + (x1 - x0) // k * k, y0 + (y1 - y0) // k * k
             small = cv2.resize(gray[y0:y1, x0:x1], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA)
             origin = np.array([x0, y0], dtype=np.float32)
+            near = None if prefer_px is None else (prefer_px - origin + 0.5) / k - 0.5  # in the small image
             found = {
                 m: (c + 0.5) * k - 0.5 + origin
-                for m, c in self._detect_in(small, None, TRACK_SIDE_FRACTION * side / k, True).items()
+                for m, c in self._detect_in(small, None, TRACK_SIDE_FRACTION * side / k, True, near).items()
             }
         else:
-            found = self._detect_in(gray, self._roi, TRACK_SIDE_FRACTION * side, True)
+            found = self._detect_in(gray, self._roi, TRACK_SIDE_FRACTION * side, True, prefer_px)
         win = max(4, min(REFINE_WIN_MAX_PX, round(side / 12)))  # half a cell at most: no inner corner pulls
         margin_px = 2 * win if downscaled else EDGE_PX  # the refinement's window, inside the image
         if not any(_fully_visible(c, gray.shape, margin_px) for c in found.values()):
-            return self._detect_in(gray, self._roi)
+            return self._detect_in(gray, self._roi, prefer_px=prefer_px)
         self.stats["roi_same_size"] += 1
         if downscaled:
             for c in found.values():
@@ -211,7 +212,7 @@ class MarkerDetector:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         found: dict[int, np.ndarray] = {}
         if self.tracking:
-            found = self._track(gray)
+            found = self._track(gray, prefer_px)
             self.stats["roi_hit" if found else "roi_miss"] += 1
         if not found and search_box is None:
             found = self._detect_in(gray, None, prefer_px=prefer_px)

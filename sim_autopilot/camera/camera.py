@@ -46,8 +46,9 @@ class DownwardCamera:
         self.spec = world.config.camera
         u = world.config.ugv
         self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
+        centred = {"nested": None, "offset_forward_m": 0.0, "offset_right_m": 0.0}  # a pad is all marker
         self.on_ground = [  # false markers, on the ground all flight
-            (make_pad(u.marker.model_copy(update={"id": f.id, "size_m": f.size_m, "nested": None})),
+            (make_pad(u.marker.model_copy(update={"id": f.id, "size_m": f.size_m, **centred})),
              DeckPose(f.north_m, f.east_m, 0.0, 0.0))
             for f in world.config.faults
             if f.type == "false_marker"
