@@ -126,6 +126,7 @@ def sim(
     """
     from sim_autopilot.errors import SimError
     from sim_autopilot.external_uav import parse_external_url
+    from sim_autopilot.fault_spec import on_the_uavs_px4
     from sim_autopilot.mavlink.server import Ports
     from sim_autopilot.serve import ExternalUavSpec, connection_banner, serve
     from sim_autopilot.world_file import load_world
@@ -149,6 +150,12 @@ def sim(
         except SimError as err:
             _fail(str(err))
         external = ExternalUavSpec(external_url, external_uav_sysid)
+        real = on_the_uavs_px4(config.faults)
+        if real:
+            _fail(
+                f"{world_path}: faults on the UAV's PX4 ({', '.join(real)}) are the simulator's own PX4's: "
+                "with --external-uav the UAV is a real PX4 (the camera's and the UGV's faults still apply)"
+            )
     elif external_uav_sysid is not None:
         _fail("--external-uav-sysid: only with --external-uav")
 

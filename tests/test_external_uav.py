@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from sim_helpers import run_cli
 
 from sim_autopilot.errors import SimError
 from sim_autopilot.external_uav import (
@@ -206,3 +207,15 @@ async def test_the_link_follows_the_px4_asked_for_and_names_one_that_sends_no_tr
     finally:
         task.cancel()
         transport.close()
+
+
+def test_faults_on_the_uavs_px4_are_refused_with_an_external_uav_before_anything_connects(tmp_path):
+    world = tmp_path / "w.yaml"
+    world.write_text(
+        "version: 1\nfaults:\n  - {type: battery_critical, when: {at_s: 5}}\n"
+        "  - {type: link_loss, target: uav, when: {at_s: 5}, duration_s: 1}\n"
+        "  - {type: camera_drop, when: {at_s: 5}, duration_s: 1}\n"
+    )
+    done = run_cli("sim", "--external-uav", "udpout:127.0.0.1:9", "--world", str(world), timeout_s=30)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "battery_critical, link_loss" in done.stderr and "camera_drop" not in done.stderr.split("(")[1]
