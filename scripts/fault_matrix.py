@@ -35,6 +35,7 @@ from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
+ROW_PARAMS = {"link_loss_both_hold": {"COM_OBL_RC_ACT": 5}}  # PX4 parameters a row sets
 FALSE_MARKER_AT_S = 15.0  # the UGV's way from its start by the landing's search (it starts 3 s after liftoff)
 OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
 
@@ -84,6 +85,11 @@ def _link(rng) -> dict:
     return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 1.5)}
 
 
+def _link_both(rng) -> dict:
+    return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 1.2, 3),
+            "both_ways": True}  # fmt: skip
+
+
 def _packets(rng) -> dict:
     target = str(rng.choice(["uav", "ugv"]))
     return {"type": "packet_loss", "target": target, "when": {"after_liftoff_s": 2.0}, "duration_s": 120.0,
@@ -128,6 +134,8 @@ FAULTS = {
     "gps_jump": (_jump, True),
     "ekf_reset": (_reset, True),
     "link_loss": (_link, False),
+    "link_loss_both": (_link_both, False),  # PX4's offboard-loss failsafe: COM_OBL_RC_ACT 0, its default
+    "link_loss_both_hold": (_link_both, False),  # ... 5 (Hold), as the preflight recommends
     "packet_loss": (_packets, True),  # up to 30 % of the packets, all the landing long
     "ugv_brake": (_brake, True),
     "ugv_turn": (_turn, False),
@@ -140,7 +148,8 @@ FAULTS = {
 def fault_for(kind: str, seed: int) -> dict | None:
     if kind == "none":
         return None
-    rng = np.random.default_rng([seed, zlib.crc32(kind.encode())])  # a kind's draws: its own
+    key = kind.removesuffix("_hold")  # a row that only sets PX4 parameters draws as its kind
+    rng = np.random.default_rng([seed, zlib.crc32(key.encode())])  # a kind's draws: its own
     return FAULTS[kind][0](rng)
 
 
@@ -149,7 +158,10 @@ def one_trial(kind: str, speed: float, seed: int) -> dict:
     if kind == "false_marker":  # drawn about the UGV as the landing goes on, not about its start
         fault = {**fault, "north_m": round(fault["north_m"] + speed * FALSE_MARKER_AT_S, 3)}
     motion = {"segments": [{"type": "constant", "speed_m_s": speed, "duration_s": 3600}]}
-    world = parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fault] if fault else []})
+    uav = {"params": ROW_PARAMS.get(kind, {})}
+    world = parse_world(
+        {"seed": seed, "uav": uav, "ugv": {"motion": motion}, "faults": [fault] if fault else []}
+    )
     row = {"fault": kind, "speed_m_s": speed, "seed": seed, "params": fault}
     try:
         report = run_trial(world, load_mission(MISSION))

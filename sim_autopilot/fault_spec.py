@@ -128,10 +128,13 @@ class Gust(_Timed):
 
 
 class LinkLoss(_Timed):
-    """The target's telemetry stops for a while: it sends nothing (it still hears, and flies on)."""
+    """The target's telemetry stops for a while: it sends nothing, acknowledgements included (it
+    still hears, and flies on); ``both_ways``: it hears nothing either (no setpoint, no command
+    arrives: PX4's offboard-loss failsafe acts after COM_OF_LOSS_T)."""
 
     type: Literal["link_loss"]
     target: Literal["uav", "ugv"]
+    both_ways: bool = False
 
 
 class PacketLoss(_Timed):

@@ -82,6 +82,10 @@ class Faults:
             and (target is None or getattr(f.fault, "target", None) == target)
         ]
 
+    def deaf(self, target: str, t_s: float) -> bool:
+        """The target hears nothing now (a link_loss both ways)."""
+        return any(f.both_ways for f in self.active("link_loss", t_s, target))
+
     def packet_lost(self, target: str, t_s: float) -> bool:
         """Whether one packet to or from the target is lost now (its packet_loss faults; a lost link
         is handled by its own rule: it hears, and says nothing)."""

@@ -7,6 +7,7 @@ vehicle and camera do)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .geo import GeoPoint, geo_to_ned, ned_to_geo
@@ -108,39 +109,48 @@ class SimVehicle:
             self._home = (key, ned_to_geo(self.origin, *key))
         return self._home[1]
 
-    def _ack(self, result: CommandResult) -> Ack:
+    def _command(self, call: Callable[[], CommandResult]) -> Ack:
+        """A command as its link carries it: not heard while the link is lost both ways, obeyed but
+        unanswered while its downlink is lost."""
+        if self.world.faults.deaf(self.which, self.world.time_s):
+            return Ack(None, None)
+        result = call()
         if self._link_lost():
             return Ack(None, None)
         return Ack(result, self.model.outbox[-1].text if self.model.outbox else None)
 
     def arm(self) -> Ack:
-        return self._ack(self.model.arm())
+        return self._command(self.model.arm)
 
     def disarm(self) -> Ack:
-        return self._ack(self.model.disarm())
+        return self._command(self.model.disarm)
 
     def takeoff(self, altitude_m: float) -> Ack:
         """PX4's takeoff to ``altitude_m`` above home (MIS_TAKEOFF_ALT)."""
-        self.model.params.set("MIS_TAKEOFF_ALT", altitude_m)
-        return self._ack(self.model.takeoff())
+
+        def takeoff() -> CommandResult:
+            self.model.params.set("MIS_TAKEOFF_ALT", altitude_m)
+            return self.model.takeoff()
+
+        return self._command(takeoff)
 
     def land(self) -> Ack:
-        return self._ack(self.model.land())
+        return self._command(self.model.land)
 
     def return_to_launch(self) -> Ack:
-        return self._ack(self.model.return_to_launch())
+        return self._command(self.model.return_to_launch)
 
     def goto(self, position: GeoPoint) -> Ack:
         """DO_REPOSITION to a global position (heading kept): PX4 flies there in AUTO.LOITER."""
         n, e, d = geo_to_ned(self.origin, position.lat_deg, position.lon_deg, position.alt_amsl_m)
-        return self._ack(self.model.goto((n, e, d)))
+        return self._command(lambda: self.model.goto((n, e, d)))
 
     def set_mode(self, mode: FlightMode) -> Ack:
-        return self._ack(self.model.set_mode(mode))
+        return self._command(lambda: self.model.set_mode(mode))
 
     def velocity_setpoint(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         """An offboard velocity setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
-        if self._packet_lost():
+        if self._packet_lost() or self.world.faults.deaf(self.which, self.world.time_s):
             return
         self.model.offboard_setpoint(
             OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=vel_ned_m_s, yaw_rad=yaw_rad)

@@ -371,6 +371,30 @@ def test_packet_loss_drops_that_share_of_the_setpoints_in_process():
     assert 0.4 < arrived / 400 < 0.6
 
 
+def test_a_link_lost_both_ways_hears_nothing_and_px4s_offboard_loss_acts():
+    fault = {
+        "type": "link_loss",
+        "target": "uav",
+        "when": {"at_s": 40.0},
+        "duration_s": 3.0,
+        "both_ways": True,
+    }
+    w = airborne(world(faults=[fault]))
+    uav = SimVehicle(w, "uav")
+    for _ in range(20):
+        uav.velocity_setpoint((0.0, 0.0, 0.0), 0.0)
+        w.run_for(0.05)
+    assert uav.set_mode(FlightMode.OFFBOARD).result.name == "ACCEPTED"
+    while w.time_s < 40.1:
+        uav.velocity_setpoint((0.0, 0.0, 0.0), 0.0)
+        w.run_for(0.05)
+    assert uav.set_mode(FlightMode.HOLD).result is None and w.uav.nav_mode is FlightMode.OFFBOARD  # unheard
+    for _ in range(30):  # 1.5 s of setpoints that never arrive: COM_OF_LOSS_T (1 s) passes
+        uav.velocity_setpoint((0.0, 0.0, 0.0), 0.0)
+        w.run_for(0.05)
+    assert w.uav.nav_mode is FlightMode.POSCTL  # PX4's offboard-loss failsafe (COM_OBL_RC_ACT 0)
+
+
 def td(**kw):
     base = {
         "time_s": 10.0,

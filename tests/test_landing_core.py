@@ -288,7 +288,8 @@ def test_descent_speed_scales_with_height_and_the_paper_descends_at_constant_spe
         assert set(speeds.values()) == {0.3}
         return
     assert speeds[6.0] == speeds[3.0] == p.descent_speed_m_s  # high up: the top speed
-    assert speeds[1.0] == pytest.approx(p.descent_gain_per_s * 1.0)  # a constant time to contact
+    # a constant time to contact, but never faster than the deck takes within PX4's offboard timeout
+    assert speeds[1.0] == pytest.approx(min(p.descent_gain_per_s * 1.0, p.safe_contact_speed_m_s))
     assert speeds[0.5] == pytest.approx(max(p.final_descent_speed_m_s, p.descent_gain_per_s * 0.5))
     assert speeds[0.2] == p.final_descent_speed_m_s  # the last centimetres: slow and steady
 
@@ -1088,3 +1089,18 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     h_given_up = out.height_m
     back = held.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
     assert back.height_m > max(h_given_up, held.core.p.follow_altitude_m) - 0.25  # up, then FOLLOW
+
+
+def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster_than_it_takes():
+    """If the link dies PX4 flies the last setpoint for COM_OF_LOSS_T (setpoint_loss_s): from any
+    height, that setpoint either stops setpoint_loss_margin_m short of the deck or is no faster than
+    safe_contact_speed_m_s."""
+    p = preset("default")
+    core = LandingCore(p)
+    for h in np.linspace(0.05, 6.0, 600):
+        v = core._descent_speed(float(h))
+        assert (
+            v <= p.safe_contact_speed_m_s + 1e-9
+            or v * p.setpoint_loss_s <= h - p.setpoint_loss_margin_m + 1e-9
+        ), h
+    assert core._descent_speed(5.0) == p.descent_speed_m_s  # high up: as fast as ever

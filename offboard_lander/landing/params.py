@@ -146,6 +146,12 @@ class LandingParams(BaseModel):
     descend_timeout_s: Pos = 30.0  # DESCEND (its pauses in the cone included) longer than this: ABORT
     descent_gain_per_s: Pos = 1.0  # ... slower in proportion to the height (a constant time to contact)
     final_descent_speed_m_s: Pos = 0.4  # below final_height_m
+    # if the app's link dies, PX4 flies its last setpoint for COM_OF_LOSS_T (1 s, the preflight holds
+    # it there) before its failsafe: faster than the contact speed the deck takes (the outcome's bound
+    # is 1 m/s), the descent never goes so fast that it would come within the margin of the deck
+    setpoint_loss_s: NonNeg = 1.0
+    setpoint_loss_margin_m: NonNeg = 0.3
+    safe_contact_speed_m_s: Pos = 0.8
     final_height_m: NonNeg = 0.4
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this ...
     # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints in a

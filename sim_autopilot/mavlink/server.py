@@ -93,7 +93,7 @@ class _Link:
                 self.endpoint.stats.counters["socket_errors"] += 1
                 return  # the socket stays readable if more is queued
             read = time.monotonic()
-            if self._lost():
+            if self._lost() or self.world.faults.deaf(self.name, self.world.time_s):
                 continue
             arrived = read
             for level, kind, payload in ancillary:
