@@ -183,12 +183,13 @@ Fault = Annotated[
 
 # the faults that act on the UAV's PX4 itself: the simulator's own PX4 only (with an external UAV,
 # a real PX4, inject them with PX4's own tools: its failsafe parameters, `commander mode`, SIH's)
-OWN_PX4_ONLY = ("pilot_takeover", "battery_critical")
+OWN_PX4_ONLY = ("pilot_takeover", "battery_critical", "gust")  # a gust: the simulator's own airframe
 TARGETED = ("gps_jump", "ekf_reset", "link_loss", "packet_loss")
 
 
 def on_the_uavs_px4(faults: list[Fault]) -> list[str]:
-    """The faults in ``faults`` that act on the UAV's PX4 (its modes, battery, estimate or link)."""
+    """The faults in ``faults`` that act on the UAV's PX4 (its modes, battery, estimate, link, or
+    the simulated airframe it flies)."""
     return [
         f.type
         for f in faults

@@ -432,13 +432,13 @@ class Px4Multicopter:
     def _battery_action(self) -> failsafe.Action | None:
         """At a critical battery, COM_LOW_BAT_ACT's action, deferred: Hold for COM_FAIL_ACT_T first
         (failsafe.py's BATTERY_CRITICAL). None: only a warning, or a mode change since took over from
-        it (PX4 lets a mode switch take over), or PX4 lands already."""
+        it (PX4 lets a mode switch take over), or it would Return while PX4 lands or returns already."""
         p, since = self.params, self.battery_critical_s
         action = failsafe.BATTERY_CRITICAL.get(int(p["COM_LOW_BAT_ACT"])) if since is not None else None
         if action is None or self._battery_taken_over:
             return None
-        if self.mode is FlightMode.LAND:
-            return None  # already landing: PX4 only warns (FailsafeBase: a Return never replaces a Land)
+        if action is failsafe.Action.RTL and self.mode in (FlightMode.LAND, FlightMode.RTL):
+            return None  # landing or returning already: PX4 only warns (a Return never replaces a Land)
         delay_s = p["COM_FAIL_ACT_T"]
         return failsafe.Action.HOLD if delay_s > 0.1 and self._t - since < delay_s else action
 

@@ -118,7 +118,7 @@ def test_a_false_marker_lies_on_the_ground_and_the_detector_keeps_the_one_where_
 def test_a_false_marker_on_the_ground_is_never_chased():
     """Beside the UGV's way, seen before the deck's and within the acquisition gate: its track is
     dropped (it lies still, the UGV reports 0.4 m/s) and the landing ends on the deck. With the
-    landing's gates off it descends onto the ground marker."""
+    landing's gates off it chases it and comes down off the deck."""
     motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
     fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": 8.835, "east_m": -2.472}
     world_cfg = parse_world({"seed": 101, "ugv": {"motion": motion}, "faults": [fake]})
@@ -129,10 +129,8 @@ def test_a_false_marker_on_the_ground_is_never_chased():
     assert "not its deck" in said, said
     gates_off = {"acquire_gate_m": 1e3, "track_velocity_mismatch_m_s": 1e3}
     landing = mission.landing.model_copy(update={"overrides": gates_off})
-    assert (
-        run_trial(world_cfg, mission.model_copy(update={"landing": landing}))["uav"]["outcome"]
-        != "landed_on_deck"
-    )
+    chased = run_trial(world_cfg, mission.model_copy(update={"landing": landing}))["uav"]
+    assert chased["outcome"] != "landed_on_deck" and chased["touchdowns"], chased  # it came down, elsewhere
 
 
 def _fired(w, kind):

@@ -214,11 +214,13 @@ def test_a_mode_change_during_the_battery_hold_takes_over_for_good_and_a_landing
     w.uav.battery_critical()
     stream(w, 1.0)
     assert w.uav.nav_mode is FlightMode.HOLD  # the failsafe's delay
-    assert w.uav.set_mode(FlightMode.LAND) is CommandResult.ACCEPTED  # a ground station lands it
+    assert w.uav.set_mode(FlightMode.HOLD) is CommandResult.ACCEPTED  # a ground station's own Hold
     w.run_for(6.0)
-    assert w.uav.nav_mode is FlightMode.LAND  # no Hold again, no Return after the delay
+    assert w.uav.nav_mode is FlightMode.HOLD and w.uav.failsafe is None  # no Return after the delay
     landing = airborne(world(), 5.0)
     assert landing.uav.land() is CommandResult.ACCEPTED
     landing.uav.battery_critical()
     landing.run_for(6.0)
-    assert landing.uav.nav_mode is FlightMode.LAND  # PX4 goes on landing: a Return never replaces it
+    assert (
+        landing.uav.nav_mode is FlightMode.LAND and landing.uav.failsafe is None
+    )  # a Return never replaces it

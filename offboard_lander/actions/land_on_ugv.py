@@ -147,6 +147,8 @@ async def land_on_ugv(
             inbox.clear()
             inputs = LandingInputs(uav_st, report, tags)
             out = core.step(inputs, st.t_s)
+            if out.track_dropped:  # the camera's tracked region is on that marker: search afresh
+                vision.detector.reset()
             in_time = clock.now() <= deadline
             if out.request is Request.NONE and in_time:  # on the tick; the bookkeeping after it
                 await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)

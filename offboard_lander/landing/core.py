@@ -123,6 +123,7 @@ class LandingOutput:
     transition: Transition | None
     tag_fresh: bool
     note: str | None = None  # news that is not a transition (the UGV's telemetry stale, fresh again)
+    track_dropped: bool = False  # the track was not the deck's: whatever the camera tracks is not either
 
 
 def make_estimator(p: LandingParams):
@@ -169,6 +170,7 @@ class LandingCore:
         self._mismatch_since: float | None = None  # the track off the UGV's reported velocity since
         self._mismatch_said: tuple = ((0.0, 0.0), (0.0, 0.0))  # (the track's, the UGV's) when dropped
         self._track_dropped = False  # this step dropped the track: its output has no estimate
+        self._mismatch_checked = False  # this step judged the track's velocity
         self._prev_err: tuple[float, tuple[float, float]] | None = None
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
@@ -389,9 +391,13 @@ class LandingCore:
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
         est = self.estimator.estimate(t_s)
+        self._mismatch_checked = False
         vel, request = self._handlers[self.phase](t_s, inputs, est)
-        if self._track_dropped:
-            est, self._track_dropped = None, False
+        if not self._mismatch_checked:  # its persistence counts on consecutive ticks judged
+            self._mismatch_since = None
+        dropped, self._track_dropped = self._track_dropped, False
+        if dropped:
+            est = None
         if vel is not None and (bn or be):
             vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s
@@ -405,7 +411,18 @@ class LandingCore:
         err = self._error(uav, est)
         yaw = self._yaw_setpoint(t_s, uav, inputs.ugv, est)
         return LandingOutput(
-            t_s, self.phase, vel, yaw, request, err, self._height(uav), est, tr, self._fresh(t_s), note
+            t_s,
+            self.phase,
+            vel,
+            yaw,
+            request,
+            err,
+            self._height(uav),
+            est,
+            tr,
+            self._fresh(t_s),
+            note,
+            dropped,
         )
 
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
@@ -716,8 +733,10 @@ class LandingCore:
         once for longer (not the deck's: a marker lying still beside a moving UGV). Not judged (True)
         without a converged track or a fresh report, or while the UGV manoeuvres (the track lags a
         brake or a start)."""
+        self._mismatch_checked = True
         said = self._ugv_velocity_ne(t, ugv)
-        if said is None or est is None or not est.converged or self._manoeuvre.active:
+        kalman = isinstance(self.estimator, KalmanTracker)  # the paper's has no gates (nor manoeuvres)
+        if not kalman or said is None or est is None or not est.converged or self._manoeuvre.active:
             self._mismatch_since = None
             return True
         v = est.vel_ne_m_s
@@ -741,6 +760,9 @@ class LandingCore:
         )
         self.estimator.reset()
         self._last_tag, self._tag_t, self._mismatch_since = None, -math.inf, None
+        self._deck_down_m = inputs.ugv.deck_ned_m[2] if inputs.ugv is not None else None  # not the marker's
+        self._prev_err = None
+        self._err_rate = (0.0, 0.0)
         self._track_dropped = True
         self.retries += 1
         if self.retries > self.p.max_retries:
