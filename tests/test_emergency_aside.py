@@ -159,13 +159,23 @@ def test_over_the_ugv_it_stops_following_moves_aside_then_lands_and_never_holds_
     assert took_s < 1.0  # there at once: no wait
 
 
-def test_a_move_aside_left_unanswered_waits_the_time_it_needs_then_lands():
+def test_a_move_aside_obeyed_but_unanswered_lands_once_it_is_seen_aside():
     log: list[str] = []
-    v = ScriptedVehicle("uav", log, unanswered=("goto",))  # stale: never seen there
+    v = ScriptedVehicle("uav", log, unanswered=("goto",))  # a lost downlink: obeyed, no answer
     landing, report, took_s = emergency_aside(guarded(v), aside_of(v))
-    assert log[-2:] == ["uav goto", "uav land"] and landing
-    assert 2.0 + CLEAR_EXTRA_S - 0.2 <= took_s <= 2.0 + CLEAR_EXTRA_S + 0.5  # 2 m at 1 m/s, + the margin
-    assert "unanswered" in " ".join(report) and "not seen aside" in " ".join(report)
+    assert log[-2:] == ["uav goto", "uav land"] and landing and took_s < 1.0
+    assert "unanswered" in " ".join(report)
+
+
+def test_a_move_aside_never_heard_is_asked_again_then_holds_and_never_lands_by_the_ugv():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, deaf=("goto",))  # the link lost both ways: never there
+    landing, report, took_s = emergency_aside(guarded(v), aside_of(v))
+    assert log[-3:] == ["uav goto", "uav goto", "uav hold"] and "uav land" not in log and not landing
+    assert (
+        2 * (2.0 + CLEAR_EXTRA_S) - 0.3 <= took_s <= 2 * (2.0 + CLEAR_EXTRA_S) + 0.5
+    )  # each: 2 m at 1 m/s + margin
+    assert "land it by hand" in report[-2]
 
 
 def test_a_refused_move_aside_holds_and_never_lands_on_the_ugv():

@@ -1092,15 +1092,13 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
 
 
 def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster_than_it_takes():
-    """If the link dies PX4 flies the last setpoint for COM_OF_LOSS_T (setpoint_loss_s): from any
-    height, that setpoint either stops setpoint_loss_margin_m short of the deck or is no faster than
-    safe_contact_speed_m_s."""
+    """If the link dies PX4 flies the last setpoint for COM_OF_LOSS_T (setpoint_loss_s), then its
+    failsafe brakes: from any height, that setpoint either stops setpoint_loss_margin_m short of the
+    deck or is no faster than safe_contact_speed_m_s."""
     p = preset("default")
     core = LandingCore(p)
     for h in np.linspace(0.05, 6.0, 600):
         v = core._descent_speed(float(h))
-        assert (
-            v <= p.safe_contact_speed_m_s + 1e-9
-            or v * p.setpoint_loss_s <= h - p.setpoint_loss_margin_m + 1e-9
-        ), h
+        flown_on_m = v * p.setpoint_loss_s + v * v / (2 * p.setpoint_loss_brake_m_s2)  # then braked
+        assert v <= p.safe_contact_speed_m_s + 1e-9 or flown_on_m <= h - p.setpoint_loss_margin_m + 1e-9, h
     assert core._descent_speed(5.0) == p.descent_speed_m_s  # high up: as fast as ever

@@ -41,10 +41,10 @@ class ScriptedVehicle:
 
     def __init__(self, name: str, log: list[str], *, mode: str = "OFFBOARD", armed: bool = True,
                  in_air: bool = True, landed_state: str = "IN_AIR", refuse: tuple = (),
-                 vz_m_s: float = 0.0, unanswered: tuple = ()):  # fmt: skip
+                 vz_m_s: float = 0.0, unanswered: tuple = (), deaf: tuple = ()):  # fmt: skip
         self.name, self.log, self.refuse, self.vz_m_s, self.t_s = name, log, refuse, vz_m_s, 0.0
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
-        self.unanswered = unanswered
+        self.unanswered, self.deaf = unanswered, deaf
         self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
 
@@ -57,16 +57,18 @@ class ScriptedVehicle:
 
     async def _do(self, what: str, mode: str | None = None) -> None:
         self.log.append(f"{self.name} {what}")
+        if what in self.deaf:  # never heard
+            raise LinkError(f"{self.name}: no answer to {what}")
         if what in self.refuse:
             raise CommandRefused(f"{self.name}: {what} refused (DENIED)")
         if mode is not None:
             self.mode = mode
-        if what in self.unanswered:  # obeyed, its acknowledgement lost
-            raise LinkError(f"{self.name}: no answer to {what}")
 
     async def goto_location(self, target: GeoPosition):
-        await self._do("goto", "HOLD")  # unanswered: it raised, never seen to move
+        await self._do("goto", "HOLD")
         self.pos_ned_m = local_ned_m(HERE, target.lat_deg, target.lon_deg, target.alt_amsl_m)
+        if "goto" in self.unanswered:  # obeyed, its acknowledgement lost
+            raise LinkError(f"{self.name}: no answer to goto")
 
     async def arm(self):
         await self._do("arm")

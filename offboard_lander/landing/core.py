@@ -810,14 +810,15 @@ class LandingCore:
         """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,
         and final_descent_speed_m_s below final_height_m. The paper's: constant. Faster than
         safe_contact_speed_m_s only while that speed, flown on for setpoint_loss_s (PX4 on the last
-        setpoint when the link dies), stops setpoint_loss_margin_m short of the deck."""
+        setpoint when the link dies) and then braked at setpoint_loss_brake_m_s2 (its failsafe),
+        stops setpoint_loss_margin_m short of the deck: v T + v^2 / 2a <= h - margin."""
         p = self.p
         if h is None or h < p.final_height_m:
             return p.final_descent_speed_m_s
         v = min(p.descent_speed_m_s, max(p.final_descent_speed_m_s, p.descent_gain_per_s * h))
-        if p.setpoint_loss_s > 0:
-            v = min(v, max(p.safe_contact_speed_m_s, (h - p.setpoint_loss_margin_m) / p.setpoint_loss_s))
-        return v
+        room, a, t = h - p.setpoint_loss_margin_m, p.setpoint_loss_brake_m_s2, p.setpoint_loss_s
+        stoppable = a * (math.sqrt(t * t + 2.0 * max(room, 0.0) / a) - t)  # the v with v t + v^2/2a = room
+        return min(v, max(p.safe_contact_speed_m_s, stoppable))
 
     def _on_reacquire(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav

@@ -148,9 +148,11 @@ class LandingParams(BaseModel):
     final_descent_speed_m_s: Pos = 0.4  # below final_height_m
     # if the app's link dies, PX4 flies its last setpoint for COM_OF_LOSS_T (1 s, the preflight holds
     # it there) before its failsafe: faster than the contact speed the deck takes (the outcome's bound
-    # is 1 m/s), the descent never goes so fast that it would come within the margin of the deck
+    # is 1 m/s), the descent never goes so fast that, flown on that long and then braked, it would
+    # come within the margin of the deck
     setpoint_loss_s: NonNeg = 1.0
     setpoint_loss_margin_m: NonNeg = 0.3
+    setpoint_loss_brake_m_s2: Pos = 2.0  # ... and then PX4's failsafe brakes the descent at least this hard
     safe_contact_speed_m_s: Pos = 0.8
     final_height_m: NonNeg = 0.4
     descent_pause_error_m: Pos = 0.3  # stop descending while the error is larger than this ...

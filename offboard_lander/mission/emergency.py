@@ -16,11 +16,12 @@
 - In the air over, near or ahead of the UGV (``clear_of_ugv``): a Land straight down would set it
   on the UGV, whose deck has stopped or goes on moving under it, or on its edge. Instead of the
   Hold it moves aside first: PX4's reposition (its own position control: once PX4 has it, it goes
-  on whatever the app's link does) to beyond ``clearance_m`` from the UGV's track; once there (or
-  after the time it needs, when it is not seen there), Land or Return. The UGV placed by the
+  on whatever the app's link does) to beyond ``clearance_m`` from the UGV's track; once seen
+  there, Land or Return. The UGV placed by the
   camera when the landing saw the tag in the last 2 s (the caller judges), else by both GPS
-  positions. A reposition left unanswered may have been obeyed: the same. One PX4 refuses: Hold
-  there, and no Land.
+  positions. A reposition left unanswered may have been obeyed: the same wait. Not seen there
+  (PX4 never heard it, or the telemetry stays stale): asked once more, then Hold and no Land. One
+  PX4 refuses: Hold, and no Land.
 """
 
 from __future__ import annotations
@@ -140,9 +141,10 @@ def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> Aside |
 
 
 async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
-    """PX4's reposition aside, and the wait until the UAV is there (bounded by the time it needs at
-    CLEAR_SPEED_MIN_M_S plus CLEAR_EXTRA_S, CLEAR_WAIT_MAX_S at most; the whole bound when it is not
-    seen there: stale telemetry). False if PX4 refused it: the UAV then holds where it is."""
+    """PX4's reposition aside, and the wait until the UAV is seen there (bounded by the time it needs
+    at CLEAR_SPEED_MIN_M_S plus CLEAR_EXTRA_S, CLEAR_WAIT_MAX_S at most). True once it is there.
+    Not seen there (an unanswered reposition PX4 never heard, a telemetry that stays stale): asked
+    once more, then Hold, and False: it never lands over or beside the UGV. Refused: Hold, False."""
     st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
     north, east, down = local_ned_m(st.origin, aside.to.lat_deg, aside.to.lon_deg, aside.to.alt_amsl_m)
     d_n, d_e, d_d = north - st.pos_ned_m[0], east - st.pos_ned_m[1], down - st.pos_ned_m[2]
@@ -150,31 +152,45 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
         f"uav move aside of the UGV placed by {aside.placed_by} "
         f"({d_n:+.1f} m north, {d_e:+.1f} m east, {-d_d:+.1f} m up)"
     )
-    try:
-        await uav.goto_location(aside.to)
-    except TakenOver:
-        report.append(f"{what} not sent: taken over")
-        raise
-    except CommandRefused as err:
-        report.append(f"{what} refused ({err}): holding over the UGV, no Land: land it by hand")
-        await report.attempt("uav hold", uav.hold)
-        return False
-    except LanderError as err:  # no answer: it may have been obeyed (the link's downlink lost)
-        report.append(f"{what} unanswered ({err}): landing after the time it needs")
-    else:
-        report.append(f"{what} accepted")
     need_s = math.dist((0.0, 0.0, 0.0), (d_n, d_e, d_d)) / CLEAR_SPEED_MIN_M_S + CLEAR_EXTRA_S
-    deadline = clock.now() + (min(need_s, CLEAR_WAIT_MAX_S) if math.isfinite(need_s) else CLEAR_WAIT_MAX_S)
+    wait_s = min(need_s, CLEAR_WAIT_MAX_S) if math.isfinite(need_s) else CLEAR_WAIT_MAX_S
+    for attempt in ("", " again"):
+        try:
+            await uav.goto_location(aside.to)
+        except TakenOver:
+            report.append(f"{what}{attempt} not sent: taken over")
+            raise
+        except CommandRefused as err:
+            report.append(f"{what}{attempt} refused ({err}): holding, no Land: land it by hand")
+            await report.attempt("uav hold", uav.hold)
+            return False
+        except LanderError as err:  # no answer: it may have been obeyed (the link's downlink lost)
+            report.append(f"{what}{attempt} unanswered ({err})")
+        else:
+            report.append(f"{what}{attempt} accepted")
+        if await _there(uav, (north, east), clock, wait_s):
+            return True
+    report.append("uav: not seen aside of the UGV: holding, no Land: land it by hand")
+    await report.attempt("uav hold", uav.hold)
+    return False
+
+
+async def _there(uav: GuardedVehicle, to_ne_m: tuple[float, float], clock: Clock, wait_s: float) -> bool:
+    """Whether the UAV is seen within CLEAR_ARRIVED_M of ``to_ne_m`` and slower than CLEAR_STILL_M_S
+    within ``wait_s``. A takeover meanwhile: TakenOver."""
+    deadline = clock.now() + wait_s
     while clock.now() < deadline:
         now = uav.state()
         if uav.taken_over is not None:
             raise TakenOver(f"uav: {uav.taken_over}")
         (n, e, _), (vn, ve, _) = now.pos_ned_m, now.vel_ned_m_s
-        if math.hypot(n - north, e - east) < CLEAR_ARRIVED_M and math.hypot(vn, ve) < CLEAR_STILL_M_S:
+        if (
+            math.hypot(n - to_ne_m[0], e - to_ne_m[1]) < CLEAR_ARRIVED_M
+            and math.hypot(vn, ve) < CLEAR_STILL_M_S
+        ):
             return True
         await clock.sleep_until(clock.now() + 0.1)
-    report.append("uav: not seen aside of the UGV in time (stale telemetry?): landing all the same")
-    return True
+    return False
 
 
 async def stop_setpoint(v: GuardedVehicle, report: Report) -> VehicleState:
