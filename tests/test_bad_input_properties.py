@@ -97,7 +97,9 @@ def test_a_mutated_mission_parses_or_is_refused_by_name(doc):
     try:
         parse_mission(doc, "land.yaml")
     except MissionError as err:
-        assert str(err).startswith("land.yaml:") and len(str(err).splitlines()[-1]) > 12
+        said = str(err).split("\n")
+        assert said[0].startswith("land.yaml:") and len(said) >= 2  # the file, then what is wrong where
+        assert all(len(line) > 12 for line in said[1:]), said
 
 
 @SETTINGS

@@ -209,7 +209,7 @@ class Landing(_Strict):
             raise ValueError(f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
         unknown = set(self.overrides) - set(LandingParams.model_fields)
         if unknown:
-            raise ValueError(f"unknown landing parameter(s): {', '.join(sorted(unknown))}")
+            raise ValueError(f"unknown landing parameter(s): {', '.join(repr(n) for n in sorted(unknown))}")
         try:
             self.params()
         except ValidationError as err:
