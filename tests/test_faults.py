@@ -327,15 +327,13 @@ def test_a_lost_link_freezes_what_the_vehicle_reports_in_process():
     assert max(stamps[95:195]) <= 1.01 and stamps[-1] > 2.4  # stale through the loss, fresh after it
 
 
-def test_packet_loss_loses_that_share_of_reports_and_setpoints_in_process_for_its_duration_only():
-    fault = {
-        "type": "packet_loss",
-        "target": "uav",
-        "when": {"at_s": 1.0},
-        "duration_s": 2.0,
-        "fraction": 0.3,
-    }
-    w = world(faults=[fault])
+def _packet_loss(at_s: float, duration_s: float, fraction: float) -> dict:
+    return {"type": "packet_loss", "target": "uav", "when": {"at_s": at_s}, "duration_s": duration_s,
+            "fraction": fraction}  # fmt: skip
+
+
+def test_packet_loss_loses_that_share_of_the_reports_in_process_for_its_duration_only():
+    w = world(faults=[_packet_loss(1.0, 2.0, 0.3)])
     uav, ugv = SimVehicle(w, "uav"), SimVehicle(w, "ugv")
     fresh = {"before": [], "during": [], "after": [], "ugv": []}
     for _ in range(400):
@@ -350,14 +348,7 @@ def test_packet_loss_loses_that_share_of_reports_and_setpoints_in_process_for_it
 
 
 def test_packet_loss_drops_that_share_of_the_setpoints_in_process():
-    fault = {
-        "type": "packet_loss",
-        "target": "uav",
-        "when": {"at_s": 0.0},
-        "duration_s": 60.0,
-        "fraction": 0.5,
-    }
-    w = world(faults=[fault])
+    w = world(faults=[_packet_loss(0.0, 60.0, 0.5)])
     uav = SimVehicle(w, "uav")
     w.run_for(0.01)
     arrived = 0
