@@ -13,9 +13,17 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from offboard_lander.actions.common import wait_state
-from offboard_lander.cli import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_BAD_MISSION, EXIT_FAILED, EXIT_INTERRUPTED
+from offboard_lander.cli import (
+    EXIT_ABORTED,
+    EXIT_BAD_INPUT,
+    EXIT_BAD_MISSION,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_TAKEN_OVER,
+)
 from offboard_lander.clock import LoopClock
 from offboard_lander.mission.commands import send_command
 from offboard_lander.sim_process import SimProcess, free_tcp_port, free_udp_port
@@ -123,11 +131,12 @@ async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s(tmp_path):
 
 
 # -- the other missions ------------------------------------------------------------------------------
-async def test_takeoff_land_completes_and_the_ugv_mission_drives_the_ugv(tmp_path):
-    (rc1, plain, rep1), (rc2, driven, rep2) = await asyncio.gather(
+async def test_takeoff_land_completes_the_ugv_mission_drives_the_ugv_and_a_critical_battery_wins(tmp_path):
+    (rc1, plain, rep1), (rc2, driven, rep2), _ = await asyncio.gather(
         demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml")),
         demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
              "--world", str(WORLDS / "ugv_driven.yaml")),
+        _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
     )  # fmt: skip
     assert rc1 == 0 and plain["mission"] == "completed", plain
     assert rep1["uav"]["trajectory"]["max_height_m"] > 6.0 and rep1["uav"]["final_armed"] is False
@@ -230,11 +239,53 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands():
     assert report["uav"]["final_mode"] != "OFFBOARD" and report["uav"]["touchdowns"]
 
 
+# faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
+CLEARING = [  # one of each family, each clearing within 2 s
+    {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
+    {"type": "occlusion", "when": {"below_height_m": 1.5}, "duration_s": 0.5, "fraction": 0.3},
+    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0},
+    {"type": "gps_jump", "target": "ugv", "when": {"below_height_m": 5.0}, "north_m": 3.0, "duration_s": 4.0},
+    {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 4.0}, "north_m": -0.4, "east_m": 0.3},
+    {"type": "packet_loss", "target": "uav",
+     "when": {"after_liftoff_s": 2}, "duration_s": 99, "fraction": 0.1},
+    {"type": "ugv_turn", "when": {"below_height_m": 2.5}, "rate_deg_s": 8.0, "duration_s": 2.0},
+    {"type": "gust", "when": {"below_height_m": 2.0}, "north_m_s": 1.5, "duration_s": 1.0},
+]  # fmt: skip
+
+
+async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int, str, dict]:
+    world = tmp_path / f"{name}.yaml"
+    world.write_text(yaml.safe_dump({"version": 1, "faults": faults}))
+    async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
+        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        rc = await fly.finish(timeout_s=150)
+        await sim.stop()
+    return rc, fly.output, sim.report
+
+
+async def _a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path):
+    rc, out, report = await _fly_world(tmp_path, "clearing", CLEARING)
+    assert all(f["fired_s"] is not None for f in report["faults"]), report["faults"]
+    assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
+    assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
+
+
+async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
+    """PX4's battery failsafe: Hold for COM_FAIL_ACT_T, then Return; the app stops at the Hold."""
+    rc, out, report = await _fly_world(
+        tmp_path, "battery", [{"type": "battery_critical", "when": {"below_height_m": 3.0}}]
+    )
+    assert rc == EXIT_TAKEN_OVER and "taken over" in out and "entering Hold for 5 seconds" in out, out[-2000:]
+    assert report["uav"]["outcome"] in ("hovering", "landed_on_ground"), report["uav"]
+
+
 async def test_an_online_abort_a_telemetry_loss_and_ctrl_c_each_end_in_a_landing(tmp_path):
     """An abort during FOLLOW holds and lands; telemetry lost low over the deck fails the action,
-    and the UAV moves aside of the UGV and lands;
-    Ctrl-C in the descent stops offboard and lands. A failing one cancels the others."""
+    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands;
+    a fault of every family that clears (camera, marker, GPS, EKF, link, UGV, wind) at once still
+    ends on the deck. A failing one cancels the others."""
     async with asyncio.TaskGroup() as tg:
         tg.create_task(_online_abort_during_follow_holds_and_lands())
         tg.create_task(_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path))
         tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())
+        tg.create_task(_a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path))
