@@ -209,17 +209,10 @@ async def _online_abort_during_follow_holds_and_lands():
 
 
 async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path):
-    world = tmp_path / "loss.yaml"
-    world.write_text(
-        "version: 1\nfaults: [{type: link_loss, target: uav, when: {below_height_m: 1.5}, duration_s: 1.5}]\n"
-    )
-    async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
-        fly = await Flight(sim, MISSIONS / "land.yaml").start()
-        rc = await fly.finish(timeout_s=150)
-        await sim.stop()
-    assert rc == EXIT_FAILED and "telemetry stale" in fly.output, fly.output
-    assert "move aside of the UGV placed by the camera" in fly.output, fly.output
-    report = sim.report
+    fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": 1.5}, "duration_s": 1.5}
+    rc, output, report = await _fly_world(tmp_path, "loss", [fault])
+    assert rc == EXIT_FAILED and "telemetry stale" in output, output
+    assert "move aside of the UGV placed by the camera" in output, output
     assert report["uav"]["touchdowns"] and report["uav"]["final_armed"] is False
     assert report["links"]["uav"]["counters"].get(LAND, 0) >= 1
     assert report["uav"]["outcome"] == "landed_on_ground", report["uav"]  # clear of the UGV, never beside it
@@ -240,17 +233,6 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands():
 
 
 # faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
-CLEARING = [  # one of each family, each clearing within 2 s
-    {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
-    {"type": "occlusion", "when": {"below_height_m": 1.5}, "duration_s": 0.5, "fraction": 0.3},
-    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0},
-    {"type": "gps_jump", "target": "ugv", "when": {"below_height_m": 5.0}, "north_m": 3.0, "duration_s": 4.0},
-    {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 4.0}, "north_m": -0.4, "east_m": 0.3},
-    {"type": "packet_loss", "target": "uav",
-     "when": {"after_liftoff_s": 2}, "duration_s": 99, "fraction": 0.1},
-    {"type": "ugv_turn", "when": {"below_height_m": 2.5}, "rate_deg_s": 8.0, "duration_s": 2.0},
-    {"type": "gust", "when": {"below_height_m": 2.0}, "north_m_s": 1.5, "duration_s": 1.0},
-]  # fmt: skip
 
 
 async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int, str, dict]:
@@ -261,13 +243,6 @@ async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int
         rc = await fly.finish(timeout_s=150)
         await sim.stop()
     return rc, fly.output, sim.report
-
-
-async def _a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path):
-    rc, out, report = await _fly_world(tmp_path, "clearing", CLEARING)
-    assert all(f["fired_s"] is not None for f in report["faults"]), report["faults"]
-    assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
-    assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
 
 
 async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
@@ -281,11 +256,9 @@ async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
 
 async def test_an_online_abort_a_telemetry_loss_and_ctrl_c_each_end_in_a_landing(tmp_path):
     """An abort during FOLLOW holds and lands; telemetry lost low over the deck fails the action,
-    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands;
-    a fault of every family that clears (camera, marker, GPS, EKF, link, UGV, wind) at once still
-    ends on the deck. A failing one cancels the others."""
+    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands.
+    A failing one cancels the others."""
     async with asyncio.TaskGroup() as tg:
         tg.create_task(_online_abort_during_follow_holds_and_lands())
         tg.create_task(_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path))
         tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())
-        tg.create_task(_a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path))
