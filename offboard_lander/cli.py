@@ -56,17 +56,63 @@ def _host(value: str, what: str) -> str:
 PORT = click.IntRange(1, 65535)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class FileOrShipped(click.ParamType):
+    """A file, or the bare name of one shipped with the package (`land`, `px4_sitl`): the shipped
+    ones resolve wherever the package is installed, from any folder."""
+
+    def __init__(self, what: str) -> None:
+        self.what, self.name = what, f"{what} file"
+
+    def get_metavar(self, param, ctx=None) -> str:
+        return "FILE|NAME"
+
+    def _lookup(self):
+        if self.what == "mission":
+            from .mission.schema import shipped_mission, shipped_missions
+
+            return shipped_missions(), shipped_mission
+        from sim_autopilot.world_file import bundled_world, bundled_worlds
+
+        return bundled_worlds(), bundled_world
+
+    def convert(self, value, param, ctx) -> Path:
+        path = Path(value)
+        if path.exists() or path.suffix or "/" in str(value):
+            return path
+        names, path_of = self._lookup()
+        if str(value) in names:
+            return path_of(str(value))
+        self.fail(f"{value!r}: no such file, nor a shipped {self.what} of that name ({', '.join(names)})")
+
+
+MISSION = FileOrShipped("mission")
+WORLD = FileOrShipped("world")
+
+
+@click.group(
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+    epilog="Exit codes: 0 done, 1 failed, 2 bad argument, 3 bad mission file, 4 aborted, 5 taken over "
+    "by the pilot or PX4, 6 preflight refused, 130 interrupted. `offboard-lander COMMAND -h` for more.",
+)
 @click.version_option(__version__, prog_name="offboard-lander")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
 def main(verbose: int) -> None:
-    """Land a PX4 multirotor on a moving ground vehicle, through MAVSDK offboard control."""
+    """Land a PX4 multirotor on a moving ground vehicle, through MAVSDK offboard control.
+
+    \b
+    offboard-lander demo                            # the simulator and a landing, in one command
+    offboard-lander sim &                           # the simulator alone (both vehicles, the camera)
+    offboard-lander fly --mission land              # fly a mission (a file, or a shipped name)
+    offboard-lander trial --mission land --log f.csv && offboard-lander plot f.csv
+    offboard-lander tune --budget 30                # tune the landing gains in lockstep
+    """
     _setup_logging(verbose)
 
 
-@main.command()
+@main.command(short_help="Run the simulator: a PX4 quadrotor, a PX4 rover, a camera.")
 @click.option(
-    "--world", "world_path", type=click.Path(dir_okay=False, path_type=Path), help="World file (YAML)."
+    "--world", "world_path", type=WORLD,
+    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s)."
 )
 @click.option(
     "--report",
@@ -117,7 +163,10 @@ def sim(
     world_path, report_path, duration, uav_port, ugv_port, gcs_port, camera_port, no_camera, host, bind_host,
     record_setpoints, external_url, external_uav_sysid,
 ) -> None:  # fmt: skip
-    """Run the built-in simulator in real time: a PX4 quadrotor and a PX4 rover on MAVLink.
+    """Run the simulator in real time: a PX4 quadrotor, a PX4 rover and a camera.
+
+    Each vehicle is its own MAVLink system, as PX4 SITL would be: `fly` (or QGroundControl on
+    --gcs-port) cannot tell them from PX4. It runs until Ctrl-C or --duration.
 
     \b
     offboard-lander sim                                   # both vehicles simulated
@@ -175,10 +224,12 @@ def sim(
     click.echo(f"simulator stopped at t={report['sim_time_s']:.1f} s; UAV touchdowns: {len(touchdowns)}")
 
 
-@main.command()
-@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@main.command(short_help="Fly a mission in lockstep, faster than real time.")
+@click.option("--mission", "mission_path", type=MISSION, default="land", show_default=True,
+              help="A mission file, or a shipped mission's name.")  # fmt: skip
 @click.option(
-    "--world", "world_path", type=click.Path(dir_okay=False, path_type=Path), help="World file (YAML)."
+    "--world", "world_path", type=WORLD,
+    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s)."
 )
 @click.option("--seed", type=int, help="Override the world's seed.")
 @click.option("--preset", "preset_name", help="Override the mission's landing preset (default, paper).")
@@ -192,7 +243,15 @@ def sim(
     help="Write the flight log (CSV, one row per tick, with the simulator's truth).",
 )
 def trial(mission_path, world_path, seed, preset_name, report_path, log_path) -> None:
-    """Fly a mission in lockstep against the simulator (virtual time, real detector on rendered frames)."""
+    """Fly a mission in lockstep with the simulator, much faster than real time.
+
+    Virtual time, the real detector on rendered frames; prints the ground-truth metrics and the
+    landing's phases, exit 0 when it landed on the deck.
+
+    \b
+    offboard-lander trial
+    offboard-lander trial --mission land --world ugv_1_0 --seed 3 --preset paper --log f.csv
+    """
     import cv2
 
     from sim_autopilot.errors import SimError
@@ -200,14 +259,10 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
 
     from .flightlog import FlightLogError
     from .landing.params import PRESETS
-    from .mission.schema import MissionError, load_mission
     from .mission.vision import vision_pipeline
     from .trial import run_trial
 
-    try:
-        mission = load_mission(mission_path)
-    except MissionError as err:
-        _fail(str(err), EXIT_BAD_MISSION)
+    mission = _load_mission_or_exit(mission_path)
     try:
         world = load_world(world_path)
     except SimError as err:
@@ -280,8 +335,9 @@ def _run_cancellable(run, realtime_priority: bool = True):
         _fail("interrupted before the mission started: nothing was armed", EXIT_INTERRUPTED)
 
 
-@main.command()
-@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@main.command(short_help="Fly a mission against PX4 over MAVLink.")
+@click.option("--mission", "mission_path", required=True, type=MISSION,
+              help="A mission file, or a shipped mission's name (land, takeoff_land, ...).")  # fmt: skip
 @click.option(
     "--connection", help="The UAV's MAVSDK URL (default: the mission's), e.g. udpin://0.0.0.0:14540."
 )
@@ -313,7 +369,7 @@ def fly(
     mission_path, connection, ugv_url, camera, system_id, deck_height_m, log_path, command_port,
     normal_priority, set_params,
 ) -> None:  # fmt: skip
-    """Fly a mission file against PX4 (or `offboard-lander sim`) over MAVLink, in real time.
+    """Fly a mission against PX4 (or `offboard-lander sim`) over MAVLink, in real time.
 
     Before arming it checks the UAV's PX4 parameters against the mission (`offboard-lander
     preflight`) and does not arm on one that would end it badly (exit 6).
@@ -356,12 +412,15 @@ def fly(
 
 
 @main.command()
-@click.option("--mission", "mission_path", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--mission", "mission_path", required=True, type=MISSION,
+              help="A mission file, or a shipped mission's name (land, takeoff_land, ...).")  # fmt: skip
 @click.option("--connection", help="The UAV's MAVSDK URL (default: the mission's).")
 @click.option("--system-id", type=click.IntRange(1, 255), help="The UAV's system id (default: mission's).")
 @click.option("--set-params", is_flag=True, help="Set the values it recommends (and read them back).")
 def preflight(mission_path, connection, system_id, set_params) -> None:
-    """Check the UAV's PX4 parameters against a mission, as `fly` does before arming; nothing arms.
+    """Check the UAV's PX4 parameters against a mission; nothing arms.
+
+    The same check `fly` runs before arming.
 
     Exit 0 when nothing would make the mission end badly, 6 otherwise.
 
@@ -391,7 +450,16 @@ def preflight(mission_path, connection, system_id, set_params) -> None:
     "--port", default=14600, show_default=True, type=PORT, help="The command port of the running fly."
 )
 def command(what, mission_path, port) -> None:
-    """Send an online command to a running `fly` on this machine (replace needs a mission file)."""
+    """Send a command to a running `fly` on this machine.
+
+    abort (the mission's emergency: hold, then land), land (land now), pause / resume (hold, the
+    UGV stops; resume runs the interrupted actions again), replace NEW.yaml (the actions still to
+    come, with its landing, emergency and deck height), status.
+
+    \b
+    offboard-lander command status
+    offboard-lander command replace missions/takeoff_land.yaml --port 14600
+    """
     from .mission.commands import CommandError, send_command
 
     request: dict = {"command": what}
@@ -411,7 +479,7 @@ def command(what, mission_path, port) -> None:
     click.echo(reply.get("reply", "ok"))
 
 
-@main.command()
+@main.command(short_help="Start the simulator and land on its UGV.")
 @click.option(
     "--report",
     "report_path",
@@ -419,25 +487,33 @@ def command(what, mission_path, port) -> None:
     help="Also write the simulator's ground-truth report here.",
 )
 @click.option(
-    "--mission", "mission_path", type=click.Path(dir_okay=False, path_type=Path),
-    help="The mission to fly (default: missions/land.yaml).",
+    "--mission", "mission_path", type=MISSION, default="land", show_default=True,
+    help="A mission file, or a shipped mission's name.",
 )  # fmt: skip
 @click.option(
     "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
 )
 @click.option(
-    "--world", "world_path", type=click.Path(dir_okay=False, path_type=Path),
-    help="The simulator's world file (default: the paper's, UGV north at 0.4 m/s).",
+    "--world", "world_path", type=WORLD,
+    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s).",
 )  # fmt: skip
 def demo(report_path, mission_path, log_path, world_path) -> None:
-    """Start the simulator and fly missions/land.yaml against it over MAVLink; the outcome from its truth."""
+    """Start the simulator and land on its UGV over MAVLink, in real time.
+
+    The very path of `fly` (MAVSDK, the camera stream); the outcome comes from the simulator's
+    ground truth. About a minute.
+
+    \b
+    offboard-lander demo
+    offboard-lander demo --world ugv_1_0 --log demo.csv && offboard-lander plot demo.csv
+    """
     from sim_autopilot.errors import SimError
     from sim_autopilot.world_file import load_world
 
-    from .demo import LAND_MISSION, run_demo
+    from .demo import run_demo
     from .fly import needs_camera
 
-    mission = _load_mission_or_exit(mission_path or LAND_MISSION)
+    mission = _load_mission_or_exit(mission_path)
     for option, path in (("--report", report_path), ("--log", log_path)):
         if path is not None and not path.parent.is_dir():
             _fail(f"{option}: folder {path.parent} does not exist")
@@ -472,10 +548,10 @@ def _speeds(value: str) -> list[float] | None:
 
 
 @main.command()
-@click.option("--mission", "mission_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="The mission whose landing is tuned (default: missions/land.yaml).")  # fmt: skip
-@click.option("--world", "world_paths", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="World file(s) to land in (default: the paper's world). Repeat for several.")  # fmt: skip
+@click.option("--mission", "mission_path", type=MISSION, default="land", show_default=True,
+              help="The mission whose landing is tuned: a file, or a shipped mission's name.")  # fmt: skip
+@click.option("--world", "world_paths", multiple=True, type=WORLD,
+              help="World file(s) or bundled names (default: the paper's). Repeatable.")  # fmt: skip
 @click.option("--speeds", default="0,0.4,1.0", show_default=True,
               help="UGV speeds north (m/s) per world, or 'world': the worlds' own motion.")  # fmt: skip
 @click.option(
@@ -493,15 +569,22 @@ def _speeds(value: str) -> list[float] | None:
 def tune(
     mission_path, world_paths, speeds, seeds, held_out, budget, workers, sampler_seed, vertical, out_path
 ):
-    """Tune the landing gains over lockstep landings (Optuna TPE, from the paper's gains)."""
+    """Tune the landing gains over lockstep landings.
+
+    Optuna's TPE from the paper's gains, scored on ground-truth touchdown error and time;
+    writes the best as a mission's landing section.
+
+    \b
+    offboard-lander tune --budget 30 --out gains.yaml
+    offboard-lander tune --world sih_quadx --speeds 0,0.4,1.0 --seeds 3 --vertical
+    """
     from sim_autopilot.errors import SimError
     from sim_autopilot.world_file import load_world
 
-    from .demo import LAND_MISSION
     from .trial import scenario_trial
     from .tuning.run import run_tuning
 
-    mission = _load_mission_or_exit(mission_path or LAND_MISSION)
+    mission = _load_mission_or_exit(mission_path)
     try:
         speed_list = _speeds(speeds)
     except click.BadParameter as err:
@@ -529,7 +612,15 @@ def tune(
 @click.option("--bench", "bench_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Plot a landing benchmark result (scripts/bench_landing.py) instead.")  # fmt: skip
 def plot(log_path, out_path, bench_path) -> None:
-    """Plot a flight log (positions and phases, the estimate, the error, the commands), or --bench."""
+    """Plot a flight log, or a landing benchmark's result.
+
+    A flight log (from `fly`, `demo` or `trial` --log): positions and phases, the estimate, the
+    error, the commands.
+
+    \b
+    offboard-lander plot flight.csv -o flight.png
+    offboard-lander plot --bench out/bench_landing.json
+    """
     if (log_path is None) == (bench_path is None):
         _fail("give a flight log, or --bench RESULT.json")
     source = bench_path or log_path

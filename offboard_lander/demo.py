@@ -1,4 +1,4 @@
-"""`offboard-lander demo`: the simulator, and missions/land.yaml flown against it over MAVLink.
+"""`offboard-lander demo`: the simulator, and a mission (the shipped `land`) flown against it over MAVLink.
 
 The very path of `fly` (MAVSDK, the camera stream, real time); the outcome comes from the
 simulator's ground-truth report, never from what the lander believes about itself.
@@ -15,8 +15,6 @@ from .fly import FlyOptions, fly_mission, with_links
 from .interrupts import Interrupts
 from .mission.schema import Mission
 from .sim_process import SimProcess, free_udp_port
-
-LAND_MISSION = Path(__file__).resolve().parents[1] / "missions" / "land.yaml"
 
 
 async def run_demo(

@@ -315,9 +315,14 @@ def load_world(path: str | Path | None) -> WorldConfig:
     return parse_world(data, str(p))
 
 
+def bundled_worlds() -> list[str]:
+    """The names of the worlds shipped with the package (sim_autopilot/worlds/NAME.yaml)."""
+    folder = resources.files("sim_autopilot") / "worlds"
+    return sorted(f.name.removesuffix(".yaml") for f in folder.iterdir() if f.name.endswith(".yaml"))
+
+
 def bundled_world(name: str) -> Path:
-    """Path of a world shipped with the package (sim_autopilot/worlds/NAME.yaml)."""
-    path = Path(str(resources.files("sim_autopilot") / "worlds" / f"{name}.yaml"))
-    if not path.exists():
-        raise WorldFileError(f"no bundled world named {name!r}")
-    return path
+    """Path of a world shipped with the package, wherever it is installed."""
+    if name not in bundled_worlds():
+        raise WorldFileError(f"no bundled world named {name!r}; bundled: {', '.join(bundled_worlds())}")
+    return Path(str(resources.files("sim_autopilot") / "worlds" / f"{name}.yaml"))

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from wheel_install import Installed
 
 from offboard_lander.actions.common import wait_state
 from offboard_lander.cli import (
@@ -38,11 +39,13 @@ ARM = "command MAV_CMD_COMPONENT_ARM_DISARM"
 LAND = "command MAV_CMD_NAV_LAND"
 
 
-async def cli(*args: str, timeout_s: float = 150.0) -> tuple[int, str, str]:
+async def cli(*args: str, timeout_s: float = 150.0, installed: Installed | None = None,
+              cwd: Path | None = None) -> tuple[int, str, str]:  # fmt: skip
+    """`offboard-lander ARGS` from this checkout, or from the wheel ``installed``."""
+    command = [str(installed.cli)] if installed else [sys.executable, "-m", "offboard_lander"]
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "offboard_lander", *args,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
-    )  # fmt: skip
+        *command, *args, cwd=cwd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+    )
     try:
         out, err = await asyncio.wait_for(proc.communicate(), timeout_s)
     except TimeoutError:
@@ -63,9 +66,9 @@ def outcome_of(stdout: str) -> dict:
     return json.loads(stdout[stdout.rindex("\n{") + 1 :])
 
 
-async def demo(tmp: Path, name: str, *args: str) -> tuple[int, dict, dict]:
+async def demo(tmp: Path, name: str, *args: str, **how) -> tuple[int, dict, dict]:
     report = tmp / f"{name}.json"
-    rc, out, err = await cli("demo", "--report", str(report), *args)
+    rc, out, err = await cli("demo", "--report", str(report), *args, **how)
     assert "Traceback" not in err, err
     return rc, outcome_of(out), json.loads(report.read_text())
 
@@ -118,16 +121,26 @@ class Flight:
 
 
 # -- landing on the moving UGV -----------------------------------------------------------------------
-async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s(tmp_path):
-    speeds = {"0.0": "ugv_0_0.yaml", "0.4": "ugv_0_4.yaml", "1.0": "ugv_1_0.yaml"}
+@pytest.mark.install
+async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s_the_0_4_from_the_installed_wheel(
+    tmp_path, installed_wheel
+):
+    """The paper's 0.4 m/s as a user runs it: `offboard-lander demo` installed from the wheel, from
+    an empty folder, the world by its shipped name."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
     runs = await asyncio.gather(
-        *(demo(tmp_path, f"v{v}", "--world", str(WORLDS / w)) for v, w in speeds.items())
+        demo(tmp_path, "v0.0", "--world", str(WORLDS / "ugv_0_0.yaml")),
+        demo(tmp_path, "v0.4", "--world", "ugv_0_4", installed=installed_wheel, cwd=empty),
+        demo(tmp_path, "v1.0", "--world", str(WORLDS / "ugv_1_0.yaml")),
     )
+    speeds = ("0.0", "0.4", "1.0")
     for speed, (rc, outcome, report) in zip(speeds, runs, strict=True):
         last = report["uav"]["touchdowns"][-1]  # the truth
         assert rc == 0 and outcome["mission"] == "completed", (speed, outcome)
         assert last["on_ugv_deck"] and last["marker_distance_m"] <= 0.15, (speed, last)
         assert report["uav"]["final_armed"] is False
+    assert list(empty.iterdir()) == []
 
 
 # -- the other missions ------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ paper's "estimated time": with a margin it is its timeout.
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -274,6 +275,19 @@ def parse_mission(data: object, source: str = "mission") -> Mission:
         return Mission.model_validate(data)
     except ValidationError as err:
         raise MissionError(_explain(source, err)) from None
+
+
+def shipped_missions() -> list[str]:
+    """The names of the missions shipped with the package (offboard_lander/missions/NAME.yaml)."""
+    folder = resources.files("offboard_lander") / "missions"
+    return sorted(f.name.removesuffix(".yaml") for f in folder.iterdir() if f.name.endswith(".yaml"))
+
+
+def shipped_mission(name: str) -> Path:
+    """The path of a shipped mission, wherever the package is installed."""
+    if name not in shipped_missions():
+        raise MissionError(f"no shipped mission named {name!r}; shipped: {', '.join(shipped_missions())}")
+    return Path(str(resources.files("offboard_lander") / "missions" / f"{name}.yaml"))
 
 
 def load_mission(path: str | Path) -> Mission:
