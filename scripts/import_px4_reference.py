@@ -1,7 +1,10 @@
-"""Copy the columns the simulator's calibration tests need, from both recorded runs in
-../shared/reference/px4-sih into tests/data/px4_sih (so the repository carries its own reference data).
+"""Copy the columns the simulator's calibration tests need from two recorded PX4 SITL (SIH) runs of
+the step-response traces into tests/data/px4_sih, the reference data the repository carries.
 
-    python scripts/import_px4_reference.py [SOURCE_DIR]
+    python scripts/import_px4_reference.py SOURCE_DIR
+
+SOURCE_DIR holds run 1's traces (NAME.csv with the velocity, setpoint and truth columns, and
+NAME_attitude100hz.csv) and run 2's in SOURCE_DIR/run2.
 """
 
 import csv
@@ -9,7 +12,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT.parent / "shared" / "reference" / "px4-sih"
 DEST = ROOT / "tests" / "data" / "px4_sih"
 TRACES = ["vel_step_north_1", "vel_step_north_2", "vel_step_north_3", "vel_step_east_1", "vel_step_down_1",
           "vel_step_up_1", "vel_step_north_15_overlimit", "vel_sine"]  # fmt: skip
@@ -27,7 +29,10 @@ def copy(src: Path, dst: Path, cols: list[str]) -> None:
 
 
 def main() -> None:
-    for run, src, dst in (("run 1", SOURCE, DEST), ("run 2", SOURCE / "run2", DEST / "run2")):
+    if len(sys.argv) != 2:
+        sys.exit(__doc__)
+    source = Path(sys.argv[1])
+    for run, src, dst in (("run 1", source, DEST), ("run 2", source / "run2", DEST / "run2")):
         dst.mkdir(parents=True, exist_ok=True)
         for name in TRACES:
             copy(src / f"{name}.csv", dst / f"{name}.csv", MAIN_COLS)

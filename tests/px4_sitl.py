@@ -1,8 +1,8 @@
 """Real PX4 SITL (SIH) for tests: started and stopped by its own pid through its `px4-sitl` script.
 
-The script is found through the PX4_SITL environment variable (.ci/run sets it); where it is not
-set, beside this repository's folder in ``shared/px4-sitl/px4-sitl``. Without it the PX4 tests skip,
-except under CI, where they fail: CI must run them.
+The script is named by the PX4_SITL environment variable (.ci/run sets it): `px4-sitl start
+[--instance N]` prints PX4's pid and MAVSDK URL, `px4-sitl stop PID` stops it (docs/px4_sitl.md).
+Without it the PX4 tests skip, except under CI, where they fail: CI must run them.
 """
 
 from __future__ import annotations
@@ -17,8 +17,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).parents[1]
-SCRIPT = Path(os.environ.get("PX4_SITL", ROOT.parent / "shared" / "px4-sitl" / "px4-sitl"))
+SCRIPT = Path(os.environ.get("PX4_SITL", ""))
 
 
 @dataclass(frozen=True)
@@ -45,9 +44,10 @@ class Px4:
 
 def require_px4() -> None:
     if not SCRIPT.is_file():
+        why = f"PX4 SITL not found at {SCRIPT}" if SCRIPT.name else "PX4_SITL is not set"
         if os.environ.get("CI"):
-            pytest.fail(f"PX4 SITL not found at {SCRIPT} (set PX4_SITL)")
-        pytest.skip(f"PX4 SITL not found at {SCRIPT} (set PX4_SITL)")
+            pytest.fail(f"{why}: CI runs the PX4 SITL tests")
+        pytest.skip(f"{why} (PX4_SITL: the px4-sitl launcher)")
 
 
 _STARTING: dict[asyncio.AbstractEventLoop, asyncio.Lock] = {}  # one per loop (pytest-asyncio's)

@@ -67,7 +67,7 @@ def _track(
 
 def test_kalman_tracks_constant_velocity_and_converges_within_2_s():
     p = preset("default")
-    kf = KalmanTracker(p.kalman_accel_sigma_m_s2, p.kalman_meas_sigma_m, p.kalman_converge_sigma_m_s)
+    kf = KalmanTracker(p.kalman_accel_sigma_m_s2, p.kalman_meas_sigma_m, p.converge_m_s)
     converged_at = None
     for k in range(60):
         kf.update(k / 30, 0.4 * k / 30 + np.random.default_rng(k).normal(0, 0.02), 0.0)
@@ -667,7 +667,8 @@ def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():
     p = preset("default")
     on_deck = _hold_still(p, -0.39, 1.0, landed=True)
     assert on_deck[0].phase is Phase.DONE and "PX4 reports it landed" in on_deck[0].transition.reason
-    false_landed = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.0, landed=True)  # PX4 #26839
+    # PX4-Autopilot issue #6730: landed mid-air
+    false_landed = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.0, landed=True)
     assert all(o.phase is Phase.TOUCHDOWN for o in false_landed)
 
 

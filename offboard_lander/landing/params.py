@@ -66,15 +66,13 @@ class LandingParams(BaseModel):
     search_ugv_feedforward: bool = True  # add the UGV's reported velocity while approaching
     search_timeout_s: Pos = 120.0
     # without a track, the camera searches only within this distance of the UGV's reported position
-    # (GPS error plus the marker's half-size; every 15th frame is searched whole anyway)
+    # (GPS error plus the marker's half-size; a frame a second is searched whole anyway)
     tag_search_radius_m: Pos = 3.0
     # ESTIMATE: the UGV's velocity from tag positions in local NED
     estimator: EstimatorKind = EstimatorKind.KALMAN
     hold_still_while_estimating: bool = False
-    converge_m_s: Pos = 0.05  # paper: successive estimates closer than this
-    kalman_converge_sigma_m_s: Pos = (
-        0.08  # Kalman: the velocity's 1-sigma under this (above its ~0.045 floor)
-    )
+    # converged: successive estimates closer than this (the paper's), the velocity's 1-sigma under it (Kalman)
+    converge_m_s: Pos = 0.05
     min_estimate_samples: Annotated[int, Field(ge=2)] = 8
     estimate_timeout_s: Pos = 30.0
     kalman_accel_sigma_m_s2: Pos = 0.25
@@ -134,7 +132,7 @@ class LandingParams(BaseModel):
     # phase margin (~35 deg at 0.5 s): tune the gains for such a vehicle (`offboard-lander tune`)
     pid: PidGains = PidGains(kp_per_s=2.5, ki_per_s2=1.5, kd_s=0.4, integral_limit_m_s=0.5)
     error_source: ErrorSource = ErrorSource.PREDICTED
-    max_horizontal_speed_m_s: Pos = 5.0  # per axis (the paper: 3)
+    max_horizontal_speed_m_s: Pos = 5.0  # the horizontal command's magnitude (the paper: 3)
     vertical_gain_per_s: Pos = 1.0  # eq. 5
     # the reference height is lowered this fast while estimating (unless holding still) and following
     follow_descent_rate_m_s: Pos = 0.8

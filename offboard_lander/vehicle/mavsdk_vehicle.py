@@ -1,6 +1,6 @@
 """The Vehicle interface over MAVSDK 4: the state node, and the command manager.
 
-The command manager hides MAVSDK's pitfalls (DESIGN.md):
+The command manager hides MAVSDK 4's pitfalls (each one measured against MAVSDK 4.1):
 - a command call that is abandoned while it waits for its ack hangs the teardown: every command
   runs as its own task, shielded from the caller's cancellation, and ``close`` lets the ones in
   flight finish (MAVSDK times them out itself) before the connection goes away;
