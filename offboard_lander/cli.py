@@ -81,12 +81,22 @@ class FileOrShipped(click.ParamType):
             return path
         names, path_of = self._lookup()
         if str(value) in names:
+            if Path(f"{value}.yaml").exists():
+                self.fail(f"{value!r} is both a shipped {self.what} and ./{value}.yaml here: "
+                          f"give ./{value}.yaml for yours")  # fmt: skip
             return path_of(str(value))
         self.fail(f"{value!r}: no such file, nor a shipped {self.what} of that name ({', '.join(names)})")
 
 
 MISSION = FileOrShipped("mission")
 WORLD = FileOrShipped("world")
+
+
+def _mission_or_shipped_land(path: Path | None) -> Path:
+    """The mission given, or the shipped `land` (wherever the package is installed)."""
+    from .mission.schema import shipped_mission
+
+    return path or shipped_mission("land")
 
 
 @click.group(
@@ -153,7 +163,7 @@ def main(verbose: int) -> None:
 )
 @click.option(
     "--external-uav", "external_url", metavar="udpout:HOST:PORT",
-    help="The UAV is a real PX4 SITL (SIH) reached on its GCS link (px4-sitl instance N: "
+    help="The UAV is a real PX4 SITL (SIH) reached on its GCS link (PX4 SITL instance N: "
     "udpout:127.0.0.1:<18570+N>): serve the UGV and the camera from its ground truth.",
 )  # fmt: skip
 @click.option(
@@ -170,7 +180,7 @@ def sim(
 
     \b
     offboard-lander sim                                   # both vehicles simulated
-    offboard-lander sim --world sim_autopilot/worlds/px4_sitl.yaml \\
+    offboard-lander sim --world px4_sitl \\
         --external-uav udpout:127.0.0.1:18572 --ugv-port 14600   # the UAV: PX4 SITL instance 2
     """
     from sim_autopilot.errors import SimError
@@ -225,8 +235,8 @@ def sim(
 
 
 @main.command(short_help="Fly a mission in lockstep, faster than real time.")
-@click.option("--mission", "mission_path", type=MISSION, default="land", show_default=True,
-              help="A mission file, or a shipped mission's name.")  # fmt: skip
+@click.option("--mission", "mission_path", type=MISSION,
+              help="A mission file, or a shipped mission's name (default: the shipped land).")  # fmt: skip
 @click.option(
     "--world", "world_path", type=WORLD,
     help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s)."
@@ -262,7 +272,7 @@ def trial(mission_path, world_path, seed, preset_name, report_path, log_path) ->
     from .mission.vision import vision_pipeline
     from .trial import run_trial
 
-    mission = _load_mission_or_exit(mission_path)
+    mission = _load_mission_or_exit(_mission_or_shipped_land(mission_path))
     try:
         world = load_world(world_path)
     except SimError as err:
@@ -343,10 +353,11 @@ def _run_cancellable(run, realtime_priority: bool = True):
 )
 @click.option("--ugv", "ugv_url", help="The UGV's MAVSDK URL (default: the mission's).")
 @click.option(
-    "--camera", help="The camera: an MJPEG URL, a device, a file, a folder (default: the mission's)."
+    "--camera", help="The camera: an MJPEG URL, /dev/videoN or an index, an RTSP/UDP/TCP URL, a GStreamer "
+    "pipeline, a video file, a folder of frames (default: the mission's).",
 )
 @click.option(
-    "--system-id", type=click.IntRange(1, 255), help="The UAV's system id (default: the mission's; px4-sitl "
+    "--system-id", type=click.IntRange(1, 255), help="The UAV's system id (default: the mission's; PX4 SITL "
     "instance N: N+1).",
 )  # fmt: skip
 @click.option(
@@ -375,8 +386,9 @@ def fly(
     preflight`) and does not arm on one that would end it badly (exit 6).
 
     \b
-    offboard-lander fly --mission missions/land.yaml
-    offboard-lander fly --mission missions/land.yaml --connection udpin://0.0.0.0:14541 --set-params
+    offboard-lander fly --mission land                       # against `offboard-lander sim`
+    offboard-lander fly --mission my_land.yaml --connection serial:///dev/ttyAMA0:921600 \\
+        --ugv udpin://0.0.0.0:14541 --camera /dev/video0 --set-params
     """
     from .fly import FlyOptions, camera_source, fly_mission, needs_camera, with_links
     from .mission.vision import vision_pipeline
@@ -425,8 +437,8 @@ def preflight(mission_path, connection, system_id, set_params) -> None:
     Exit 0 when nothing would make the mission end badly, 6 otherwise.
 
     \b
-    offboard-lander preflight --mission missions/land.yaml --connection udpin://0.0.0.0:14541
-    offboard-lander preflight --mission missions/land.yaml --set-params
+    offboard-lander preflight --mission land --connection udpin://0.0.0.0:14540
+    offboard-lander preflight --mission my_land.yaml --connection serial:///dev/ttyAMA0:921600 --set-params
     """
     from .fly import check_uav_params, with_links
 
@@ -445,20 +457,22 @@ def preflight(mission_path, connection, system_id, set_params) -> None:
 
 @main.command()
 @click.argument("what", type=click.Choice(["abort", "land", "pause", "resume", "replace", "status"]))
-@click.argument("mission_path", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("mission_path", required=False, type=MISSION)
 @click.option(
     "--port", default=14600, show_default=True, type=PORT, help="The command port of the running fly."
 )
 def command(what, mission_path, port) -> None:
     """Send a command to a running `fly` on this machine.
 
-    abort (the mission's emergency: hold, then land), land (land now), pause / resume (hold, the
-    UGV stops; resume runs the interrupted actions again), replace NEW.yaml (the actions still to
-    come, with its landing, emergency and deck height), status.
+    abort: the mission's emergency (hold, then land or return), the run ends "aborted" (exit 4).
+    land: land where it is, at once; the run ends "aborted" too. pause: the UAV holds, the UGV
+    stops; resume runs the interrupted actions again from their start. replace NEW.yaml: stop the
+    current actions (a landing too) and run the new file's, with its landing, emergency and deck
+    height. status: what runs now.
 
     \b
     offboard-lander command status
-    offboard-lander command replace missions/takeoff_land.yaml --port 14600
+    offboard-lander command replace takeoff_land --port 14600
     """
     from .mission.commands import CommandError, send_command
 
@@ -487,8 +501,8 @@ def command(what, mission_path, port) -> None:
     help="Also write the simulator's ground-truth report here.",
 )
 @click.option(
-    "--mission", "mission_path", type=MISSION, default="land", show_default=True,
-    help="A mission file, or a shipped mission's name.",
+    "--mission", "mission_path", type=MISSION,
+    help="A mission file, or a shipped mission's name (default: the shipped land).",
 )  # fmt: skip
 @click.option(
     "--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), help="Write the flight log (CSV)."
@@ -513,7 +527,7 @@ def demo(report_path, mission_path, log_path, world_path) -> None:
     from .demo import run_demo
     from .fly import needs_camera
 
-    mission = _load_mission_or_exit(mission_path)
+    mission = _load_mission_or_exit(_mission_or_shipped_land(mission_path))
     for option, path in (("--report", report_path), ("--log", log_path)):
         if path is not None and not path.parent.is_dir():
             _fail(f"{option}: folder {path.parent} does not exist")
@@ -548,8 +562,8 @@ def _speeds(value: str) -> list[float] | None:
 
 
 @main.command()
-@click.option("--mission", "mission_path", type=MISSION, default="land", show_default=True,
-              help="The mission whose landing is tuned: a file, or a shipped mission's name.")  # fmt: skip
+@click.option("--mission", "mission_path", type=MISSION,
+              help="The mission tuned: a file or a shipped name (default: the shipped land).")  # fmt: skip
 @click.option("--world", "world_paths", multiple=True, type=WORLD,
               help="World file(s) or bundled names (default: the paper's). Repeatable.")  # fmt: skip
 @click.option("--speeds", default="0,0.4,1.0", show_default=True,
@@ -560,7 +574,8 @@ def _speeds(value: str) -> list[float] | None:
 @click.option("--held-out", default=3, show_default=True, type=click.IntRange(0, 1000),
               help="Seeds (not tuned on) to compare the start and the best on.")  # fmt: skip
 @click.option("--budget", default=30, show_default=True, type=click.IntRange(1, 100000), help="Candidates.")
-@click.option("--workers", default=os.cpu_count() or 1, show_default=True, type=click.IntRange(1, 256))
+@click.option("--workers", type=click.IntRange(1, 1024),
+              help="Trials run at once, one per process (default: one per CPU).")  # fmt: skip
 @click.option("--seed", "sampler_seed", default=0, show_default=True, type=int, help="The optimiser's seed.")
 @click.option("--vertical", is_flag=True, help="Also tune the vertical gain and the descent rate.")
 @click.option("--out", "out_path", default="gains.yaml", show_default=True,
@@ -584,7 +599,7 @@ def tune(
     from .trial import scenario_trial
     from .tuning.run import run_tuning
 
-    mission = _load_mission_or_exit(mission_path)
+    mission = _load_mission_or_exit(_mission_or_shipped_land(mission_path))
     try:
         speed_list = _speeds(speeds)
     except click.BadParameter as err:
@@ -599,6 +614,7 @@ def tune(
     if not out_path.parent.is_dir():
         _fail(f"--out: folder {out_path.parent} does not exist")
     try:
+        workers = workers or os.cpu_count() or 1
         run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, workers, sampler_seed,
                    vertical, out_path, scenario_trial, click.echo)  # fmt: skip
     except KeyboardInterrupt:

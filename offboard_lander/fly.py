@@ -18,7 +18,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from .clock import LoopClock
-from .errors import LinkError
+from .errors import LinkError, VisionError
 from .flightlog import FlightLog
 from .interrupts import Interrupts
 from .landing.core import LandingInputs, LandingOutput
@@ -32,6 +32,7 @@ from .vehicle.discovery import check_url
 from .vehicle.mavsdk_vehicle import connect_vehicles
 from .vision.frames import FrameSource
 from .vision.open_source import open_frame_source
+from .vision.pipeline import frame_size_mismatch
 
 log = logging.getLogger(__name__)
 
@@ -164,6 +165,9 @@ async def fly_mission(
             async with camera:
                 frame = await camera.read(CAMERA_CHECK_TIMEOUT_S)
             stack.callback(vision.close)
+            wrong = frame_size_mismatch(frame.image, vision.detector.cal)
+            if wrong:
+                raise VisionError(f"camera {camera.name}: {wrong}; nothing armed")
             echo(f"camera: {camera.name}, {frame.image.shape[1]}x{frame.image.shape[0]}")
         manager = MissionManager(
             mission,

@@ -78,8 +78,8 @@ class SimProcess:
         return f"http://127.0.0.1:{self.camera_port}/camera.mjpg"
 
     async def start(self) -> None:
-        self.proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "offboard_lander", "sim", *self.args,
+        self.proc = await asyncio.create_subprocess_exec(  # -P: this interpreter's package, not the folder's
+            sys.executable, "-P", "-m", "offboard_lander", "sim", *self.args,
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
         )  # fmt: skip
         try:

@@ -1,6 +1,6 @@
 """Airframe profiles: the physical vehicle the PX4 model flies.
 
-``sih-quadx`` is PX4's SIH airframe 10040 with the SIH_* parameters of reference/px4-sih;
+``sih-quadx`` is PX4's SIH airframe 10040 with the SIH_* parameters PX4 SITL reported (tests/data/px4_sih);
 ``x500`` is the Holybro X500 of PX4's Gazebo model (the paper's vehicle).
 """
 
@@ -47,7 +47,8 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         inertia_kg_m2=(0.025, 0.025, 0.030),
         thrust_max_n=4 * 5.0,
         # SIH: L_ROLL = L_PITCH = 0.2 m, T_MAX 5 N, Q_MAX 0.1 Nm. Full normalized torque is taken as
-        # +-0.75 per rotor: the figure that reproduces the reference tilt responses (summary.md).
+        # +-0.75 per rotor: the figure that reproduces the reference tilt responses
+        # (tests/data/px4_sih/summary.md).
         torque_max_nm=(0.2 * 5.0 * 3, 0.2 * 5.0 * 3, 0.1 * 3),
         motor_time_constant_s=0.05,
         drag_linear_n_per_m_s=1.0,

@@ -2,8 +2,8 @@
 
 The model is driven by calls (``arm``, ``takeoff``, ``set_mode``, ``offboard_setpoint`` ...) that
 return PX4's command results, and by ``control_step`` at the control rate. It writes PX4's
-STATUSTEXTs to ``outbox``. Timings and texts follow what real PX4 did in reference/px4-sih
-(facts.md); the physics it flies is ``Multicopter``, the truth.
+STATUSTEXTs to ``outbox``. Timings and texts follow what real PX4 SITL did (tests/data/px4_sih/
+facts.md); the physics it flies is ``Multicopter``, the truth.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from .setpoints import OffboardSetpoint, SetpointFrame
 log = logging.getLogger(__name__)
 
 OFFBOARD_SIGNAL_TIMEOUT_S = 0.5  # a setpoint stream older than this cannot start OFFBOARD (> 2 Hz)
-IN_AIR_AFTER_TAKEOFF_S = 1.0  # landed_state TAKING_OFF -> IN_AIR about 1 s after the climb (facts.md 6)
+# landed_state TAKING_OFF -> IN_AIR about 1 s after the climb (tests/data/px4_sih/facts.md 6)
+IN_AIR_AFTER_TAKEOFF_S = 1.0
 TAKEOFF_PRESS_VD_M_S = 2.6  # PX4's takeoff starts pressing down at this vd setpoint ...
 # ... falling at this rate to 0, then the climb ramp begins. PX4 SITL's truth lifts off 2.8-3.6 s
 # after its ramp starts (its recorded takeoffs; 3.3-3.6 s in fly's takeoffs on PX4 SITL,

@@ -1,7 +1,8 @@
 """Replay a real PX4 reference flight's setpoints into the simulator, in lockstep, and measure both.
 
 The simulated vehicle is PX4's SIH airframe (``sih-quadx``), hovering at 7 m in offboard, with
-estimator error and wind off (the reference's EKF errors are not reproducible; see summary.md).
+estimator error and wind off (the reference's EKF errors are not reproducible:
+tests/data/px4_sih/summary.md).
 Both traces go through the same metric functions (``step_metrics``).
 """
 
@@ -164,7 +165,7 @@ class Comparison:
 
     @property
     def reference(self) -> float:
-        """The mean of the two recorded runs (PX4's run-to-run scatter is large, see summary.md)."""
+        """The mean of the two recorded runs (PX4's run-to-run scatter is large: px4_sih/summary.md)."""
         return 0.5 * (self.run1 + self.run2)
 
     @property

@@ -1,4 +1,4 @@
-"""Step- and sine-response metrics, as reference/px4-sih/summary.md defines them.
+"""Step- and sine-response metrics, as tests/data/px4_sih/summary.md defines them.
 
 The same functions measure the real PX4 traces and the simulator, so the comparison is like for
 like. Inputs are plain arrays of time (s) and values; NaNs are dropped.

@@ -215,7 +215,7 @@ class WindSpec(_Strict):
     gust_time_s: PositiveFloat = 3.0
 
 
-# PX4's default stream rates on the onboard/API link (facts.md section 1), Hz
+# PX4's default stream rates on the onboard/API link (tests/data/px4_sih/facts.md, section 1), Hz
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 5.0,

@@ -1,5 +1,5 @@
-"""The README and docs/: every relative link and anchor resolves, every file they name exists, and
-none cites what a reader of the repository cannot open."""
+"""The README and docs/: every relative link and anchor resolves, and neither they nor the code cite
+what a reader of the repository cannot open."""
 
 from __future__ import annotations
 
@@ -35,11 +35,21 @@ def test_every_relative_link_and_anchor_resolves(page):
     assert broken == [], f"{page.name}: " + "; ".join(broken)
 
 
+OUTSIDE = ("../shared", "/work/", "DESIGN.md", "reference/px4-sih")  # where this project was built
+SOURCES = [p for d in ("offboard_lander", "sim_autopilot", "tests", "scripts") for p in (ROOT / d).rglob("*.py")]  # noqa: E501
+
+
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
 def test_no_page_cites_what_is_outside_the_repository(page):
     text = page.read_text()
-    for outside in ("../shared", "/work/", "DESIGN.md"):
-        assert outside not in text, f"{page.name} cites {outside}"
+    assert [o for o in OUTSIDE if o in text] == [], page.name
+
+
+def test_no_code_comment_cites_what_is_outside_the_repository():
+    here = Path(__file__).resolve()
+    cited = [f"{p.relative_to(ROOT)}: {o}" for p in SOURCES if p != here for o in OUTSIDE
+             if o in p.read_text()]  # fmt: skip
+    assert cited == []
 
 
 def test_the_readme_is_a_front_door_not_a_notebook():

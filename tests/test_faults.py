@@ -10,6 +10,7 @@ import json
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from sim_helpers import airborne, run_until, world
@@ -20,7 +21,7 @@ from offboard_lander.mission.vision import vision_pipeline
 from offboard_lander.trial import run_trial
 from offboard_lander.vision.detector import best_detection
 from offboard_lander.vision.frames import Frame, TimeBase
-from offboard_lander.vision.pipeline import FROZEN_REASON
+from offboard_lander.vision.pipeline import FROZEN_REASON, WRONG_SIZE_REASON
 from offboard_lander.vision.transform import VehiclePose
 from sim_autopilot.errors import WorldFileError
 from sim_autopilot.inprocess import SimVehicle
@@ -439,6 +440,19 @@ def test_the_vision_pipeline_calls_a_repeated_image_frozen_not_a_tag_standing_st
     frozen = [t for t, r in reasons if r == FROZEN_REASON]
     assert frozen and min(frozen) > 0.3 and max(frozen) < 0.81  # every repeat of the first frozen image
     assert all(r == "tag" for t, r in reasons if t < 0.3 or t > 0.85)
+
+
+def test_a_frame_of_another_size_than_the_calibration_is_never_measured():
+    """A camera that changes its resolution would have its tags placed by the wrong intrinsics."""
+    w = _over_the_marker([])
+    pipeline = vision_pipeline(load_mission(MISSION), in_thread=False)
+    f = next(iter(_frames(w, 0.1)))
+    pipeline.poses.add(VehiclePose(f.capture_time_s, 0.0, 0.0, 0.0, (0.0, 0.0, -2.0)))
+    bigger = cv2.resize(f.image, (1280, 960))  # the same view, twice the pixels: the tag would be "nearer"
+    results = [asyncio.run(pipeline.process(Frame(f.seq, f.capture_time_s, image, TimeBase.VEHICLE)))
+               for image in (bigger, f.image)]  # fmt: skip
+    assert [r.reason for r in results] == [WRONG_SIZE_REASON, "tag"]
+    assert results[0].observation is None
 
 
 @pytest.mark.parametrize(

@@ -122,6 +122,7 @@ class Flight:
 
 # -- landing on the moving UGV -----------------------------------------------------------------------
 @pytest.mark.install
+@pytest.mark.timeout(600)  # the wheel's build and install (a session fixture) count here when it runs first
 async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s_the_0_4_from_the_installed_wheel(
     tmp_path, installed_wheel
 ):
@@ -190,13 +191,23 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
             "fly", "--mission", str(MISSIONS / "land.yaml"), "--connection", sim.uav_url,
             "--ugv", sim.ugv_url, "--camera", str(tmp_path / "no-such-camera.mp4"), timeout_s=60,
         )  # fmt: skip
-        results = await asyncio.gather(*runs, bad_url, bad_camera)
+        land = yaml.safe_load((MISSIONS / "land.yaml").read_text())
+        land["uav"]["camera"].update(width_px=1280, height_px=720)  # the simulator's camera: 640x480
+        wrong_size = tmp_path / "wrong_size.yaml"
+        wrong_size.write_text(yaml.safe_dump(land))
+        other_camera = cli(
+            "fly", "--mission", str(wrong_size), "--connection", sim.uav_url, "--ugv", sim.ugv_url,
+            "--camera", sim.camera_url, "--command-port", "0", timeout_s=60,
+        )  # fmt: skip
+        *results, refused = await asyncio.gather(*runs, bad_url, bad_camera, other_camera)
         await sim.stop()
     for name, (rc, _, err) in zip(BAD_MISSIONS, results, strict=False):
         assert rc == EXIT_BAD_MISSION and "error:" in err and "Traceback" not in err, (name, rc, err)
     for rc, _, err in results[len(BAD_MISSIONS) :]:
         assert rc == EXIT_BAD_INPUT and "Traceback" not in err, err
     assert "port" in results[-2][2] and "no-such-camera" in results[-1][2]
+    rc, _, err = refused  # connected, then refused at the camera check: nothing armed
+    assert rc == EXIT_FAILED and "delivers 640x480 frames, its calibration is for 1280x720" in err, err
     assert ARM not in sim.report["links"]["uav"]["counters"]  # the simulator saw no arm command
     assert sim.report["uav"]["liftoffs_s"] == []
 

@@ -667,7 +667,7 @@ def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():
     p = preset("default")
     on_deck = _hold_still(p, -0.39, 1.0, landed=True)
     assert on_deck[0].phase is Phase.DONE and "PX4 reports it landed" in on_deck[0].transition.reason
-    # PX4-Autopilot issue #6730: landed mid-air
+    # PX4's land detector says landed in a hover (its conditions: MulticopterLandDetector.cpp)
     false_landed = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.0, landed=True)
     assert all(o.phase is Phase.TOUCHDOWN for o in false_landed)
 

@@ -192,7 +192,7 @@ def test_the_origin_is_sent_once_by_itself_after_boot_as_px4_does():
     for _ in range(300):  # 3 s
         w.run_for(0.01)
         seen += [(w.time_s, m) for m in decode(ep.due(w.time_s)) if m.get_type() == "GPS_GLOBAL_ORIGIN"]
-    assert len(seen) == 1 and seen[0][0] == pytest.approx(1.14, abs=0.011)  # tlogs: 1.13-1.14 s
+    assert len(seen) == 1 and seen[0][0] == pytest.approx(1.14, abs=0.011)  # PX4 SITL: 1.13-1.14 s (facts.md)
     _, asked = send(ep, w, cmd(512, 49))
     assert (asked.latitude, asked.longitude) == (seen[0][1].latitude, seen[0][1].longitude)
 

@@ -7,6 +7,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import click
 import pytest
 from click.testing import CliRunner
 from wheel_install import Installed, warnings_in
@@ -36,12 +37,24 @@ def test_a_bare_name_is_a_shipped_file_unless_a_file_of_that_name_is_here(tmp_pa
     assert MISSION.convert("land", None, None) == Path("land")  # the user's own file wins
     for path in ("land.yaml", "./takeoff", "sub/land"):  # a path is a path, shipped or not
         assert MISSION.convert(path, None, None) == Path(path)
+    (tmp_path / "takeoff_land.yaml").write_text("version: 1\n")
+    with pytest.raises(click.BadParameter, match=r"both a shipped mission and \./takeoff_land\.yaml here"):
+        MISSION.convert("takeoff_land", None, None)  # which one is meant: said, not guessed
+
+
+def test_the_default_mission_is_the_shipped_one_whatever_lies_in_the_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "land").mkdir()  # a folder named like the default: never read
+    result = CliRunner().invoke(main, ["trial", "--world", "no-such-world.yaml"])
+    assert result.exit_code == 2, result.output  # the world refused: the mission loaded, the shipped one
+    assert "no-such-world.yaml: cannot read world file" in result.output, result.output
 
 
 def test_an_unknown_name_is_refused_by_name_with_the_shipped_ones_listed(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     for args, listed in ((["trial", "--mission", "lnad"], "drive_and_land, land, takeoff_land"),
-                         (["trial", "--world", "ugv_9_9"], "ugv_0_4")):  # fmt: skip
+                         (["trial", "--world", "ugv_9_9"], "ugv_0_4"),
+                         (["command", "replace", "lnad"], "drive_and_land, land, takeoff_land")):  # fmt: skip
         result = CliRunner().invoke(main, args)
         assert result.exit_code == 2, result.output
         assert f"'{args[-1]}': no such file, nor a shipped" in result.output and listed in result.output
@@ -53,9 +66,12 @@ def test_every_command_has_a_one_line_purpose_and_examples():
     top = runner.invoke(main, ["--help"])
     assert top.exit_code == 0 and "Exit codes: 0 done" in top.output
     for name, command in main.commands.items():
-        assert "..." not in command.get_short_help_str(limit=70), name  # the list shows it whole
-        text = runner.invoke(main, [name, "--help"]).output
-        assert f"offboard-lander {name}" in text.split("Options:")[0], f"{name}: no example"
+        purpose = command.get_short_help_str(limit=1000)
+        assert purpose.endswith(".") and len(purpose) <= 65, (name, purpose)  # the list shows it whole
+        text = runner.invoke(main, [name, "--help"]).output.split("Options:")[0]
+        examples = [x for x in text.splitlines() if x.strip().startswith(f"offboard-lander {name} ")
+                    or x.strip() == f"offboard-lander {name}"]  # fmt: skip
+        assert examples, f"{name}: no example line"
 
 
 @pytest.mark.install

@@ -1,4 +1,5 @@
-"""PX4's behaviour, in lockstep: the sequences and delays measured on real PX4 (facts.md)."""
+"""PX4's behaviour, in lockstep: the sequences and delays measured on real PX4 SITL
+(tests/data/px4_sih/facts.md)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ DENIED = "Arming denied: Resolve system health failures first"
 
 def test_arming_is_refused_until_the_preflight_checks_pass():
     w = world()
-    w.run_for(1.4)  # facts.md 3: an ARM 1.4 s after boot is refused
+    w.run_for(1.4)  # px4_sih/facts.md 3: an ARM 1.4 s after boot is refused
     assert w.uav.arm() is CommandResult.TEMPORARILY_REJECTED
     assert DENIED in texts(w)
     assert not w.uav.armed
@@ -110,7 +111,7 @@ def test_offboard_is_refused_in_the_air_without_a_setpoint_stream():
 def test_offboard_selected_on_the_ground_blocks_arming_as_on_px4():
     w = world()
     w.run_for(5.0)
-    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED  # facts.md 4: accepted (!)
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED  # px4_sih/facts.md 4: accepted (!)
     assert not w.uav.preflight_ok()
     assert w.uav.arm() is CommandResult.TEMPORARILY_REJECTED
     assert DENIED in texts(w)

@@ -2,7 +2,7 @@
 
 The simulator flies the very setpoints the reference flights sent (lockstep), and both go through
 the same metric code. The reference value is the mean of the two recorded runs, since PX4's
-run-to-run scatter is large for some figures (summary.md, Table 4).
+run-to-run scatter is large for some figures (tests/data/px4_sih/summary.md, Table 4).
 """
 
 from pathlib import Path

@@ -150,7 +150,7 @@ def test_armed_on_the_ground_lands_and_the_emergency_never_disarms_off_the_deck(
     grounded = ScriptedVehicle("uav", log, mode="TAKEOFF", in_air=False, landed_state="ON_GROUND")
     landing, _ = emergency(guarded(grounded, "TAKEOFF"))
     assert log == ["uav land"] and landing  # PX4 lands (and disarms) where it stands
-    # PX4's land detector says landed while it hovers (PX4-Autopilot issue #6730): a disarm would drop it
+    # PX4's land detector can say landed while it hovers: a disarm would drop it
     log.clear()
     false_landed = ScriptedVehicle("uav", log, mode="OFFBOARD", in_air=False, landed_state="ON_GROUND")
     landing, _ = emergency(guarded(false_landed, "OFFBOARD"))

@@ -3,6 +3,7 @@ dependencies, from the package index or pip's cache) into a fresh virtual enviro
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("offboard_lander", "sim_autopilot", "pyproject.toml", "README.md", "LICENSE")
+SOURCES = ("offboard_lander", "sim_autopilot", "pyproject.toml", "README.md", "LICENSE")  # tracked files only
 # this machine's pip configuration names local package folders that may be missing: pip's words
 # about its own configuration, not about this project
 PIP_CONFIG_NOTE = re.compile(r"^WARNING: Location '[^']*' is ignored: it is neither a file nor a directory")
@@ -32,7 +33,8 @@ class Installed:
 
 
 def _run(*args: str | Path, cwd: Path | None = None) -> str:
-    done = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=600, check=False)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONDONTWRITEBYTECODE")}
+    done = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=600, check=False)
     out = done.stdout + done.stderr
     if done.returncode != 0:
         raise AssertionError(f"{' '.join(map(str, args))} failed ({done.returncode}):\n{out}")
@@ -41,14 +43,14 @@ def _run(*args: str | Path, cwd: Path | None = None) -> str:
 
 def build_and_install(tmp: Path) -> Installed:
     src = tmp / "src"
-    src.mkdir()
-    for name in SOURCES:
-        if (ROOT / name).is_dir():
-            shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
+    tracked = subprocess.run(["git", "ls-files", "-z", *SOURCES], cwd=ROOT, capture_output=True, check=True)
+    for name in tracked.stdout.decode().split("\0"):
+        if name:
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, src / name)
     wheels, venv = tmp / "wheels", tmp / "venv"
-    log = _run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--wheel-dir", wheels, src)
+    # -v: pip shows the build backend's own output (its warnings) only when verbose
+    log = _run(sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "--wheel-dir", wheels, src)
     (wheel,) = wheels.glob("offboard_lander-*.whl")
     log += _run(sys.executable, "-m", "venv", venv)
     log += _run(venv / "bin" / "python", "-m", "pip", "install", "--disable-pip-version-check", wheel)

@@ -7,7 +7,8 @@
 - Disarmed: nothing to do. On the deck (the landing's own contact evidence, its DONE phase):
   disarm, which PX4 refuses unless its land detector says landed; refused, nothing more (PX4's own
   Land goes on): never Hold on a deck. Nowhere else does the emergency disarm: PX4's land detector
-  alone can say landed in the air (PX4-Autopilot issue #6730), and a disarm then stops the motors in flight.
+  alone can say landed in the air (its low-thrust, no-motion conditions can hold in a hover:
+  PX4's src/modules/land_detector/MulticopterLandDetector.cpp), and a disarm then stops the motors in flight.
 - Armed and not in the air (on the ground, or lifting off): Land; PX4 disarms it once landed.
 - Already landing or returning: left to PX4.
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers

@@ -41,6 +41,18 @@ SAME_TAG_M = 0.5  # two markers' positions this close: one tag (the nested pair)
 FROZEN_REASON = "frozen frame (the same image as the last)"  # a stuck camera, not a tag standing still
 STALL_REASON = "no frame"  # none within the read's timeout: the source may deliver again
 UNDECODABLE_REASON = "undecodable frame"
+WRONG_SIZE_REASON = "frame size is not the calibration's"  # its intrinsics would misplace the tag
+
+
+def frame_size_mismatch(image: np.ndarray, cal) -> str | None:
+    """Why a frame of this size cannot be measured with this calibration, or None."""
+    height, width = image.shape[:2]
+    if (width, height) == (cal.width_px, cal.height_px):
+        return None
+    return (
+        f"the camera delivers {width}x{height} frames, its calibration is for {cal.width_px}x"
+        f"{cal.height_px}: calibrate it at this resolution (or set the camera's width_px and height_px)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +61,7 @@ class FrameResult:
     capture_time_s: float
     observation: TagObservation | None
     # "tag", "no marker", REPROJECTION_REASON + its figures, NO_POSE, OUT_OF_VIEW_REASON, FROZEN_REASON,
-    # STALL_REASON, UNDECODABLE_REASON
+    # STALL_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON
     reason: str
     detect_ms: float
 
@@ -123,6 +135,8 @@ class VisionPipeline:
 
     async def process(self, frame: Frame) -> FrameResult:
         loop = asyncio.get_running_loop()
+        if frame_size_mismatch(frame.image, self.detector.cal):
+            return FrameResult(frame.seq, frame.capture_time_s, None, WRONG_SIZE_REASON, 0.0)
         if self._frozen(frame):
             return FrameResult(frame.seq, frame.capture_time_s, None, FROZEN_REASON, 0.0)
         seen_from = self.poses.at(frame.capture_time_s)

@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 AUTOPILOT_COMPONENT = 1
 FORCE_DISARM_MAGIC = 21196
 # PX4 sent GPS_GLOBAL_ORIGIN once by itself, 1.13-1.14 s after boot (its EKF setting the origin), in
-# each tlog of reference/px4-sih that starts at boot (3 of 5); after that only when asked
+# each recorded PX4 SITL boot (3 of 5; tests/data/px4_sih/facts.md); after that only when asked
 ORIGIN_SET_S = 1.14
 
 # SET_POSITION_TARGET_* type_mask bits (POSITION_TARGET_TYPEMASK)

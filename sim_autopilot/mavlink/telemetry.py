@@ -1,7 +1,7 @@
 """The messages PX4 streams, encoded from a behaviour model's *reported* state.
 
 Field values that are constants here (sensor bitmasks, AUTOPILOT_VERSION, GPS accuracies,
-battery) were read off real PX4 SITL's traffic (reference/px4-sih/tlog/flightB).
+battery) were read off real PX4 SITL's traffic (tests/data/px4_sih/facts.md).
 """
 
 from __future__ import annotations
