@@ -3,7 +3,7 @@ serves the UGV (a pad at ground level, SIH's ground) and the camera from PX4's o
 and judges the touchdown from that truth (external-UAV mode).
 
 The pad at 0, 0.4 (the paper's scenario) and 1 m/s, each landing within 0.2 m of the marker's
-centre; scripts/bench_px4_external.py measures more runs (the README has its figures). PX4 starts
+centre; scripts/bench_px4_external.py measures more runs (docs/benchmarks.md has its figures). PX4 starts
 on an instance from 2 (its system id is not the UGV's 2),
 the simulator on free ports. `fly` runs at normal priority: PX4 SITL shares the machine's two
 cores, and the app at real-time priority starves SIH's sensors. Even so PX4 SITL itself sometimes
@@ -63,17 +63,31 @@ async def land_px4_on_the_pad(tmp_path: Path, speed_m_s: float) -> tuple[int, st
         return rc, flight.output, sim.report, px4.failed_safe(flight.output)
 
 
-@pytest.mark.timeout(720)  # two flights at most, each bounded
-@pytest.mark.parametrize("speed_m_s", [0.0, 0.4, 1.0])
-async def test_px4_sitl_lands_on_the_moving_pad(tmp_path, speed_m_s):
+async def _lands_on_the_moving_pad(tmp_path: Path, speed_m_s: float) -> None:
     rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, speed_m_s)
     if rc != 0 and failed_safe:
         warnings.warn("PX4 SITL failed safe by itself: flying once more on a fresh PX4", stacklevel=1)
         rc, output, report, failed_safe = await land_px4_on_the_pad(tmp_path, speed_m_s)
     if rc != 0 or "mission completed" not in output:
-        pytest.fail(f"fly exit {rc} (PX4 failed safe by itself: {failed_safe}):\n{output[-3000:]}")
+        pytest.fail(f"{speed_m_s} m/s: fly exit {rc} (PX4 failed safe by itself: {failed_safe}):\n"
+                    f"{output[-3000:]}")  # fmt: skip
     touchdowns = report["uav"]["touchdowns"]  # the truth, from PX4's ground truth
-    assert touchdowns, report["uav"]
+    assert touchdowns, (speed_m_s, report["uav"])
     first = touchdowns[0]  # the landing: the first time PX4's truth comes down after lift-off
-    assert first["on_ugv_deck"] and first["marker_distance_m"] <= MAX_ERROR_M, first
+    assert first["on_ugv_deck"] and first["marker_distance_m"] <= MAX_ERROR_M, (speed_m_s, first)
     assert report["ugv"]["distance_driven_m"] >= speed_m_s * 20, report["ugv"]  # on a moving pad
+
+
+@pytest.mark.timeout(900)  # three pads, two at a time; each flight bounded, a failsafe flown once more
+async def test_px4_sitl_lands_on_the_pad_at_0_0_4_and_1_m_s(tmp_path):
+    """Two PX4 SITL instances at once (each with its own simulator and fly; about 1.2 of the two
+    cores), the third pad when one is done. A failing one cancels the others."""
+    slots = asyncio.Semaphore(2)
+
+    async def one(speed_m_s: float) -> None:
+        async with slots:
+            await _lands_on_the_moving_pad(tmp_path, speed_m_s)
+
+    async with asyncio.TaskGroup() as tg:
+        for speed_m_s in (0.0, 1.0, 0.4):
+            tg.create_task(one(speed_m_s))

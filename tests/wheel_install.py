@@ -53,7 +53,9 @@ def build_and_install(tmp: Path) -> Installed:
     log = _run(sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "--wheel-dir", wheels, src)
     (wheel,) = wheels.glob("offboard_lander-*.whl")
     log += _run(sys.executable, "-m", "venv", venv)
-    log += _run(venv / "bin" / "python", "-m", "pip", "install", "--disable-pip-version-check", wheel)
+    # --no-compile: the dependencies' bytecode is not what is tested, and it is a third of the time
+    pip = (venv / "bin" / "python", "-m", "pip", "install", "--disable-pip-version-check", "--no-compile")
+    log += _run(*pip, wheel)
     return Installed(venv, log)
 
 
