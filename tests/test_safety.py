@@ -204,7 +204,9 @@ def test_the_apps_own_mode_changes_are_not_takeovers_and_a_refusal_changes_nothi
     v2.mode = "HOLD"  # PX4's own switch on disarm, shown at once on CURRENT_MODE ...
     v2.t_s = 0.9
     g2.state()
-    v2.armed, v2.t_s = False, 1.0  # ... while the disarm shows at the next heartbeat
+    v2.t_s = 2.9  # ... while the disarm shows at the next heartbeat: here the third, two were lost
+    g2.state()
+    v2.armed, v2.t_s = False, 3.0
     g2.state()
     assert g2.taken_over is None and not g2.in_command
 
@@ -228,8 +230,10 @@ def test_a_mode_change_on_the_ground_that_no_disarm_explains_is_a_takeover():
     g2.state()
     v2.mode = "POSCTL"
     g2.state()
-    assert g2.taken_over is None  # a moment for a disarm to explain it ...
-    v2.t_s = 1.6
+    v2.t_s = 3.4
+    g2.state()
+    assert g2.taken_over is None  # a moment for a disarm to explain it (three heartbeats) ...
+    v2.t_s = 3.6
     g2.state()
     assert g2.taken_over is not None and g2.taken_over.mode == "POSCTL"  # ... and none came
 

@@ -13,8 +13,9 @@ is seen disarmed after it was seen armed (MAVSDK learns the armed state from the
 it lags the arm's acknowledgement by up to a second). On the ground PX4 changes modes by itself: on
 disarm it returns to the user's intended mode (src/modules/commander/UserModeIntention.cpp), shown
 at once on CURRENT_MODE while the disarm shows only at the next heartbeat. So a vehicle that PX4
-reports on the ground gets ``ON_GROUND_GRACE_S`` for the disarm to show before a mode the app did not
-ask for counts as a takeover; a command of the app in that time counts it at once.
+reports on the ground gets ``ON_GROUND_GRACE_S`` (a heartbeat and two lost ones) for the disarm to
+show before a mode the app did not ask for counts as a takeover; a command of the app in that time
+counts it at once, so the app overrides nobody while it waits.
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
 have been obeyed, so both the old and the new modes stay the app's.
 """
@@ -30,7 +31,9 @@ from .interface import GeoPosition, Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
 
-ON_GROUND_GRACE_S = 1.5  # a heartbeat period and a half
+# PX4's heartbeat comes at 1 Hz: the one that shows the disarm may be lost on a lossy link, and the
+# next one too (a landing with 10 % of its packets lost saw a false takeover at a 1.5 s grace)
+ON_GROUND_GRACE_S = 3.5
 
 # the modes (as MAVSDK's Telemetry names them) that each of the app's commands leads to
 MODES_AFTER: dict[str, frozenset[str]] = {
