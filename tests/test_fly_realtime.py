@@ -257,6 +257,17 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands():
 
 
 # faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
+CLEARING = [  # one of each family, each clearing within 2 s
+    {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
+    {"type": "occlusion", "when": {"below_height_m": 1.5}, "duration_s": 0.5, "fraction": 0.3},
+    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0},
+    {"type": "gps_jump", "target": "ugv", "when": {"below_height_m": 5.0}, "north_m": 3.0, "duration_s": 4.0},
+    {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 4.0}, "north_m": -0.4, "east_m": 0.3},
+    {"type": "packet_loss", "target": "uav",
+     "when": {"after_liftoff_s": 2}, "duration_s": 99, "fraction": 0.1},
+    {"type": "ugv_turn", "when": {"below_height_m": 2.5}, "rate_deg_s": 8.0, "duration_s": 2.0},
+    {"type": "gust", "when": {"below_height_m": 2.0}, "north_m_s": 1.5, "duration_s": 1.0},
+]  # fmt: skip
 
 
 async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int, str, dict]:
@@ -269,6 +280,15 @@ async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int
     return rc, fly.output, sim.report
 
 
+async def _a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path):
+    """With 10 % of the UAV's packets lost, the heartbeat that shows PX4's disarm after the landing
+    may be lost too: PX4's own mode change on disarm is no takeover (vehicle/authority.py)."""
+    rc, out, report = await _fly_world(tmp_path, "clearing", CLEARING)
+    assert all(f["fired_s"] is not None for f in report["faults"]), report["faults"]
+    assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
+    assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
+
+
 async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
     """PX4's battery failsafe: Hold for COM_FAIL_ACT_T, then Return; the app stops at the Hold."""
     rc, out, report = await _fly_world(
@@ -278,11 +298,13 @@ async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
     assert report["uav"]["outcome"] in ("hovering", "landed_on_ground"), report["uav"]
 
 
-async def test_an_online_abort_a_telemetry_loss_and_ctrl_c_each_end_in_a_landing(tmp_path):
+async def test_an_abort_a_telemetry_loss_ctrl_c_and_every_fault_family_each_end_safely(tmp_path):
     """An abort during FOLLOW holds and lands; telemetry lost low over the deck fails the action,
-    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands.
-    A failing one cancels the others."""
+    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands;
+    a fault of every family that clears (camera, marker, GPS, EKF, packets, UGV, wind) at once still
+    ends on the deck. A failing one cancels the others."""
     async with asyncio.TaskGroup() as tg:
         tg.create_task(_online_abort_during_follow_holds_and_lands())
         tg.create_task(_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path))
         tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())
+        tg.create_task(_a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path))
