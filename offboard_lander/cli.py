@@ -386,7 +386,7 @@ def fly(
     preflight`) and does not arm on one that would end it badly (exit 6).
 
     \b
-    offboard-lander fly --mission land                       # against `offboard-lander sim`
+    offboard-lander fly --mission land --set-params          # against `offboard-lander sim`
     offboard-lander fly --mission my_land.yaml --connection serial:///dev/ttyAMA0:921600 \\
         --ugv udpin://0.0.0.0:14541 --camera /dev/video0 --set-params
     """

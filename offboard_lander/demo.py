@@ -28,7 +28,7 @@ async def run_demo(
     async with SimProcess(free_udp_port(), free_udp_port(), world=world_path) as sim:
         echo(f"simulator up: UAV {sim.uav_url}, UGV {sim.ugv_url}, camera {sim.camera_url}")
         flown = with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url)
-        result = await fly_mission(flown, FlyOptions(log_path=log_path), echo, interrupts)
+        result = await fly_mission(flown, FlyOptions(log_path=log_path, set_params=True), echo, interrupts)
         await sim.stop()
         report = sim.report or {}
     if report_path is not None and report:

@@ -114,7 +114,7 @@ def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
                 )
             else:
                 out.append(Finding(name, None, f"{why}: not checked"))
-    out += _offboard_loss(v) + _links(v) + _battery(v) + _speeds(v, needs) + _land_detector(v, needs)
+    out += _offboard_loss(v, needs) + _links(v) + _battery(v) + _speeds(v, needs) + _land_detector(v, needs)
     disarm = v.get("COM_DISARM_LAND")
     if disarm is not None and disarm <= 0:
         out.append(
@@ -129,8 +129,13 @@ def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
     return out
 
 
-def _offboard_loss(v: dict) -> list[Finding]:
+def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
+    """COM_OF_LOSS_T, and COM_OBL_RC_ACT: what PX4 does when the app's setpoints stop. Over a deck
+    that moves, any fallback that descends where it is or stops the motors blocks: a link lost both
+    ways with the default (Position: a descent, with no RC) put 3 of 20 lockstep landings at 1 m/s
+    onto the deck's edge at over 1 m/s (scripts/fault_matrix.py, row link_loss_both)."""
     out = []
+    moving_deck = bool(needs.deck_speed_m_s)
     loss_t = v.get("COM_OF_LOSS_T")
     if loss_t is not None and loss_t > 1.0:
         out.append(
@@ -146,34 +151,18 @@ def _offboard_loss(v: dict) -> list[Finding]:
     if act is None:
         return out
     what = OBL_ACTIONS.get(int(act), f"value {int(act)}")
+    deck = " (the landing's deck moves: it would come down on or beside it)" if moving_deck else ""
     if int(act) in (0, 1, 2):
-        out.append(
-            Finding(
-                "COM_OBL_RC_ACT",
-                act,
-                f"on an offboard loss PX4 falls back to {what}: with no RC, PX4 main of 2025-02 then "
-                "descends where it is, onto whatever is under it (newer PX4 flies NAV_RCL_ACT instead)",
-                5,
-            )
-        )
+        says = (f"on an offboard loss PX4 falls back to {what}: with no RC, PX4 main of 2025-02 then "
+                f"descends where it is, onto whatever is under it{deck} (newer PX4 flies NAV_RCL_ACT "
+                "instead)")  # fmt: skip
     elif int(act) == 4:
-        out.append(
-            Finding(
-                "COM_OBL_RC_ACT",
-                act,
-                "on an offboard loss PX4 lands where it is, onto whatever is under it",
-                5,
-            )
-        )
+        says = f"on an offboard loss PX4 lands where it is, onto whatever is under it{deck}"
     elif int(act) in (6, 7):
-        out.append(
-            Finding(
-                "COM_OBL_RC_ACT",
-                act,
-                f"on an offboard loss PX4 flies {what}: the motors stop and it falls",
-                5,
-            )
-        )
+        says = f"on an offboard loss PX4 flies {what}: the motors stop and it falls{deck}"
+    else:
+        return out
+    out.append(Finding("COM_OBL_RC_ACT", act, says, 5, blocking=moving_deck))
     return out
 
 

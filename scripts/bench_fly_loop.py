@@ -55,7 +55,7 @@ async def one_run(folder: Path, k: int, realtime_priority: bool) -> dict:
     log = folder / f"run{k}.csv"
     async with SimProcess(free_udp_port(), free_udp_port(), extra=["--record-setpoints"]) as sim:
         mission = with_links(load_mission(LAND), sim.uav_url, sim.ugv_url, sim.camera_url)
-        opts = FlyOptions(log_path=log, realtime_priority=realtime_priority)
+        opts = FlyOptions(log_path=log, realtime_priority=realtime_priority, set_params=True)
         result = await fly_mission(mission, opts, echo=lambda line: None)
         await sim.stop()
     cols = read_log(log)

@@ -64,6 +64,7 @@ async def one_run(
                 sys.executable, "-m", "offboard_lander", "fly", "--mission", str(mission),
                 "--connection", px4["url"], "--system-id", px4["sysid"], "--ugv", sim.ugv_url,
                 "--camera", sim.camera_url, "--deck-height", "0", "--command-port", "0", "--normal-priority",
+                "--set-params",
                 *(["--log", str(logs / f"fly_{speed_m_s}_{seed}.csv")] if logs else []),
                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
             )  # fmt: skip

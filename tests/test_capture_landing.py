@@ -94,7 +94,7 @@ async def test_lands_on_the_ugv_at_0_4_m_s_through_cv2_videocapture(tmp_path):
         async with RawMjpegRelay(sim.camera_url) as relay:
             rc, out = await fly(
                 "--mission", str(mission), "--connection", sim.uav_url, "--ugv", sim.ugv_url,
-                "--camera", relay.url, "--command-port", "0", timeout_s=240,
+                "--camera", relay.url, "--command-port", "0", "--set-params", timeout_s=240,
             )  # fmt: skip
         await sim.stop()
     assert "Traceback" not in out, out

@@ -37,20 +37,27 @@ def _names(findings) -> set[str]:
     return {f.name for f in findings}
 
 
-def test_px4s_defaults_block_nothing_for_the_paper_speeds():
+def test_px4s_defaults_block_only_the_offboard_loss_fallback_over_a_moving_deck():
     findings = assess(PX4_DEFAULTS, Needs.of(_mission()))
-    assert blocking(findings) == []
-    # said: an offboard loss with no pilot descends where it is (Hold recommended); the land
-    # detector's 1.5 m/s is within 1 m/s of a 1 m/s deck (2 recommended); an RC loss in Offboard
-    # flies Return
+    # an offboard loss with no pilot descends where it is: over a moving deck, onto it or beside it
+    # (the fault matrix's link_loss_both row, 3 of 20 unsafe at 1 m/s): blocks, Hold recommended
+    assert [(f.name, f.recommended) for f in blocking(findings)] == [("COM_OBL_RC_ACT", 5)]
+    # said: the land detector's 1.5 m/s is within 1 m/s of a 1 m/s deck (2 recommended); an RC
+    # loss in Offboard flies Return
     assert _names(findings) == {"COM_OBL_RC_ACT", "LNDMC_XY_VEL_MAX", "COM_RCL_EXCEPT"}
     assert settable(findings) == {"COM_OBL_RC_ACT": 5, "LNDMC_XY_VEL_MAX": 2.0}
+    fixed = {**PX4_DEFAULTS, **settable(findings)}
+    assert blocking(assess(fixed, Needs.of(_mission()))) == []
+    for still in (0.0, None):  # a deck that stands still, or no landing on a deck: said, not blocked
+        needs = Needs.of(_mission(max_speed_m_s=0.0) if still == 0.0 else _mission(TAKEOFF_LAND))
+        (f,) = [f for f in assess(PX4_DEFAULTS, needs) if f.name == "COM_OBL_RC_ACT"]
+        assert not f.blocking and f.recommended == 5
 
 
 def test_a_deck_faster_than_the_land_detector_blocks_and_the_fix_is_above_it():
     needs = Needs.of(_mission(max_speed_m_s=3.0))
     assert needs.deck_speed_m_s == 3.0
-    (f,) = blocking(assess(PX4_DEFAULTS, needs))
+    (f,) = [f for f in blocking(assess(PX4_DEFAULTS, needs)) if f.name != "COM_OBL_RC_ACT"]
     assert f.name == "LNDMC_XY_VEL_MAX" and f.recommended == 4.0
     fixed = {**PX4_DEFAULTS, **settable(assess(PX4_DEFAULTS, needs))}
     assert blocking(assess(fixed, needs)) == []

@@ -49,7 +49,7 @@ async def land_px4_on_the_pad(tmp_path: Path, speed_m_s: float) -> tuple[int, st
             flight = Flight.of(
                 "--mission", str(MISSIONS / "land.yaml"), "--connection", px4.url,
                 "--system-id", str(px4.sysid), "--ugv", sim.ugv_url, "--camera", sim.camera_url,
-                "--deck-height", "0", "--command-port", "0", "--normal-priority",
+                "--deck-height", "0", "--command-port", "0", "--normal-priority", "--set-params",
             )  # fmt: skip
             await flight.start()
             try:

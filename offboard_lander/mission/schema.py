@@ -261,7 +261,10 @@ class Mission(_Strict):
 def _explain(source: str, err: ValidationError) -> str:
     lines = [f"{source}: invalid mission file"]
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-")) or "(top level)"
+        parts = [p for p in e["loc"] if not str(p).startswith("function-")]
+        # a key that is not a plain name (empty, spaces, a line break) is shown quoted, on its line
+        loc = ".".join(str(p) if isinstance(p, int) or str(p).isidentifier() else repr(p) for p in parts)
+        loc = loc or "(top level)"
         got = e.get("input")
         shown = "" if isinstance(got, dict | list) or got is None else f" (got {got!r})"
         lines.append(f"  {loc}: {e['msg'].removeprefix('Value error, ')}{shown}")
