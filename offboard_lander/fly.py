@@ -160,8 +160,8 @@ async def fly_mission(
             connect_vehicles(robots, clock, opts.connect_timeout_s, opts.realtime_priority)
         )
         echo(f"connected; the control loop runs at {'real-time' if is_realtime() else 'normal'} priority")
-        await check_params(vehicles["uav"], mission, opts.set_params, echo)  # PreflightError: no arming
-        if camera is not None:  # it must deliver before anything arms; land_on_ugv opens it again
+        if camera is not None:  # it must deliver before anything arms; land_on_ugv opens it again;
+            # before the parameters, which --set-params would change for a flight then refused
             async with camera:
                 frame = await camera.read(CAMERA_CHECK_TIMEOUT_S)
             stack.callback(vision.close)
@@ -169,6 +169,7 @@ async def fly_mission(
             if wrong:
                 raise VisionError(f"camera {camera.name}: {wrong}; nothing armed")
             echo(f"camera: {camera.name}, {frame.image.shape[1]}x{frame.image.shape[0]}")
+        await check_params(vehicles["uav"], mission, opts.set_params, echo)  # PreflightError: no arming
         manager = MissionManager(
             mission,
             vehicles,

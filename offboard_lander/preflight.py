@@ -52,6 +52,8 @@ OBL_ACTIONS = {
 LINK_ACTIONS = {0: "no action", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
 RCL_EXCEPT_OFFBOARD = 4  # COM_RCL_EXCEPT bit: no RC-loss failsafe in Offboard
 LANDING_BLOCKERS = ("LNDMC_XY_VEL_MAX", "MPC_XY_VEL_MAX")  # unread, a landing on the deck does not arm
+MOVING_DECK_BLOCKERS = ("COM_OBL_RC_ACT", "COM_OF_LOSS_T")  # ... nor one on a deck that moves
+SAFE_OBL_ACTIONS = (3, 5)  # Return climbs first, Hold stops: neither comes down onto a moving deck
 DECK_SPEED_MARGIN_M_S = 0.3  # the land detector's limit this far above the deck's speed, at least
 LAND_DETECT_HEADROOM_M_S = 1.0  # ... and the recommendation this far above it
 
@@ -64,6 +66,8 @@ class Needs:
     max_descent_m_s: float
     deck_speed_m_s: float | None  # the fastest the deck moves under a landing; None: no landing on it
     touchdown_m_s: float = 0.0  # the landing's descent while it presses onto the deck
+    setpoint_loss_s: float = 1.0  # the landing's descent is safe if PX4 flies on its last setpoint this long
+    offboard: bool = True  # it flies in OFFBOARD (goto, velocity, land_on_ugv)
 
     @classmethod
     def of(cls, m: Mission) -> Needs:
@@ -79,7 +83,27 @@ class Needs:
         )
         descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
         deck = max([m.ugv.max_speed_m_s, *drives]) if lands else None
-        return cls(xy, descent, deck, p.touchdown_speed_m_s if lands else 0.0)
+        offboard = any(a.action in ("goto", "velocity", "land_on_ugv") for a in actions)
+        return cls(xy, descent, deck, p.touchdown_speed_m_s if lands else 0.0, p.setpoint_loss_s, offboard)
+
+    def beyond(self, checked: Needs) -> list[str]:
+        """What this mission asks of PX4 that a preflight for ``checked`` did not check (empty: all)."""
+        out = []
+        deck, was = self.deck_speed_m_s, checked.deck_speed_m_s
+        if deck is not None and (was is None or deck > was):
+            out.append(f"a deck at {deck:g} m/s (checked: {'none' if was is None else f'{was:g}'})")
+        for what, new, old in (("horizontal speed", self.max_xy_speed_m_s, checked.max_xy_speed_m_s),
+                               ("descent", self.max_descent_m_s, checked.max_descent_m_s)):  # fmt: skip
+            if new > old:
+                out.append(f"a {what} of {new:g} m/s (checked: {old:g})")
+        if self.touchdown_m_s and self.touchdown_m_s < checked.touchdown_m_s:
+            press, was_press = self.touchdown_m_s, checked.touchdown_m_s
+            out.append(f"a touchdown press of {press:g} m/s (checked: {was_press:g})")
+        if self.deck_speed_m_s is not None and self.setpoint_loss_s < checked.setpoint_loss_s:
+            out.append(f"setpoint_loss_s {self.setpoint_loss_s:g} s (checked: {checked.setpoint_loss_s:g})")
+        if self.offboard and not checked.offboard:
+            out.append("offboard flight (checked: none)")
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,6 +129,7 @@ def assess(values: Mapping[str, float | None], needs: Needs) -> list[Finding]:
     out: list[Finding] = []
     v = dict(values)
     needed = LANDING_BLOCKERS if needs.deck_speed_m_s is not None else ()
+    needed += MOVING_DECK_BLOCKERS if needs.deck_speed_m_s else ()
     for name, _ in PARAMS:
         if v.get(name) is None:
             why = "no answer for it (another autopilot, or another PX4 version)"
@@ -137,14 +162,16 @@ def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
     out = []
     moving_deck = bool(needs.deck_speed_m_s)
     loss_t = v.get("COM_OF_LOSS_T")
-    if loss_t is not None and loss_t > 1.0:
+    limit = needs.setpoint_loss_s if needs.deck_speed_m_s is not None else 1.0
+    if loss_t is not None and loss_t > limit:
         out.append(
             Finding(
                 "COM_OF_LOSS_T",
                 loss_t,
-                f"if the app dies, PX4 flies its last setpoint for {loss_t:g} s "
-                "before its failsafe: low over a moving deck, long enough to hit it",
-                1.0,
+                f"if the app dies, PX4 flies its last setpoint for {loss_t:g} s before its failsafe: low "
+                f"over a moving deck, long enough to hit it (the landing's descent is safe for {limit:g} s)",
+                limit,
+                blocking=moving_deck,
             )
         )
     act = v.get("COM_OBL_RC_ACT")
@@ -158,10 +185,14 @@ def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
                 "instead)")  # fmt: skip
     elif int(act) == 4:
         says = f"on an offboard loss PX4 lands where it is, onto whatever is under it{deck}"
-    elif int(act) in (6, 7):
-        says = f"on an offboard loss PX4 flies {what}: the motors stop and it falls{deck}"
-    else:
+    elif int(act) in (6, 7):  # over any ground: the motors stop
+        out.append(Finding("COM_OBL_RC_ACT", act, f"on an offboard loss PX4 flies {what}: the motors stop "
+                           f"and it falls{deck}", 5, blocking=needs.offboard))  # fmt: skip
         return out
+    elif int(act) in SAFE_OBL_ACTIONS:
+        return out
+    else:
+        says = f"on an offboard loss PX4 flies {what}, which this app does not know{deck}"
     out.append(Finding("COM_OBL_RC_ACT", act, says, 5, blocking=moving_deck))
     return out
 

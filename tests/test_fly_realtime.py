@@ -197,7 +197,7 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
         wrong_size.write_text(yaml.safe_dump(land))
         other_camera = cli(
             "fly", "--mission", str(wrong_size), "--connection", sim.uav_url, "--ugv", sim.ugv_url,
-            "--camera", sim.camera_url, "--command-port", "0", "--set-params", timeout_s=60,
+            "--camera", sim.camera_url, "--command-port", "0", timeout_s=60,
         )  # fmt: skip
         *results, refused = await asyncio.gather(*runs, bad_url, bad_camera, other_camera)
         await sim.stop()

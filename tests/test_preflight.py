@@ -152,7 +152,9 @@ async def test_preflight_reads_and_sets_real_px4_parameters(tmp_path):
         rc, out = await _cli(
             "preflight", "--mission", str(LAND), "--connection", url, "--system-id", str(px4.sysid)
         )
-        assert rc == 0 and "COM_RCL_EXCEPT = 0" in out and "absent" not in out, out  # every one read
+        # every one read; over land.yaml's moving deck PX4's default offboard-loss fallback blocks
+        assert rc == EXIT_PREFLIGHT and "COM_RCL_EXCEPT = 0" in out and "absent" not in out, out
+        assert "BLOCKS COM_OBL_RC_ACT = 0" in out, out
         mission = _fast_mission(tmp_path, url, px4.sysid)
         rc, out = await _cli("preflight", "--mission", str(mission))
         assert rc == EXIT_PREFLIGHT and "BLOCKS LNDMC_XY_VEL_MAX = 1.5" in out, out
@@ -160,3 +162,23 @@ async def test_preflight_reads_and_sets_real_px4_parameters(tmp_path):
         assert rc == 0 and "set LNDMC_XY_VEL_MAX to 4 (was 1.5" in out, out
         rc, out = await _cli("preflight", "--mission", str(mission))
         assert rc == 0 and "LNDMC_XY_VEL_MAX" not in out, out  # PX4 kept it
+
+
+def test_over_a_moving_deck_the_offboard_loss_must_be_known_and_short():
+    moving, still = Needs.of(_mission()), Needs.of(_mission(max_speed_m_s=0.0))
+    for unread in ("COM_OBL_RC_ACT", "COM_OF_LOSS_T"):  # a lost read over a lossy link: not armed on it
+        values = {**PX4_DEFAULTS, "COM_OBL_RC_ACT": 5, unread: None}
+        assert [f.name for f in blocking(assess(values, moving))] == [unread]
+        assert blocking(assess(values, still)) == []
+    hold = {**PX4_DEFAULTS, "COM_OBL_RC_ACT": 5}
+    long_loss = {**hold, "COM_OF_LOSS_T": 3.0}  # 3 s on the descent's last setpoint: onto the deck
+    (f,) = blocking(assess(long_loss, moving))
+    assert f.name == "COM_OF_LOSS_T" and f.recommended == moving.setpoint_loss_s == 1.0
+    assert blocking(assess(long_loss, still)) == []
+    for act, blocks_moving, blocks_still in ((3, False, False), (5, False, False), (4, True, False),
+                                             (7, True, True), (9, True, False)):  # fmt: skip
+        values = {**PX4_DEFAULTS, "COM_OBL_RC_ACT": act}
+        assert bool(blocking(assess(values, moving))) is blocks_moving, act
+        assert bool(blocking(assess(values, still))) is blocks_still, act
+    no_offboard = Needs(0.0, 0.0, None, offboard=False)  # takeoff, hold, land: never in OFFBOARD
+    assert blocking(assess({**PX4_DEFAULTS, "COM_OBL_RC_ACT": 7}, no_offboard)) == []

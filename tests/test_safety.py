@@ -26,7 +26,7 @@ from offboard_lander.landing.core import Phase
 from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
 from offboard_lander.mission.manager import Outcome
 from offboard_lander.mission.schema import parse_mission
-from offboard_lander.vehicle.authority import GuardedVehicle
+from offboard_lander.vehicle.authority import ON_GROUND_GRACE_S, GuardedVehicle
 from offboard_lander.vehicle.geo import global_from_local, local_ned_m
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
 from sim_autopilot.modes import FlightMode
@@ -204,9 +204,10 @@ def test_the_apps_own_mode_changes_are_not_takeovers_and_a_refusal_changes_nothi
     v2.mode = "HOLD"  # PX4's own switch on disarm, shown at once on CURRENT_MODE ...
     v2.t_s = 0.9
     g2.state()
-    v2.t_s = 2.9  # ... while the disarm shows at the next heartbeat: here the third, two were lost
-    g2.state()
-    v2.armed, v2.t_s = False, 3.0
+    assert ON_GROUND_GRACE_S - 0.6 > 2.5  # the disarm's 1 Hz heartbeat and the next lost, on a lossy link
+    v2.t_s = ON_GROUND_GRACE_S - 0.6  # ... while the disarm shows at the next heartbeat: here the
+    g2.state()  # third, two were lost
+    v2.armed, v2.t_s = False, ON_GROUND_GRACE_S - 0.5
     g2.state()
     assert g2.taken_over is None and not g2.in_command
 
@@ -230,10 +231,10 @@ def test_a_mode_change_on_the_ground_that_no_disarm_explains_is_a_takeover():
     g2.state()
     v2.mode = "POSCTL"
     g2.state()
-    v2.t_s = 3.4
+    v2.t_s = ON_GROUND_GRACE_S - 0.1
     g2.state()
     assert g2.taken_over is None  # a moment for a disarm to explain it (three heartbeats) ...
-    v2.t_s = 3.6
+    v2.t_s = ON_GROUND_GRACE_S + 0.1
     g2.state()
     assert g2.taken_over is not None and g2.taken_over.mode == "POSCTL"  # ... and none came
 
@@ -352,6 +353,12 @@ def test_replace_applies_the_new_emergency_and_deck_and_refuses_a_new_marker_by_
         )
         with pytest.raises(LanderError, match=r"uav\.camera"):
             manager.command("replace", other_camera)
+        # a UGV drive the flight's preflight never saw: PX4's parameters were checked for no moving deck
+        driven = mission(TAKEOFF, {"action": "land_on_ugv", "expected_s": 60})
+        driven = driven.model_copy(update={"ugv": driven.ugv.model_copy(update={"max_speed_m_s": 2.0})})
+        refused = r"replace refused: .*\(a deck at 2 m/s \(checked: none\); a horizontal speed of 8 m/s"
+        with pytest.raises(LanderError, match=refused):
+            manager.command("replace", driven)
         deeper = new.model_copy(update={"ugv": new.ugv.model_copy(update={"deck_height_m": 0.8})})
         manager.command("replace", deeper)
         applied = manager.mission

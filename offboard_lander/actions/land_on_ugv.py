@@ -32,13 +32,20 @@ from ..landing.params import LandingParams
 from ..vehicle.geo import local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vision.frames import FrameSource, LocalTimeFrames
-from ..vision.pipeline import FROZEN_REASON, STALL_REASON, UNDECODABLE_REASON, VisionPipeline
+from ..vision.pipeline import (
+    FROZEN_REASON,
+    STALL_REASON,
+    UNDECODABLE_REASON,
+    WRONG_SIZE_REASON,
+    VisionPipeline,
+)
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
 from .common import StaleWatch, Ticker, landed_and_disarmed, start_offboard, zero_velocity
 
 log = logging.getLogger(__name__)
-NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON)  # what counts towards a camera outage
+# what counts towards a camera outage (a frame of another size than the calibration's is never measured)
+NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON)
 TRACK_PREDICTION_RADIUS_M = 1.0  # the tag expected this close to the landing's converged track
 
 

@@ -34,6 +34,7 @@ from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, TakenOver, first_error
 from ..landing.core import LandingInputs, LandingOutput, Phase, UgvReport
+from ..preflight import Needs
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
@@ -142,6 +143,10 @@ class MissionManager:
         if name == "replace":
             if mission is None:
                 raise LanderError("replace needs a mission")
+            beyond = Needs.of(mission).beyond(Needs.of(self.mission))
+            if beyond:  # PX4's parameters were checked before arming for the mission flown
+                raise LanderError(f"replace refused: {mission.name!r} asks what the preflight did not check "
+                                  f"({'; '.join(beyond)}): land, and fly it anew")  # fmt: skip
             self.mission = replaced(self.mission, mission)
             self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
             self._interrupt()

@@ -43,6 +43,10 @@ MODE_TIMEOUT_S = 3.0
 TEARDOWN_TIMEOUT_S = 5.0
 
 
+TAKEOFF_ALTITUDE_TRIES = 2
+TAKEOFF_ALTITUDE_TOLERANCE_M = 0.05
+
+
 class MavsdkVehicle:
     def __init__(self, name: str, system, clock: Clock, sysid: int = 1):
         self.name = name
@@ -101,7 +105,21 @@ class MavsdkVehicle:
         await self._command("disarm", self._action.disarm)
 
     async def takeoff(self, altitude_m: float) -> None:
-        await self._command("set takeoff altitude", lambda: self._action.set_takeoff_altitude(altitude_m))
+        """PX4 takes off to MIS_TAKEOFF_ALT (MAVSDK's takeoff leaves the command's altitude unset):
+        the value is read back before the takeoff, set once more if PX4 does not have it, and the
+        takeoff refused if it still does not (PX4 SITL once took off to its default 2.5 m instead)."""
+        for _ in range(TAKEOFF_ALTITUDE_TRIES):
+            await self._command("set takeoff altitude", lambda: self._action.set_takeoff_altitude(altitude_m))
+            try:
+                has = await asyncio.wait_for(self._action.get_takeoff_altitude(), COMMAND_TIMEOUT_S)
+            except (ActionError, TimeoutError):
+                raise LinkError(f"{self.name}: no answer to the takeoff altitude's read-back") from None
+            if abs(has - altitude_m) <= TAKEOFF_ALTITUDE_TOLERANCE_M:
+                break
+            log.warning("%s: PX4's takeoff altitude is %.1f m, not %.1f m", self.name, has, altitude_m)
+        else:
+            raise CommandRefused(f"{self.name}: takeoff not sent: PX4 keeps its takeoff altitude at "
+                                 f"{has:.1f} m, not {altitude_m:.1f} m")  # fmt: skip
         await self._command("takeoff", self._action.takeoff)
 
     async def land(self) -> None:

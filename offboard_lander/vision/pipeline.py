@@ -51,7 +51,8 @@ def frame_size_mismatch(image: np.ndarray, cal) -> str | None:
         return None
     return (
         f"the camera delivers {width}x{height} frames, its calibration is for {cal.width_px}x"
-        f"{cal.height_px}: calibrate it at this resolution (or set the camera's width_px and height_px)"
+        f"{cal.height_px}: calibrate the camera at the resolution it delivers (the mission's "
+        "camera.calibration), or set the camera to the calibrated one"
     )
 
 
