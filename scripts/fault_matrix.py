@@ -35,7 +35,8 @@ from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
-ROW_PARAMS = {"link_loss_both_hold": {"COM_OBL_RC_ACT": 5}}  # PX4 parameters a row sets
+HOLD = {"COM_OBL_RC_ACT": 5}
+ROW_PARAMS = {"link_loss_both_hold": HOLD, "link_loss_both_low_hold": HOLD}  # PX4 parameters a row sets
 FALSE_MARKER_AT_S = 15.0  # the UGV's way from its start by the landing's search (it starts 3 s after liftoff)
 OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
 
@@ -90,6 +91,11 @@ def _link_both(rng) -> dict:
             "both_ways": True}  # fmt: skip
 
 
+def _link_both_low(rng) -> dict:  # in the last half metre: the touchdown's press included
+    return {"type": "link_loss", "target": "uav", "when": _below(rng, 0.05, 0.5),
+            "duration_s": _u(rng, 1.2, 3), "both_ways": True}  # fmt: skip
+
+
 def _packets(rng) -> dict:
     target = str(rng.choice(["uav", "ugv"]))
     return {"type": "packet_loss", "target": target, "when": {"after_liftoff_s": 2.0}, "duration_s": 120.0,
@@ -136,6 +142,7 @@ FAULTS = {
     "link_loss": (_link, False),
     "link_loss_both": (_link_both, False),  # PX4's offboard-loss failsafe: COM_OBL_RC_ACT 0, its default
     "link_loss_both_hold": (_link_both, False),  # ... 5 (Hold), as the preflight recommends
+    "link_loss_both_low_hold": (_link_both_low, False),  # ... lost in the last half metre
     "packet_loss": (_packets, True),  # up to 30 % of the packets, all the landing long
     "ugv_brake": (_brake, True),
     "ugv_turn": (_turn, False),
