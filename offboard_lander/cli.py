@@ -112,7 +112,7 @@ def main(verbose: int) -> None:
     \b
     offboard-lander demo                            # the simulator and a landing, in one command
     offboard-lander sim &                           # the simulator alone (both vehicles, the camera)
-    offboard-lander fly --mission land              # fly a mission (a file, or a shipped name)
+    offboard-lander fly --mission land --set-params # fly a mission (a file, or a shipped name)
     offboard-lander trial --mission land --log f.csv && offboard-lander plot f.csv
     offboard-lander tune --budget 30                # tune the landing gains in lockstep
     """
