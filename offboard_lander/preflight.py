@@ -179,6 +179,9 @@ def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
         return out
     what = OBL_ACTIONS.get(int(act), f"value {int(act)}")
     deck = " (the landing's deck moves: it would come down on or beside it)" if moving_deck else ""
+    if int(act) in SAFE_OBL_ACTIONS:
+        return out
+    blocks = moving_deck
     if int(act) in (0, 1, 2):
         says = (f"on an offboard loss PX4 falls back to {what}: with no RC, PX4 main of 2025-02 then "
                 f"descends where it is, onto whatever is under it{deck} (newer PX4 flies NAV_RCL_ACT "
@@ -186,14 +189,11 @@ def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
     elif int(act) == 4:
         says = f"on an offboard loss PX4 lands where it is, onto whatever is under it{deck}"
     elif int(act) in (6, 7):  # over any ground: the motors stop
-        out.append(Finding("COM_OBL_RC_ACT", act, f"on an offboard loss PX4 flies {what}: the motors stop "
-                           f"and it falls{deck}", 5, blocking=needs.offboard))  # fmt: skip
-        return out
-    elif int(act) in SAFE_OBL_ACTIONS:
-        return out
+        says = f"on an offboard loss PX4 flies {what}: the motors stop and it falls{deck}"
+        blocks = needs.offboard
     else:
         says = f"on an offboard loss PX4 flies {what}, which this app does not know{deck}"
-    out.append(Finding("COM_OBL_RC_ACT", act, says, 5, blocking=moving_deck))
+    out.append(Finding("COM_OBL_RC_ACT", act, says, 5, blocking=blocks))
     return out
 
 

@@ -531,9 +531,8 @@ class LandingCore:
         A small |vz| alone is also what a paused descent or a hover gives. PX4's landed state
         (ON_GROUND) is taken unless the tag puts the UAV above touchdown_height_m (a false "landed" in
         the air: its low-thrust, no-motion conditions can hold in a hover, MulticopterLandDetector.cpp
-        below). PX4 sends no more
-        over MAVLink: EXTENDED_SYS_STATE's LANDING is an auto
-        mode's land setpoint, never offboard, and ground_contact / maybe_landed stay inside PX4
+        below). PX4 sends no more over MAVLink: EXTENDED_SYS_STATE's LANDING is an auto mode's land
+        setpoint, never offboard, and ground_contact / maybe_landed stay inside PX4
         (src/modules/mavlink/streams/EXTENDED_SYS_STATE.hpp, src/modules/land_detector/
         MulticopterLandDetector.cpp); MAVSDK's telemetry has no thrust. Short of landed: the clearance
         under contact_height_m and |vz| under contact_speed_m_s, both for contact_hold_s while

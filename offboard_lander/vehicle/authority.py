@@ -15,7 +15,8 @@ disarm it returns to the user's intended mode (src/modules/commander/UserModeInt
 at once on CURRENT_MODE while the disarm shows only at the next heartbeat. So a vehicle that PX4
 reports on the ground gets ``ON_GROUND_GRACE_S`` (a heartbeat and two lost ones) for the disarm to
 show before a mode the app did not ask for counts as a takeover; a command of the app in that time
-counts it at once, so the app overrides nobody while it waits.
+counts it at once. A mode a pilot sets on the ground before PX4's auto-disarm looks like PX4's own
+and is let go with the disarm (judging the mode and the armed bit from one HEARTBEAT would tell).
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
 have been obeyed, so both the old and the new modes stay the app's.
 """
