@@ -137,8 +137,11 @@ class LandingParams(BaseModel):
     # the reference height is lowered this fast while estimating (unless holding still) and following
     follow_descent_rate_m_s: Pos = 0.8
     follow_altitude_m: Pos = 3.0  # ... down to this height above the deck
-    center_threshold_m: Pos = 0.1
-    center_hold_s: NonNeg = 0.5
+    # DESCEND starts inside its own cone with margin (the cone is 0.3 m above 2 m): a centring to
+    # 0.1 m for 0.5 s first cost 0.5-0.7 s a landing and no accuracy (lockstep, seeds 101-106 on
+    # four benchmark rows: 0.2 m for 0.3 s, 0.4 m/s 13.5 s against 14.0, median error 0.010 m against 0.018)
+    center_threshold_m: Pos = 0.2
+    center_hold_s: NonNeg = 0.3
     follow_timeout_s: Pos = 60.0
     descent_speed_m_s: Pos = 1.5
     descend_timeout_s: Pos = 30.0  # DESCEND (its pauses in the cone included) longer than this: ABORT
@@ -211,6 +214,7 @@ PRESETS: dict[str, LandingParams] = {
         pid=PidGains(),  # P = 0.45, I = 0.05, D = 0.5
         max_horizontal_speed_m_s=3.0,
         follow_descent_rate_m_s=0.2,
+        center_threshold_m=0.1,
         center_hold_s=1.0,
         error_source=ErrorSource.LAST_DETECTION,
         search_decel_m_s2=100.0,  # the paper: P control only
