@@ -121,8 +121,10 @@ def main(verbose: int) -> None:
 
 @main.command(short_help="Run the simulator: a PX4 quadrotor, a PX4 rover, a camera.")
 @click.option(
-    "--world", "world_path", type=WORLD,
-    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s)."
+    "--world",
+    "world_path",
+    type=WORLD,
+    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s).",
 )
 @click.option(
     "--report",
@@ -238,8 +240,10 @@ def sim(
 @click.option("--mission", "mission_path", type=MISSION,
               help="A mission file, or a shipped mission's name (default: the shipped land).")  # fmt: skip
 @click.option(
-    "--world", "world_path", type=WORLD,
-    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s)."
+    "--world",
+    "world_path",
+    type=WORLD,
+    help="A world file, or a bundled world's name (default: the paper's, UGV north at 0.4 m/s).",
 )
 @click.option("--seed", type=int, help="Override the world's seed.")
 @click.option("--preset", "preset_name", help="Override the mission's landing preset (default, paper).")
@@ -353,7 +357,8 @@ def _run_cancellable(run, realtime_priority: bool = True):
 )
 @click.option("--ugv", "ugv_url", help="The UGV's MAVSDK URL (default: the mission's).")
 @click.option(
-    "--camera", help="The camera: an MJPEG URL, /dev/videoN or an index, an RTSP/UDP/TCP URL, a GStreamer "
+    "--camera",
+    help="The camera: an MJPEG URL, /dev/videoN or an index, an RTSP/UDP/TCP URL, a GStreamer "
     "pipeline, a video file, a folder of frames (default: the mission's).",
 )
 @click.option(

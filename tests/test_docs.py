@@ -36,7 +36,9 @@ def test_every_relative_link_and_anchor_resolves(page):
 
 
 OUTSIDE = ("../shared", "/work/", "DESIGN.md", "reference/px4-sih")  # where this project was built
-SOURCES = [p for d in ("offboard_lander", "sim_autopilot", "tests", "scripts") for p in (ROOT / d).rglob("*.py")]  # noqa: E501
+SOURCES = [
+    p for d in ("offboard_lander", "sim_autopilot", "tests", "scripts") for p in (ROOT / d).rglob("*.py")
+]
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)

@@ -216,3 +216,29 @@ def test_a_link_lost_low_over_the_deck_ends_clear_of_the_ugv_never_beside_it(
     assert "placed by the camera" in " ".join(report["lander"]["emergency"]), report["lander"]["emergency"]
     half_width_m = 0.67 / 2  # the default world's UGV
     assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - half_width_m - 0.3  # PX4 within 0.3 m
+
+
+@pytest.mark.parametrize(
+    "speed_m_s, seed, below_m, lost_s",
+    [(1.0, 109, 0.17, 2.56), (1.0, 113, 0.48, 1.56), (0.4, 106, 0.47, 1.82)],
+)
+def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone(
+    speed_m_s, seed, below_m, lost_s
+):
+    """Lost both ways just over the deck, with COM_OBL_RC_ACT 5 as the preflight recommends: nothing
+    the emergency sends arrives, PX4 flies the last setpoint for COM_OF_LOSS_T, then its failsafe Hold.
+    When the link is back that Hold is PX4's (its HEARTBEAT says a failsafe flies), not the one of the
+    emergency's unanswered reposition: the app sends nothing more. (Asking for the move aside again
+    there flew these same seeds into the deck at 1.1-1.55 m/s or 33 degrees of tilt.)"""
+    motion = {"segments": [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]}
+    fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": below_m}, "duration_s": lost_s,
+             "both_ways": True}  # fmt: skip
+    world = {"seed": seed, "uav": {"params": {"COM_OBL_RC_ACT": 5}}, "ugv": {"motion": motion},
+             "faults": [fault]}  # fmt: skip
+    report = run_trial(parse_world(world), load_mission(MISSION))
+    uav, emergency = report["uav"], report["lander"]["emergency"]
+    assert report["faults"][0]["fired_s"] is not None
+    assert uav["outcome"] in ("landed_on_deck", "hovering"), (uav["outcome"], uav["unsafe_because"])
+    assert "a PX4 failsafe flies it" in report["lander"]["error"], report["lander"]["error"]
+    assert emergency[-1] == "uav: taken over during the emergency, nothing more sent", emergency
+    assert not any(step.startswith("uav land") for step in emergency), emergency

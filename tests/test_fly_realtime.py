@@ -145,12 +145,13 @@ async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s_the_0_4_from_the_insta
 
 
 # -- the other missions ------------------------------------------------------------------------------
-async def test_takeoff_land_completes_the_ugv_mission_drives_the_ugv_and_a_critical_battery_wins(tmp_path):
-    (rc1, plain, rep1), (rc2, driven, rep2), _ = await asyncio.gather(
+async def test_takeoff_land_completes_the_ugv_mission_drives_the_ugv_and_px4s_failsafes_win(tmp_path):
+    (rc1, plain, rep1), (rc2, driven, rep2), _, _ = await asyncio.gather(
         demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml")),
         demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
              "--world", str(WORLDS / "ugv_driven.yaml")),
         _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
+        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path),
     )  # fmt: skip
     assert rc1 == 0 and plain["mission"] == "completed", plain
     assert rep1["uav"]["trajectory"]["max_height_m"] > 6.0 and rep1["uav"]["final_armed"] is False
@@ -296,6 +297,18 @@ async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
     )
     assert rc == EXIT_TAKEN_OVER and "taken over" in out and "entering Hold for 5 seconds" in out, out[-2000:]
     assert report["uav"]["outcome"] in ("hovering", "landed_on_ground"), report["uav"]
+
+
+async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path):
+    """Nothing arrives either way for 2 s at 0.3 m: PX4's offboard-loss failsafe flies Hold
+    (COM_OBL_RC_ACT 5, set by --set-params), which the app learns from PX4's HEARTBEAT when the
+    link is back (its own unanswered reposition would also have led to Hold): it sends nothing more."""
+    fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": 0.3}, "duration_s": 2.0,
+             "both_ways": True}  # fmt: skip
+    rc, out, report = await _fly_world(tmp_path, "both_ways", [fault])
+    assert rc == EXIT_TAKEN_OVER and "a PX4 failsafe flies it" in out, out[-2000:]
+    assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), report["uav"]
+    assert report["links"]["uav"]["counters"].get(LAND, 0) == 0  # no Land over PX4's failsafe
 
 
 async def test_an_abort_a_telemetry_loss_ctrl_c_and_every_fault_family_each_end_safely(tmp_path):

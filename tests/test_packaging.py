@@ -75,7 +75,9 @@ def test_every_command_has_a_one_line_purpose_and_examples():
 
 
 @pytest.mark.install
-def test_the_wheel_installs_without_warnings_and_runs_from_an_empty_folder(installed_wheel: Installed, tmp_path):  # noqa: E501
+def test_the_wheel_installs_without_warnings_and_runs_from_an_empty_folder(
+    installed_wheel: Installed, tmp_path
+):
     assert warnings_in(installed_wheel.log) == []
     imports = "import offboard_lander as o, sim_autopilot as s; print(o.__file__, s.__file__)"
     where = subprocess.run(

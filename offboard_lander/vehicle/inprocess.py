@@ -59,6 +59,7 @@ class InProcessVehicle:
             landed_state=r.landed_state.name,
             flight_mode=MODE_NAMES[r.mode],
             armable=r.armable,
+            failsafe=r.failsafe,
         )
         self._state = (r, state)
         return state

@@ -40,6 +40,9 @@ class VehicleState:
     flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RETURN_TO_LAUNCH, MISSION ...
     armable: bool = True  # and its position estimates are healthy
     battery_pct: float = math.nan
+    # PX4 flies one of its failsafes: its HEARTBEAT's system_status is MAV_STATE_CRITICAL while armed
+    # (src/modules/mavlink/streams/HEARTBEAT.hpp, from vehicle_status.failsafe), whatever the mode
+    failsafe: bool = False
 
 
 class Vehicle(Protocol):

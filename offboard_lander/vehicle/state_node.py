@@ -10,6 +10,9 @@ The flight mode comes from MAVSDK's telemetry (the 1 Hz HEARTBEAT) and, faster, 
 CURRENT_MODE, which PX4 sends when its vehicle_status changes (src/modules/mavlink/streams/
 CURRENT_MODE.hpp) once asked for at 20 Hz: a mode change by anyone else is seen within a few tens of
 milliseconds rather than up to a second later. A vehicle without it keeps the heartbeat's pace.
+The HEARTBEAT itself says whether one of PX4's failsafes flies (system_status MAV_STATE_CRITICAL
+while armed: src/modules/mavlink/streams/HEARTBEAT.hpp), which a mode alone does not: PX4's failsafe
+Hold looks like the Hold the app's own reposition leads to.
 
 The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
 home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
@@ -42,6 +45,7 @@ ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
 CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
+MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status while armed with a failsafe active
 
 
 class StateNode:
@@ -63,6 +67,7 @@ class StateNode:
         self._in_air = False
         self._landed = "UNKNOWN"
         self._mode = "UNKNOWN"
+        self._failsafe = False
         self._armable = False
         self._health_ok = False
         self._battery_pct = math.nan
@@ -82,6 +87,7 @@ class StateNode:
             tg.create_task(self._ask_origin())
             if self.direct is not None:
                 tg.create_task(self._keep(self._current_mode))
+                tg.create_task(self._keep(self._heartbeat))
             for follow in (
                 self._position_velocity, self._attitude, self._position, self._home_position,
                 self._armed_state, self._in_air_state, self._landed_state, self._flight_mode,
@@ -175,6 +181,11 @@ class StateNode:
             if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
                 self._mode = mode_name(int(json.loads(msg.fields_json)["custom_mode"]))
 
+    async def _heartbeat(self) -> None:
+        async for msg in self.direct.subscribe_message("HEARTBEAT"):
+            if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
+                self._failsafe = int(json.loads(msg.fields_json)["system_status"]) == MAV_STATE_CRITICAL
+
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():
             self._armable = bool(h.is_armable)
@@ -225,6 +236,7 @@ class StateNode:
             flight_mode=self._mode,
             armable=self._armable and self._health_ok,
             battery_pct=self._battery_pct,
+            failsafe=self._armed and self._failsafe,
         )
 
     def local_time(self, t_vehicle_s: float) -> float:
