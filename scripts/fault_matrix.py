@@ -37,6 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
 HOLD = {"COM_OBL_RC_ACT": 5}
 ROW_PARAMS = {"link_loss_both_hold": HOLD, "link_loss_both_low_hold": HOLD}  # PX4 parameters a row sets
+# rows flown with PX4's defaults that fly's preflight refuses to arm with over a moving deck (COM_OBL_RC_ACT
+# 0: offboard_lander/preflight.py): measured to show why, outside the goals
+REFUSED_BY_PREFLIGHT = {"link_loss_both"}
 FALSE_MARKER_AT_S = 15.0  # the UGV's way from its start by the landing's search (it starts 3 s after liftoff)
 OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
 
@@ -217,6 +220,12 @@ def summarise(results: list[dict]) -> list[dict]:
     return out
 
 
+def _error(r: dict) -> str:
+    if math.isnan(r["error_median_m"]):
+        return "–"  # nothing landed on the deck
+    return f"{r['error_median_m']:.3f} / {r['error_max_m']:.3f}"
+
+
 def markdown(rows: list[dict]) -> str:
     lines = [
         "| fault | UGV [m/s] | trials | fired | on deck | on ground | hovering | unsafe | hung "
@@ -227,16 +236,18 @@ def markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['fault']} | {r['speed_m_s']:.1f} | {r['trials']} | {r['fired']} | {r['landed_on_deck']} | "
             f"{r['landed_on_ground']} | {r['hovering']} | {r['unsafe']} | {r['hung'] + r['crash']} | "
-            f"{r['error_median_m']:.3f} / {r['error_max_m']:.3f} | {r['time_lost_s']:+.1f} |"
+            f"{_error(r)} | {'–' if math.isnan(r['time_lost_s']) else format(r['time_lost_s'], '+.1f')} |"
         )
     return "\n".join(lines)
 
 
 def goals_met(rows: list[dict]) -> list[str]:
-    """What misses the goals (none: all met)."""
+    """What misses the goals (none: all met), the rows of a configuration fly refuses left out."""
     missed = []
     for r in rows:
         name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
+        if r["fault"] in REFUSED_BY_PREFLIGHT:
+            continue
         if r["unsafe"] or r["hung"] or r["crash"]:
             missed.append(f"{name}: {r['unsafe']} unsafe, {r['hung']} hung, {r['crash']} crashed")
         if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:
@@ -283,6 +294,10 @@ def main() -> None:
     print(markdown(rows))
     missed = goals_met(rows)
     print("\ngoals: " + ("all met" if not missed else "missed:\n  " + "\n  ".join(missed)))
+    for r in rows:
+        if r["fault"] in REFUSED_BY_PREFLIGHT and r["unsafe"]:
+            at = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
+            print(f"  (a configuration fly does not arm with: {at}, {r['unsafe']} unsafe)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"results": results, "summary": rows}, indent=1, default=str))
 
