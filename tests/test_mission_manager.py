@@ -14,6 +14,7 @@ from offboard_lander.mission.commands import CommandServer, handle, send_command
 from offboard_lander.mission.manager import MissionManager, Outcome, Vision
 from offboard_lander.mission.schema import parse_mission
 from offboard_lander.trial import lockstep
+from sim_autopilot.inprocess import SimVehicle
 from sim_autopilot.world import World
 from sim_autopilot.world_file import parse_world
 
@@ -248,3 +249,25 @@ async def test_the_command_channel_listens_on_loopback_and_replies_per_line():
         assert server._server.sockets[0].getsockname()[0] == "127.0.0.1"
         assert await send_command(server.port, {"command": "abort"}) == {"ok": True, "reply": "did abort"}
         assert (await send_command(server.port, {"command": 3}))["ok"] is False
+
+
+def test_a_takeoff_px4_ends_below_the_altitude_climbs_the_rest(monkeypatch):
+    """PX4's navigator can take off to its MIS_TAKEOFF_ALT of before the app set it (PX4 SITL held
+    at its default 2.5 m, the set acknowledged and read back): the rest is climbed by PX4's
+    reposition, and the action ends at the altitude asked for (the truth's height)."""
+    def stale_takeoff(self, altitude_m):  # the navigator's copy of the parameter: PX4's default
+        return self._command(self.model.takeoff)
+
+    monkeypatch.setattr(SimVehicle, "takeoff", stale_takeoff)
+    m = mission(
+        {"action": "takeoff", "altitude_m": 7.0, "expected_s": 25},
+        {"action": "hold", "duration_s": 1.0, "expected_s": 1},
+    )
+
+    async def body(ls):
+        return await manager_for(ls, m).run()
+
+    result, world = run_lockstep({"ugv": {"motion": None}, "uav": {"start": {"on_ugv": False}}}, body)
+    assert result.outcome is Outcome.COMPLETED, result.reason
+    assert world.uav.params["MIS_TAKEOFF_ALT"] == pytest.approx(2.5)  # it did take off to 2.5 m
+    assert -world.uav_body.truth.pos_ned_m[2] > 6.2  # the truth, above the ground it started on

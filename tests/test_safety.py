@@ -46,6 +46,7 @@ class ScriptedVehicle:
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
         self.unanswered, self.deaf = unanswered, deaf
         self.failsafe = False  # PX4's HEARTBEAT says one of its failsafes flies it
+        self.heartbeat: tuple[bool, str] | None = None  # the last HEARTBEAT's (armed, mode)
         self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
 
@@ -54,6 +55,7 @@ class ScriptedVehicle:
         return VehicleState(
             self.t_s, self.pos_ned_m, (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, here, HERE, HERE,
             self.armed, self.in_air, self.landed_state, self.mode, failsafe=self.failsafe,
+            heartbeat=self.heartbeat,
         )  # fmt: skip
 
     async def _do(self, what: str, mode: str | None = None) -> None:
@@ -238,6 +240,28 @@ def test_a_mode_change_on_the_ground_that_no_disarm_explains_is_a_takeover():
     v2.t_s = ON_GROUND_GRACE_S + 0.1
     g2.state()
     assert g2.taken_over is not None and g2.taken_over.mode == "POSCTL"  # ... and none came
+
+
+def test_on_the_ground_a_heartbeat_showing_it_armed_in_the_pilots_mode_is_a_takeover_at_once():
+    """CURRENT_MODE shows a mode the app did not ask for while PX4 reports the vehicle on the ground:
+    PX4's own switch on a disarm not yet shown, or the pilot's. One HEARTBEAT tells them apart (the
+    armed bit and the mode of one vehicle_status; PX4 switches only once disarmed)."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="LAND", in_air=False, landed_state="ON_GROUND")
+    g = guarded(v, "LAND")
+    v.mode, v.heartbeat = "POSCTL", (True, "LAND")  # CURRENT_MODE first; the heartbeat before it
+    g.state()
+    assert g.taken_over is None  # a disarm may explain it yet
+    v.t_s, v.heartbeat = 1.0, (True, "POSCTL")  # the next heartbeat: still armed, in the pilot's mode
+    g.state()
+    assert g.taken_over is not None and g.taken_over.mode == "POSCTL"  # well inside the grace
+    v2 = ScriptedVehicle("uav", log, mode="LAND", in_air=False, landed_state="ON_GROUND")
+    g2 = guarded(v2, "LAND")
+    v2.mode, v2.heartbeat = "HOLD", (True, "LAND")
+    g2.state()
+    v2.t_s, v2.armed, v2.heartbeat = 1.0, False, (False, "HOLD")  # PX4's own switch, with its disarm
+    g2.state()
+    assert g2.taken_over is None and not g2.in_command
 
 
 def test_in_command_from_the_arms_ack_though_the_heartbeat_shows_it_a_second_later():

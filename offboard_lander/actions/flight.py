@@ -13,10 +13,13 @@ from ..errors import ActionError
 from ..landing.controller import clamp_norm
 from ..landing.estimators import VelocityBias
 from ..vehicle.geo import home_down_m
-from ..vehicle.interface import Vehicle, VehicleState
+from ..vehicle.interface import GeoPosition, Vehicle, VehicleState
 from .common import StaleWatch, Ticker, in_offboard, landed_and_disarmed, wait_state
 
 log = logging.getLogger(__name__)
+
+# PX4's takeoff ends in Hold this far below the altitude or more: it took off to another one
+TAKEOFF_SHORT_M = 1.0
 
 
 async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: float) -> None:
@@ -28,10 +31,21 @@ async def takeoff(uav: Vehicle, clock: Clock, altitude_m: float, timeout_s: floa
     await wait_state(uav, clock, lambda s: s.armable, 30.0, "the vehicle to be armable")
     await uav.arm()
     await uav.takeoff(altitude_m)
+    deadline = clock.now() + timeout_s
+    what = f"the climb to {altitude_m} m"
+    st = await wait_state(uav, clock, lambda s: s.in_air and s.flight_mode == "HOLD", timeout_s, what)
+    if height_above_home_m(st) < altitude_m - TAKEOFF_SHORT_M:
+        # PX4's navigator can take off to its MIS_TAKEOFF_ALT of before the app set it (set and
+        # read back, the navigator's copy not yet updated: PX4 SITL held at its default 2.5 m):
+        # the rest of the climb is PX4's reposition, straight up
+        log.warning("%s: PX4's takeoff held at %.1f m, not %.1f m: climbing there",
+                    uav.name, height_above_home_m(st), altitude_m)  # fmt: skip
+        above = GeoPosition(st.position.lat_deg, st.position.lon_deg, st.home.alt_amsl_m + altitude_m)
+        await uav.goto_location(above)
     await wait_state(
         uav, clock,
         lambda s: s.in_air and s.flight_mode == "HOLD" and height_above_home_m(s) > altitude_m - 0.6,
-        timeout_s, f"the climb to {altitude_m} m",
+        max(deadline - clock.now(), 0.0), what,
     )  # fmt: skip
 
 

@@ -16,8 +16,10 @@ disarm it returns to the user's intended mode (src/modules/commander/UserModeInt
 at once on CURRENT_MODE while the disarm shows only at the next heartbeat. So a vehicle that PX4
 reports on the ground gets ``ON_GROUND_GRACE_S`` (a heartbeat and two lost ones) for the disarm to
 show before a mode the app did not ask for counts as a takeover; a command of the app in that time
-counts it at once. A mode a pilot sets on the ground before PX4's auto-disarm looks like PX4's own
-and is let go with the disarm (judging the mode and the armed bit from one HEARTBEAT would tell).
+counts it at once, and so does a HEARTBEAT showing the vehicle armed in that mode (the armed bit and
+the mode from one vehicle_status: PX4 switches to the mode for after a disarm only once disarmed,
+``UserModeIntention::onDisarm``). A mode a pilot sets on
+the ground whose heartbeats are all lost, before PX4's auto-disarm, is let go with the disarm.
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
 have been obeyed, so both the old and the new modes stay the app's.
 """
@@ -112,7 +114,9 @@ class GuardedVehicle:
         if mode in self._target:
             self._allowed, self._target = self._target, frozenset()
         elif mode not in self._allowed:
-            if st.landed_state == "ON_GROUND":  # PX4's own switch before a disarm, perhaps: a moment
+            # on the ground, PX4's own switch on a disarm not shown yet, perhaps: a moment, unless a
+            # HEARTBEAT (one vehicle_status) shows the vehicle armed in that mode: no disarm explains it
+            if st.landed_state == "ON_GROUND" and st.heartbeat != (True, mode):
                 since = self._unexplained[0] if self._unexplained else st.t_s
                 self._unexplained = (since, mode)
                 if st.t_s - since < ON_GROUND_GRACE_S:

@@ -60,6 +60,7 @@ class InProcessVehicle:
             flight_mode=MODE_NAMES[r.mode],
             armable=r.armable,
             failsafe=r.failsafe,
+            heartbeat=(r.armed, MODE_NAMES[r.mode]),
         )
         self._state = (r, state)
         return state

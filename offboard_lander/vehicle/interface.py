@@ -43,6 +43,9 @@ class VehicleState:
     # PX4 flies one of its failsafes: its HEARTBEAT's system_status is MAV_STATE_CRITICAL while armed
     # (src/modules/mavlink/streams/HEARTBEAT.hpp, from vehicle_status.failsafe), whatever the mode
     failsafe: bool = False
+    # the last HEARTBEAT's armed bit and mode: one snapshot of PX4's vehicle_status, where MAVSDK's
+    # armed state and the faster CURRENT_MODE may be a moment apart (None: none heard yet)
+    heartbeat: tuple[bool, str] | None = None
 
 
 class Vehicle(Protocol):
