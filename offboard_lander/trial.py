@@ -86,6 +86,8 @@ async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
         while True:
             await clock.sleep_until(anchor + world.time_s + WORLD_STEP_S)
             world.run_for(WORLD_STEP_S)
+            for v in ls.vehicles.values():
+                v.mavsdk_tick(world.time_s)
             ls.camera.capture_if_due()
 
     stepper = asyncio.create_task(world_task())

@@ -38,7 +38,7 @@ MISSION = ROOT / "missions" / "land.yaml"
 HOLD = {"COM_OBL_RC_ACT": 5}
 ROW_PARAMS = {"link_loss_both_hold": HOLD, "link_loss_both_low_hold": HOLD}  # PX4 parameters a row sets
 # rows flown with PX4's defaults that fly's preflight refuses to arm with over a moving deck (COM_OBL_RC_ACT
-# 0: offboard_lander/preflight.py): measured to show why, outside the goals
+# 0: offboard_lander/preflight.py): measured to show why, outside the goals where the deck moves
 REFUSED_BY_PREFLIGHT = {"link_loss_both"}
 FALSE_MARKER_AT_S = 15.0  # the UGV's way from its start by the landing's search (it starts 3 s after liftoff)
 OUTCOMES = ("landed_on_deck", "landed_on_ground", "hovering", "unsafe", "hung")
@@ -246,7 +246,7 @@ def goals_met(rows: list[dict]) -> list[str]:
     missed = []
     for r in rows:
         name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
-        if r["fault"] in REFUSED_BY_PREFLIGHT:
+        if r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0:
             continue
         if r["unsafe"] or r["hung"] or r["crash"]:
             missed.append(f"{name}: {r['unsafe']} unsafe, {r['hung']} hung, {r['crash']} crashed")
@@ -295,7 +295,7 @@ def main() -> None:
     missed = goals_met(rows)
     print("\ngoals: " + ("all met" if not missed else "missed:\n  " + "\n  ".join(missed)))
     for r in rows:
-        if r["fault"] in REFUSED_BY_PREFLIGHT and r["unsafe"]:
+        if r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0 and r["unsafe"]:
             at = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
             print(f"  (a configuration fly does not arm with: {at}, {r['unsafe']} unsafe)")
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -34,7 +34,7 @@ class Reported:
     landed_state: LandedState
     mode: FlightMode
     armable: bool  # PX4's preflight checks pass
-    failsafe: bool  # one of its failsafes flies (HEARTBEAT's MAV_STATE_CRITICAL)
+    failsafe: bool  # one of its failsafes flies another mode than the user's (CURRENT_MODE's)
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,7 +100,7 @@ class SimVehicle:
             landed_state=m.landed_state,
             mode=m.nav_mode,
             armable=m.preflight_ok(),
-            failsafe=m.armed and bool(m.failsafe),
+            failsafe=m.armed and m.nav_mode is not m.mode,
         )
         self._cached = (self.world.tick, state)
         return state

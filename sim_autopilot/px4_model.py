@@ -80,6 +80,7 @@ class Px4Multicopter:
         self.armed = False
         self.mode = FlightMode.HOLD  # the user's intention
         self._failsafe_action = failsafe.Action.NONE  # the failsafe flying, while one is active
+        self._sticky_action = failsafe.Action.NONE  # of those, the ones only a mode change or disarm clears
         self.detector = LandDetector()
         # PX4's local frame starts where it booted (the EKF origin, GPS_GLOBAL_ORIGIN); home is
         # where it armed last, in that frame (HOME_POSITION), and starts at the origin
@@ -182,7 +183,7 @@ class Px4Multicopter:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
-        self._failsafe_action = failsafe.Action.NONE
+        self._failsafe_action = self._sticky_action = failsafe.Action.NONE
         self.attitude_cmd = None
         self._say(Severity.INFO, text)
         if self.mode is not FlightMode.OFFBOARD:  # PX4 shows the user's OFFBOARD intention again
@@ -255,7 +256,7 @@ class Px4Multicopter:
     def _enter(self, mode: FlightMode) -> None:
         if self._failsafe_action is not failsafe.Action.NONE and self.battery_critical_s is not None:
             self._battery_taken_over = True  # a mode change takes over from the battery failsafe, for good
-        self._failsafe_action = failsafe.Action.NONE
+        self._failsafe_action = self._sticky_action = failsafe.Action.NONE
         self.mode = mode
         self._hold_here()
 
@@ -393,15 +394,27 @@ class Px4Multicopter:
             ):
                 self._disarm("Disarmed by auto preflight disarming")
             return
-        action = max(self._failsafe_conditions(), default=failsafe.Action.NONE)
-        if action > self._failsafe_action:  # the most severe active one flies (it sticks: PX4 clears
-            self._engage(action)  # a link-loss failsafe on a mode change or the disarm)
+        # the most severe active one flies. A link-loss or battery action sticks till a mode change or
+        # the disarm (ClearCondition::OnModeChangeOrDisarm); the offboard loss is a mode fallback
+        # (Failsafe::checkModeFallback) that clears with its condition: setpoints back, OFFBOARD again
+        # (measured on PX4 SITL: scripts/px4_offboard_resume.py)
+        self._sticky_action = max(self._sticky_action, *self._failsafe_conditions(), failsafe.Action.NONE)
+        action = max(self._sticky_action, self._offboard_loss_action())
+        if action > self._failsafe_action:
+            self._engage(action)
+        elif action < self._failsafe_action:  # only the offboard loss clears by itself
+            self._failsafe_action = action
+
+    def _offboard_loss_action(self) -> failsafe.Action:
+        p = self.params
+        if self.mode is FlightMode.OFFBOARD and self._t - self._sp_last_s > p["COM_OF_LOSS_T"]:
+            return failsafe.OFFBOARD_LOSS.get(int(p["COM_OBL_RC_ACT"]), failsafe.Action.FALLBACK_POSCTL)
+        return failsafe.Action.NONE
 
     def _failsafe_conditions(self) -> list[failsafe.Action]:
-        """The actions of PX4's failsafe conditions that hold now (failsafe.cpp, checkStateAndMode)."""
+        """The actions of PX4's failsafe conditions that hold now, but the offboard loss's
+        (failsafe.cpp, checkStateAndMode)."""
         p, t, out = self.params, self._t, []
-        if self.mode is FlightMode.OFFBOARD and t - self._sp_last_s > p["COM_OF_LOSS_T"]:
-            out.append(failsafe.OFFBOARD_LOSS.get(int(p["COM_OBL_RC_ACT"]), failsafe.Action.FALLBACK_POSCTL))
         dll = failsafe.LINK_LOSS.get(int(p["NAV_DLL_ACT"]), failsafe.Action.NONE)
         if (
             dll

@@ -155,13 +155,12 @@ class Px4Rover:
         self._t = t_s
         self.estimator_error.step(dt)
         self.est = self._estimate()
-        if (
-            self.mode is FlightMode.OFFBOARD
-            and not self.failsafe
-            and t_s - self._sp_last_s > self.params["COM_OF_LOSS_T"]
-        ):
+        lost = self.mode is FlightMode.OFFBOARD and t_s - self._sp_last_s > self.params["COM_OF_LOSS_T"]
+        if lost and not self.failsafe:
             self.failsafe = True
             self._say(Severity.CRITICAL, "Failsafe activated")
+        elif self.failsafe and not lost:  # setpoints back: PX4's mode fallback clears (px4_model.py)
+            self.failsafe = False
         self.drive = self._drive_command(t_s)
         if self._brake_m_s2 is not None:
             self.drive = DriveCommand(0.0, 0.0, brake_m_s2=self._brake_m_s2)  # straight, to a standstill

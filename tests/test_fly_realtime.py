@@ -300,15 +300,23 @@ async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
 
 
 async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path):
-    """Nothing arrives either way for 2 s at 0.3 m: PX4's offboard-loss failsafe flies Hold
-    (COM_OBL_RC_ACT 5, set by --set-params), which the app learns from PX4's HEARTBEAT when the
-    link is back (its own unanswered reposition would also have led to Hold): it sends nothing more."""
+    """Nothing arrives either way for 2 s at 0.3 m. The emergency's first setpoint climbs off the deck
+    with its velocity; PX4's offboard-loss failsafe flies Hold (COM_OBL_RC_ACT 5, set by --set-params)
+    till setpoints arrive again. When the link is back, either the app sees that failsafe first
+    (CURRENT_MODE: HOLD, intending OFFBOARD) and sends nothing more, or MAVSDK's re-sent climb has
+    ended it first and the emergency goes on from above the deck: never a Land over PX4's failsafe,
+    never unsafe."""
     fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": 0.3}, "duration_s": 2.0,
              "both_ways": True}  # fmt: skip
     rc, out, report = await _fly_world(tmp_path, "both_ways", [fault])
-    assert rc == EXIT_TAKEN_OVER and "a PX4 failsafe flies it" in out, out[-2000:]
-    assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), report["uav"]
-    assert report["links"]["uav"]["counters"].get(LAND, 0) == 0  # no Land over PX4's failsafe
+    assert "uav climb off the deck with its velocity" in out, out[-2000:]
+    if rc == EXIT_TAKEN_OVER:
+        assert "a PX4 failsafe flies it" in out, out[-2000:]
+        assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), report["uav"]
+        assert report["links"]["uav"]["counters"].get(LAND, 0) == 0  # no Land over PX4's failsafe
+    else:
+        assert rc == EXIT_FAILED and "telemetry stale" in out, out[-2000:]
+        assert report["uav"]["outcome"] in ("landed_on_ground", "landed_on_deck"), report["uav"]
 
 
 async def test_an_abort_a_telemetry_loss_ctrl_c_and_every_fault_family_each_end_safely(tmp_path):

@@ -255,6 +255,7 @@ def test_a_takeoff_px4_ends_below_the_altitude_climbs_the_rest(monkeypatch):
     """PX4's navigator can take off to its MIS_TAKEOFF_ALT of before the app set it (PX4 SITL held
     at its default 2.5 m, the set acknowledged and read back): the rest is climbed by PX4's
     reposition, and the action ends at the altitude asked for (the truth's height)."""
+
     def stale_takeoff(self, altitude_m):  # the navigator's copy of the parameter: PX4's default
         return self._command(self.model.takeoff)
 

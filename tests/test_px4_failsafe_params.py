@@ -47,6 +47,25 @@ def test_offboard_loss_flies_the_action_com_obl_rc_act_names(value, mode):
         assert height_m(w) < 4.0  # descending
 
 
+def test_the_offboard_loss_hold_ends_once_setpoints_arrive_again_but_a_link_loss_action_sticks():
+    """PX4's offboard loss is a mode fallback that clears with its condition (Failsafe::checkModeFallback):
+    setpoints again, OFFBOARD again, as measured on PX4 SITL (scripts/px4_offboard_resume.py); a
+    ground-station link loss's action stays till a mode change or the disarm."""
+    w = airborne(world(uav={"params": {"COM_OBL_RC_ACT": 5}}), 5.0)
+    _offboard(w)
+    run_until(w, lambda: w.uav.failsafe is not None, 2.0, "the offboard-loss failsafe")
+    w.run_for(1.0)
+    assert w.uav.nav_mode is FlightMode.HOLD
+    stream(w, 0.2, (0.0, 0.0, 0.0))
+    assert w.uav.failsafe is None and w.uav.nav_mode is FlightMode.OFFBOARD
+    sticky = airborne(world(uav={"params": {"NAV_DLL_ACT": 1, "COM_DL_LOSS_T": 2}}), 5.0)
+    sticky.uav.gcs_heartbeat()
+    _offboard(sticky, 3.0)  # the setpoints on, the ground station silent
+    assert sticky.uav.nav_mode is FlightMode.HOLD
+    stream(sticky, 0.5, (0.0, 0.0, 0.0))
+    assert sticky.uav.nav_mode is FlightMode.HOLD  # till a mode change
+
+
 def test_offboard_loss_with_disarm_stops_the_motors_in_the_air():
     w = airborne(world(uav={"params": {"COM_OBL_RC_ACT": 7}}), 5.0)
     _offboard(w)

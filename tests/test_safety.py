@@ -45,7 +45,7 @@ class ScriptedVehicle:
         self.name, self.log, self.refuse, self.vz_m_s, self.t_s = name, log, refuse, vz_m_s, 0.0
         self.mode, self.armed, self.in_air, self.landed_state = mode, armed, in_air, landed_state
         self.unanswered, self.deaf = unanswered, deaf
-        self.failsafe = False  # PX4's HEARTBEAT says one of its failsafes flies it
+        self.failsafe = False  # CURRENT_MODE: a failsafe flies another mode than the intended one
         self.heartbeat: tuple[bool, str] | None = None  # the last HEARTBEAT's (armed, mode)
         self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
@@ -300,8 +300,8 @@ def test_a_lost_acknowledgement_keeps_both_modes_the_apps():
 
 def test_a_failsafe_hold_is_a_takeover_though_the_apps_own_unanswered_goto_leads_to_hold():
     """The link lost both ways: the emergency's reposition goes unanswered (it may have been obeyed,
-    so HOLD stays the app's), and PX4's offboard-loss failsafe flies Hold. Only the HEARTBEAT's
-    failsafe flag tells them apart: with it, the second reposition is never sent."""
+    so HOLD stays the app's), and PX4's offboard-loss failsafe flies Hold. Only CURRENT_MODE's
+    intended mode (OFFBOARD, not HOLD) tells them apart: with it, the second reposition is never sent."""
     log: list[str] = []
     v = ScriptedVehicle("uav", log, mode="OFFBOARD", deaf=("goto",))
     g = guarded(v, "OFFBOARD")
@@ -310,17 +310,12 @@ def test_a_failsafe_hold_is_a_takeover_though_the_apps_own_unanswered_goto_leads
     v.mode = "HOLD"
     g.state()
     assert g.taken_over is None  # the app's own reposition, perhaps
-    v.failsafe = True  # the link is back: PX4 says its failsafe flies this Hold
+    v.failsafe = True  # the link is back: PX4's HOLD, its intention OFFBOARD: a failsafe flies it
     g.state()
     assert g.taken_over is not None and "failsafe" in g.taken_over.mode
     with pytest.raises(TakenOver):
         asyncio.run(g.goto_location(HERE))
     assert log == ["uav goto"]
-    v2 = ScriptedVehicle("uav", log, mode="OFFBOARD")
-    g2 = guarded(v2, "OFFBOARD")
-    v2.failsafe = True  # in OFFBOARD still: a warning (some PX4 versions flag their Warn action too)
-    g2.state()
-    assert g2.taken_over is None
 
 
 # -- over the simulated world, in lockstep --------------------------------------------------------------

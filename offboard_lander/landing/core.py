@@ -669,7 +669,8 @@ class LandingCore:
         if not self._fresh(t):  # coasting: hold the height, never go down blind
             return (vn, ve, 0.0), Request.NONE
         vz = self._vertical_to(uav, self._lower_href(t, uav, math.hypot(*err)))
-        if math.hypot(*err) < p.center_threshold_m:
+        # centred: within the threshold, and within the descent's cone (narrower, low: a re-acquisition)
+        if math.hypot(*err) < min(p.center_threshold_m, self._cone_m(self._height(uav))):
             self._centered_since = t if self._centered_since is None else self._centered_since
             if t - self._centered_since >= p.center_hold_s:
                 self._go(t, Phase.DESCEND, f"centred within {p.center_threshold_m} m for {p.center_hold_s} s")
@@ -802,10 +803,14 @@ class LandingCore:
 
     def _allowed_error_m(self, h: float | None) -> float:
         """The largest horizontal error the descent goes on with, at height ``h``."""
+        return min(self.p.descent_pause_error_m, self._cone_m(h))
+
+    def _cone_m(self, h: float | None) -> float:
+        """The descent cone's radius at height ``h`` (inf: no cone)."""
         p = self.p
         if p.descent_cone_per_m <= 0 or h is None:
-            return p.descent_pause_error_m
-        return min(p.descent_pause_error_m, max(p.descent_cone_floor_m, p.descent_cone_per_m * h))
+            return math.inf
+        return max(p.descent_cone_floor_m, p.descent_cone_per_m * h)
 
     def _descent_speed(self, h: float | None) -> float:
         """descent_speed_m_s, slowing in proportion to the height (descent_gain_per_s) near the deck,

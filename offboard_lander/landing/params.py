@@ -137,7 +137,7 @@ class LandingParams(BaseModel):
     # the reference height is lowered this fast while estimating (unless holding still) and following
     follow_descent_rate_m_s: Pos = 0.8
     follow_altitude_m: Pos = 3.0  # ... down to this height above the deck
-    # DESCEND starts inside its own cone with margin (the cone is 0.3 m above 2 m): a centring to
+    # DESCEND starts inside its own cone (0.3 m above 2 m; lower, a re-acquisition, the cone's): a centring to
     # 0.1 m for 0.5 s first cost 0.5-0.7 s a landing and no accuracy (lockstep, seeds 101-106 on
     # four benchmark rows: 0.2 m for 0.3 s, 0.4 m/s 13.5 s against 14.0, median error 0.010 m against 0.018)
     center_threshold_m: Pos = 0.2

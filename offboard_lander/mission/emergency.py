@@ -23,6 +23,11 @@
   positions. A reposition left unanswered may have been obeyed: the same wait. Not seen there
   (PX4 never heard it, or the telemetry stays stale): asked once more, then Hold and no Land. One
   PX4 refuses: Hold, and no Land.
+- Low over the deck (under ``CLEAR_ABOVE_DECK_M``, within the deck's length), it first climbs off it
+  with the deck's velocity (OFFBOARD) until fresh telemetry shows it there: a zero-velocity stop or
+  PX4's reposition from there brakes against a deck that drives on under it, and touches it. That
+  setpoint is also what PX4 flies when a link lost both ways comes back (MAVSDK streams the last
+  one, and PX4's offboard-loss Hold ends once setpoints arrive again).
 """
 
 from __future__ import annotations
@@ -53,6 +58,8 @@ CLEAR_EXTRA_S = 4.0
 CLEAR_WAIT_MAX_S = 10.0  # and never more than this (Ctrl-C waits for it too, before the Land)
 CLEAR_CLIMB_MAX_M = 3.0
 UGV_UNSTOPPED_S = 10.0  # a UGV the app does not drive goes on this long ahead of the emergency
+CLIMB_OFF_DECK_M_S = 1.0  # low over the deck, the emergency climbs this fast with the deck's velocity ...
+CLIMB_OFF_DECK_DONE_M = 0.3  # ... till fresh telemetry shows it this close to CLEAR_ABOVE_DECK_M above it
 
 
 class Report(list[str]):
@@ -87,10 +94,13 @@ class UgvSeen:
 
 @dataclass(frozen=True, slots=True)
 class Aside:
-    """Where the emergency moves the UAV before it lands, and what placed the UGV."""
+    """Where the emergency moves the UAV before it lands, and what placed the UGV; low over the deck,
+    the deck's altitude and velocity, for the climb off it first."""
 
     to: GeoPosition
     placed_by: str
+    deck_alt_amsl_m: float = math.nan
+    deck_vel_ne_m_s: tuple[float, float] | None = None  # None: not low over it, no climb first
 
 
 def ugv_seen_by_gps(uav: VehicleState, ugv: VehicleState, deck_height_m: float, stops: bool) -> UgvSeen:
@@ -138,7 +148,9 @@ def clear_of_ugv(uav: VehicleState, ugv: UgvSeen, clearance_m: float) -> Aside |
     north, east, down = uav.pos_ned_m
     at = global_from_local(uav.origin, north + aside_m * right[0], east + aside_m * right[1], down)
     alt = min(max(at.alt_amsl_m, ugv.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M), at.alt_amsl_m + CLEAR_CLIMB_MAX_M)
-    return Aside(GeoPosition(at.lat_deg, at.lon_deg, alt), ugv.placed_by)
+    low = uav.position.alt_amsl_m < ugv.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M - CLIMB_OFF_DECK_DONE_M
+    vel = ugv.vel_ne_m_s if low and abs(along) < clearance_m else None  # over the deck, not ahead of it
+    return Aside(GeoPosition(at.lat_deg, at.lon_deg, alt), ugv.placed_by, ugv.deck_alt_amsl_m, vel)
 
 
 async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
@@ -146,6 +158,8 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
     at CLEAR_SPEED_MIN_M_S plus CLEAR_EXTRA_S, CLEAR_WAIT_MAX_S at most). True once it is there.
     Not seen there (an unanswered reposition PX4 never heard, a telemetry that stays stale): asked
     once more, then Hold, and False: it never lands over or beside the UGV. Refused: Hold, False."""
+    if aside.deck_vel_ne_m_s is not None:
+        await climb_off_deck(uav, aside, clock, report)
     st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
     north, east, down = local_ned_m(st.origin, aside.to.lat_deg, aside.to.lon_deg, aside.to.alt_amsl_m)
     d_n, d_e, d_d = north - st.pos_ned_m[0], east - st.pos_ned_m[1], down - st.pos_ned_m[2]
@@ -173,6 +187,31 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
             return True
     report.append("uav: not seen aside of the UGV: holding, no Land: land it by hand")
     await report.attempt("uav hold", uav.hold)
+    return False
+
+
+async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
+    """In OFFBOARD, climb at CLIMB_OFF_DECK_M_S with the deck's velocity until telemetry newer than the
+    climb shows the UAV within CLIMB_OFF_DECK_DONE_M of CLEAR_ABOVE_DECK_M above the deck
+    (CLEAR_WAIT_MAX_S at most: upwards, never a stop while the deck may be under it). True once there."""
+    st = uav.state()
+    if st.flight_mode != "OFFBOARD" or aside.deck_vel_ne_m_s is None:
+        return False
+    vn, ve = aside.deck_vel_ne_m_s
+    what = f"uav climb off the deck with its velocity ({vn:+.1f}, {ve:+.1f}) m/s"
+    climb = (vn, ve, -CLIMB_OFF_DECK_M_S)
+    if not await report.attempt(what, lambda: uav.set_velocity_ned(climb, st.yaw_rad)):
+        return False
+    t0, deadline = clock.now(), clock.now() + CLEAR_WAIT_MAX_S
+    above_m = CLEAR_ABOVE_DECK_M - CLIMB_OFF_DECK_DONE_M
+    while clock.now() < deadline:
+        now = uav.state()
+        if uav.taken_over is not None:
+            raise TakenOver(f"uav: {uav.taken_over}")
+        if now.t_s > t0 and now.position.alt_amsl_m - aside.deck_alt_amsl_m >= above_m:
+            return True
+        await clock.sleep_until(clock.now() + 0.05)
+    report.append(f"uav: not seen {above_m:.1f} m above the deck within {CLEAR_WAIT_MAX_S:.0f} s")
     return False
 
 

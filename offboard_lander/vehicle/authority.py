@@ -4,8 +4,9 @@ A PX4 vehicle's mode belongs first to the pilot, the ground station and PX4's ow
 commander takes a mode change from any of them (src/modules/commander/Commander.cpp,
 ``handle_command`` for VEHICLE_CMD_DO_SET_MODE; its failsafes in src/modules/commander/failsafe/).
 The app knows which modes its own commands lead to (``MODES_AFTER``). Once an armed vehicle
-shows a mode outside them, or says that one of PX4's failsafes flies it (its HEARTBEAT: a failsafe's
-Hold looks like the Hold of the app's own reposition), someone else has taken it over: from then on
+shows a mode outside them, or says that one of PX4's failsafes flies it (CURRENT_MODE's mode is not
+the user's intended one: a failsafe's Hold looks like the Hold of the app's own reposition), someone
+else has taken it over: from then on
 ``GuardedVehicle`` refuses every command and setpoint of the app (``TakenOver``) for the rest of the
 run, the emergency included.
 
@@ -106,9 +107,7 @@ class GuardedVehicle:
             self._unexplained = None
             return
         mode = st.flight_mode
-        if st.failsafe and mode != "OFFBOARD":  # a failsafe that flies changes OFFBOARD to its own mode;
-            # in OFFBOARD the flag is a warning (some PX4 versions set it for their Warn action too:
-            # src/modules/commander/failsafe/framework.h, inFailsafe())
+        if st.failsafe:
             self._take_over(st.t_s, f"{mode} (a PX4 failsafe flies it)")
             return
         if mode in self._target:

@@ -26,6 +26,13 @@ MODE_NAMES = {
 }
 
 
+# MAVSDK's offboard plugin re-sends the last setpoint at 20 Hz once started, and stops when a
+# HEARTBEAT (1 Hz) shows another mode (mavsdk_vehicle.py's pitfalls): after a link lost both ways,
+# those re-sends reach PX4 before MAVSDK hears a heartbeat
+MAVSDK_RESEND_S = 0.05
+HEARTBEAT_S = 1.0
+
+
 def _geo(p: GeoPoint) -> GeoPosition:
     return GeoPosition(p.lat_deg, p.lon_deg, p.alt_amsl_m)
 
@@ -38,6 +45,22 @@ class InProcessVehicle:
         self.last_velocity_ned_m_s: tuple[float, float, float] | None = None
         self._origin = _geo(self.sim.origin)
         self._state: tuple[object, VehicleState] | None = None
+        self._streaming = False  # MAVSDK's offboard plugin started
+        self._last_setpoint: tuple[tuple[float, float, float], float] | None = None
+        self._resend_at = self._heartbeat_at = 0.0
+
+    def mavsdk_tick(self, t_s: float) -> None:
+        """Once a world tick: what MAVSDK does unasked (the offboard plugin's re-sends, and its stop
+        when a heartbeat shows another mode than OFFBOARD)."""
+        if self._streaming and self._last_setpoint is not None and t_s >= self._resend_at:
+            self._resend_at = t_s + MAVSDK_RESEND_S
+            self.sim.velocity_setpoint(*self._last_setpoint)
+        if t_s >= self._heartbeat_at:
+            r = self.sim.reported()
+            if r.t_s >= t_s:  # heard now (not a link lost)
+                self._heartbeat_at = t_s + HEARTBEAT_S
+                if r.mode is not FlightMode.OFFBOARD:
+                    self._streaming = False
 
     def state(self) -> VehicleState:
         """What the vehicle reports now (the same object within one world tick)."""
@@ -91,12 +114,15 @@ class InProcessVehicle:
 
     async def start_offboard(self) -> None:
         self._check("offboard start", self.sim.set_mode(FlightMode.OFFBOARD))
+        self._streaming = True
 
     async def stop_offboard(self) -> None:
+        self._streaming = False
         self._check("offboard stop", self.sim.set_mode(FlightMode.HOLD))
 
     async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
         self.last_velocity_ned_m_s = tuple(vel_ned_m_s)
+        self._last_setpoint = (self.last_velocity_ned_m_s, yaw_rad)
         self.sim.velocity_setpoint(self.last_velocity_ned_m_s, yaw_rad)
 
     async def goto_location(self, target: GeoPosition) -> None:

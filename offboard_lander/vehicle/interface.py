@@ -40,8 +40,8 @@ class VehicleState:
     flight_mode: str  # HOLD, TAKEOFF, LAND, OFFBOARD, POSCTL, RETURN_TO_LAUNCH, MISSION ...
     armable: bool = True  # and its position estimates are healthy
     battery_pct: float = math.nan
-    # PX4 flies one of its failsafes: its HEARTBEAT's system_status is MAV_STATE_CRITICAL while armed
-    # (src/modules/mavlink/streams/HEARTBEAT.hpp, from vehicle_status.failsafe), whatever the mode
+    # one of PX4's failsafes flies another mode than the user's: CURRENT_MODE's custom_mode is not
+    # its intended_custom_mode (src/modules/mavlink/streams/CURRENT_MODE.hpp), while armed
     failsafe: bool = False
     # the last HEARTBEAT's armed bit and mode: one snapshot of PX4's vehicle_status, where MAVSDK's
     # armed state and the faster CURRENT_MODE may be a moment apart (None: none heard yet)

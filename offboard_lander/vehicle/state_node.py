@@ -10,11 +10,13 @@ The flight mode comes from MAVSDK's telemetry (the 1 Hz HEARTBEAT) and, faster, 
 CURRENT_MODE, which PX4 sends when its vehicle_status changes (src/modules/mavlink/streams/
 CURRENT_MODE.hpp) once asked for at 20 Hz: a mode change by anyone else is seen within a few tens of
 milliseconds rather than up to a second later. A vehicle without it keeps the heartbeat's pace.
-The HEARTBEAT itself says whether one of PX4's failsafes flies (system_status MAV_STATE_CRITICAL
-while armed: src/modules/mavlink/streams/HEARTBEAT.hpp), which a mode alone does not: PX4's failsafe
-Hold looks like the Hold the app's own reposition leads to. It also carries the armed bit and the
-mode from one vehicle_status, where MAVSDK's armed state (from an earlier heartbeat) and
-CURRENT_MODE may be a moment apart.
+CURRENT_MODE also says whether one of PX4's failsafes flies: its mode is then not the user's
+intended one (PX4's offboard-loss Hold: HOLD, intending OFFBOARD), which a mode alone does not
+tell: that Hold looks like the Hold the app's own reposition leads to. (HEARTBEAT's MAV_STATE_CRITICAL
+would not do: some PX4 versions raise it for a mere warning, src/modules/commander/failsafe/
+framework.h, inFailsafe().) The HEARTBEAT carries the armed bit and the mode from one
+vehicle_status, where MAVSDK's armed state (from an earlier heartbeat) and CURRENT_MODE may be a
+moment apart.
 
 The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
 home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
@@ -47,7 +49,6 @@ ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
 CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
-MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status while armed with a failsafe active
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
@@ -71,7 +72,7 @@ class StateNode:
         self._landed = "UNKNOWN"
         self._mode = "UNKNOWN"
         self._failsafe = False
-        self._heartbeat: tuple[bool, str] | None = None
+        self._hb: tuple[bool, str] | None = None  # the last HEARTBEAT: (armed, mode)
         self._armable = False
         self._health_ok = False
         self._battery_pct = math.nan
@@ -183,15 +184,17 @@ class StateNode:
     async def _current_mode(self) -> None:
         async for msg in self.direct.subscribe_message("CURRENT_MODE"):
             if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
-                self._mode = mode_name(int(json.loads(msg.fields_json)["custom_mode"]))
+                cm = json.loads(msg.fields_json)
+                custom, intended = int(cm["custom_mode"]), int(cm["intended_custom_mode"])
+                self._mode = mode_name(custom)
+                self._failsafe = intended not in (0, custom)  # 0: PX4 does not say which it intends
 
     async def _heartbeat(self) -> None:
         async for msg in self.direct.subscribe_message("HEARTBEAT"):
             if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
                 hb = json.loads(msg.fields_json)
-                self._failsafe = int(hb["system_status"]) == MAV_STATE_CRITICAL
                 armed = bool(int(hb["base_mode"]) & MAV_MODE_FLAG_SAFETY_ARMED)
-                self._heartbeat = (armed, mode_name(int(hb["custom_mode"])))
+                self._hb = (armed, mode_name(int(hb["custom_mode"])))
 
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():
@@ -244,7 +247,7 @@ class StateNode:
             armable=self._armable and self._health_ok,
             battery_pct=self._battery_pct,
             failsafe=self._armed and self._failsafe,
-            heartbeat=self._heartbeat,
+            heartbeat=self._hb,
         )
 
     def local_time(self, t_vehicle_s: float) -> float:
