@@ -152,11 +152,16 @@ class SimVehicle:
 
     def velocity_setpoint(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         """An offboard velocity setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
+        self._setpoint(OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=vel_ned_m_s, yaw_rad=yaw_rad))
+
+    def position_setpoint(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        """An offboard position setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
+        self._setpoint(OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=pos_ned_m, yaw_rad=yaw_rad))
+
+    def _setpoint(self, sp: OffboardSetpoint) -> None:
         if self._packet_lost() or self.world.faults.deaf(self.which, self.world.time_s):
             return
-        self.model.offboard_setpoint(
-            OffboardSetpoint(SetpointFrame.LOCAL_NED, vel_m_s=vel_ned_m_s, yaw_rad=yaw_rad)
-        )
+        self.model.offboard_setpoint(sp)
 
     def last_status_text(self) -> str | None:
         return self.model.outbox[-1].text if self.model.outbox else None  # the outbox keeps no times

@@ -160,26 +160,27 @@ def test_over_the_ugv_it_stops_following_moves_aside_then_lands_and_never_holds_
 
 
 class ClimbingVehicle(ScriptedVehicle):
-    """Climbs 1.5 m at once on a setpoint that climbs, its telemetry fresh after it."""
+    """Flies to a position setpoint at once, its telemetry fresh after it."""
 
-    async def set_velocity_ned(self, vel, yaw_rad):
-        await super().set_velocity_ned(vel, yaw_rad)
-        if vel[2] < 0:
-            n, e, d = self.pos_ned_m
-            self.pos_ned_m, self.t_s = (n, e, d - 1.5), 1e9
+    async def set_position_ned(self, pos, yaw_rad):
+        await super().set_position_ned(pos, yaw_rad)
+        self.pos_ned_m, self.t_s = tuple(pos), 1e9
 
 
 def test_low_over_a_moving_deck_it_climbs_off_with_the_decks_velocity_before_it_stops_or_moves_aside():
     """0.3 m over a deck driving north at 1 m/s: a zero-velocity stop (or PX4's reposition) from
-    there brakes against the deck sliding under it. First the deck's velocity, climbing; the stop
-    and the move aside only once telemetry shows it 1.2 m or more above the deck."""
+    there brakes against the deck sliding under it. First a position 1.5 m above the deck, ahead by
+    the deck's way in the 1.2 s the climb takes (a position: re-sent by MAVSDK, it ends in a hover);
+    the stop and the move aside only once telemetry shows it there."""
     log: list[str] = []
     v = ClimbingVehicle("uav", log)
     v.pos_ned_m = (0.0, 0.0, HERE.alt_amsl_m - DECK_ALT_M - 0.3)
     aside = clear_of_ugv(v.state(), seen((0.0, 0.1), speed_m_s=1.0), CLEAR_M)
     assert aside.deck_vel_ne_m_s == pytest.approx((1.0, 0.0))
     landing, _, _ = emergency_aside(guarded(v), aside)
-    assert log[:3] == ["uav setpoint (1.0, 0.0, -1.0)", "uav setpoint (0.0, 0.0, 0.0)", "uav goto"], log
+    up = round(HERE.alt_amsl_m - DECK_ALT_M - CLEAR_ABOVE_DECK_M, 2)
+    climb = f"uav position setpoint (1.2, 0.0, {up})"
+    assert log[:3] == [climb, "uav setpoint (0.0, 0.0, 0.0)", "uav goto"], log
     assert landing and log[-1] == "uav land"
     high = ScriptedVehicle("uav", [])  # 4.6 m above it: no climb first
     assert clear_of_ugv(high.state(), seen((0.0, 0.1), speed_m_s=1.0), CLEAR_M).deck_vel_ne_m_s is None
@@ -268,5 +269,5 @@ def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone
     assert uav["outcome"] in ("landed_on_deck", "hovering"), (uav["outcome"], uav["unsafe_because"])
     assert "a PX4 failsafe flies it" in report["lander"]["error"], report["lander"]["error"]
     assert emergency[-1] == "uav: taken over during the emergency, nothing more sent", emergency
-    assert emergency[0].startswith("uav climb off the deck"), emergency
+    assert emergency[0].startswith("uav climb"), emergency
     assert not any(step.startswith("uav land") for step in emergency), emergency

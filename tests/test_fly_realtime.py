@@ -309,7 +309,7 @@ async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(t
     fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": 0.3}, "duration_s": 2.0,
              "both_ways": True}  # fmt: skip
     rc, out, report = await _fly_world(tmp_path, "both_ways", [fault])
-    assert "uav climb off the deck with its velocity" in out, out[-2000:]
+    assert "uav climb" in out and "off the deck" in out, out[-2000:]
     if rc == EXIT_TAKEN_OVER:
         assert "a PX4 failsafe flies it" in out, out[-2000:]
         assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), report["uav"]

@@ -62,6 +62,7 @@ def test_the_offboard_loss_hold_ends_once_setpoints_arrive_again_but_a_link_loss
     sticky.uav.gcs_heartbeat()
     _offboard(sticky, 3.0)  # the setpoints on, the ground station silent
     assert sticky.uav.nav_mode is FlightMode.HOLD
+    sticky.uav.gcs_heartbeat()  # the ground station back: its condition clears, its Hold stays
     stream(sticky, 0.5, (0.0, 0.0, 0.0))
     assert sticky.uav.nav_mode is FlightMode.HOLD  # till a mode change
 

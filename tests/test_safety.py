@@ -99,6 +99,9 @@ class ScriptedVehicle:
     async def set_velocity_ned(self, vel, yaw_rad):
         self.log.append(f"{self.name} setpoint {tuple(vel)}")
 
+    async def set_position_ned(self, pos, yaw_rad):
+        self.log.append(f"{self.name} position setpoint {tuple(round(x, 2) for x in pos)}")
+
     def last_status_text(self, since_s):
         return None
 

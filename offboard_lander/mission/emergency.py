@@ -23,11 +23,13 @@
   positions. A reposition left unanswered may have been obeyed: the same wait. Not seen there
   (PX4 never heard it, or the telemetry stays stale): asked once more, then Hold and no Land. One
   PX4 refuses: Hold, and no Land.
-- Low over the deck (under ``CLEAR_ABOVE_DECK_M``, within the deck's length), it first climbs off it
-  with the deck's velocity (OFFBOARD) until fresh telemetry shows it there: a zero-velocity stop or
-  PX4's reposition from there brakes against a deck that drives on under it, and touches it. That
-  setpoint is also what PX4 flies when a link lost both ways comes back (MAVSDK streams the last
-  one, and PX4's offboard-loss Hold ends once setpoints arrive again).
+- Low over the deck (under ``CLEAR_ABOVE_DECK_M``, over or beside it), in OFFBOARD, it first climbs
+  off it to a position setpoint ahead by the deck's way meanwhile, until fresh telemetry shows it
+  there: a zero-velocity stop or PX4's reposition from there brakes against a deck that drives on
+  under it, and touches it. That setpoint is also what PX4 flies when a link lost both ways comes
+  back (MAVSDK re-sends the last one, and PX4's offboard-loss Hold ends once setpoints arrive
+  again), and, a position, it ends in a hover whoever stops commanding. Not seen there in time:
+  left hovering on it, no reposition and no Land.
 """
 
 from __future__ import annotations
@@ -58,8 +60,9 @@ CLEAR_EXTRA_S = 4.0
 CLEAR_WAIT_MAX_S = 10.0  # and never more than this (Ctrl-C waits for it too, before the Land)
 CLEAR_CLIMB_MAX_M = 3.0
 UGV_UNSTOPPED_S = 10.0  # a UGV the app does not drive goes on this long ahead of the emergency
-CLIMB_OFF_DECK_M_S = 1.0  # low over the deck, the emergency climbs this fast with the deck's velocity ...
+CLIMB_OFF_DECK_M_S = 1.0  # low over the deck, the emergency climbs off it (at about this speed) ...
 CLIMB_OFF_DECK_DONE_M = 0.3  # ... till fresh telemetry shows it this close to CLEAR_ABOVE_DECK_M above it
+CLIMB_OFF_DECK_EXTRA_S = 3.0  # ... within the climb's time and this
 
 
 class Report(list[str]):
@@ -158,8 +161,8 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
     at CLEAR_SPEED_MIN_M_S plus CLEAR_EXTRA_S, CLEAR_WAIT_MAX_S at most). True once it is there.
     Not seen there (an unanswered reposition PX4 never heard, a telemetry that stays stale): asked
     once more, then Hold, and False: it never lands over or beside the UGV. Refused: Hold, False."""
-    if aside.deck_vel_ne_m_s is not None:
-        await climb_off_deck(uav, aside, clock, report)
+    if aside.deck_vel_ne_m_s is not None and not await climb_off_deck(uav, aside, clock, report):
+        return False  # hovering above the deck on its position setpoint, or not in OFFBOARD: no reposition
     st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
     north, east, down = local_ned_m(st.origin, aside.to.lat_deg, aside.to.lon_deg, aside.to.alt_amsl_m)
     d_n, d_e, d_d = north - st.pos_ned_m[0], east - st.pos_ned_m[1], down - st.pos_ned_m[2]
@@ -191,27 +194,35 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
 
 
 async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
-    """In OFFBOARD, climb at CLIMB_OFF_DECK_M_S with the deck's velocity until telemetry newer than the
-    climb shows the UAV within CLIMB_OFF_DECK_DONE_M of CLEAR_ABOVE_DECK_M above the deck
-    (CLEAR_WAIT_MAX_S at most: upwards, never a stop while the deck may be under it). True once there."""
+    """In OFFBOARD, a position setpoint CLEAR_ABOVE_DECK_M above the deck, ahead of the UAV by the way
+    the deck drives while it climbs there at CLIMB_OFF_DECK_M_S; then a wait (that time plus
+    CLIMB_OFF_DECK_EXTRA_S) until telemetry newer than the setpoint shows it within
+    CLIMB_OFF_DECK_DONE_M of that height. A position, not a velocity: MAVSDK re-sends the last
+    setpoint on its own, whatever the app does next (taken over, or its link lost), and a position
+    still ends in a hover. True once there."""
     st = uav.state()
     if st.flight_mode != "OFFBOARD" or aside.deck_vel_ne_m_s is None:
         return False
     vn, ve = aside.deck_vel_ne_m_s
-    what = f"uav climb off the deck with its velocity ({vn:+.1f}, {ve:+.1f}) m/s"
-    climb = (vn, ve, -CLIMB_OFF_DECK_M_S)
-    if not await report.attempt(what, lambda: uav.set_velocity_ned(climb, st.yaw_rad)):
+    climb_m = aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M - st.position.alt_amsl_m
+    climb_s = max(climb_m, 0.0) / CLIMB_OFF_DECK_M_S
+    n, e, _ = st.pos_ned_m
+    to_down = local_ned_m(st.origin, st.position.lat_deg, st.position.lon_deg,
+                          aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M)[2]  # fmt: skip
+    to = (n + vn * climb_s, e + ve * climb_s, to_down)
+    what = f"uav climb {climb_m:.1f} m off the deck, {math.hypot(vn, ve) * climb_s:.1f} m along it"
+    if not await report.attempt(what, lambda: uav.set_position_ned(to, st.yaw_rad)):
         return False
-    t0, deadline = clock.now(), clock.now() + CLEAR_WAIT_MAX_S
-    above_m = CLEAR_ABOVE_DECK_M - CLIMB_OFF_DECK_DONE_M
+    t0 = clock.now()
+    deadline = t0 + climb_s + CLIMB_OFF_DECK_EXTRA_S
     while clock.now() < deadline:
         now = uav.state()
         if uav.taken_over is not None:
             raise TakenOver(f"uav: {uav.taken_over}")
-        if now.t_s > t0 and now.position.alt_amsl_m - aside.deck_alt_amsl_m >= above_m:
+        if now.t_s > t0 and now.pos_ned_m[2] <= to_down + CLIMB_OFF_DECK_DONE_M:
             return True
         await clock.sleep_until(clock.now() + 0.05)
-    report.append(f"uav: not seen {above_m:.1f} m above the deck within {CLEAR_WAIT_MAX_S:.0f} s")
+    report.append(f"uav: not seen {CLEAR_ABOVE_DECK_M:.1f} m above the deck: left hovering there, no Land")
     return False
 
 

@@ -188,6 +188,10 @@ class GuardedVehicle:
         self._refuse_if_taken_over("velocity setpoint")
         await self.inner.set_velocity_ned(vel_ned_m_s, yaw_rad)
 
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        self._refuse_if_taken_over("position setpoint")
+        await self.inner.set_position_ned(pos_ned_m, yaw_rad)
+
     def local_time(self, t_vehicle_s: float) -> float:
         return self.inner.local_time(t_vehicle_s)
 

@@ -46,15 +46,16 @@ class InProcessVehicle:
         self._origin = _geo(self.sim.origin)
         self._state: tuple[object, VehicleState] | None = None
         self._streaming = False  # MAVSDK's offboard plugin started
-        self._last_setpoint: tuple[tuple[float, float, float], float] | None = None
+        self._last_setpoint: tuple = ()  # (the sim's setpoint call, its arguments), for the re-sends
         self._resend_at = self._heartbeat_at = 0.0
 
     def mavsdk_tick(self, t_s: float) -> None:
         """Once a world tick: what MAVSDK does unasked (the offboard plugin's re-sends, and its stop
         when a heartbeat shows another mode than OFFBOARD)."""
-        if self._streaming and self._last_setpoint is not None and t_s >= self._resend_at:
+        if self._streaming and self._last_setpoint and t_s >= self._resend_at:
             self._resend_at = t_s + MAVSDK_RESEND_S
-            self.sim.velocity_setpoint(*self._last_setpoint)
+            send, *args = self._last_setpoint
+            send(*args)
         if t_s >= self._heartbeat_at:
             r = self.sim.reported()
             if r.t_s >= t_s:  # heard now (not a link lost)
@@ -122,8 +123,13 @@ class InProcessVehicle:
 
     async def set_velocity_ned(self, vel_ned_m_s, yaw_rad: float) -> None:
         self.last_velocity_ned_m_s = tuple(vel_ned_m_s)
-        self._last_setpoint = (self.last_velocity_ned_m_s, yaw_rad)
+        self._last_setpoint = (self.sim.velocity_setpoint, self.last_velocity_ned_m_s, yaw_rad)
         self.sim.velocity_setpoint(self.last_velocity_ned_m_s, yaw_rad)
+
+    async def set_position_ned(self, pos_ned_m, yaw_rad: float) -> None:
+        self.last_velocity_ned_m_s = None
+        self._last_setpoint = (self.sim.position_setpoint, tuple(pos_ned_m), yaw_rad)
+        self.sim.position_setpoint(tuple(pos_ned_m), yaw_rad)
 
     async def goto_location(self, target: GeoPosition) -> None:
         self._check("goto", self.sim.goto(GeoPoint(target.lat_deg, target.lon_deg, target.alt_amsl_m)))

@@ -22,7 +22,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -159,6 +159,17 @@ class MavsdkVehicle:
             raise LinkError(f"{self.name}: velocity setpoint not sent ({err.result.name})") from None
         self._last_setpoint = (self._setpoints.set_velocity_ned, setpoint)
         self.last_velocity_ned_m_s = (vn, ve, vd)
+
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        """A position setpoint, local NED: re-sent by MAVSDK on its own, it still ends in a hover there."""
+        n, e, d = pos_ned_m
+        setpoint = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
+        try:
+            self._setpoints.set_position_ned(setpoint)
+        except OffboardError as err:
+            raise LinkError(f"{self.name}: position setpoint not sent ({err.result.name})") from None
+        self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
+        self.last_velocity_ned_m_s = None
 
     # -- parameters -------------------------------------------------------------------------------
     async def get_param(self, name: str, integer: bool) -> float | None:

@@ -12,11 +12,11 @@ CURRENT_MODE.hpp) once asked for at 20 Hz: a mode change by anyone else is seen 
 milliseconds rather than up to a second later. A vehicle without it keeps the heartbeat's pace.
 CURRENT_MODE also says whether one of PX4's failsafes flies: its mode is then not the user's
 intended one (PX4's offboard-loss Hold: HOLD, intending OFFBOARD), which a mode alone does not
-tell: that Hold looks like the Hold the app's own reposition leads to. (HEARTBEAT's MAV_STATE_CRITICAL
-would not do: some PX4 versions raise it for a mere warning, src/modules/commander/failsafe/
-framework.h, inFailsafe().) The HEARTBEAT carries the armed bit and the mode from one
-vehicle_status, where MAVSDK's armed state (from an earlier heartbeat) and CURRENT_MODE may be a
-moment apart.
+tell: that Hold looks like the Hold the app's own reposition leads to. The HEARTBEAT's
+MAV_STATE_CRITICAL is the word of a PX4 without CURRENT_MODE, out of OFFBOARD only: some PX4
+versions raise it for a mere warning (src/modules/commander/failsafe/framework.h, inFailsafe()).
+The HEARTBEAT carries the armed bit and the mode from one vehicle_status, where MAVSDK's armed
+state (from an earlier heartbeat) and CURRENT_MODE may be a moment apart.
 
 The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
 home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
@@ -50,6 +50,7 @@ ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
 CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status: armed, a failsafe active (or, on some PX4, a warning)
 
 
 class StateNode:
@@ -72,6 +73,7 @@ class StateNode:
         self._landed = "UNKNOWN"
         self._mode = "UNKNOWN"
         self._failsafe = False
+        self._current_mode_heard = False
         self._hb: tuple[bool, str] | None = None  # the last HEARTBEAT: (armed, mode)
         self._armable = False
         self._health_ok = False
@@ -188,6 +190,7 @@ class StateNode:
                 custom, intended = int(cm["custom_mode"]), int(cm["intended_custom_mode"])
                 self._mode = mode_name(custom)
                 self._failsafe = intended not in (0, custom)  # 0: PX4 does not say which it intends
+                self._current_mode_heard = intended != 0
 
     async def _heartbeat(self) -> None:
         async for msg in self.direct.subscribe_message("HEARTBEAT"):
@@ -195,6 +198,11 @@ class StateNode:
                 hb = json.loads(msg.fields_json)
                 armed = bool(int(hb["base_mode"]) & MAV_MODE_FLAG_SAFETY_ARMED)
                 self._hb = (armed, mode_name(int(hb["custom_mode"])))
+                if not self._current_mode_heard:  # a PX4 without CURRENT_MODE: its heartbeat's word,
+                    # out of OFFBOARD (a failsafe that flies leaves it; in it, the flag may be a warning)
+                    self._failsafe = (
+                        int(hb["system_status"]) == MAV_STATE_CRITICAL and self._hb[1] != "OFFBOARD"
+                    )
 
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():
