@@ -254,20 +254,28 @@ def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone
 ):
     """Lost both ways just over the deck, with COM_OBL_RC_ACT 5 as the preflight recommends: nothing
     the emergency sends arrives, PX4 flies the last setpoint for COM_OF_LOSS_T, then its failsafe Hold.
-    When the link is back that Hold is PX4's (CURRENT_MODE: HOLD, intending OFFBOARD), not the one of
-    the emergency's unanswered reposition: the app sends nothing more. (Asking for the move aside
-    again there flew these same seeds into the deck at 1.1-1.55 m/s or 33 degrees of tilt.) The
-    emergency's first setpoint, streamed on by MAVSDK, climbs off the deck with its velocity."""
+    The emergency's first setpoint climbs off the deck (a position); MAVSDK re-sends it. When the link
+    is back, either the app sees PX4's failsafe first (CURRENT_MODE: HOLD, intending OFFBOARD, not the
+    Hold of its own unanswered reposition) and sends nothing more, or the re-sent climb has ended that
+    Hold first and the emergency goes on from above the deck. (Asking for the move aside again from
+    PX4's Hold flew these same seeds into the deck at 1.1-1.55 m/s or 33 degrees of tilt.)"""
     motion = {"segments": [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]}
     fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": below_m}, "duration_s": lost_s,
              "both_ways": True}  # fmt: skip
     world = {"seed": seed, "uav": {"params": {"COM_OBL_RC_ACT": 5}}, "ugv": {"motion": motion},
              "faults": [fault]}  # fmt: skip
     report = run_trial(parse_world(world), load_mission(MISSION))
-    uav, emergency = report["uav"], report["lander"]["emergency"]
+    uav, emergency, error = report["uav"], report["lander"]["emergency"], report["lander"]["error"]
     assert report["faults"][0]["fired_s"] is not None
-    assert uav["outcome"] in ("landed_on_deck", "hovering"), (uav["outcome"], uav["unsafe_because"])
-    assert "a PX4 failsafe flies it" in report["lander"]["error"], report["lander"]["error"]
-    assert emergency[-1] == "uav: taken over during the emergency, nothing more sent", emergency
+    assert uav["outcome"] in ("landed_on_deck", "hovering", "landed_on_ground"), (
+        uav["outcome"],
+        uav["unsafe_because"],
+    )
     assert emergency[0].startswith("uav climb"), emergency
-    assert not any(step.startswith("uav land") for step in emergency), emergency
+    if "a PX4 failsafe flies it" in error:
+        assert emergency[-1] == "uav: taken over during the emergency, nothing more sent", emergency
+        assert not any(step.startswith("uav land") for step in emergency), emergency
+    else:
+        assert "telemetry stale" in error, error
+        assert emergency[-1] == "uav land accepted", emergency  # from aside of the UGV
+        assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - 0.67 / 2 - 0.3

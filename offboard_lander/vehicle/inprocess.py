@@ -31,6 +31,7 @@ MODE_NAMES = {
 # those re-sends reach PX4 before MAVSDK hears a heartbeat
 MAVSDK_RESEND_S = 0.05
 HEARTBEAT_S = 1.0
+HEARTBEAT_PHASE_S = {"uav": 0.37, "ugv": 0.81}  # each vehicle's first heartbeat, after the world's start
 
 
 def _geo(p: GeoPoint) -> GeoPosition:
@@ -47,7 +48,9 @@ class InProcessVehicle:
         self._state: tuple[object, VehicleState] | None = None
         self._streaming = False  # MAVSDK's offboard plugin started
         self._last_setpoint: tuple = ()  # (the sim's setpoint call, its arguments), for the re-sends
-        self._resend_at = self._heartbeat_at = 0.0
+        # PX4's heartbeats come on its own 1 Hz schedule, lost or not (a lost link loses some): after
+        # a link lost both ways the re-sends, every 50 ms, reach PX4 before the next one reaches MAVSDK
+        self._resend_at, self._heartbeat_at = 0.0, HEARTBEAT_PHASE_S[which]
 
     def mavsdk_tick(self, t_s: float) -> None:
         """Once a world tick: what MAVSDK does unasked (the offboard plugin's re-sends, and its stop
@@ -57,11 +60,10 @@ class InProcessVehicle:
             send, *args = self._last_setpoint
             send(*args)
         if t_s >= self._heartbeat_at:
+            self._heartbeat_at += HEARTBEAT_S
             r = self.sim.reported()
-            if r.t_s >= t_s:  # heard now (not a link lost)
-                self._heartbeat_at = t_s + HEARTBEAT_S
-                if r.mode is not FlightMode.OFFBOARD:
-                    self._streaming = False
+            if r.t_s >= t_s and r.mode is not FlightMode.OFFBOARD:  # heard (not lost), another mode
+                self._streaming = False
 
     def state(self) -> VehicleState:
         """What the vehicle reports now (the same object within one world tick)."""
