@@ -285,7 +285,7 @@ async def _a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path):
     """With 10 % of the UAV's packets lost, the heartbeat that shows PX4's disarm after the landing
     may be lost too: PX4's own mode change on disarm is no takeover (vehicle/authority.py)."""
     rc, out, report = await _fly_world(tmp_path, "clearing", CLEARING)
-    assert all(f["fired_s"] is not None for f in report["faults"]), report["faults"]
+    assert all(f["fired_s"] is not None for f in report["faults"]), (rc, report["faults"], out[-2000:])
     assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
     assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
 

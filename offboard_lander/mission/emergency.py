@@ -194,7 +194,8 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
 
 
 async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Report) -> bool:
-    """In OFFBOARD, a position setpoint CLEAR_ABOVE_DECK_M above the deck, ahead of the UAV by the way
+    """In OFFBOARD, a position setpoint CLEAR_ABOVE_DECK_M above the deck (CLEAR_CLIMB_MAX_M up at
+    most), ahead of the UAV by the way
     the deck drives while it climbs there at CLIMB_OFF_DECK_M_S; then a wait (that time plus
     CLIMB_OFF_DECK_EXTRA_S) until telemetry newer than the setpoint shows it within
     CLIMB_OFF_DECK_DONE_M of that height. A position, not a velocity: MAVSDK re-sends the last
@@ -204,11 +205,12 @@ async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report
     if st.flight_mode != "OFFBOARD" or aside.deck_vel_ne_m_s is None:
         return False
     vn, ve = aside.deck_vel_ne_m_s
-    climb_m = aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M - st.position.alt_amsl_m
+    here = st.position  # up to CLEAR_CLIMB_MAX_M at most, as the move aside: the deck's altitude may be GPS's
+    to_alt = min(aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M, here.alt_amsl_m + CLEAR_CLIMB_MAX_M)
+    climb_m = to_alt - here.alt_amsl_m
     climb_s = max(climb_m, 0.0) / CLIMB_OFF_DECK_M_S
     n, e, _ = st.pos_ned_m
-    to_down = local_ned_m(st.origin, st.position.lat_deg, st.position.lon_deg,
-                          aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M)[2]  # fmt: skip
+    to_down = local_ned_m(st.origin, here.lat_deg, here.lon_deg, to_alt)[2]
     to = (n + vn * climb_s, e + ve * climb_s, to_down)
     what = f"uav climb {climb_m:.1f} m off the deck, {math.hypot(vn, ve) * climb_s:.1f} m along it"
     if not await report.attempt(what, lambda: uav.set_position_ned(to, st.yaw_rad)):

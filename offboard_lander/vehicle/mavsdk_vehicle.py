@@ -152,24 +152,23 @@ class MavsdkVehicle:
 
     async def set_velocity_ned(self, vel_ned_m_s: tuple[float, float, float], yaw_rad: float) -> None:
         vn, ve, vd = vel_ned_m_s
-        setpoint = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
-        try:
-            self._setpoints.set_velocity_ned(setpoint)
-        except OffboardError as err:
-            raise LinkError(f"{self.name}: velocity setpoint not sent ({err.result.name})") from None
-        self._last_setpoint = (self._setpoints.set_velocity_ned, setpoint)
+        self._send_setpoint("velocity", self._setpoints.set_velocity_ned,
+                            VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad)))  # fmt: skip
         self.last_velocity_ned_m_s = (vn, ve, vd)
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         """A position setpoint, local NED: re-sent by MAVSDK on its own, it still ends in a hover there."""
         n, e, d = pos_ned_m
-        setpoint = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
-        try:
-            self._setpoints.set_position_ned(setpoint)
-        except OffboardError as err:
-            raise LinkError(f"{self.name}: position setpoint not sent ({err.result.name})") from None
-        self._last_setpoint = (self._setpoints.set_position_ned, setpoint)
+        self._send_setpoint("position", self._setpoints.set_position_ned,
+                            PositionNedYaw(n, e, d, math.degrees(yaw_rad)))  # fmt: skip
         self.last_velocity_ned_m_s = None
+
+    def _send_setpoint(self, what: str, send: Callable[[object], object], setpoint: object) -> None:
+        try:
+            send(setpoint)
+        except OffboardError as err:
+            raise LinkError(f"{self.name}: {what} setpoint not sent ({err.result.name})") from None
+        self._last_setpoint = (send, setpoint)
 
     # -- parameters -------------------------------------------------------------------------------
     async def get_param(self, name: str, integer: bool) -> float | None:
