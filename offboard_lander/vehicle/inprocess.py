@@ -70,6 +70,7 @@ class InProcessVehicle:
         r = self.sim.reported()
         if self._state is not None and self._state[0] is r:
             return self._state[1]
+        mode = MODE_NAMES[r.mode]
         state = VehicleState(
             t_s=r.t_s,
             pos_ned_m=r.pos_ned_m,
@@ -83,10 +84,10 @@ class InProcessVehicle:
             armed=r.armed,
             in_air=not r.landed,
             landed_state=r.landed_state.name,
-            flight_mode=MODE_NAMES[r.mode],
+            flight_mode=mode,
             armable=r.armable,
             failsafe=r.failsafe,
-            heartbeat=(r.armed, MODE_NAMES[r.mode]),
+            heartbeat=(r.armed, mode),  # one snapshot: armed and mode together
         )
         self._state = (r, state)
         return state
