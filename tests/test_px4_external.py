@@ -2,7 +2,7 @@
 serves the UGV (a pad at ground level, SIH's ground) and the camera from PX4's own ground truth,
 and judges the touchdown from that truth (external-UAV mode).
 
-The pad at 0, 0.4 (the paper's scenario) and 1 m/s, each landing within 0.2 m of the marker's
+The pad at 0, 0.4 (the paper's scenario) and 1 m/s, each landing within 0.15 m of the marker's
 centre; scripts/bench_px4_external.py measures more runs (docs/benchmarks.md has its figures). PX4 starts
 on an instance from 2 (its system id is not the UGV's 2),
 the simulator on free ports. `fly` runs at normal priority: PX4 SITL shares the machine's two
@@ -26,10 +26,10 @@ from offboard_lander.sim_process import SimProcess, free_udp_port
 pytestmark = pytest.mark.realtime
 
 WORLD = Path(__file__).parents[1] / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
-# from the marker's centre (the pad's half-width: 0.335 m). scripts/bench_px4_external.py, 9 runs at
-# 0 / 0.4 / 1 m/s: 0.01-0.10 m (README; 0.02-0.16 m at 97653f8). PX4 SITL's EKF (its velocity off
-# by 0.15-0.34 m/s rms) drifts the UAV in the last half metre, where the tag is seen least
-MAX_ERROR_M = 0.2
+# from the marker's centre (the pad's half-width: 0.335 m). scripts/bench_px4_external.py, 12 runs
+# at 0 / 0.4 / 1 m/s: 0.001-0.098 m (docs/benchmarks.md). PX4 SITL's EKF (its velocity off by
+# 0.15-0.34 m/s rms) drifts the UAV in the last half metre, where the tag is seen least
+MAX_ERROR_M = 0.15
 
 
 def pad_world(tmp_path: Path, speed_m_s: float) -> Path:
