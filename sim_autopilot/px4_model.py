@@ -38,8 +38,19 @@ TAKEOFF_PRESS_VD_M_S = 2.6  # PX4's takeoff starts pressing down at this vd setp
 # vehicle lift off, since PX4's thrust has first to undo what pressing wound into its velocity
 # integrator. The slower fall folds that in.
 TAKEOFF_PRESS_DECAY_M_S2 = 1.2
-TAKEOFF_APPROACH_ACC_M_S2 = 0.55  # the climb slows to the target altitude like sqrt(2 a d)
-TAKEOFF_DONE_M = 0.25  # the setpoint this close to the target altitude: takeoff complete
+# After the ramp PX4 SITL climbs slower than MPC_TKO_SPEED: its EKF's height rises at 1.23-1.40 m/s
+# over the middle of a takeoff (30-70 % of the climb, fly's takeoffs to 3-15 m on PX4 SITL,
+# scripts/compare_px4_sitl.py) where MPC_TKO_SPEED is 1.5; its velocity loop falls short in a climb
+# (tests/data/px4_sih/vel_step_up_1.csv: the EKF's 0.83-0.90 m/s for a 1 m/s setpoint). Fitted on
+# those takeoffs' durations: this fraction of MPC_TKO_SPEED
+TAKEOFF_CLIMB_FRACTION = 0.85
+# The setpoint climbs no further than this ahead of the estimated height: PX4's takeoff ramp limits
+# the climb's speed (src/modules/mc_pos_control/Takeoff/Takeoff.cpp, updateRamp), it does not
+# wind up a position the vehicle, still pressed down, has yet to reach (and then overshoot to)
+TAKEOFF_SETPOINT_LEAD_M = 0.1
+# the climb slows to the target altitude like sqrt(2 a d): PX4 SITL climbs at 0.7-0.85 m/s when
+# it is NAV_MC_ALT_RAD (0.8 m) short of it
+TAKEOFF_APPROACH_ACC_M_S2 = 0.4
 TAKEOFF_DETECT_S = 0.75  # PX4 says "Takeoff detected" +0.6 to +0.9 s after NAV_TAKEOFF, while pressing
 AUTO_APPROACH_ACC_M_S2 = 1.5  # braking in auto modes (PX4's jerk-limited planner, simplified)
 DENIED_HEALTH = "Arming denied: Resolve system health failures first"
@@ -541,8 +552,9 @@ class Px4Multicopter:
 
     def _takeoff_setpoint(self, dt: float, spooling: bool) -> TrajectorySetpoint | None:
         """PX4's takeoff profile, read off its POSITION_TARGET_LOCAL_NED in takeoff_7m.csv: press on
-        the ground (vd falling from +2.6 m/s), then a climb ramp of MPC_TKO_SPEED over
-        MPC_TKO_RAMP_T, then a square-root approach; done when the *setpoint* nears the target.
+        the ground (vd falling from +2.6 m/s), then a climb ramp to TAKEOFF_CLIMB_FRACTION x
+        MPC_TKO_SPEED over MPC_TKO_RAMP_T, then a square-root approach; done (Hold) once the
+        estimated altitude is NAV_MC_ALT_RAD short of the target, as PX4 SITL's fly takeoffs show.
         The ramp starts once the motors have spun up (COM_SPOOLUP_TIME after arming) and the
         takeoff is asked for, whichever is later (src/modules/mc_pos_control/Takeoff/Takeoff.cpp:
         spoolup -> ready_for_takeoff -> rampup)."""
@@ -559,13 +571,23 @@ class Px4Multicopter:
             ramp_t = since - TAKEOFF_PRESS_VD_M_S / TAKEOFF_PRESS_DECAY_M_S2
             remaining = max(self._takeoff_sp_down_m - self._takeoff_target_down_m, 0.0)
             climb = min(
-                p["MPC_TKO_SPEED"] * min(ramp_t / p["MPC_TKO_RAMP_T"], 1.0),
+                TAKEOFF_CLIMB_FRACTION * p["MPC_TKO_SPEED"] * min(ramp_t / p["MPC_TKO_RAMP_T"], 1.0),
                 math.sqrt(2 * TAKEOFF_APPROACH_ACC_M_S2 * remaining),
             )
             vd = -climb
-            self._takeoff_sp_down_m = max(self._takeoff_sp_down_m + vd * dt, self._takeoff_target_down_m)
+            est_down_m = float(self.est.pos_ned_m[2])
+            self._takeoff_sp_down_m = max(
+                self._takeoff_sp_down_m + vd * dt,
+                self._takeoff_target_down_m,
+                est_down_m - TAKEOFF_SETPOINT_LEAD_M,
+            )
             pos_d = self._takeoff_sp_down_m
-            if remaining < TAKEOFF_DONE_M:
+            # done (Hold, which flies the rest) once the estimated altitude is within NAV_MC_ALT_RAD of
+            # the target, or half the takeoff's height if that is less (MissionBlock::
+            # is_mission_item_reached_or_completed, src/modules/navigator/mission_block.cpp)
+            height_m = float(self.home_ned_m[2]) - self._takeoff_target_down_m
+            radius_m = p["NAV_MC_ALT_RAD"] if not 0 < height_m < p["NAV_MC_ALT_RAD"] else height_m / 2
+            if est_down_m - self._takeoff_target_down_m < radius_m:
                 self._takeoff_done_s = self._t
                 self.mode = FlightMode.HOLD
                 self._hold_target_ned_m = np.array(

@@ -49,7 +49,10 @@ def test_takeoff_sequence_modes_texts_and_landed_states():
     assert "Takeoff detected" in texts(w)
     assert w.uav.landed_state is LandedState.TAKING_OFF
     t_hold = run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "Hold after takeoff") - t0
-    assert 7.0 <= t_hold <= 9.5  # real PX4: +8.13 s for 7 m
+    # real PX4: +8.13 s for 7 m (tests/data/px4_sih/facts.md); +9.8 to +10.8 s in fly's takeoffs to 7 m
+    # on PX4 SITL (scripts/compare_px4_sitl.py), Hold when 0.8 m (NAV_MC_ALT_RAD) short
+    assert 8.0 <= t_hold <= 10.8
+    assert 7.0 - height_m(w) == pytest.approx(0.8, abs=0.15)
     assert w.uav.landed_state is LandedState.TAKING_OFF
     t_in_air = run_until(w, lambda: w.uav.landed_state is LandedState.IN_AIR, 3.0, "IN_AIR") - t0
     assert 0.5 <= t_in_air - t_hold <= 1.5  # IN_AIR comes about 1 s after Hold
