@@ -45,8 +45,11 @@ TAKEOFF_PRESS_DECAY_M_S2 = 1.2
 # those takeoffs' durations: this fraction of MPC_TKO_SPEED
 TAKEOFF_CLIMB_FRACTION = 0.85
 # The setpoint climbs no further than this ahead of the estimated height: PX4's takeoff ramp limits
-# the climb's speed (src/modules/mc_pos_control/Takeoff/Takeoff.cpp, updateRamp), it does not
-# wind up a position the vehicle, still pressed down, has yet to reach (and then overshoot to)
+# the climb's speed (src/modules/mc_pos_control/Takeoff/Takeoff.cpp, updateRamp); without this the
+# model winds up a position the vehicle, still pressed down, has yet to reach, and overshoots to it
+# (1.6 m/s). Fitted on fly's takeoffs on PX4 SITL (Hold +9.8 to +10.8 s after the takeoff for 7 m;
+# this model +9.7 s): PX4 SITL alone, the takeoff 1.5 s after the arm, holds sooner, +8.9 s
+# (scripts/px4_takeoff_timing.py), and lifts off 0.5 s sooner
 TAKEOFF_SETPOINT_LEAD_M = 0.1
 # the climb slows to the target altitude like sqrt(2 a d): PX4 SITL climbs at 0.7-0.85 m/s when
 # it is NAV_MC_ALT_RAD (0.8 m) short of it
@@ -122,6 +125,8 @@ class Px4Multicopter:
         self._takeoff_started_s = 0.0
         self._takeoff_target_down_m = 0.0
         self._takeoff_sp_down_m = 0.0
+        self._takeoff_reached_m = 0.0
+        self._takeoff_in_air = False
         self._takeoff_done_s: float | None = None
         self._rtl_phase = "climb"
         self.est = self._estimate()
@@ -210,6 +215,16 @@ class Px4Multicopter:
         else:
             rel = altitude_amsl_m - home_alt_amsl_m
         self._takeoff_target_down_m = float(self.home_ned_m[2] - rel)
+        if self._takeoff_target_down_m > self.est.pos_ned_m[2]:  # not down: src/modules/navigator/takeoff.cpp
+            self._takeoff_target_down_m = float(self.est.pos_ned_m[2])
+            self._say(Severity.CRITICAL, "Already higher than takeoff altitude")
+        height_m = float(self.home_ned_m[2]) - self._takeoff_target_down_m
+        alt_rad_m = self.params["NAV_MC_ALT_RAD"]
+        # reached once the estimated altitude is this short of it (half the climb if less: MissionBlock::
+        # is_mission_item_reached_or_completed, src/modules/navigator/mission_block.cpp)
+        self._takeoff_reached_m = height_m / 2 if 0 < height_m < alt_rad_m else alt_rad_m
+        # in the air, mc_pos_control's takeoff is over (no press, no ramp: Takeoff.cpp's flight state)
+        self._takeoff_in_air = not self.detector.landed
         self._takeoff_started_s = self._t
         self._takeoff_done_s = None
         self._enter(FlightMode.TAKEOFF)
@@ -562,10 +577,13 @@ class Px4Multicopter:
         if spooling:
             return None
         horiz = self._goto_setpoint(self._hold_target_ned_m, dt, vertical=False)
+        est_down_m = float(self.est.pos_ned_m[2])
         since = self._t - max(self._takeoff_started_s, self._armed_at_s + p["COM_SPOOLUP_TIME"])
+        if self._takeoff_in_air:
+            since = math.inf
         press_vd = TAKEOFF_PRESS_VD_M_S - TAKEOFF_PRESS_DECAY_M_S2 * since
         if press_vd > 0:
-            self._takeoff_sp_down_m = float(self.est.pos_ned_m[2])
+            self._takeoff_sp_down_m = est_down_m
             vd, pos_d = press_vd, math.nan
         else:
             ramp_t = since - TAKEOFF_PRESS_VD_M_S / TAKEOFF_PRESS_DECAY_M_S2
@@ -575,25 +593,19 @@ class Px4Multicopter:
                 math.sqrt(2 * TAKEOFF_APPROACH_ACC_M_S2 * remaining),
             )
             vd = -climb
-            est_down_m = float(self.est.pos_ned_m[2])
             self._takeoff_sp_down_m = max(
                 self._takeoff_sp_down_m + vd * dt,
                 self._takeoff_target_down_m,
                 est_down_m - TAKEOFF_SETPOINT_LEAD_M,
             )
             pos_d = self._takeoff_sp_down_m
-            # done (Hold, which flies the rest) once the estimated altitude is within NAV_MC_ALT_RAD of
-            # the target, or half the takeoff's height if that is less (MissionBlock::
-            # is_mission_item_reached_or_completed, src/modules/navigator/mission_block.cpp)
-            height_m = float(self.home_ned_m[2]) - self._takeoff_target_down_m
-            radius_m = p["NAV_MC_ALT_RAD"] if not 0 < height_m < p["NAV_MC_ALT_RAD"] else height_m / 2
-            if est_down_m - self._takeoff_target_down_m < radius_m:
-                self._takeoff_done_s = self._t
-                self.mode = FlightMode.HOLD
-                self._hold_target_ned_m = np.array(
-                    [self._hold_target_ned_m[0], self._hold_target_ned_m[1], self._takeoff_target_down_m]
-                )
-                self._auto_vel_sp = np.array([horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd])
+        if est_down_m - self._takeoff_target_down_m < self._takeoff_reached_m:  # done: Hold flies the rest
+            self._takeoff_done_s = self._t
+            self.mode = FlightMode.HOLD
+            self._hold_target_ned_m = np.array(
+                [self._hold_target_ned_m[0], self._hold_target_ned_m[1], self._takeoff_target_down_m]
+            )
+            self._auto_vel_sp = np.array([horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], min(vd, 0.0)])
         return TrajectorySetpoint(
             pos_ned_m=(math.nan, math.nan, pos_d),
             vel_ned_m_s=(horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd),

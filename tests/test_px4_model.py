@@ -48,15 +48,26 @@ def test_takeoff_sequence_modes_texts_and_landed_states():
     assert 0.55 <= t_detect <= 0.95  # real PX4: +0.6 to +0.9 s
     assert "Takeoff detected" in texts(w)
     assert w.uav.landed_state is LandedState.TAKING_OFF
-    t_hold = run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "Hold after takeoff") - t0
-    # real PX4: +8.13 s for 7 m (tests/data/px4_sih/facts.md); +9.8 to +10.8 s in fly's takeoffs to 7 m
-    # on PX4 SITL (scripts/compare_px4_sitl.py), Hold when 0.8 m (NAV_MC_ALT_RAD) short
+    climbed_s = {}  # the truth's 10 % and 80 % of the climb
+    while w.uav.nav_mode is not FlightMode.HOLD and w.time_s < t0 + 20:
+        w.run_for(0.02)
+        for frac in (0.1, 0.8):
+            if frac not in climbed_s and height_m(w) > frac * 7.0:
+                climbed_s[frac] = w.time_s - t0
+    t_hold = w.time_s - t0
+    # PX4 SITL: Hold 0.8 m (NAV_MC_ALT_RAD) short of 7 m, +8.13 s (facts.md) and +8.9 s after the
+    # takeoff (scripts/px4_takeoff_timing.py: alone, the takeoff 1.5 s after the arm, Hold as the 1 Hz
+    # heartbeat shows it), +9.8 to +10.8 s in fly's takeoffs (scripts/compare_px4_sitl.py); its truth
+    # from 10 % to 80 % of 7 m in 4.1-4.2 s
     assert 8.0 <= t_hold <= 10.8
     assert 7.0 - height_m(w) == pytest.approx(0.8, abs=0.15)
+    assert 3.6 <= climbed_s[0.8] - climbed_s[0.1] <= 4.8
     assert w.uav.landed_state is LandedState.TAKING_OFF
     t_in_air = run_until(w, lambda: w.uav.landed_state is LandedState.IN_AIR, 3.0, "IN_AIR") - t0
     assert 0.5 <= t_in_air - t_hold <= 1.5  # IN_AIR comes about 1 s after Hold
-    assert w.recorder.liftoffs_s[0] - t0 > 1.5  # PX4 presses on the ground first (truth liftoff +2.8 s)
+    # PX4 presses on the ground first: its truth lifts off +2.8 to +3.2 s after the takeoff (facts.md,
+    # scripts/px4_takeoff_timing.py)
+    assert 1.5 < w.recorder.liftoffs_s[0] - t0 < 3.8
     w.run_for(8.0)
     assert abs(height_m(w) - 7.0) < 0.4
 
@@ -203,6 +214,43 @@ def test_takeoff_to_a_commanded_altitude():
     run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "takeoff complete")
     w.run_for(6.0)
     assert height_m(w) == pytest.approx(4.0, abs=0.3)
+
+
+def test_a_takeoff_in_the_air_climbs_from_where_it_is_and_never_goes_down():
+    """In the air PX4's takeoff neither presses down nor ramps (Takeoff.cpp's flight state), and a
+    target below the vehicle is its own altitude (src/modules/navigator/takeoff.cpp)."""
+    w = airborne(world(), 5.0)
+    home_amsl = w.home.alt_amsl_m
+    texts(w)
+    assert w.uav.takeoff(home_amsl + 8.0, home_amsl) is CommandResult.ACCEPTED
+    lowest = height_m(w)
+    while w.uav.nav_mode is FlightMode.TAKEOFF and w.time_s < 60:
+        w.run_for(0.05)
+        lowest = min(lowest, height_m(w))
+    assert w.uav.nav_mode is FlightMode.HOLD and lowest > 4.8
+    w.run_for(8.0)
+    assert height_m(w) == pytest.approx(8.0, abs=0.3)
+    texts(w)
+    assert w.uav.takeoff(home_amsl + 3.0, home_amsl) is CommandResult.ACCEPTED
+    assert "Already higher than takeoff altitude" in texts(w)
+    w.run_for(0.1)
+    assert w.uav.nav_mode is FlightMode.HOLD
+    w.run_for(5.0)
+    assert height_m(w) == pytest.approx(8.0, abs=0.3)
+
+
+def test_a_takeoff_lower_than_the_acceptance_radius_is_reached_at_half_its_height():
+    """PX4 halves NAV_MC_ALT_RAD for a takeoff lower than it (mission_block.cpp)."""
+    w = world()
+    w.run_for(4.0)
+    w.uav.arm()
+    w.run_for(1.5)
+    home_amsl = w.home.alt_amsl_m
+    assert w.uav.takeoff(home_amsl + 0.5, home_amsl) is CommandResult.ACCEPTED
+    run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "takeoff complete")
+    assert 0.2 <= height_m(w) <= 0.35  # 0.25 m short, within a tick's climb
+    w.run_for(6.0)
+    assert height_m(w) == pytest.approx(0.5, abs=0.2)
 
 
 def test_body_frame_velocity_follows_the_heading():
