@@ -89,6 +89,10 @@ def _link(rng) -> dict:
     return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 1.5)}
 
 
+def _link_ugv(rng) -> dict:  # the UGV's reports stop: the landing goes on by vision, or ends safe
+    return {"type": "link_loss", "target": "ugv", "when": _below(rng, 1, 4), "duration_s": _u(rng, 0.3, 3)}
+
+
 def _link_both(rng) -> dict:
     return {"type": "link_loss", "target": "uav", "when": _below(rng, 1, 4), "duration_s": _u(rng, 1.2, 3),
             "both_ways": True}  # fmt: skip
@@ -143,6 +147,7 @@ FAULTS = {
     "gps_jump": (_jump, True),
     "ekf_reset": (_reset, True),
     "link_loss": (_link, False),
+    "link_loss_ugv": (_link_ugv, False),
     "link_loss_both": (_link_both, False),  # PX4's offboard-loss failsafe: COM_OBL_RC_ACT 0, its default
     "link_loss_both_hold": (_link_both, False),  # ... 5 (Hold), as the preflight recommends
     "link_loss_both_low_hold": (_link_both_low, False),  # ... lost in the last half metre
