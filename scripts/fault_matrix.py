@@ -74,9 +74,11 @@ def _false_marker(rng) -> dict:
     return {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": n, "east_m": e}
 
 
-def _jump(rng) -> dict:
+def _jump(rng) -> dict:  # half in the search (its tag not yet seen), half in the descent
     n, e = _direction(rng, rng.uniform(1.0, 5.0))
-    return {"type": "gps_jump", "target": "ugv", "when": _below(rng, 2, 6), "north_m": n, "east_m": e,
+    searching = bool(rng.integers(2))
+    when = {"after_liftoff_s": _u(rng, 12, 18)} if searching else _below(rng, 2, 6)
+    return {"type": "gps_jump", "target": "ugv", "when": when, "north_m": n, "east_m": e,
             "duration_s": _u(rng, 2, 10)}  # fmt: skip
 
 
@@ -247,14 +249,15 @@ def markdown(rows: list[dict]) -> str:
 
 
 def goals_met(rows: list[dict]) -> list[str]:
-    """What misses the goals (none: all met), the rows of a configuration fly refuses left out."""
+    """What misses the goals (none: all met); an unsafe trial in a configuration fly refuses to arm
+    with is left out (a hung or crashed one is not)."""
     missed = []
     for r in rows:
         name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
-        if r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0:
-            continue
-        if r["unsafe"] or r["hung"] or r["crash"]:
-            missed.append(f"{name}: {r['unsafe']} unsafe, {r['hung']} hung, {r['crash']} crashed")
+        refused = r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0
+        unsafe = 0 if refused else r["unsafe"]
+        if unsafe or r["hung"] or r["crash"]:
+            missed.append(f"{name}: {unsafe} unsafe, {r['hung']} hung, {r['crash']} crashed")
         if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:
             missed.append(f"{name}: {r['landed_on_deck']} of {r['trials']} on the deck (goal 90 %)")
     return missed

@@ -496,6 +496,23 @@ def test_the_fault_matrix_draws_valid_faults_the_same_for_the_same_seed():
     assert fm.fault_for("none", 1) is None
 
 
+def test_the_fault_matrix_goals_miss_any_unsafe_hung_or_crashed_trial_and_a_deck_rate_under_90():
+    """Only an unsafe trial in the configuration fly refuses to arm with is left out of the goals."""
+    fm = _fault_matrix()
+
+    def row(fault, speed, clears=False, on_deck=20, **bad):
+        return {"fault": fault, "speed_m_s": speed, "trials": 20, "landed_on_deck": on_deck,
+                "clears_in_2_s": clears, "unsafe": 0, "hung": 0, "crash": 0, **bad}  # fmt: skip
+
+    refused = next(iter(fm.REFUSED_BY_PREFLIGHT))
+    assert fm.goals_met([row("none", 0.4, clears=True), row(refused, 1.0, unsafe=3)]) == []
+    assert fm.goals_met([row(refused, 0.0, unsafe=1)])  # a still deck: flown, so judged
+    assert fm.goals_met([row(refused, 1.0, hung=1)]) and fm.goals_met([row(refused, 1.0, crash=1)])
+    assert fm.goals_met([row("gust", 0.4, clears=True, unsafe=1)])
+    assert fm.goals_met([row("gust", 0.4, clears=True, on_deck=17)])  # 85 %
+    assert not fm.goals_met([row("ugv_turn", 0.4, on_deck=10)])  # no deck goal for a turn
+
+
 def test_a_height_trigger_waits_for_the_flight_not_the_rest_on_the_deck_before_it():
     w = world(
         uav={"start": {"on_ugv": True}},
