@@ -566,10 +566,10 @@ class Px4Multicopter:
         return p["MPC_LAND_SPEED"] + frac * (p["MPC_Z_VEL_MAX_DN"] - p["MPC_LAND_SPEED"])
 
     def _takeoff_setpoint(self, dt: float, spooling: bool) -> TrajectorySetpoint | None:
-        """PX4's takeoff profile, read off its POSITION_TARGET_LOCAL_NED in takeoff_7m.csv: press on
-        the ground (vd falling from +2.6 m/s), then a climb ramp to TAKEOFF_CLIMB_FRACTION x
-        MPC_TKO_SPEED over MPC_TKO_RAMP_T, then a square-root approach; done (Hold) once the
-        estimated altitude is NAV_MC_ALT_RAD short of the target, as PX4 SITL's fly takeoffs show.
+        """PX4's takeoff profile, read off the POSITION_TARGET_LOCAL_NED of a recorded PX4 SITL
+        takeoff (tests/data/px4_sih/facts.md): press on the ground (vd falling from +2.6 m/s), then
+        a climb ramp to TAKEOFF_CLIMB_FRACTION x MPC_TKO_SPEED over MPC_TKO_RAMP_T, then a
+        square-root approach; done (Hold) once the estimated altitude is within _takeoff_reached_m.
         The ramp starts once the motors have spun up (COM_SPOOLUP_TIME after arming) and the
         takeoff is asked for, whichever is later (src/modules/mc_pos_control/Takeoff/Takeoff.cpp:
         spoolup -> ready_for_takeoff -> rampup)."""
