@@ -202,6 +202,9 @@ def test_tag_lost_high_up_is_re_acquired_instead_of_descending_blind():
     assert "lost" in lost[0].reason and lost[0].reason.endswith("re-acquiring (attempt 1 of 3)")
     blind = [o for o in loop.log if hidden[0] + 0.3 < o.t_s < hidden[1]]
     assert all(o.vel_ned_m_s[2] <= 1e-9 for o in blind)  # never descends while blind up there
+    t_lost = lost[0].t_s
+    h_lost = min(o.height_m for o in loop.log if abs(o.t_s - t_lost) < 0.02)
+    assert blind[-1].height_m > h_lost + 0.5  # ... it climbs, towards the search altitude
     out = loop.run(120, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1
     assert Phase.FOLLOW in [
