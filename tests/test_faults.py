@@ -16,12 +16,13 @@ import pytest
 from sim_helpers import airborne, run_until, world
 from vision_helpers import detector, pose_uav
 
+from offboard_lander.errors import FrameDecodeError
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.mission.vision import vision_pipeline
 from offboard_lander.trial import run_trial
 from offboard_lander.vision.detector import best_detection
 from offboard_lander.vision.frames import Frame, TimeBase
-from offboard_lander.vision.pipeline import FROZEN_REASON, WRONG_SIZE_REASON
+from offboard_lander.vision.pipeline import FROZEN_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON
 from offboard_lander.vision.transform import VehiclePose
 from sim_autopilot.errors import WorldFileError
 from sim_autopilot.inprocess import SimVehicle
@@ -454,6 +455,41 @@ def test_a_frame_of_another_size_than_the_calibration_is_never_measured():
                for image in (bigger, f.image)]  # fmt: skip
     assert [r.reason for r in results] == [WRONG_SIZE_REASON, "tag"]
     assert results[0].observation is None
+
+
+def test_a_corrupt_frame_is_no_detection_and_the_next_good_one_is_measured():
+    """A frame the source cannot decode (a torn JPEG on the wire) is a frame without a tag, never
+    the end of the stream."""
+    w = _over_the_marker([])
+    pipeline = vision_pipeline(load_mission(MISSION), in_thread=False)
+    good = [Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE) for f in _frames(w, 0.2)][:2]
+    for f in good:
+        pipeline.poses.add(VehiclePose(f.capture_time_s, 0.0, 0.0, 0.0, (0.0, 0.0, -2.0)))
+
+    class Torn:  # a good frame, a corrupt one, a good one
+        def __init__(self):
+            self.items = [
+                good[0],
+                FrameDecodeError("a frame of 1000 bytes is not a decodable image"),
+                good[1],
+            ]
+
+        async def read(self, timeout_s):
+            item = self.items.pop(0)
+            if isinstance(item, Exception):
+                raise item
+            return item
+
+    async def three():
+        out = []
+        async for result in pipeline.results(Torn()):
+            out.append(result)
+            if len(out) == 3:
+                return out
+
+    results = asyncio.run(three())
+    assert [r.reason for r in results] == ["tag", UNDECODABLE_REASON, "tag"]
+    assert results[1].observation is None and results[2].observation is not None
 
 
 @pytest.mark.parametrize(
