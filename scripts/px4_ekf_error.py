@@ -28,8 +28,9 @@ FLIGHT = ("hover", "sine", "descend", "slow", "hover2")
 OFFBOARD_VELOCITY_MASK = 0x09C7  # velocity + yaw, as MAVSDK's set_velocity_ned
 
 
-def fly(gcs_port: int, sysid: int) -> list[tuple]:
-    """The flight, over PX4's GCS link; every EKF and truth velocity sample, stamped on arrival."""
+def gcs_link(gcs_port: int, sysid: int):
+    """PX4's GCS link, its heartbeat heard, streaming the EKF's estimate (LOCAL_POSITION_NED) and
+    SIH's truth (HIL_STATE_QUATERNION) at 50 Hz."""
     m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=250)
     m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     if m.wait_heartbeat(timeout=10) is None:
@@ -38,7 +39,13 @@ def fly(gcs_port: int, sysid: int) -> list[tuple]:
         mavutil.mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
         mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     ):
-        m.mav.command_long_send(sysid, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)  # 50 Hz
+        m.mav.command_long_send(sysid, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)  # SET_MESSAGE_INTERVAL
+    return m
+
+
+def fly(gcs_port: int, sysid: int) -> list[tuple]:
+    """The flight, over PX4's GCS link; every EKF and truth velocity sample, stamped on arrival."""
+    m = gcs_link(gcs_port, sysid)
     samples: list[tuple] = []
 
     def phase(seconds: float, label: str, vel=None) -> None:

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from bench_px4_external import start_px4
+from px4_ekf_error import gcs_link
 from pymavlink import mavutil
 
 TAKEOFF_M = 7.0
@@ -28,16 +29,8 @@ ARMABLE_AFTER_S = 12.0  # after PX4's boot: its preflight checks pass
 def one_run(script: str) -> str:
     px4 = asyncio.run(start_px4(script))
     try:
-        m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + int(px4['instance'])}", source_system=250)
         sysid = int(px4["sysid"])
-        m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        if m.wait_heartbeat(timeout=10) is None:
-            sys.exit("error: no heartbeat from PX4's GCS link")
-        for msg_id in (
-            mavutil.mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
-            mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-        ):
-            m.mav.command_long_send(sysid, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)  # 50 Hz
+        m = gcs_link(18570 + int(px4["instance"]), sysid)
         m.mav.param_set_send(sysid, 1, b"MIS_TAKEOFF_ALT", TAKEOFF_M, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
         until = time.monotonic() + ARMABLE_AFTER_S
         while time.monotonic() < until:

@@ -203,12 +203,17 @@ def test_return_to_launch_climbs_returns_and_lands():
     assert w.recorder.uav.max_height_m > 9.0
 
 
-def test_takeoff_to_a_commanded_altitude():
-    w = world()
+def _armed(w) -> float:
+    """Armed once it may be, 1.5 s before a takeoff (as MAVSDK's takeoff after its arm); home's AMSL."""
     w.run_for(4.0)
     w.uav.arm()
     w.run_for(1.5)
-    home_amsl = w.home.alt_amsl_m
+    return w.home.alt_amsl_m
+
+
+def test_takeoff_to_a_commanded_altitude():
+    w = world()
+    home_amsl = _armed(w)
     assert w.uav.takeoff(home_amsl + 4.0, home_amsl) is CommandResult.ACCEPTED
     assert texts(w) == ["Armed by external command"]  # no "default altitude" text
     run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "takeoff complete")
@@ -242,10 +247,7 @@ def test_a_takeoff_in_the_air_climbs_from_where_it_is_and_never_goes_down():
 def test_a_takeoff_lower_than_the_acceptance_radius_is_reached_at_half_its_height():
     """PX4 halves NAV_MC_ALT_RAD for a takeoff lower than it (mission_block.cpp)."""
     w = world()
-    w.run_for(4.0)
-    w.uav.arm()
-    w.run_for(1.5)
-    home_amsl = w.home.alt_amsl_m
+    home_amsl = _armed(w)
     assert w.uav.takeoff(home_amsl + 0.5, home_amsl) is CommandResult.ACCEPTED
     run_until(w, lambda: w.uav.nav_mode is FlightMode.HOLD, 20, "takeoff complete")
     assert 0.2 <= height_m(w) <= 0.35  # 0.25 m short, within a tick's climb
