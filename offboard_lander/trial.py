@@ -37,7 +37,14 @@ from .vision.pipeline import VisionPipeline
 WORLD_STEP_S = 0.01
 
 
-MAX_SIM_S = 300.0
+# the emergency behaviour's own waits (the move aside at most CLEAR_WAIT_MAX_S, asked twice, the
+# climb off the deck, the pause before the Land) fit in this: a run longer than the mission's
+# timeouts and this is hung
+EMERGENCY_MAX_S = 60.0
+# the world runs on this long once the app has ended, nothing sent to the vehicles any more: PX4's
+# offboard-loss failsafe (COM_OF_LOSS_T, 1 s) acts on a vehicle it left in OFFBOARD, and the truth
+# (the outcome) sees what that last setpoint and the failsafe did
+APP_GONE_S = 3.0
 TRACKED = (Phase.ESTIMATE, Phase.FOLLOW, Phase.DESCEND)
 
 
@@ -150,13 +157,14 @@ async def _trial(ls: Lockstep, mission: Mission, timeline: list, log: FlightLog 
                 final_phase=str(landing.final_phase), frames=landing.frames, observations=landing.observations
             )
 
-    bound = asyncio.timeout(MAX_SIM_S)
+    bound = asyncio.timeout(mission.timeouts_s + EMERGENCY_MAX_S)
     try:
         async with bound:
             await mission_task()
     except (LanderError, TimeoutError) as err:
         outcome["error"] = str(err) or "the trial ran out of simulated time"
         outcome["hung"] = bound.expired()  # the app did not end within its own timeouts
+    outcome["ended_s"] = round(world.time_s, 3)  # the app's end (the world runs on APP_GONE_S)
     outcome["rendered_frames"] = ls.camera.rendered
     outcome["settling_time_s"] = settling_time_s(*trace)
     outcome["overshoot_m"] = overshoot_m(trace[1])
@@ -179,6 +187,7 @@ def run_trial(config: WorldConfig, mission: Mission, log_path: Path | None = Non
                 return await _trial(ls, mission, timeline, log)
 
     outcome = asyncio.run(main())
+    world.run_for(APP_GONE_S)  # the app and its MAVSDK gone: what PX4 does with the vehicles then
     wall = time.perf_counter() - wall0
     report = world.recorder.report()
     report["lander"] = {

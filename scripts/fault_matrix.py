@@ -189,11 +189,16 @@ def one_trial(kind: str, speed: float, seed: int) -> dict:
         **row,
         "outcome": report["uav"]["outcome"],
         "why": report["uav"]["unsafe_because"],
-        "fired_s": report["faults"][0]["fired_s"] if fault else None,
+        "fired_s": _fired_s(report["faults"][0]) if fault else None,
         "error_m": m["touchdown_error_m"] if m["success"] else math.nan,
         "land_s": m["land_to_touchdown_s"] if m["success"] else math.nan,
         "lander_error": report["lander"]["error"],
     }
+
+
+def _fired_s(fault: dict) -> float | None:
+    """When the fault fired; a false marker (there all flight) when the camera first had it in view."""
+    return fault["first_in_view_s"] if fault["type"] == "false_marker" else fault["fired_s"]
 
 
 def _median(values):

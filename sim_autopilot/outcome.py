@@ -2,10 +2,12 @@
 
 - ``landed_on_deck``: at rest on the UGV's deck, having touched it gently and level;
 - ``landed_on_ground``: at rest on the ground, clear of the UGV, having touched down gently;
-- ``hovering``: the run ended with the UAV in the air (under PX4's control);
+- ``hovering``: the run ended with the UAV in the air, under PX4's control (not in OFFBOARD);
 - ``unsafe``: any touchdown faster than UNSAFE_TOUCHDOWN_M_S relative to its surface or tilted
-  over UNSAFE_TILT_DEG, a ground touchdown within UGV_CLEARANCE_M of the UGV (it would have hit its
-  side), a ground impact faster than UNSAFE_GROUND_M_S, or the UAV more than AWAY_M from the UGV;
+  over UNSAFE_TILT_DEG, a ground touchdown with the UAV's footprint within UGV_CLEARANCE_M of the
+  UGV's, the UAV's footprint hitting the UGV beside its deck (lower than the deck's top), a ground
+  impact faster than UNSAFE_GROUND_M_S, the UAV more than AWAY_M from the UGV, or the UAV left in
+  the air in OFFBOARD when the run ends (on a setpoint no one sends any more);
 - ``hung`` is the caller's verdict (the app did not end within its own timeouts), never this one's.
 """
 
@@ -20,7 +22,7 @@ AWAY_M = 50.0
 
 def unsafe_reasons(touchdowns: list[dict], max_away_m: float) -> list[str]:
     """What made the flight unsafe, if anything (``touchdowns``: the recorder's, with ``tilt_deg``
-    and ``ugv_clearance_m``, the distance to the UGV's footprint, 0 on the deck)."""
+    and ``ugv_clearance_m``, from the UAV's footprint to the UGV's, 0 on the deck)."""
     why = []
     for td in touchdowns:
         at = f"at {td['time_s']:.1f} s"
@@ -42,10 +44,16 @@ def unsafe_reasons(touchdowns: list[dict], max_away_m: float) -> list[str]:
 
 
 def outcome(
-    touchdowns: list[dict], grounded: bool, on_deck: bool, max_away_m: float
-) -> tuple[str, list[str]]:
-    """The flight's outcome and why (``grounded``, ``on_deck``: where the UAV is at the end)."""
+    touchdowns: list[dict], grounded: bool, on_deck: bool, max_away_m: float,
+    ugv_strikes_s: tuple[float, ...] = (), offboard: bool = False,
+) -> tuple[str, list[str]]:  # fmt: skip
+    """The flight's outcome and why (``grounded``, ``on_deck``: where the UAV is at the end;
+    ``ugv_strikes_s``: when it hit the UGV beside its deck; ``offboard``: it is armed in OFFBOARD
+    at the end, when whoever flew it has stopped)."""
     why = unsafe_reasons(touchdowns, max_away_m)
+    why += [f"hit the UGV beside its deck at {t:.1f} s" for t in ugv_strikes_s]
+    if not grounded and offboard:
+        why.append("left in the air in OFFBOARD: no one flies it (PX4 is on the last setpoint)")
     if why:
         return "unsafe", why
     if not grounded:

@@ -301,6 +301,11 @@ class Px4Multicopter:
         self._sp_last_s = self._t
         self._sp_resolved = self._resolve(sp)
 
+    @property
+    def last_setpoint_s(self) -> float | None:
+        """When the last offboard setpoint arrived (None: none yet)."""
+        return None if math.isinf(self._sp_last_s) else round(self._sp_last_s, 4)
+
     def _offboard_signal_ok(self) -> bool:
         return self._t - self._sp_last_s <= OFFBOARD_SIGNAL_TIMEOUT_S
 

@@ -9,6 +9,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
+from .airframes import airframe
 from .multicopter import Contact
 from .outcome import outcome
 
@@ -27,7 +28,7 @@ class Touchdown:
     uav_ned_m: tuple[float, float, float]
     ugv_speed_m_s: float
     tilt_deg: float  # the UAV's tilt from level as it touched
-    ugv_clearance_m: float  # from the UAV's centre to the UGV's footprint (0: over the deck)
+    ugv_clearance_m: float  # from the UAV's footprint (its rotors' span) to the UGV's (0: on the deck)
     bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
 
 
@@ -62,8 +63,13 @@ class TruthRecorder:
     SAMPLE_EVERY_S = 0.1
     BOUNCE_S = 0.5  # a hop shorter than this after a touchdown is a bounce, not a new flight
 
+    STRUCK_BELOW_DECK_M = 0.02  # the UAV's underside this far under the deck's top, beside it: struck
+
     def __init__(self, world: World):
         self.world = world
+        self.uav_radius_m = airframe(world.config.uav.airframe).size_m / 2  # (an external PX4's too)
+        self.ugv_strikes_s: list[float] = []  # the UAV's footprint ran into the UGV's side, beside its deck
+        self._striking = False
         self.touchdowns: list[Touchdown] = []
         self.liftoffs_s: list[float] = []
         self.uav = TrackSummary()
@@ -77,6 +83,8 @@ class TruthRecorder:
         return self.liftoffs_s[0] if self.liftoffs_s else None
 
     def sample(self, t_s: float) -> None:
+        """At the control rate: the strikes; every SAMPLE_EVERY_S: the trajectories."""
+        self._check_strike(t_s)
         if t_s + 1e-9 < self._next_sample_s:
             return
         self._next_sample_s = t_s + self.SAMPLE_EVERY_S
@@ -87,6 +95,19 @@ class TruthRecorder:
         self.max_away_m = max(
             self.max_away_m, math.hypot(tr.pos_ned_m[0] - b.north_m, tr.pos_ned_m[1] - b.east_m)
         )
+
+    def _check_strike(self, t_s: float) -> None:
+        """The UAV (its reference point is its underside) lower than the deck's top, its centre beside
+        the deck and its footprint over the UGV's: it has hit the UGV's side, or the UGV has driven
+        into it on the ground. Each such episode counts once."""
+        pos, b = self.world.uav_body.truth.pos_ned_m, self.world.ugv_body
+        low = pos[2] > -b.shape.height_m + self.STRUCK_BELOW_DECK_M
+        striking = (
+            low and not b.contains(pos[0], pos[1]) and b.clearance_m(pos[0], pos[1]) < self.uav_radius_m
+        )
+        if striking and not self._striking:
+            self.ugv_strikes_s.append(round(t_s, 4))
+        self._striking = striking
 
     def liftoff(self, t_s: float) -> None:
         self.liftoffs_s.append(round(t_s, 4))
@@ -115,15 +136,32 @@ class TruthRecorder:
             uav_ned_m=tuple(round(float(v), 4) for v in pos),
             ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
             tilt_deg=round(contact.tilt_deg, 2),
-            ugv_clearance_m=round(w.ugv_body.clearance_m(pos[0], pos[1]), 4),
+            ugv_clearance_m=round(self._footprint_clearance_m(pos, contact), 4),
         )
+
+    def _footprint_clearance_m(self, pos, contact: Contact) -> float:
+        if contact.surface.name == "ugv_deck":
+            return 0.0
+        return self.world.ugv_body.clearance_m(pos[0], pos[1]) - self.uav_radius_m
 
     def outcome(self) -> tuple[str, list[str]]:
         """How the flight ends as things stand (outcome.py)."""
-        tr = self.world.uav_body.truth
+        w = self.world
+        tr = w.uav_body.truth
         on_deck = tr.grounded and tr.surface.name == "ugv_deck"
         contacts = [asdict(t) for t in (*self.touchdowns, *self.bounce_contacts)]
-        return outcome(contacts, tr.grounded, on_deck, self.max_away_m)
+        offboard = str(w.uav.nav_mode) == "OFFBOARD" and w.uav.armed
+        return outcome(contacts, tr.grounded, on_deck, self.max_away_m, self.ugv_strikes_s, offboard)
+
+    def _faults_report(self) -> list[dict]:
+        """Every fault and when it fired; a false marker also with the frames that had it in view."""
+        faults = self.world.faults.report()
+        cam = self.world._camera
+        seen = iter(cam.false_in_view if cam is not None else [])
+        for f in faults:
+            if f["type"] == "false_marker":
+                f.update(next(seen, {"in_view_frames": 0, "first_in_view_s": None}))
+        return faults
 
     def report(self) -> dict:
         w = self.world
@@ -139,11 +177,13 @@ class TruthRecorder:
                 "touchdowns": [asdict(t) for t in self.touchdowns],
                 "final_armed": w.uav.armed,
                 "final_mode": str(w.uav.nav_mode),
+                "last_setpoint_s": None if w.external_uav is not None else w.uav.last_setpoint_s,
                 "outcome": verdict,
                 "unsafe_because": why,
                 "max_distance_from_ugv_m": round(self.max_away_m, 2),
+                "ugv_strikes_s": self.ugv_strikes_s,
             },
-            "faults": w.faults.report(),
+            "faults": self._faults_report(),
             "ugv": {
                 "trajectory": self.ugv.as_dict(),
                 "distance_driven_m": round(w.ugv_body.distance_m, 3),

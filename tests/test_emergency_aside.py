@@ -33,6 +33,7 @@ from offboard_lander.mission.schema import load_mission
 from offboard_lander.trial import run_trial
 from offboard_lander.vehicle.geo import local_ned_m
 from offboard_lander.vehicle.interface import VehicleState
+from sim_autopilot.outcome import unsafe_reasons
 from sim_autopilot.world_file import parse_world
 
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
@@ -267,10 +268,10 @@ def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone
     report = run_trial(parse_world(world), load_mission(MISSION))
     uav, emergency, error = report["uav"], report["lander"]["emergency"], report["lander"]["error"]
     assert report["faults"][0]["fired_s"] is not None
-    assert uav["outcome"] in ("landed_on_deck", "hovering", "landed_on_ground"), (
-        uav["outcome"],
-        uav["unsafe_because"],
-    )
+    # while the app flies it, nothing unsafe (what PX4's failsafe Hold does after, the outcome says)
+    ended_s = report["lander"]["ended_s"]
+    assert not unsafe_reasons([t for t in uav["touchdowns"] if t["time_s"] <= ended_s], 0.0), uav
+    assert not [t for t in uav["ugv_strikes_s"] if t <= ended_s], uav
     assert emergency[0].startswith("uav climb"), emergency
     if "a PX4 failsafe flies it" in error:
         assert emergency[-1] == "uav: taken over during the emergency, nothing more sent", emergency

@@ -16,10 +16,12 @@ import pytest
 from sim_helpers import airborne, run_until, world
 from vision_helpers import detector, pose_uav
 
-from offboard_lander.errors import FrameDecodeError
+from offboard_lander.actions.common import STALE_TELEMETRY_S, StaleWatch
+from offboard_lander.errors import ActionError, FrameDecodeError
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.mission.vision import vision_pipeline
 from offboard_lander.trial import run_trial
+from offboard_lander.vehicle.inprocess import InProcessVehicle
 from offboard_lander.vision.detector import best_detection
 from offboard_lander.vision.frames import Frame, TimeBase
 from offboard_lander.vision.pipeline import FROZEN_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON
@@ -128,6 +130,8 @@ def test_a_false_marker_on_the_ground_is_never_chased():
     mission = load_mission(MISSION)
     report = run_trial(world_cfg, mission)
     assert report["uav"]["outcome"] == "landed_on_deck" and report["metrics"]["touchdown_error_m"] < 0.1
+    (seen,) = report["faults"]
+    assert seen["in_view_frames"] > 10, seen  # the camera had it in view (the truth's count)
     said = " ".join(str(e) for e in report["lander"]["timeline"])
     assert "not its deck" in said, said
     gates_off = {"acquire_gate_m": 1e3, "track_velocity_mismatch_m_s": 1e3}
@@ -330,6 +334,31 @@ def test_a_lost_link_freezes_what_the_vehicle_reports_in_process():
     assert max(stamps[95:195]) <= 1.01 and stamps[-1] > 2.4  # stale through the loss, fresh after it
 
 
+@pytest.mark.parametrize("target", ["uav", "ugv"])
+def test_a_lost_link_is_seen_stale_by_the_app_within_half_a_second(target):
+    """The app's own check (actions/common.StaleWatch, on the app's view of the vehicle) fails the
+    action 0.5 s after the last report that got through, never sooner; the fault fires at 1 s."""
+    w = world(faults=[{"type": "link_loss", "target": target, "when": {"at_s": 1.0}, "duration_s": 2.0}])
+
+    class WorldClock:
+        def now(self) -> float:
+            return w.time_s
+
+    vehicle = InProcessVehicle(w, target)
+    watch, seen_stale_s = StaleWatch(vehicle, WorldClock()), None
+    while seen_stale_s is None and w.time_s < 3.0:
+        w.run_for(0.01)
+        vehicle.mavsdk_tick(w.time_s)
+        try:
+            watch.check(vehicle.state())
+        except ActionError as err:
+            assert "telemetry stale for more than 0.5 s" in str(err)
+            seen_stale_s = w.time_s
+    assert _fired(w, "link_loss") == pytest.approx(1.0, abs=0.011)
+    assert seen_stale_s is not None and STALE_TELEMETRY_S == 0.5
+    assert 1.0 + 0.5 - 0.05 <= seen_stale_s <= 1.0 + 0.5 + 0.03, seen_stale_s  # its last report: 10-50 ms old
+
+
 def _packet_loss(at_s: float, duration_s: float, fraction: float) -> dict:
     return {"type": "packet_loss", "target": "uav", "when": {"at_s": at_s}, "duration_s": duration_s,
             "fraction": fraction}  # fmt: skip
@@ -424,11 +453,15 @@ def test_the_report_names_the_outcome_and_every_fault_with_when_it_fired():
     assert report["faults"][0]["fired_s"] is None  # never below 2 m near the marker
 
 
-def test_a_trial_the_app_does_not_end_is_hung(monkeypatch):
-    """Lockstep's own bound (the app's timeouts should end every run long before it): hung."""
-    monkeypatch.setattr("offboard_lander.trial.MAX_SIM_S", 3.0)
-    report = run_trial(parse_world({}), load_mission(MISSION))
+def test_a_trial_the_app_does_not_end_within_its_own_timeouts_is_hung(monkeypatch):
+    """Lockstep's bound is the mission's action timeouts and the emergency's: a run still going then
+    is hung (here the bound is cut to 3 s, a run that cannot end so soon)."""
+    mission = load_mission(MISSION)
+    assert mission.timeouts_s == sum(a.expected_s * 1.5 + 10.0 for a in mission.uav.actions)
+    monkeypatch.setattr("offboard_lander.trial.EMERGENCY_MAX_S", 3.0 - mission.timeouts_s)
+    report = run_trial(parse_world({}), mission)
     assert report["uav"]["outcome"] == "hung" and report["lander"]["hung"]
+    assert report["sim_time_s"] < 3.0 + 3.5  # the bound, and the world's run on after the app
 
 
 def test_the_vision_pipeline_calls_a_repeated_image_frozen_not_a_tag_standing_still():
@@ -598,3 +631,64 @@ def test_a_bounce_is_judged_as_any_touchdown_and_the_tilt_is_the_one_at_contact(
     assert len(td) == 1 and td[0].bounces == 1 and td[0].tilt_deg == 35.0
     verdict, why = w.recorder.outcome()
     assert verdict == "unsafe" and any("2.80 m/s" in y for y in why) and any("tilted" in y for y in why), why
+
+
+@pytest.mark.parametrize(("beyond_edge_m", "struck"), [(0.2, True), (0.35, False)])
+def test_the_uavs_footprint_beside_the_deck_lower_than_its_top_has_hit_the_ugv(beyond_edge_m, struck):
+    """The x500's rotors span 0.61 m: on the ground with its centre 0.2 m past the deck's front edge
+    it is under the deck (it hit the UGV, or the UGV ran into it); 0.35 m past, clear of it."""
+    half_length_m = 0.99 / 2  # the default world's UGV, at 30 m north, heading north
+    w = world(uav={"start": {"on_ugv": False, "north_m": 30.0 + half_length_m + beyond_edge_m}})
+    assert w.recorder.uav_radius_m == 0.61 / 2
+    w.run_for(0.1)
+    verdict, why = w.recorder.outcome()
+    assert bool(w.recorder.ugv_strikes_s) == struck, w.recorder.ugv_strikes_s
+    assert (verdict == "unsafe") == struck and (not struck or "hit the UGV beside its deck" in why[0]), why
+
+
+@pytest.mark.parametrize(
+    ("strikes", "offboard", "grounded", "expected"),
+    [
+        ((12.5,), False, True, "unsafe"),  # hit the UGV's side, then landed clear of it
+        ((), True, False, "unsafe"),  # the app gone, the UAV in the air in OFFBOARD: no one flies it
+        ((), False, False, "hovering"),  # in the air, in a mode of PX4's own
+        ((), True, True, "landed_on_ground"),  # OFFBOARD on the ground (armed, idle): nothing flies
+    ],
+)
+def test_a_strike_or_a_uav_left_flying_in_offboard_is_unsafe(strikes, offboard, grounded, expected):
+    touchdowns = [td(on_ugv_deck=False, ugv_clearance_m=3.0)] if grounded else []
+    verdict, why = outcome(touchdowns, grounded, False, 10.0, strikes, offboard)
+    assert verdict == expected and bool(why) == (expected == "unsafe"), why
+
+
+@pytest.mark.parametrize(
+    ("fault", "px4_mode", "ends"),
+    [
+        (
+            {"type": "battery_critical"},
+            "AUTO.LOITER",
+            "hovering",
+        ),  # PX4's failsafe: Hold for 5 s, then Return
+        ({"type": "pilot_takeover", "mode": "AUTO.LOITER"}, "AUTO.LOITER", "hovering"),
+        # PX4 lands straight down, the deck drives on: where it lands is the pilot's doing
+        ({"type": "pilot_takeover", "mode": "AUTO.LAND"}, "AUTO.LAND", None),
+    ],
+)
+def test_a_battery_failsafe_or_a_pilot_in_the_descent_wins_and_the_app_sends_nothing_more(
+    fault, px4_mode, ends
+):
+    """At 1.5 m over the moving deck, in DESCEND: the app ends its control with the mode change (no
+    setpoint, no emergency command after it) and PX4's mode is the one the vehicle ends in."""
+    motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
+    faults = [{**fault, "when": {"below_height_m": 1.5}}]
+    report = run_trial(
+        parse_world({"seed": 3, "ugv": {"motion": motion}, "faults": faults}), load_mission(MISSION)
+    )
+    fired_s = report["faults"][0]["fired_s"]
+    phases = [e for e in report["lander"]["timeline"] if e["t_s"] <= fired_s]
+    assert fired_s is not None and phases[-1]["phase"] == "descend", (fired_s, phases[-1:])
+    assert "taken over" in report["lander"]["error"], report["lander"]["error"]
+    assert report["lander"]["emergency"] == ["uav: left to whoever took it over, nothing sent"]
+    assert report["uav"]["last_setpoint_s"] <= fired_s + 0.03  # the setpoints stopped with it
+    assert report["uav"]["final_mode"] == px4_mode, report["uav"]["final_mode"]
+    assert ends is None or report["uav"]["outcome"] == ends, report["uav"]

@@ -28,6 +28,7 @@ from offboard_lander.cli import (
 from offboard_lander.clock import LoopClock
 from offboard_lander.mission.commands import send_command
 from offboard_lander.sim_process import SimProcess, free_tcp_port, free_udp_port
+from offboard_lander.trial import APP_GONE_S
 from offboard_lander.vehicle.mavsdk_vehicle import connect_vehicles
 
 pytestmark = pytest.mark.realtime
@@ -100,20 +101,32 @@ class Flight:
         return self
 
     async def wait_for(self, text: str, timeout_s: float = 90.0) -> str:
-        async with asyncio.timeout(timeout_s):
-            while True:
-                line = (await self.proc.stdout.readline()).decode()
-                if not line:
-                    raise AssertionError(f"fly ended before {text!r}:\n" + "".join(self.lines))
-                self.lines.append(line)
-                if text in line:
-                    return line
+        try:
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    line = (await self.proc.stdout.readline()).decode()
+                    if not line:
+                        raise AssertionError(f"fly ended before {text!r}:\n" + "".join(self.lines))
+                    self.lines.append(line)
+                    if text in line:
+                        return line
+        except BaseException:  # timed out, or cancelled by a sibling flight's failure: no orphan
+            self._kill()
+            raise
 
     async def finish(self, timeout_s: float = 120.0) -> int:
-        async with asyncio.timeout(timeout_s):
-            rest = await self.proc.stdout.read()
+        try:
+            async with asyncio.timeout(timeout_s):
+                rest = await self.proc.stdout.read()
+        except BaseException:
+            self._kill()
+            raise
         self.lines.append(rest.decode())
         return await self.proc.wait()
+
+    def _kill(self) -> None:
+        if self.proc is not None and self.proc.returncode is None:
+            self.proc.kill()
 
     @property
     def output(self) -> str:
@@ -145,13 +158,11 @@ async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s_the_0_4_from_the_insta
 
 
 # -- the other missions ------------------------------------------------------------------------------
-async def test_takeoff_land_completes_the_ugv_mission_drives_the_ugv_and_px4s_failsafes_win(tmp_path):
-    (rc1, plain, rep1), (rc2, driven, rep2), _, _ = await asyncio.gather(
+async def test_takeoff_land_completes_and_the_ugv_mission_drives_the_ugv(tmp_path):
+    (rc1, plain, rep1), (rc2, driven, rep2) = await asyncio.gather(
         demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml")),
         demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
              "--world", str(WORLDS / "ugv_driven.yaml")),
-        _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
-        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path),
     )  # fmt: skip
     assert rc1 == 0 and plain["mission"] == "completed", plain
     assert rep1["uav"]["trajectory"]["max_height_m"] > 6.0 and rep1["uav"]["final_armed"] is False
@@ -215,9 +226,9 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
 
 # -- failures in flight ---------------------------------------------------------------------------------
 # three flights at once (as the landings above): each scenario asserts its own behaviour
-async def _online_abort_during_follow_holds_and_lands():
+async def _online_abort_during_follow_holds_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
-        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        fly = await Flight(sim, short_land(tmp_path)).start()
         await fly.wait_for("-> follow")
         refused = await send_command(fly.port, {"command": "fly to the moon"})
         status = await send_command(fly.port, {"command": "status"})
@@ -243,9 +254,9 @@ async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp
     assert report["uav"]["outcome"] == "landed_on_ground", report["uav"]  # clear of the UGV, never beside it
 
 
-async def _ctrl_c_during_descent_stops_offboard_and_lands():
+async def _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
-        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        fly = await Flight(sim, short_land(tmp_path)).start()
         await fly.wait_for("-> descend")
         fly.proc.send_signal(signal.SIGINT)
         rc = await fly.finish(timeout_s=30)
@@ -258,33 +269,62 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands():
 
 
 # faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
-CLEARING = [  # one of each family, each clearing within 2 s
+# the faults that clear within 2 s, by family, each family one flight (3 flights at most at once: a
+# flight takes 0.65 of a core, the simulator's and the app's, and these machines have 2)
+CAMERA_AND_MARKER = [
     {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
-    {"type": "occlusion", "when": {"below_height_m": 1.5}, "duration_s": 0.5, "fraction": 0.3},
-    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": -5.0, "east_m": 8.0},
+    {"type": "camera_black", "when": {"below_height_m": 2.2}, "duration_s": 0.4},
+    {"type": "occlusion", "when": {"below_height_m": 1.6}, "duration_s": 0.5, "fraction": 0.3},
+    {"type": "camera_drop", "when": {"below_height_m": 1.0}, "duration_s": 0.4},
+    {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": 5.0, "east_m": 2.0},  # beside the UGV's way
+]
+POSITION_LINK_UGV_WIND = [
     {"type": "gps_jump", "target": "ugv", "when": {"below_height_m": 5.0}, "north_m": 3.0, "duration_s": 4.0},
     {"type": "ekf_reset", "target": "uav", "when": {"below_height_m": 4.0}, "north_m": -0.4, "east_m": 0.3},
     {"type": "packet_loss", "target": "uav",
      "when": {"after_liftoff_s": 2}, "duration_s": 99, "fraction": 0.1},
+    {"type": "link_loss", "target": "ugv", "when": {"below_height_m": 3.0}, "duration_s": 1.5},
     {"type": "ugv_turn", "when": {"below_height_m": 2.5}, "rate_deg_s": 8.0, "duration_s": 2.0},
     {"type": "gust", "when": {"below_height_m": 2.0}, "north_m_s": 1.5, "duration_s": 1.0},
 ]  # fmt: skip
 
 
+def short_land(tmp_path: Path) -> Path:
+    """missions/land.yaml without its goto: the UAV takes off from the deck (the default world's
+    start) and lands on the UGV, which drives off 3 s after the lift-off (20 s shorter a flight)."""
+    mission = tmp_path / "short_land.yaml"
+    text = (MISSIONS / "land.yaml").read_text()
+    mission.write_text("".join(line for line in text.splitlines(True) if "{action: goto" not in line))
+    return mission
+
+
 async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int, str, dict]:
+    """`fly` of the short landing in a world with these faults; the simulator's report once the app
+    has been gone for APP_GONE_S (as lockstep judges: what PX4 does with what it was left)."""
     world = tmp_path / f"{name}.yaml"
     world.write_text(yaml.safe_dump({"version": 1, "faults": faults}))
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
-        fly = await Flight(sim, MISSIONS / "land.yaml").start()
+        fly = await Flight(sim, short_land(tmp_path)).start()
         rc = await fly.finish(timeout_s=150)
+        await asyncio.sleep(APP_GONE_S)
         await sim.stop()
     return rc, fly.output, sim.report
 
 
-async def _a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path):
+async def _a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path):
+    """The camera frozen, black, the marker half covered, the stream dropped, one after the other in
+    the descent, and a marker with the tag's id beside the UGV's way, in view (the truth's count)."""
+    rc, out, report = await _fly_world(tmp_path, "camera", CAMERA_AND_MARKER)
+    assert all(f["fired_s"] is not None for f in report["faults"]), (rc, report["faults"], out[-2000:])
+    assert report["faults"][-1]["in_view_frames"] > 10, report["faults"][-1]
+    assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
+    assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
+
+
+async def _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path):
     """With 10 % of the UAV's packets lost, the heartbeat that shows PX4's disarm after the landing
     may be lost too: PX4's own mode change on disarm is no takeover (vehicle/authority.py)."""
-    rc, out, report = await _fly_world(tmp_path, "clearing", CLEARING)
+    rc, out, report = await _fly_world(tmp_path, "position", POSITION_LINK_UGV_WIND)
     assert all(f["fired_s"] is not None for f in report["faults"]), (rc, report["faults"], out[-2000:])
     assert rc == 0 and report["uav"]["outcome"] == "landed_on_deck", (report["uav"], out[-2000:])
     assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
@@ -319,13 +359,60 @@ async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(t
         assert report["uav"]["outcome"] in ("landed_on_ground", "landed_on_deck"), report["uav"]
 
 
-async def test_an_abort_a_telemetry_loss_ctrl_c_and_every_fault_family_each_end_safely(tmp_path):
-    """An abort during FOLLOW holds and lands; telemetry lost low over the deck fails the action,
-    and the UAV moves aside of the UGV and lands; Ctrl-C in the descent stops offboard and lands;
-    a fault of every family that clears (camera, marker, GPS, EKF, packets, UGV, wind) at once still
-    ends on the deck. A failing one cancels the others."""
+async def _a_ugv_braking_under_the_descent_is_landed_on_or_climbed_away_from(tmp_path):
+    fault = {"type": "ugv_brake", "when": {"below_height_m": 1.5}, "decel_m_s2": 2.0}
+    rc, out, report = await _fly_world(tmp_path, "brake", [fault])
+    assert report["faults"][0]["fired_s"] is not None, out[-2000:]
+    assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), (report["uav"], out[-2000:])
+    assert rc == 0 or "aborted" in out, out[-2000:]  # on the deck, or a go-around used up: a hover
+
+
+async def _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
+    fault = {"type": "pilot_takeover", "when": {"below_height_m": 2.0}, "mode": "AUTO.LOITER"}
+    rc, out, report = await _fly_world(tmp_path, "pilot", [fault])
+    fired_s, link = report["faults"][0]["fired_s"], report["links"]["uav"]
+    assert rc == EXIT_TAKEN_OVER and "uav taken over" in out, out[-2000:]
+    assert fired_s is not None and link["last_setpoint_s"] < fired_s + 0.1  # the stream stopped with it
+    assert [c for c in link["commands"] if c[0] > fired_s] == [], link["commands"]  # nothing sent after
+    assert report["uav"]["final_mode"] == "AUTO.LOITER" and report["uav"]["outcome"] == "hovering"
+
+
+# two flights at a time: a flight takes 0.65 of a core (the simulator's and the app's), these
+# machines have 2, and a starved simulator's camera falls behind (a lost tag, a failed landing)
+async def both(*flights) -> None:
+    """Two flights at once; a failing one cancels the other."""
     async with asyncio.TaskGroup() as tg:
-        tg.create_task(_online_abort_during_follow_holds_and_lands())
-        tg.create_task(_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path))
-        tg.create_task(_ctrl_c_during_descent_stops_offboard_and_lands())
-        tg.create_task(_a_fault_of_every_family_at_once_still_ends_on_the_deck(tmp_path))
+        for flight in flights:
+            tg.create_task(flight)
+
+
+async def test_the_camera_marker_position_link_ugv_and_wind_faults_end_on_the_deck(tmp_path):
+    await both(
+        _a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path),
+        _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path),
+    )
+
+
+async def test_a_link_lost_both_ways_and_a_braking_ugv_end_safely(tmp_path):
+    await both(
+        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path),
+        _a_ugv_braking_under_the_descent_is_landed_on_or_climbed_away_from(tmp_path),
+    )
+
+
+async def test_px4s_battery_failsafe_and_a_pilots_hold_win_and_the_app_stops(tmp_path):
+    await both(
+        _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
+        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path),
+    )
+
+
+async def test_an_abort_and_ctrl_c_each_land_and_a_telemetry_loss_lands_aside(tmp_path):
+    """An abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands (both
+    end early); telemetry lost low over the deck fails the action, and the UAV moves
+    aside of the UGV and lands."""
+    await both(
+        _online_abort_during_follow_holds_and_lands(tmp_path),
+        _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path),
+    )
+    await _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path)

@@ -918,7 +918,7 @@ def _paused_low_then_blind(params):
     loop.ugv, loop.ugv_silent = darting, (lambda t: True)
 
     def paused_low(o):
-        return o.phase is Phase.DESCEND and abs(o.vel_ned_m_s[2]) < 0.2 and o.height_m < params.blind_height_m
+        return o.phase is Phase.DESCEND and o.vel_ned_m_s[2] < 0.2 and o.height_m < params.blind_height_m
 
     out = loop.run(1.0, until=paused_low)
     assert paused_low(out), f"not paused below the blind height: {out.phase} {out.height_m} {out.vel_ned_m_s}"
@@ -1086,13 +1086,34 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
         held.vel[1] += 1.6 * DT / held.tau_s
         return o.phase is Phase.REACQUIRE
 
+    h_out = held.log[-1].height_m
     out = held.run(30, until=windy)
     said = [tr.reason for tr in held.core.transitions]
     assert out.phase is Phase.REACQUIRE and "not back in the descent's cone" in said[-1], said
-    assert out.height_m < 2.0
-    h_given_up = out.height_m
+    assert out.height_m > h_out + 0.5  # out of the cone it climbed, not held its height
     back = held.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
-    assert back.height_m > max(h_given_up, held.core.p.follow_altitude_m) - 0.25  # up, then FOLLOW
+    assert back.height_m > held.core.p.follow_altitude_m - 0.25  # up, then FOLLOW
+
+
+def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_holds_the_error():
+    """Kicked 0.28 m off at 0.6 m (the cone holds 0.1 m there): no command goes down while it is out,
+    the command climbs (towards 1.9 m, where the cone holds 0.28 m) and the UAV rises till it is
+    back inside; then it lands."""
+    loop = Loop(preset("default"), straight(0.4), seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.6)
+    loop.vel[1] += 2.0  # 2 m/s east, decaying in tau (0.3 s)
+    t_push = loop.t
+    loop.run(20, until=lambda o: o.t_s > t_push + 0.3 and math.hypot(*o.error_ne_m) < 0.05)
+    p = loop.core.p
+    after = [o for o in loop.log if o.t_s >= t_push]
+    cone = [max(p.descent_cone_floor_m, p.descent_cone_per_m * o.height_m) for o in after]
+    outside = [o for o, c in zip(after, cone, strict=True) if math.hypot(*o.error_ne_m) > c + 0.02]
+    assert outside and all(o.vel_ned_m_s[2] <= 0.0 for o in outside)
+    assert min(o.vel_ned_m_s[2] for o in outside) < -0.1  # upward, not a hold
+    lowest = min(o.height_m for o in outside)
+    assert outside[-1].height_m > lowest + 0.02  # the UAV rose while it was out
+    loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
 
 
 def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster_than_it_takes():

@@ -52,6 +52,7 @@ REJECTIONS_SAID_EVERY_S = 1.0
 SEARCH_VERTICAL_MAX_M_S = 1.5
 INTEGRAL_FADE_S = 0.5  # the PID's integral fades this fast while the UGV manoeuvres
 PAUSE_HOLD_MAX_M_S = 0.3  # a paused descent holds its height no harder than this
+CONE_CLIMB_MAX_M_S = 0.2  # out of the descent's cone, it climbs back into it no faster than this
 # TOUCHDOWN corrects the error at most this fast on top of the deck's velocity: a UAV at its feet is
 # not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
 # the pad driving on after the touchdown)
@@ -719,15 +720,20 @@ class LandingCore:
         if math.hypot(*err) <= self._allowed_error_m(h):
             self._pause_h = self._paused_since = None
             return (vn, ve, self._descent_speed(h)), Request.NONE
-        if self._pause_h is None:  # paused: the height held where it paused, on the tag's height (an
+        if self._pause_h is None:  # out of the cone: the descent stops (held on the tag's height: an
             self._pause_h, self._paused_since = h, t  # EKF's vertical drift, 0.1-0.2 m/s near the ground)
         elif t - self._paused_since > p.descent_pause_max_s:
             return self._go_around(  # upward: back to the follow altitude, to centre and come down again
                 t, inputs, est, f"not back in the descent's cone within {p.descent_pause_max_s:.0f} s",
                 climb_to_m=max(p.follow_altitude_m, h or 0.0),
             )  # fmt: skip
-        hold = self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S) if h is not None else 0.0
-        return (vn, ve, hold), Request.NONE
+        if h is None:
+            return (vn, ve, 0.0), Request.NONE
+        # ... and climbs towards the height whose cone holds the error, as fast as it is far below it
+        up_to = min(self._cone_height_m(math.hypot(*err), h), p.follow_altitude_m)
+        if up_to > h:
+            return (vn, ve, self._vertical_to(uav, up_to, CONE_CLIMB_MAX_M_S)), Request.NONE
+        return (vn, ve, self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S)), Request.NONE
 
     def _track_agrees(self, t: float, ugv: UgvReport | None, est) -> bool | None:
         """Whether the converged track moves as the UGV's fresh reports say it does: True; False while
@@ -804,6 +810,16 @@ class LandingCore:
     def _allowed_error_m(self, h: float | None) -> float:
         """The largest horizontal error the descent goes on with, at height ``h``."""
         return min(self.p.descent_pause_error_m, self._cone_m(h))
+
+    def _cone_height_m(self, error_m: float, h: float) -> float:
+        """The lowest height whose cone holds ``error_m`` (``h`` without a cone; above the cone's top,
+        where descent_pause_error_m bounds it, climbing does not help: the follow altitude)."""
+        p = self.p
+        if p.descent_cone_per_m <= 0 or error_m <= p.descent_cone_floor_m:
+            return h
+        if error_m > p.descent_pause_error_m:
+            return p.follow_altitude_m
+        return error_m / p.descent_cone_per_m
 
     def _cone_m(self, h: float | None) -> float:
         """The descent cone's radius at height ``h`` (inf: no cone)."""

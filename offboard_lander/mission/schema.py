@@ -254,6 +254,11 @@ class Mission(_Strict):
             raise ValueError("uav.actions: the first action must be takeoff")
         return self
 
+    @property
+    def timeouts_s(self) -> float:
+        """The longest the actions can take by their own timeouts (each robot's in order, both at once)."""
+        return max(sum(a.timeout_s for a in self.uav.actions), sum(a.timeout_s for a in self.ugv.actions))
+
     def with_preset(self, name: str) -> Mission:
         return self.model_copy(update={"landing": self.landing.model_copy(update={"preset": name})})
 

@@ -53,6 +53,8 @@ class DownwardCamera:
             for f in world.config.faults
             if f.type == "false_marker"
         ]  # fmt: skip
+        # truth for the report: per false marker, the frames that showed its centre, and the first one's time
+        self.false_in_view = [{"in_view_frames": 0, "first_in_view_s": None} for _ in self.on_ground]
         self.mount_offset_m = np.array(self.spec.mount_offset_m)
         self.period_s = 1.0 / self.spec.rate_hz
         self._last_image: np.ndarray | None = None  # what a frozen camera sends again
@@ -91,6 +93,8 @@ class DownwardCamera:
         frozen = faults.active("camera_freeze", w.time_s) and self._last_image is not None
         covered = max((f.fraction for f in faults.active("occlusion", w.time_s)), default=0.0)
         cover_box = self._marker_box_px(cam, covered) if covered else None
+        if not (black or frozen):
+            self._count_false_in_view(cam, w.time_s)
 
         def render() -> np.ndarray:
             if black:
@@ -114,6 +118,14 @@ class DownwardCamera:
         )
         self.seq += 1
         return SimFrame(self.seq, w.uav_boot_time_s, None, truth), render
+
+    def _count_false_in_view(self, cam: CameraPose, t_s: float) -> None:
+        for (_, pose), seen in zip(self.on_ground, self.false_in_view, strict=True):
+            u, v, depth = self.renderer.project(cam, np.array((pose.north_m, pose.east_m, pose.down_m)))
+            if depth > 0 and 0 <= u < self.spec.width_px and 0 <= v < self.spec.height_px:
+                seen["in_view_frames"] += 1
+                if seen["first_in_view_s"] is None:
+                    seen["first_in_view_s"] = round(t_s, 3)
 
     def _marker_box_px(self, cam: CameraPose, fraction: float) -> tuple[int, int, int, int] | None:
         """The left ``fraction`` of the marker's on-screen box (x0, y0, x1, y1), clipped to the image;
