@@ -26,7 +26,8 @@ from .clock import LoopClock
 from .errors import LanderError
 from .flightlog import FlightLog
 from .landing.core import Phase
-from .mission.manager import MissionManager, Outcome, Vision
+from .mission.emergency import CLEAR_WAIT_MAX_S
+from .mission.manager import EMERGENCY_LAND_TIMEOUT_S, MissionManager, Outcome, Vision
 from .mission.schema import Mission
 from .mission.vision import vision_pipeline
 from .tuning.metrics import overshoot_m, settling_time_s
@@ -37,10 +38,11 @@ from .vision.pipeline import VisionPipeline
 WORLD_STEP_S = 0.01
 
 
-# the emergency behaviour's own waits (the move aside at most CLEAR_WAIT_MAX_S, asked twice, the
-# climb off the deck, the pause before the Land) fit in this: a run longer than the mission's
-# timeouts and this is hung
-EMERGENCY_MAX_S = 60.0
+# the emergency behaviour's own waits: the landing's (EMERGENCY_LAND_TIMEOUT_S, twice: the descent,
+# then the disarm), the move aside (CLEAR_WAIT_MAX_S, asked twice), and 30 s for the climb off the
+# deck, the pause before the Land and the commands' answers. A run longer than the mission's
+# timeouts and these is hung
+EMERGENCY_MAX_S = 2 * EMERGENCY_LAND_TIMEOUT_S + 2 * CLEAR_WAIT_MAX_S + 30.0
 # the world runs on this long once the app has ended, nothing sent to the vehicles any more: PX4's
 # offboard-loss failsafe (COM_OF_LOSS_T, 1 s) acts on a vehicle it left in OFFBOARD, and the truth
 # (the outcome) sees what that last setpoint and the failsafe did

@@ -253,6 +253,25 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def markdown_by_fault(rows: list[dict]) -> str:
+    """The README's table: a row per fault, its UGV speeds together."""
+    lines = [
+        "| fault | trials | on deck | on ground | hovering | unsafe | hung | error median / max [m] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for kind in dict.fromkeys(r["fault"] for r in rows):
+        rs = [r for r in rows if r["fault"] == kind]
+        n = {k: sum(r[k] for r in rs) for k in ("trials", *OUTCOMES, "crash")}
+        medians = [r["error_median_m"] for r in rs if not math.isnan(r["error_median_m"])]
+        maxima = [r["error_max_m"] for r in rs if not math.isnan(r["error_max_m"])]
+        error = f"{statistics.median(medians):.3f} / {max(maxima):.3f}" if medians else "–"
+        lines.append(
+            f"| {kind} | {n['trials']} | {n['landed_on_deck']} | {n['landed_on_ground']} | {n['hovering']} | "
+            f"{n['unsafe']} | {n['hung'] + n['crash']} | {error} |"
+        )
+    return "\n".join(lines)
+
+
 def goals_met(rows: list[dict]) -> list[str]:
     """What misses the goals (none: all met); an unsafe trial in a configuration fly refuses to arm
     with is left out (a hung or crashed one is not)."""
@@ -305,6 +324,8 @@ def main() -> None:
         f"{platform.machine()}, {os.cpu_count()} cores\n"
     )
     print(markdown(rows))
+    print("\nby fault, the UGV's speeds together:\n")
+    print(markdown_by_fault(rows))
     missed = goals_met(rows)
     print("\ngoals: " + ("all met" if not missed else "missed:\n  " + "\n  ".join(missed)))
     for r in rows:

@@ -65,7 +65,7 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         motor_time_constant_s=0.03,
         drag_linear_n_per_m_s=0.25,
         drag_quadratic_n_per_m2_s2=0.05,
-        size_m=0.61,
+        size_m=0.75,  # arms 0.174 m per axis (0.246 m to each motor) and 10-inch props: 2 x (0.246 + 0.127)
         range_sensor=False,
     ),
 }

@@ -101,6 +101,8 @@ class TruthRecorder:
         the deck and its footprint over the UGV's: it has hit the UGV's side, or the UGV has driven
         into it on the ground. Each such episode counts once."""
         pos, b = self.world.uav_body.truth.pos_ned_m, self.world.ugv_body
+        if b.shape.height_m <= self.STRUCK_BELOW_DECK_M:  # a pad on the ground: it has no side to hit
+            return
         low = pos[2] > -b.shape.height_m + self.STRUCK_BELOW_DECK_M
         striking = (
             low and not b.contains(pos[0], pos[1]) and b.clearance_m(pos[0], pos[1]) < self.uav_radius_m
@@ -142,7 +144,7 @@ class TruthRecorder:
     def _footprint_clearance_m(self, pos, contact: Contact) -> float:
         if contact.surface.name == "ugv_deck":
             return 0.0
-        return self.world.ugv_body.clearance_m(pos[0], pos[1]) - self.uav_radius_m
+        return max(self.world.ugv_body.clearance_m(pos[0], pos[1]) - self.uav_radius_m, 0.0)  # 0: over it
 
     def outcome(self) -> tuple[str, list[str]]:
         """How the flight ends as things stand (outcome.py)."""
@@ -156,11 +158,15 @@ class TruthRecorder:
     def _faults_report(self) -> list[dict]:
         """Every fault and when it fired; a false marker also with the frames that had it in view."""
         faults = self.world.faults.report()
-        cam = self.world._camera
-        seen = iter(cam.false_in_view if cam is not None else [])
-        for f in faults:
-            if f["type"] == "false_marker":
-                f.update(next(seen, {"in_view_frames": 0, "first_in_view_s": None}))
+        false = [f for f in faults if f["type"] == "false_marker"]
+        cam = self.world.camera_if_built
+        seen = (
+            cam.false_in_view
+            if cam is not None
+            else [{"in_view_frames": 0, "first_in_view_s": None}] * len(false)
+        )
+        for f, counts in zip(false, seen, strict=True):  # the camera's, in the faults' order
+            f.update(counts)
         return faults
 
     def report(self) -> dict:

@@ -117,6 +117,11 @@ class World:
         return self._camera
 
     @property
+    def camera_if_built(self) -> DownwardCamera | None:
+        """The camera if anything has used it (the report's false-marker counts), else None."""
+        return self._camera
+
+    @property
     def time_s(self) -> float:
         return self.tick * self.dt
 

@@ -12,13 +12,14 @@ import json
 import math
 import tempfile
 from pathlib import Path
+from unittest import mock
 
 import yaml
 from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from offboard_lander.cli import EXIT_BAD_MISSION, main
+from offboard_lander.cli import EXIT_BAD_INPUT, EXIT_BAD_MISSION, main
 from offboard_lander.errors import LanderError
 from offboard_lander.mission.commands import handle
 from offboard_lander.mission.schema import MissionError, load_mission, parse_mission
@@ -125,13 +126,49 @@ def test_a_mutated_world_with_any_faults_parses_or_is_refused_by_name(doc, drawn
         assert str(err).startswith("w.yaml")
 
 
+def _refused_world(doc) -> bool:
+    try:
+        parse_world(doc)
+    except WorldFileError:
+        return True
+    return False
+
+
+@settings(max_examples=25, deadline=None)
+@given(mutated(WORLD).filter(lambda d: isinstance(d, dict)), faults())
+def test_demo_and_sim_with_a_bad_world_exit_with_their_code_before_anything_runs(doc, drawn):
+    """`demo` (it would start the simulator and fly it) and `sim` (it would serve the vehicles): a
+    refused world file exits 2 naming the file, before any simulator runs or anything arms."""
+    doc["faults"] = drawn
+    if not _refused_world(doc):
+        return
+    started = []
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        mock.patch("offboard_lander.demo.run_demo", lambda *a, **k: started.append("demo")),
+        mock.patch("sim_autopilot.serve.serve", lambda *a, **k: started.append("sim")),
+    ):
+        path = Path(tmp) / "bad_world.yaml"
+        path.write_text(yaml.safe_dump(doc))
+        for args in (["demo", "--world", str(path)], ["sim", "--world", str(path), "--duration", "1"]):
+            result = CliRunner().invoke(main, args)
+            assert result.exit_code == EXIT_BAD_INPUT, (args, result.output)
+            assert "Traceback" not in result.output and str(path) in result.output, result.output
+    assert started == []  # no simulator served, no flight started
+
+
 class _Manager:
-    """What the channel asks of the MissionManager: its status, or a command it may refuse."""
+    """What the channel asks of the MissionManager: its status, or a command it may refuse; the
+    commands that reached it."""
+
+    def __init__(self):
+        self.calls = []
 
     def status(self) -> str:
         return "running"
 
     def command(self, name: str, mission=None) -> str:
+        self.calls.append(name)
         if name == "resume":
             raise LanderError("not paused")
         return f"{name} accepted"
@@ -144,10 +181,13 @@ class _Manager:
         ["abort", "land", "pause", "resume", "replace", "status", "/nonexistent.yaml"]), max_size=3,
     ).map(lambda d: json.dumps(d, default=str).encode())
 )  # fmt: skip
-def test_any_command_line_gets_a_reply_never_an_exception(line):
-    reply = handle(_Manager(), line)
+def test_any_command_line_gets_a_reply_never_an_exception_and_a_refused_one_changes_nothing(line):
+    manager = _Manager()
+    reply = handle(manager, line)
     assert isinstance(reply["ok"], bool)
     assert reply["ok"] or (isinstance(reply["error"], str) and reply["error"])
+    if not reply["ok"]:  # refused by the parser (nothing reached the manager), or by the manager itself
+        assert manager.calls in ([], ["resume"]), (line, reply, manager.calls)
 
 
 @settings(max_examples=25, deadline=None)

@@ -38,6 +38,7 @@ from sim_autopilot.world_file import parse_world
 
 MISSION = Path(__file__).parents[1] / "missions" / "land.yaml"
 CLEAR_M = 2.5
+X500_HALF_SPAN_M = 0.75 / 2  # the default world's UAV (sim_autopilot/airframes.py)
 DECK_ALT_M = HERE.alt_amsl_m + 0.39
 
 
@@ -243,7 +244,8 @@ def test_a_link_lost_low_over_the_deck_ends_clear_of_the_ugv_never_beside_it(
     assert uav["outcome"] == "landed_on_ground", (uav["outcome"], uav["unsafe_because"])
     assert "placed by the camera" in " ".join(report["lander"]["emergency"]), report["lander"]["emergency"]
     half_width_m = 0.67 / 2  # the default world's UGV
-    assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - half_width_m - 0.3  # PX4 within 0.3 m
+    # the clearance from the UAV's footprint (the x500's half-span) to the UGV's; PX4 within 0.3 m
+    assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - half_width_m - X500_HALF_SPAN_M - 0.3
 
 
 @pytest.mark.parametrize(
@@ -268,7 +270,8 @@ def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone
     report = run_trial(parse_world(world), load_mission(MISSION))
     uav, emergency, error = report["uav"], report["lander"]["emergency"], report["lander"]["error"]
     assert report["faults"][0]["fired_s"] is not None
-    # while the app flies it, nothing unsafe (what PX4's failsafe Hold does after, the outcome says)
+    # while the app flies it, nothing unsafe. After it, PX4's failsafe Hold flies: over a 1 m/s deck
+    # it may touch it (seed 113: at 1.1 m/s, 1 s after the app had let go), and the outcome says so
     ended_s = report["lander"]["ended_s"]
     assert not unsafe_reasons([t for t in uav["touchdowns"] if t["time_s"] <= ended_s], 0.0), uav
     assert not [t for t in uav["ugv_strikes_s"] if t <= ended_s], uav
@@ -279,4 +282,4 @@ def test_a_link_lost_both_ways_in_the_last_half_metre_leaves_px4s_failsafe_alone
     else:
         assert "telemetry stale" in error, error
         assert emergency[-1] == "uav land accepted", emergency  # from aside of the UGV
-        assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - 0.67 / 2 - 0.3
+        assert uav["touchdowns"][-1]["ugv_clearance_m"] >= CLEAR_M - 0.67 / 2 - X500_HALF_SPAN_M - 0.3

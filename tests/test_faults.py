@@ -457,7 +457,6 @@ def test_a_trial_the_app_does_not_end_within_its_own_timeouts_is_hung(monkeypatc
     """Lockstep's bound is the mission's action timeouts and the emergency's: a run still going then
     is hung (here the bound is cut to 3 s, a run that cannot end so soon)."""
     mission = load_mission(MISSION)
-    assert mission.timeouts_s == sum(a.expected_s * 1.5 + 10.0 for a in mission.uav.actions)
     monkeypatch.setattr("offboard_lander.trial.EMERGENCY_MAX_S", 3.0 - mission.timeouts_s)
     report = run_trial(parse_world({}), mission)
     assert report["uav"]["outcome"] == "hung" and report["lander"]["hung"]
@@ -582,6 +581,24 @@ def test_the_fault_matrix_goals_miss_any_unsafe_hung_or_crashed_trial_and_a_deck
     assert not fm.goals_met([row("ugv_turn", 0.4, on_deck=10)])  # no deck goal for a turn
 
 
+def test_the_fault_matrix_readme_table_adds_up_a_faults_speeds_and_a_false_marker_fires_when_in_view():
+    fm = _fault_matrix()
+    trial = {"seed": 1, "error_m": math.nan, "land_s": math.nan, "fired_s": 1.0}
+    results = [
+        {**trial, "fault": "gust", "speed_m_s": 0.0, "outcome": "landed_on_deck", "error_m": 0.02},
+        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "landed_on_deck", "error_m": 0.05},
+        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "unsafe"},
+        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "hung"},
+    ]
+    (line,) = [
+        row for row in fm.markdown_by_fault(fm.summarise(results)).splitlines() if row.startswith("| gust")
+    ]
+    assert line == "| gust | 4 | 2 | 0 | 0 | 1 | 1 | 0.035 / 0.050 |", line  # median of the speeds' medians
+    unseen = {"type": "false_marker", "fired_s": 0.0, "first_in_view_s": None}
+    assert fm._fired_s(unseen) is None and fm._fired_s({**unseen, "first_in_view_s": 12.5}) == 12.5
+    assert fm._fired_s({"type": "gust", "fired_s": 3.0}) == 3.0
+
+
 def test_a_height_trigger_waits_for_the_flight_not_the_rest_on_the_deck_before_it():
     w = world(
         uav={"start": {"on_ugv": True}},
@@ -633,13 +650,13 @@ def test_a_bounce_is_judged_as_any_touchdown_and_the_tilt_is_the_one_at_contact(
     assert verdict == "unsafe" and any("2.80 m/s" in y for y in why) and any("tilted" in y for y in why), why
 
 
-@pytest.mark.parametrize(("beyond_edge_m", "struck"), [(0.2, True), (0.35, False)])
+@pytest.mark.parametrize(("beyond_edge_m", "struck"), [(0.3, True), (0.45, False)])
 def test_the_uavs_footprint_beside_the_deck_lower_than_its_top_has_hit_the_ugv(beyond_edge_m, struck):
-    """The x500's rotors span 0.61 m: on the ground with its centre 0.2 m past the deck's front edge
-    it is under the deck (it hit the UGV, or the UGV ran into it); 0.35 m past, clear of it."""
+    """The x500's rotors span 0.75 m: on the ground with its centre 0.3 m past the deck's front edge
+    it is under the deck (it hit the UGV, or the UGV ran into it); 0.45 m past, clear of it."""
     half_length_m = 0.99 / 2  # the default world's UGV, at 30 m north, heading north
     w = world(uav={"start": {"on_ugv": False, "north_m": 30.0 + half_length_m + beyond_edge_m}})
-    assert w.recorder.uav_radius_m == 0.61 / 2
+    assert w.recorder.uav_radius_m == 0.75 / 2
     w.run_for(0.1)
     verdict, why = w.recorder.outcome()
     assert bool(w.recorder.ugv_strikes_s) == struck, w.recorder.ugv_strikes_s

@@ -111,7 +111,7 @@ class Flight:
                     if text in line:
                         return line
         except BaseException:  # timed out, or cancelled by a sibling flight's failure: no orphan
-            self._kill()
+            await self._kill()
             raise
 
     async def finish(self, timeout_s: float = 120.0) -> int:
@@ -119,14 +119,15 @@ class Flight:
             async with asyncio.timeout(timeout_s):
                 rest = await self.proc.stdout.read()
         except BaseException:
-            self._kill()
+            await self._kill()
             raise
         self.lines.append(rest.decode())
         return await self.proc.wait()
 
-    def _kill(self) -> None:
+    async def _kill(self) -> None:
         if self.proc is not None and self.proc.returncode is None:
             self.proc.kill()
+            await asyncio.wait_for(self.proc.wait(), 5.0)
 
     @property
     def output(self) -> str:
@@ -225,10 +226,10 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
 
 
 # -- failures in flight ---------------------------------------------------------------------------------
-# three flights at once (as the landings above): each scenario asserts its own behaviour
+# each scenario asserts its own behaviour; they fly two at a time (`both`, below)
 async def _online_abort_during_follow_holds_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
-        fly = await Flight(sim, short_land(tmp_path)).start()
+        fly = await Flight(sim, short_land(tmp_path, "abort")).start()
         await fly.wait_for("-> follow")
         refused = await send_command(fly.port, {"command": "fly to the moon"})
         status = await send_command(fly.port, {"command": "status"})
@@ -256,7 +257,7 @@ async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp
 
 async def _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
-        fly = await Flight(sim, short_land(tmp_path)).start()
+        fly = await Flight(sim, short_land(tmp_path, "ctrl_c")).start()
         await fly.wait_for("-> descend")
         fly.proc.send_signal(signal.SIGINT)
         rc = await fly.finish(timeout_s=30)
@@ -269,8 +270,8 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
 
 
 # faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
-# the faults that clear within 2 s, by family, each family one flight (3 flights at most at once: a
-# flight takes 0.65 of a core, the simulator's and the app's, and these machines have 2)
+# the faults that clear within 2 s, by family: the camera's and the marker's in one flight, the
+# position's, the links', the UGV's and the wind's in another
 CAMERA_AND_MARKER = [
     {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
     {"type": "camera_black", "when": {"below_height_m": 2.2}, "duration_s": 0.4},
@@ -289,10 +290,11 @@ POSITION_LINK_UGV_WIND = [
 ]  # fmt: skip
 
 
-def short_land(tmp_path: Path) -> Path:
+def short_land(tmp_path: Path, name: str) -> Path:
     """missions/land.yaml without its goto: the UAV takes off from the deck (the default world's
-    start) and lands on the UGV, which drives off 3 s after the lift-off (20 s shorter a flight)."""
-    mission = tmp_path / "short_land.yaml"
+    start) and lands on the UGV, which drives off 3 s after the lift-off (20 s shorter a flight).
+    A file per flight: flights run at once."""
+    mission = tmp_path / f"short_land_{name}.yaml"
     text = (MISSIONS / "land.yaml").read_text()
     mission.write_text("".join(line for line in text.splitlines(True) if "{action: goto" not in line))
     return mission
@@ -304,7 +306,7 @@ async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int
     world = tmp_path / f"{name}.yaml"
     world.write_text(yaml.safe_dump({"version": 1, "faults": faults}))
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
-        fly = await Flight(sim, short_land(tmp_path)).start()
+        fly = await Flight(sim, short_land(tmp_path, name)).start()
         rc = await fly.finish(timeout_s=150)
         await asyncio.sleep(APP_GONE_S)
         await sim.stop()

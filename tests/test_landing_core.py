@@ -934,7 +934,7 @@ def test_a_descent_paused_outside_the_cone_does_not_go_down_blind_when_the_tag_g
     # (its velocity-mismatch check off: the rule under test alone)
     loop, after = _paused_low_then_blind(preset("default", blind_velocity_mismatch_m_s=100.0))
     blind = [o for o in after if o.phase is Phase.DESCEND]
-    assert blind and max(o.vel_ned_m_s[2] for o in blind) < 0.2, max(o.vel_ned_m_s[2] for o in blind)
+    assert blind and max(o.vel_ned_m_s[2] for o in blind) <= 0.0, max(o.vel_ned_m_s[2] for o in blind)
     assert not loop.landed and Phase.TOUCHDOWN not in loop.phases()
     assert after[-1].phase is Phase.REACQUIRE, [tr.reason for tr in loop.core.transitions]
 
@@ -1058,7 +1058,7 @@ def test_a_ugv_gps_jump_in_search_is_a_bounded_detour_and_once_tracked_changes_n
 
 def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_if_it_stays_out():
     """A push 0.75 m off the deck at 1.5 m: while the error it sees is out of the cone no command goes
-    down, and the height holds till it is back inside; held out longer than descent_pause_max_s
+    down, and it climbs till it is back inside; held out longer than descent_pause_max_s
     (a wind it cannot beat), the descent is given up upward: it climbs back to the follow altitude
     before it follows again."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
@@ -1093,6 +1093,26 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     assert out.height_m > h_out + 0.5  # out of the cone it climbed, not held its height
     back = held.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
     assert back.height_m > held.core.p.follow_altitude_m - 0.25  # up, then FOLLOW
+
+
+def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():
+    """A 1 m/s wind the PID holds 0.2 m off (P 0.5 m/s at 0.2 m, the I term at its 0.5 m/s limit):
+    the cone holds 0.2 m at 1.33 m, so the UAV climbs out of it there and sinks back in, again and
+    again. Brief returns inside the cone do not restart the clock: it goes around once it has been
+    out (or only just in) for descent_pause_max_s, not at the descend timeout."""
+    loop = Loop(preset("default"), straight(0.4), seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 2.5)
+    t0 = loop.t
+
+    def windy(o):
+        loop.vel[1] += 1.0 * DT / loop.tau_s
+        return o.phase is not Phase.DESCEND
+
+    out = loop.run(40, until=windy)
+    said = [tr.reason for tr in loop.core.transitions]
+    p = loop.core.p
+    assert out.phase is Phase.REACQUIRE and "not back in the descent's cone" in said[-1], said
+    assert out.t_s - t0 < p.descent_pause_max_s + 4.0, out.t_s - t0  # not the 30 s descend timeout
 
 
 def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_holds_the_error():

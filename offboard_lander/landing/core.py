@@ -166,6 +166,7 @@ class LandingCore:
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
         self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
+        self._inside_since: float | None = None  # ... and back inside it since then
         self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
         self._climb_to_m: float | None = None  # ... or climbs to this height above the deck first
         self._mismatch_since: float | None = None  # the track off the UGV's reported velocity since
@@ -203,7 +204,7 @@ class LandingCore:
         self._centered_since = None
         self._contact_since = None
         self._blind_since = None
-        self._pause_h = self._paused_since = None
+        self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
         self._climb_to_m = None
         if new in (Phase.FOLLOW, Phase.ESTIMATE):
@@ -718,10 +719,15 @@ class LandingCore:
             return (vn, ve, 0.0), Request.NONE  # coasting: hold the height, do not descend blind
         self._blind_since = None
         if math.hypot(*err) <= self._allowed_error_m(h):
-            self._pause_h = self._paused_since = None
+            self._pause_h = None
+            if self._paused_since is not None:  # the time out of the cone runs on till it is back in
+                self._inside_since = t if self._inside_since is None else self._inside_since  # for
+                if t - self._inside_since >= p.center_hold_s:  # center_hold_s: riding its edge is out
+                    self._paused_since = self._inside_since = None
             return (vn, ve, self._descent_speed(h)), Request.NONE
-        if self._pause_h is None:  # out of the cone: the descent stops (held on the tag's height: an
-            self._pause_h, self._paused_since = h, t  # EKF's vertical drift, 0.1-0.2 m/s near the ground)
+        self._inside_since = None
+        if self._paused_since is None:
+            self._paused_since = t
         elif t - self._paused_since > p.descent_pause_max_s:
             return self._go_around(  # upward: back to the follow altitude, to centre and come down again
                 t, inputs, est, f"not back in the descent's cone within {p.descent_pause_max_s:.0f} s",
@@ -729,9 +735,14 @@ class LandingCore:
             )  # fmt: skip
         if h is None:
             return (vn, ve, 0.0), Request.NONE
-        # ... and climbs towards the height whose cone holds the error, as fast as it is far below it
+        # out of the cone the descent stops (held on the tag's height: an EKF's vertical drift, 0.1-0.2
+        # m/s near the ground), and climbs towards the height whose cone holds the error, the faster
+        # the further below it; what it climbed it keeps while out (not back down, blind or not)
+        if self._pause_h is None:
+            self._pause_h = h
         up_to = min(self._cone_height_m(math.hypot(*err), h), p.follow_altitude_m)
         if up_to > h:
+            self._pause_h = max(self._pause_h, h)
             return (vn, ve, self._vertical_to(uav, up_to, CONE_CLIMB_MAX_M_S)), Request.NONE
         return (vn, ve, self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S)), Request.NONE
 
@@ -812,8 +823,8 @@ class LandingCore:
         return min(self.p.descent_pause_error_m, self._cone_m(h))
 
     def _cone_height_m(self, error_m: float, h: float) -> float:
-        """The lowest height whose cone holds ``error_m`` (``h`` without a cone; above the cone's top,
-        where descent_pause_error_m bounds it, climbing does not help: the follow altitude)."""
+        """The lowest height whose cone holds ``error_m``: ``h`` without a cone or under its floor; for
+        an error over descent_pause_error_m, which no height's cone holds, the follow altitude."""
         p = self.p
         if p.descent_cone_per_m <= 0 or error_m <= p.descent_cone_floor_m:
             return h

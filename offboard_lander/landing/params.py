@@ -160,11 +160,12 @@ class LandingParams(BaseModel):
     # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints in a
     # fast descent is centred before the last metre; 0: no cone), but never under descent_cone_floor_m.
     # On PX4 SITL the UAV drifts 0.1-0.2 m off during a fast descent (its EKF's velocity error changes):
-    # this cone pauses it at 0.1 m below 0.67 m (PX4 SITL at 0 / 0.4 / 1 m/s, with the I term at 1 m/s:
-    # 7 landings without it 0.04-0.18 m off, 6 with it 0.01-0.09 m). Paused when the tag goes below
-    # blind_height_m it holds instead of descending blind; paused longer than descent_pause_max_s it
-    # goes around. A floor under the 0.1 m the PID holds there stalls; resuming only well inside the
-    # cone (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds)
+    # this cone stops it at 0.1 m below 0.67 m (PX4 SITL at 0 / 0.4 / 1 m/s, with the I term at 1 m/s:
+    # 7 landings without it 0.04-0.18 m off, 6 with it 0.01-0.09 m). Out of the cone it climbs towards
+    # the height whose cone holds the error (core.CONE_CLIMB_MAX_M_S); out when the tag goes below
+    # blind_height_m it does not descend blind; out longer than descent_pause_max_s it goes around.
+    # A floor under the 0.1 m the PID holds there stalls; resuming only well inside the cone
+    # (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds)
     descent_cone_per_m: NonNeg = 0.15
     descent_cone_floor_m: Pos = 0.1
     descent_pause_max_s: Pos = 8.0
