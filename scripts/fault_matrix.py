@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.trial import run_trial
+from sim_autopilot.outcome import unsafe_reasons
 from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,12 +189,22 @@ def one_trial(kind: str, speed: float, seed: int) -> dict:
     return {
         **row,
         "outcome": report["uav"]["outcome"],
+        "unsafe_while_app_flew": _unsafe_while_app_flew(report),
         "why": report["uav"]["unsafe_because"],
         "fired_s": _fired_s(report["faults"][0]) if fault else None,
         "error_m": m["touchdown_error_m"] if m["success"] else math.nan,
         "land_s": m["land_to_touchdown_s"] if m["success"] else math.nan,
         "lander_error": report["lander"]["error"],
     }
+
+
+def _unsafe_while_app_flew(report: dict) -> bool:
+    """Whether anything unsafe happened before the app ended (``lander.ended_s``); after it, PX4,
+    the pilot or a ground station flies the UAV (a takeover ends the app within 0.1 s)."""
+    uav, ended_s = report["uav"], report["lander"].get("ended_s", math.inf)
+    contacts = [t for t in uav["touchdowns"] if t["time_s"] <= ended_s]
+    far_m = uav["max_distance_from_ugv_m"]  # not timed: counted as the app's
+    return bool(unsafe_reasons(contacts, far_m) or [t for t in uav["ugv_strikes_s"] if t <= ended_s])
 
 
 def _fired_s(fault: dict) -> float | None:
@@ -225,6 +236,8 @@ def summarise(results: list[dict]) -> list[dict]:
                 "fault": kind, "speed_m_s": speed, "trials": len(rs),
                 **{o: counts.get(o, 0) for o in OUTCOMES},
                 "crash": counts.get("crash", 0), "fired": sum(r.get("fired_s") is not None for r in rs),
+                "unsafe_after_app": sum(r["outcome"] == "unsafe" and not r.get("unsafe_while_app_flew", True)
+                                        for r in rs),
                 "error_median_m": _median(errors), "error_max_m": max(errors, default=math.nan),
                 "time_lost_s": _median(lost),
                 "clears_in_2_s": FAULTS[kind][1] if kind in FAULTS else True,
@@ -247,10 +260,15 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         lines.append(
             f"| {r['fault']} | {r['speed_m_s']:.1f} | {r['trials']} | {r['fired']} | {r['landed_on_deck']} | "
-            f"{r['landed_on_ground']} | {r['hovering']} | {r['unsafe']} | {r['hung'] + r['crash']} | "
+            f"{r['landed_on_ground']} | {r['hovering']} | {_unsafe(r['unsafe'], r['unsafe_after_app'])} | "
+            f"{r['hung'] + r['crash']} | "
             f"{_error(r)} | {'–' if math.isnan(r['time_lost_s']) else format(r['time_lost_s'], '+.1f')} |"
         )
     return "\n".join(lines)
+
+
+def _unsafe(unsafe: int, after_app: int) -> str:
+    return f"{unsafe} ({after_app} after the app)" if after_app else str(unsafe)
 
 
 def markdown_by_fault(rows: list[dict]) -> str:
@@ -261,13 +279,13 @@ def markdown_by_fault(rows: list[dict]) -> str:
     ]
     for kind in dict.fromkeys(r["fault"] for r in rows):
         rs = [r for r in rows if r["fault"] == kind]
-        n = {k: sum(r[k] for r in rs) for k in ("trials", *OUTCOMES, "crash")}
+        n = {k: sum(r[k] for r in rs) for k in ("trials", *OUTCOMES, "crash", "unsafe_after_app")}
         medians = [r["error_median_m"] for r in rs if not math.isnan(r["error_median_m"])]
         maxima = [r["error_max_m"] for r in rs if not math.isnan(r["error_max_m"])]
         error = f"{statistics.median(medians):.3f} / {max(maxima):.3f}" if medians else "–"
         lines.append(
             f"| {kind} | {n['trials']} | {n['landed_on_deck']} | {n['landed_on_ground']} | {n['hovering']} | "
-            f"{n['unsafe']} | {n['hung'] + n['crash']} | {error} |"
+            f"{_unsafe(n['unsafe'], n['unsafe_after_app'])} | {n['hung'] + n['crash']} | {error} |"
         )
     return "\n".join(lines)
 
@@ -279,7 +297,7 @@ def goals_met(rows: list[dict]) -> list[str]:
     for r in rows:
         name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
         refused = r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0
-        unsafe = 0 if refused else r["unsafe"]
+        unsafe = 0 if refused else r["unsafe"] - r.get("unsafe_after_app", 0)  # the app's own
         if unsafe or r["hung"] or r["crash"]:
             missed.append(f"{name}: {unsafe} unsafe, {r['hung']} hung, {r['crash']} crashed")
         if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:

@@ -587,13 +587,19 @@ def test_the_fault_matrix_readme_table_adds_up_a_faults_speeds_and_a_false_marke
     results = [
         {**trial, "fault": "gust", "speed_m_s": 0.0, "outcome": "landed_on_deck", "error_m": 0.02},
         {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "landed_on_deck", "error_m": 0.05},
-        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "unsafe"},
+        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "unsafe", "unsafe_while_app_flew": True},
+        {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "unsafe", "unsafe_while_app_flew": False},
         {**trial, "fault": "gust", "speed_m_s": 1.0, "outcome": "hung"},
     ]
-    (line,) = [
-        row for row in fm.markdown_by_fault(fm.summarise(results)).splitlines() if row.startswith("| gust")
+    rows = fm.summarise(results)
+    (line,) = [row for row in fm.markdown_by_fault(rows).splitlines() if row.startswith("| gust")]
+    assert line == "| gust | 5 | 2 | 0 | 0 | 2 (1 after the app) | 1 | 0.035 / 0.050 |", (
+        line
+    )  # median of medians
+    fast = next(r for r in rows if r["speed_m_s"] == 1.0)  # only the unsafe while the app flew misses
+    assert fm.goals_met([{**fast, "hung": 0, "clears_in_2_s": False}]) == [
+        "gust at 1.0 m/s: 1 unsafe, 0 hung, 0 crashed"
     ]
-    assert line == "| gust | 4 | 2 | 0 | 0 | 1 | 1 | 0.035 / 0.050 |", line  # median of the speeds' medians
     unseen = {"type": "false_marker", "fired_s": 0.0, "first_in_view_s": None}
     assert fm._fired_s(unseen) is None and fm._fired_s({**unseen, "first_in_view_s": 12.5}) == 12.5
     assert fm._fired_s({"type": "gust", "fired_s": 3.0}) == 3.0
