@@ -88,7 +88,8 @@ async def fly(*args: str, timeout_s: float) -> tuple[int, str]:
 async def test_lands_on_the_ugv_at_0_4_m_s_through_cv2_videocapture(tmp_path):
     text = MISSION.read_text()
     assert "latency_s: 0.03}" in text
-    mission = tmp_path / "land.yaml"
+    mission = tmp_path / "land.yaml"  # without its goto: from the deck (the world's start), 20 s shorter
+    text = "".join(line for line in text.splitlines(True) if "{action: goto" not in line)
     mission.write_text(text.replace("latency_s: 0.03}", f"latency_s: {stream_latency_s(WORLD):.4f}}}"))
     async with SimProcess(free_udp_port(), free_udp_port(), world=WORLD) as sim:
         async with RawMjpegRelay(sim.camera_url) as relay:
