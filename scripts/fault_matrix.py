@@ -199,11 +199,15 @@ def one_trial(kind: str, speed: float, seed: int) -> dict:
 
 
 def _unsafe_while_app_flew(report: dict) -> bool:
-    """Whether anything unsafe happened before the app ended (``lander.ended_s``); after it, PX4,
-    the pilot or a ground station flies the UAV (a takeover ends the app within 0.1 s)."""
-    uav, ended_s = report["uav"], report["lander"].get("ended_s", math.inf)
-    contacts = [t for t in uav["touchdowns"] if t["time_s"] <= ended_s]
-    far_m = uav["max_distance_from_ugv_m"]  # not timed: counted as the app's
+    """Whether anything unsafe happened before the app ended (``lander.ended_s``): informative only
+    (the goals count every unsafe trial: what PX4 does after, the app set up). A hung run, a UAV
+    left in OFFBOARD and a distance not timed count as the app's."""
+    uav, lander = report["uav"], report["lander"]
+    ended_s = lander.get("ended_s", math.inf)
+    if lander.get("hung") or any(w.startswith("left in the air in OFFBOARD") for w in uav["unsafe_because"]):
+        return True
+    contacts = [t for t in (*uav["touchdowns"], *uav["bounce_contacts"]) if t["time_s"] <= ended_s]
+    far_m = uav["max_distance_from_ugv_m"]
     return bool(unsafe_reasons(contacts, far_m) or [t for t in uav["ugv_strikes_s"] if t <= ended_s])
 
 
@@ -297,7 +301,7 @@ def goals_met(rows: list[dict]) -> list[str]:
     for r in rows:
         name = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
         refused = r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0
-        unsafe = 0 if refused else r["unsafe"] - r.get("unsafe_after_app", 0)  # the app's own
+        unsafe = 0 if refused else r["unsafe"]
         if unsafe or r["hung"] or r["crash"]:
             missed.append(f"{name}: {unsafe} unsafe, {r['hung']} hung, {r['crash']} crashed")
         if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:

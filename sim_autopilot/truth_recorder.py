@@ -181,6 +181,7 @@ class TruthRecorder:
                 "trajectory": self.uav.as_dict(),
                 "liftoffs_s": self.liftoffs_s,
                 "touchdowns": [asdict(t) for t in self.touchdowns],
+                "bounce_contacts": [asdict(t) for t in self.bounce_contacts],  # each bounce's own contact
                 "final_armed": w.uav.armed,
                 "final_mode": str(w.uav.nav_mode),
                 "last_setpoint_s": None if w.external_uav is not None else w.uav.last_setpoint_s,

@@ -581,6 +581,30 @@ def test_the_fault_matrix_goals_miss_any_unsafe_hung_or_crashed_trial_and_a_deck
     assert not fm.goals_met([row("ugv_turn", 0.4, on_deck=10)])  # no deck goal for a turn
 
 
+def _report(outcome="unsafe", why=(), touchdowns=(), bounces=(), strikes=(), ended_s=40.0, hung=False):
+    uav = {
+        "outcome": outcome, "unsafe_because": list(why), "touchdowns": list(touchdowns),
+        "bounce_contacts": list(bounces), "ugv_strikes_s": list(strikes), "max_distance_from_ugv_m": 5.0,
+    }  # fmt: skip
+    return {"uav": uav, "lander": {"ended_s": ended_s, "hung": hung}}
+
+
+@pytest.mark.parametrize(
+    ("report", "while_app"),
+    [
+        (_report(touchdowns=[td(time_s=41.0, rel_speed_m_s=1.3)]), False),  # a hard touch after the app
+        (_report(touchdowns=[td(time_s=40.0, rel_speed_m_s=1.3)]), True),  # at its very end: the app's
+        (_report(touchdowns=[td(time_s=30.0)], bounces=[td(time_s=30.3, tilt_deg=40.0)]), True),  # a bounce
+        (_report(strikes=[39.0]), True),
+        (_report(strikes=[42.0]), False),
+        (_report(hung=True, touchdowns=[td(time_s=99.0, rel_speed_m_s=1.3)]), True),  # hung: the app's
+        (_report(why=["left in the air in OFFBOARD: no one flies it"]), True),
+    ],
+)
+def test_the_fault_matrix_tells_an_unsafe_end_after_the_app_from_one_while_it_flew(report, while_app):
+    assert _fault_matrix()._unsafe_while_app_flew(report) is while_app
+
+
 def test_the_fault_matrix_readme_table_adds_up_a_faults_speeds_and_a_false_marker_fires_when_in_view():
     fm = _fault_matrix()
     trial = {"seed": 1, "error_m": math.nan, "land_s": math.nan, "fired_s": 1.0}
@@ -596,9 +620,9 @@ def test_the_fault_matrix_readme_table_adds_up_a_faults_speeds_and_a_false_marke
     assert line == "| gust | 5 | 2 | 0 | 0 | 2 (1 after the app) | 1 | 0.035 / 0.050 |", (
         line
     )  # median of medians
-    fast = next(r for r in rows if r["speed_m_s"] == 1.0)  # only the unsafe while the app flew misses
+    fast = next(r for r in rows if r["speed_m_s"] == 1.0)  # every unsafe trial misses, after the app too
     assert fm.goals_met([{**fast, "hung": 0, "clears_in_2_s": False}]) == [
-        "gust at 1.0 m/s: 1 unsafe, 0 hung, 0 crashed"
+        "gust at 1.0 m/s: 2 unsafe, 0 hung, 0 crashed"
     ]
     unseen = {"type": "false_marker", "fired_s": 0.0, "first_in_view_s": None}
     assert fm._fired_s(unseen) is None and fm._fired_s({**unseen, "first_in_view_s": 12.5}) == 12.5

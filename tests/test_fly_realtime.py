@@ -137,19 +137,19 @@ class Flight:
 # -- landing on the moving UGV -----------------------------------------------------------------------
 @pytest.mark.install
 @pytest.mark.timeout(600)  # the wheel's build and install (a session fixture) count here when it runs first
-async def test_lands_on_the_moving_ugv_at_0_0_4_and_1_m_s_the_0_4_from_the_installed_wheel(
+async def test_lands_on_the_moving_ugv_at_0_4_m_s_from_the_installed_wheel_and_at_1_m_s(
     tmp_path, installed_wheel
 ):
     """The paper's 0.4 m/s as a user runs it: `offboard-lander demo` installed from the wheel, from
-    an empty folder, the world by its shipped name."""
+    an empty folder, the world by its shipped name; and 1 m/s beside it. (A still deck over MAVLink:
+    tests/test_px4_external.py, on real PX4; two flights at a time, as below.)"""
     empty = tmp_path / "empty"
     empty.mkdir()
     runs = await asyncio.gather(
-        demo(tmp_path, "v0.0", "--world", str(WORLDS / "ugv_0_0.yaml")),
         demo(tmp_path, "v0.4", "--world", "ugv_0_4", installed=installed_wheel, cwd=empty),
         demo(tmp_path, "v1.0", "--world", str(WORLDS / "ugv_1_0.yaml")),
     )
-    speeds = ("0.0", "0.4", "1.0")
+    speeds = ("0.4", "1.0")
     for speed, (rc, outcome, report) in zip(speeds, runs, strict=True):
         last = report["uav"]["touchdowns"][-1]  # the truth
         assert rc == 0 and outcome["mission"] == "completed", (speed, outcome)
@@ -271,7 +271,7 @@ async def _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
 
 # faults over MAVLink: a world's `faults:`, outcomes from the simulator's truth
 # the faults that clear within 2 s, by family: the camera's and the marker's in one flight, the
-# position's, the links', the UGV's and the wind's in another
+# position's, the links', the UGV's (a turn, then a brake) and the wind's in another
 CAMERA_AND_MARKER = [
     {"type": "camera_freeze", "when": {"below_height_m": 3.0}, "duration_s": 0.6},
     {"type": "camera_black", "when": {"below_height_m": 2.2}, "duration_s": 0.4},
@@ -287,6 +287,7 @@ POSITION_LINK_UGV_WIND = [
     {"type": "link_loss", "target": "ugv", "when": {"below_height_m": 3.0}, "duration_s": 1.5},
     {"type": "ugv_turn", "when": {"below_height_m": 2.5}, "rate_deg_s": 8.0, "duration_s": 2.0},
     {"type": "gust", "when": {"below_height_m": 2.0}, "north_m_s": 1.5, "duration_s": 1.0},
+    {"type": "ugv_brake", "when": {"below_height_m": 1.2}, "decel_m_s2": 2.0},
 ]  # fmt: skip
 
 
@@ -361,14 +362,6 @@ async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(t
         assert report["uav"]["outcome"] in ("landed_on_ground", "landed_on_deck"), report["uav"]
 
 
-async def _a_ugv_braking_under_the_descent_is_landed_on_or_climbed_away_from(tmp_path):
-    fault = {"type": "ugv_brake", "when": {"below_height_m": 1.5}, "decel_m_s2": 2.0}
-    rc, out, report = await _fly_world(tmp_path, "brake", [fault])
-    assert report["faults"][0]["fired_s"] is not None, out[-2000:]
-    assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), (report["uav"], out[-2000:])
-    assert rc == 0 or "aborted" in out, out[-2000:]  # on the deck, or a go-around used up: a hover
-
-
 async def _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
     fault = {"type": "pilot_takeover", "when": {"below_height_m": 2.0}, "mode": "AUTO.LOITER"}
     rc, out, report = await _fly_world(tmp_path, "pilot", [fault])
@@ -395,26 +388,23 @@ async def test_the_camera_marker_position_link_ugv_and_wind_faults_end_on_the_de
     )
 
 
-async def test_a_link_lost_both_ways_and_a_braking_ugv_end_safely(tmp_path):
+async def test_a_link_lost_both_ways_and_a_battery_failsafe_end_safely(tmp_path):
     await both(
         _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path),
-        _a_ugv_braking_under_the_descent_is_landed_on_or_climbed_away_from(tmp_path),
-    )
-
-
-async def test_px4s_battery_failsafe_and_a_pilots_hold_win_and_the_app_stops(tmp_path):
-    await both(
         _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
-        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path),
     )
 
 
-async def test_an_abort_and_ctrl_c_each_land_and_a_telemetry_loss_lands_aside(tmp_path):
-    """An abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands (both
-    end early); telemetry lost low over the deck fails the action, and the UAV moves
-    aside of the UGV and lands."""
+async def test_a_pilots_hold_wins_and_a_telemetry_loss_lands_aside(tmp_path):
+    await both(
+        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path),
+        _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path),
+    )
+
+
+async def test_an_abort_and_ctrl_c_each_land(tmp_path):
+    """An abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands."""
     await both(
         _online_abort_during_follow_holds_and_lands(tmp_path),
         _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path),
     )
-    await _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path)

@@ -1113,6 +1113,10 @@ def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():
     p = loop.core.p
     assert out.phase is Phase.REACQUIRE and "not back in the descent's cone" in said[-1], said
     assert out.t_s - t0 < p.descent_pause_max_s + 4.0, out.t_s - t0  # not the 30 s descend timeout
+    descend = [o for o in loop.log if o.t_s >= t0 and o.phase is Phase.DESCEND]
+    first_out = next(i for i, o in enumerate(descend) if o.vel_ned_m_s[2] < 0.0)
+    downs = sum(o.vel_ned_m_s[2] > 0.1 for o in descend[first_out:])
+    assert downs > 10, downs  # it rode the edge: back inside (down again) after it first left the cone
 
 
 def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_holds_the_error():

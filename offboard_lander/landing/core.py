@@ -700,14 +700,16 @@ class LandingCore:
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
                 return self._go_around(t, inputs, est, f"at {h:.2f} m {why}", settle=True)
         if not self._fresh(t):
+            self._inside_since = None  # unseen is not back inside the cone
             if h is not None and h < p.blind_height_m:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
                     return self._go_around(
                         t, inputs, est, f"blind for {p.blind_max_s} s below {p.blind_height_m} m"
                     )
-                if self._pause_h is not None:  # paused outside the cone when the tag went: not down blind
-                    return (vn, ve, self._vertical_to(uav, self._pause_h, PAUSE_HOLD_MAX_M_S)), Request.NONE
+                if self._paused_since is not None:  # out of the cone (or just back) when the tag went:
+                    hold_h = self._pause_h if self._pause_h is not None else h  # not down blind
+                    return (vn, ve, self._vertical_to(uav, hold_h, PAUSE_HOLD_MAX_M_S)), Request.NONE
                 return (
                     vn,
                     ve,
