@@ -354,7 +354,9 @@ async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(t
     rc, out, report = await _fly_world(tmp_path, "both_ways", [fault])
     assert "uav climb" in out and "off the deck" in out, out[-2000:]
     if rc == EXIT_TAKEN_OVER:
-        assert "a PX4 failsafe flies it" in out, out[-2000:]
+        # PX4's Hold is seen as a takeover; whether as its failsafe's too depends on which of its
+        # messages gets through first once the link is back (STATUSTEXT, CURRENT_MODE): either way
+        assert "uav taken over: it went from OFFBOARD to HOLD" in out, out[-2000:]
         assert report["uav"]["outcome"] in ("landed_on_deck", "hovering"), report["uav"]
         assert report["links"]["uav"]["counters"].get(LAND, 0) == 0  # no Land over PX4's failsafe
     else:
