@@ -226,7 +226,7 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
 
 
 # -- failures in flight ---------------------------------------------------------------------------------
-# each scenario asserts its own behaviour; they fly two at a time (`both`, below)
+# each scenario asserts its own behaviour; they fly two at a time (PAIRS, below)
 async def _online_abort_during_follow_holds_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         fly = await Flight(sim, short_land(tmp_path, "abort")).start()
@@ -376,37 +376,30 @@ async def _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
 
 # two flights at a time: a flight takes 0.65 of a core (the simulator's and the app's), these
 # machines have 2, and a starved simulator's camera falls behind (a lost tag, a failed landing)
-async def both(*flights) -> None:
-    """Two flights at once; a failing one cancels the other."""
+PAIRS = {
+    "camera_marker_and_position_link_ugv_wind_faults_end_on_the_deck": (
+        _a_camera_and_a_false_marker_still_end_on_the_deck,
+        _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck,
+    ),
+    "a_link_lost_both_ways_and_a_battery_failsafe_end_safely": (
+        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone,
+        _a_critical_battery_hands_the_uav_to_px4s_failsafe,
+    ),
+    "a_pilots_hold_wins_and_a_telemetry_loss_lands_aside": (
+        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent,
+        _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside,
+    ),
+    # an abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands
+    "an_abort_and_ctrl_c_each_land": (
+        _online_abort_during_follow_holds_and_lands,
+        _ctrl_c_during_descent_stops_offboard_and_lands,
+    ),
+}
+
+
+@pytest.mark.parametrize("flights", PAIRS.values(), ids=PAIRS.keys())
+async def test_two_fault_flights_at_a_time_end_safely(tmp_path, flights):
+    """A failing flight cancels the other."""
     async with asyncio.TaskGroup() as tg:
         for flight in flights:
-            tg.create_task(flight)
-
-
-async def test_the_camera_marker_position_link_ugv_and_wind_faults_end_on_the_deck(tmp_path):
-    await both(
-        _a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path),
-        _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path),
-    )
-
-
-async def test_a_link_lost_both_ways_and_a_battery_failsafe_end_safely(tmp_path):
-    await both(
-        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path),
-        _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path),
-    )
-
-
-async def test_a_pilots_hold_wins_and_a_telemetry_loss_lands_aside(tmp_path):
-    await both(
-        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path),
-        _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path),
-    )
-
-
-async def test_an_abort_and_ctrl_c_each_land(tmp_path):
-    """An abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands."""
-    await both(
-        _online_abort_during_follow_holds_and_lands(tmp_path),
-        _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path),
-    )
+            tg.create_task(flight(tmp_path))
