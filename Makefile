@@ -16,11 +16,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/offboard-lander demo
 
-## test: lint, then the whole test suite (exit code 5, "no tests collected", fails too)
+## test: lint, then the whole test suite (pytest-xdist): the lockstep and unit tests on two workers,
+## then the real-time ones on three, as many at once as the machine keeps up with
+## (tests/machine_share.py). Exit code 5, "no tests collected", fails too.
+PYTEST := $(BIN)/python -m pytest -q
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q; rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; exit $$rc
+	$(PYTEST) -n 2 -m "not realtime and not install"; rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc; \
+	  $(PYTEST) -n 3 --dist worksteal -m "realtime or install"; rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "pytest collected no real-time tests: failing"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

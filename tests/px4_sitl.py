@@ -11,11 +11,13 @@ import asyncio
 import contextlib
 import os
 import re
+import tempfile
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from machine_share import exclusive
 
 SCRIPT = Path(os.environ.get("PX4_SITL", ""))
 
@@ -50,7 +52,9 @@ def require_px4() -> None:
         pytest.skip(f"{why} (PX4_SITL: the px4-sitl launcher)")
 
 
-_STARTING: dict[asyncio.AbstractEventLoop, asyncio.Lock] = {}  # one per loop (pytest-asyncio's)
+# one start at a time on this machine (every test, every pytest worker): PX4's ports are the
+# machine's, and two starts at once would pick the same free instance
+STARTING = Path(tempfile.gettempdir()) / "offboard-lander-px4-sitl-start.lock"
 
 
 async def _start(*args: str) -> tuple[int, str, str]:
@@ -65,8 +69,7 @@ async def _start(*args: str) -> tuple[int, str, str]:
 async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
     """A PX4 on the first free instance from ``first_instance`` (its system id: instance + 1)."""
     require_px4()
-    lock = _STARTING.setdefault(asyncio.get_running_loop(), asyncio.Lock())
-    async with lock:  # one at a time: concurrent starts would pick the same free instance
+    async with exclusive(STARTING):
         rc, out, err = 1, "", f"no free instance from {first_instance} to 30"
         if first_instance == 1:
             rc, out, err = await _start()

@@ -1,7 +1,8 @@
 """`offboard-lander fly` and `demo` over real MAVLink against `offboard-lander sim`, in real time.
 
 Each scenario runs the CLI in its own process against its own simulator on free ports; outcomes
-come from the simulator's ground-truth report. Scenarios that do not interfere run at once.
+come from the simulator's ground-truth report. One flight per test: the Makefile runs two tests at
+a time, and a test that starts several CLIs at once runs alone (tests/machine_share.py).
 """
 
 from __future__ import annotations
@@ -135,40 +136,43 @@ class Flight:
 
 
 # -- landing on the moving UGV -----------------------------------------------------------------------
+def _landed_on_the_deck(speed: str, rc: int, outcome: dict, report: dict) -> None:
+    last = report["uav"]["touchdowns"][-1]  # the truth
+    assert rc == 0 and outcome["mission"] == "completed", (speed, outcome)
+    assert last["on_ugv_deck"] and last["marker_distance_m"] <= 0.15, (speed, last)
+    assert report["uav"]["final_armed"] is False
+
+
 @pytest.mark.install
 @pytest.mark.timeout(600)  # the wheel's build and install (a session fixture) count here when it runs first
-async def test_lands_on_the_moving_ugv_at_0_4_m_s_from_the_installed_wheel_and_at_1_m_s(
-    tmp_path, installed_wheel
-):
+async def test_lands_on_the_moving_ugv_at_0_4_m_s_from_the_installed_wheel(tmp_path, installed_wheel):
     """The paper's 0.4 m/s as a user runs it: `offboard-lander demo` installed from the wheel, from
-    an empty folder, the world by its shipped name; and 1 m/s beside it. (A still deck over MAVLink:
-    tests/test_px4_external.py, on real PX4; two flights at a time, as below.)"""
+    an empty folder, the world by its shipped name. (A still deck over MAVLink:
+    tests/test_px4_external.py, on real PX4.)"""
     empty = tmp_path / "empty"
     empty.mkdir()
-    runs = await asyncio.gather(
-        demo(tmp_path, "v0.4", "--world", "ugv_0_4", installed=installed_wheel, cwd=empty),
-        demo(tmp_path, "v1.0", "--world", str(WORLDS / "ugv_1_0.yaml")),
-    )
-    speeds = ("0.4", "1.0")
-    for speed, (rc, outcome, report) in zip(speeds, runs, strict=True):
-        last = report["uav"]["touchdowns"][-1]  # the truth
-        assert rc == 0 and outcome["mission"] == "completed", (speed, outcome)
-        assert last["on_ugv_deck"] and last["marker_distance_m"] <= 0.15, (speed, last)
-        assert report["uav"]["final_armed"] is False
+    _landed_on_the_deck("0.4", *await demo(tmp_path, "v0.4", "--world", "ugv_0_4", installed=installed_wheel,
+                                           cwd=empty))  # fmt: skip
     assert list(empty.iterdir()) == []
 
 
+async def test_lands_on_the_moving_ugv_at_1_m_s(tmp_path):
+    _landed_on_the_deck("1.0", *await demo(tmp_path, "v1.0", "--world", str(WORLDS / "ugv_1_0.yaml")))
+
+
 # -- the other missions ------------------------------------------------------------------------------
-async def test_takeoff_land_completes_and_the_ugv_mission_drives_the_ugv(tmp_path):
-    (rc1, plain, rep1), (rc2, driven, rep2) = await asyncio.gather(
-        demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml")),
-        demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
-             "--world", str(WORLDS / "ugv_driven.yaml")),
-    )  # fmt: skip
-    assert rc1 == 0 and plain["mission"] == "completed", plain
-    assert rep1["uav"]["trajectory"]["max_height_m"] > 6.0 and rep1["uav"]["final_armed"] is False
-    assert rc2 == 0 and driven["mission"] == "completed" and driven["landed on the UGV's deck"], driven
-    assert rep2["ugv"]["distance_driven_m"] > 5.0  # the world's UGV has no script: the mission drove it
+@pytest.mark.slots(1)  # no camera
+async def test_takeoff_land_completes(tmp_path):
+    rc, plain, report = await demo(tmp_path, "plain", "--mission", str(MISSIONS / "takeoff_land.yaml"))
+    assert rc == 0 and plain["mission"] == "completed", plain
+    assert report["uav"]["trajectory"]["max_height_m"] > 6.0 and report["uav"]["final_armed"] is False
+
+
+async def test_the_ugv_mission_drives_the_ugv_and_the_uav_lands_on_it(tmp_path):
+    rc, driven, report = await demo(tmp_path, "driven", "--mission", str(MISSIONS / "drive_and_land.yaml"),
+                                    "--world", str(WORLDS / "ugv_driven.yaml"))  # fmt: skip
+    assert rc == 0 and driven["mission"] == "completed" and driven["landed on the UGV's deck"], driven
+    assert report["ugv"]["distance_driven_m"] > 5.0  # the world's UGV has no script: the mission drove it
 
 
 # -- bad input: nothing connects, nothing arms ---------------------------------------------------------
@@ -190,6 +194,7 @@ BAD_MISSIONS = {
 }
 
 
+@pytest.mark.slots(5)  # alone: a dozen CLIs start at once
 async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         runs = []
@@ -226,8 +231,7 @@ async def test_bad_missions_and_urls_stop_before_anything_connects_or_arms(tmp_p
 
 
 # -- failures in flight ---------------------------------------------------------------------------------
-# each scenario asserts its own behaviour; they fly two at a time (PAIRS, below)
-async def _online_abort_during_follow_holds_and_lands(tmp_path):
+async def test_online_abort_during_follow_holds_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         fly = await Flight(sim, short_land(tmp_path, "abort")).start()
         await fly.wait_for("-> follow")
@@ -245,7 +249,7 @@ async def _online_abort_during_follow_holds_and_lands(tmp_path):
     assert "-> descend" not in fly.output  # it did not go on landing on the UGV
 
 
-async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path):
+async def test_telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp_path):
     fault = {"type": "link_loss", "target": "uav", "when": {"below_height_m": 1.5}, "duration_s": 1.5}
     rc, output, report = await _fly_world(tmp_path, "loss", [fault])
     assert rc == EXIT_FAILED and "telemetry stale" in output, output
@@ -255,7 +259,7 @@ async def _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside(tmp
     assert report["uav"]["outcome"] == "landed_on_ground", report["uav"]  # clear of the UGV, never beside it
 
 
-async def _ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
+async def test_ctrl_c_during_descent_stops_offboard_and_lands(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         fly = await Flight(sim, short_land(tmp_path, "ctrl_c")).start()
         await fly.wait_for("-> descend")
@@ -314,7 +318,7 @@ async def _fly_world(tmp_path: Path, name: str, faults: list[dict]) -> tuple[int
     return rc, fly.output, sim.report
 
 
-async def _a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path):
+async def test_a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path):
     """The camera frozen, black, the marker half covered, the stream dropped, one after the other in
     the descent, and a marker with the tag's id beside the UGV's way, in view (the truth's count)."""
     rc, out, report = await _fly_world(tmp_path, "camera", CAMERA_AND_MARKER)
@@ -324,7 +328,7 @@ async def _a_camera_and_a_false_marker_still_end_on_the_deck(tmp_path):
     assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
 
 
-async def _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path):
+async def test_gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path):
     """With 10 % of the UAV's packets lost, the heartbeat that shows PX4's disarm after the landing
     may be lost too: PX4's own mode change on disarm is no takeover (vehicle/authority.py)."""
     rc, out, report = await _fly_world(tmp_path, "position", POSITION_LINK_UGV_WIND)
@@ -333,7 +337,7 @@ async def _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck(tmp_path):
     assert report["uav"]["touchdowns"][-1]["marker_distance_m"] < 0.15
 
 
-async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
+async def test_a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
     """PX4's battery failsafe: Hold for COM_FAIL_ACT_T, then Return; the app stops at the Hold."""
     rc, out, report = await _fly_world(
         tmp_path, "battery", [{"type": "battery_critical", "when": {"below_height_m": 3.0}}]
@@ -342,7 +346,7 @@ async def _a_critical_battery_hands_the_uav_to_px4s_failsafe(tmp_path):
     assert report["uav"]["outcome"] in ("hovering", "landed_on_ground"), report["uav"]
 
 
-async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path):
+async def test_a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(tmp_path):
     """Nothing arrives either way for 2 s at 0.3 m. The emergency's first setpoint climbs off the deck
     with its velocity; PX4's offboard-loss failsafe flies Hold (COM_OBL_RC_ACT 5, set by --set-params)
     till setpoints arrive again. When the link is back, either the app sees that failsafe first
@@ -364,7 +368,7 @@ async def _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone(t
         assert report["uav"]["outcome"] in ("landed_on_ground", "landed_on_deck"), report["uav"]
 
 
-async def _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
+async def test_a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
     fault = {"type": "pilot_takeover", "when": {"below_height_m": 2.0}, "mode": "AUTO.LOITER"}
     rc, out, report = await _fly_world(tmp_path, "pilot", [fault])
     fired_s, link = report["faults"][0]["fired_s"], report["links"]["uav"]
@@ -372,34 +376,3 @@ async def _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent(tmp_path):
     assert fired_s is not None and link["last_setpoint_s"] < fired_s + 0.1  # the stream stopped with it
     assert [c for c in link["commands"] if c[0] > fired_s] == [], link["commands"]  # nothing sent after
     assert report["uav"]["final_mode"] == "AUTO.LOITER" and report["uav"]["outcome"] == "hovering"
-
-
-# two flights at a time: a flight takes 0.65 of a core (the simulator's and the app's), these
-# machines have 2, and a starved simulator's camera falls behind (a lost tag, a failed landing)
-PAIRS = {
-    "camera_marker_and_position_link_ugv_wind_faults_end_on_the_deck": (
-        _a_camera_and_a_false_marker_still_end_on_the_deck,
-        _gps_ekf_links_ugv_and_wind_faults_still_end_on_the_deck,
-    ),
-    "a_link_lost_both_ways_and_a_battery_failsafe_end_safely": (
-        _a_link_lost_both_ways_just_over_the_deck_leaves_px4s_failsafe_alone,
-        _a_critical_battery_hands_the_uav_to_px4s_failsafe,
-    ),
-    "a_pilots_hold_wins_and_a_telemetry_loss_lands_aside": (
-        _a_pilots_hold_in_the_descent_wins_and_nothing_more_is_sent,
-        _telemetry_loss_low_over_the_deck_fails_the_action_and_lands_aside,
-    ),
-    # an abort during FOLLOW holds and lands; Ctrl-C in the descent stops offboard and lands
-    "an_abort_and_ctrl_c_each_land": (
-        _online_abort_during_follow_holds_and_lands,
-        _ctrl_c_during_descent_stops_offboard_and_lands,
-    ),
-}
-
-
-@pytest.mark.parametrize("flights", PAIRS.values(), ids=PAIRS.keys())
-async def test_two_fault_flights_at_a_time_end_safely(tmp_path, flights):
-    """A failing flight cancels the other."""
-    async with asyncio.TaskGroup() as tg:
-        for flight in flights:
-            tg.create_task(flight(tmp_path))

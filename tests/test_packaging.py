@@ -75,6 +75,7 @@ def test_every_command_has_a_one_line_purpose_and_examples():
 
 
 @pytest.mark.install
+@pytest.mark.slots(4)  # a lockstep trial: a core
 def test_the_wheel_installs_without_warnings_and_runs_from_an_empty_folder(
     installed_wheel: Installed, tmp_path
 ):

@@ -128,6 +128,7 @@ def _fast_mission(tmp_path: Path, connection: str, system_id: int = 1) -> Path:
 
 
 @pytest.mark.realtime
+@pytest.mark.slots(1)  # no camera
 async def test_fly_does_not_arm_on_a_blocking_parameter_and_set_params_fixes_it(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         mission = _fast_mission(tmp_path, sim.uav_url)
@@ -146,6 +147,7 @@ async def test_fly_does_not_arm_on_a_blocking_parameter_and_set_params_fixes_it(
 
 
 @pytest.mark.realtime
+@pytest.mark.slots(1)  # no camera
 async def test_preflight_reads_and_sets_real_px4_parameters(tmp_path):
     async with px4_sitl(first_instance=3) as px4:
         url = f"udpin://0.0.0.0:{px4.url.rsplit(':', 1)[1]}"

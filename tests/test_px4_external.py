@@ -78,16 +78,7 @@ async def _lands_on_the_moving_pad(tmp_path: Path, speed_m_s: float) -> None:
     assert report["ugv"]["distance_driven_m"] >= speed_m_s * 20, report["ugv"]  # on a moving pad
 
 
-@pytest.mark.timeout(900)  # three pads, two at a time; each flight bounded, a failsafe flown once more
-async def test_px4_sitl_lands_on_the_pad_at_0_0_4_and_1_m_s(tmp_path):
-    """Two PX4 SITL instances at once (each with its own simulator and fly; about 1.2 of the two
-    cores), the third pad when one is done. A failing one cancels the others."""
-    slots = asyncio.Semaphore(2)
-
-    async def one(speed_m_s: float) -> None:
-        async with slots:
-            await _lands_on_the_moving_pad(tmp_path, speed_m_s)
-
-    async with asyncio.TaskGroup() as tg:
-        for speed_m_s in (0.0, 1.0, 0.4):
-            tg.create_task(one(speed_m_s))
+@pytest.mark.timeout(600)  # a flight bounded at 240 s, flown once more if PX4 failed safe by itself
+@pytest.mark.parametrize("speed_m_s", [0.0, 0.4, 1.0])
+async def test_px4_sitl_lands_on_the_pad(tmp_path, speed_m_s):
+    await _lands_on_the_moving_pad(tmp_path, speed_m_s)

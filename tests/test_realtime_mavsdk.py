@@ -10,7 +10,7 @@ from offboard_lander.clock import LoopClock
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.mavsdk_vehicle import connect_vehicles
 
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.slots(1)]  # no camera (tests/machine_share.py)
 
 
 async def test_mavsdk_discovers_both_systems_flies_offboard_legs_lands_and_disarms():

@@ -14,7 +14,7 @@ from sim_helpers import run_cli
 
 from offboard_lander.sim_process import SimProcess, free_udp_port
 
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.slots(1)]  # no camera (tests/machine_share.py)
 
 HOLD, OFFBOARD, POSCTL, TAKEOFF = 50593792, 393216, 196608, 33816576
 NAN = math.nan
@@ -121,6 +121,7 @@ async def test_ugv_is_a_rover_driven_by_offboard_velocity_setpoints(tmp_path):
         assert math.hypot(stopped.vx, stopped.vy) < 0.05
 
 
+@pytest.mark.slots(4)  # the flood keeps a core busy
 async def test_garbage_floods_do_not_stop_heartbeats_or_a_following_flight():
     rng = random.Random(1)
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:

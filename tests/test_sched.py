@@ -78,6 +78,7 @@ def test_native_threads_are_the_ones_python_did_not_start():
 
 
 @pytest.mark.realtime
+@pytest.mark.slots(1)  # no camera
 async def test_mavsdk_threads_that_send_the_setpoints_run_real_time_unless_told_not_to(permitted):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         for wanted in (True, False):

@@ -20,7 +20,7 @@ from test_fly_realtime import MISSIONS, Flight
 from offboard_lander.cli import EXIT_TAKEN_OVER
 from offboard_lander.sim_process import SimProcess, free_udp_port
 
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.slots(1)]  # no camera (tests/machine_share.py)
 
 GCS_SYSID = 255  # MavClient's
 PX4_AUTO, PX4_LOITER = 4, 3  # custom main mode AUTO, sub mode LOITER (Hold)
@@ -70,7 +70,7 @@ async def test_a_gcs_hold_on_the_simulator_ends_the_run_and_nothing_more_is_sent
     assert sim.report["uav"]["final_mode"] == "AUTO.LOITER" and sim.report["uav"]["final_armed"]
 
 
-async def _a_gcs_hold_on_px4_sitl_ends_the_run_and_px4_keeps_the_pilots_mode(tmp_path: Path):
+async def test_on_px4_sitl_a_gcs_hold_ends_the_run_and_px4_keeps_the_pilots_mode(tmp_path: Path):
     async with px4_sitl() as px4:
         mission = tmp_path / "takeoff_land.yaml"  # PX4 instance N is system N+1
         text = (MISSIONS / "takeoff_land.yaml").read_text()
@@ -96,7 +96,7 @@ async def _a_gcs_hold_on_px4_sitl_ends_the_run_and_px4_keeps_the_pilots_mode(tmp
     assert states and all(s == mavlink.MAV_LANDED_STATE_IN_AIR for s in states), states
 
 
-async def _takeoff_land_on_px4_sitl_completes_without_a_false_takeover(tmp_path: Path):
+async def test_on_px4_sitl_takeoff_land_completes_without_a_false_takeover(tmp_path: Path):
     """PX4 switches modes by itself around a landing (to the user's mode on disarm, shown at once on
     CURRENT_MODE while the disarm waits for the next heartbeat): none of it is a takeover."""
     async with px4_sitl() as px4:
@@ -108,12 +108,3 @@ async def _takeoff_land_on_px4_sitl_completes_without_a_false_takeover(tmp_path:
         rc = await flight.finish(timeout_s=180)
     assert rc == 0 and "mission completed" in flight.output, flight.output
     assert "taken over" not in flight.output
-
-
-async def test_on_px4_sitl_a_gcs_hold_wins_and_a_takeoff_land_completes_without_a_false_takeover(tmp_path):
-    """Two PX4 SITL instances at once (each its own, stopped by its pid): a ground station's Hold
-    during a goto ends the run and PX4 keeps it; takeoff_land.yaml completes, PX4's own mode changes
-    around the landing taken for none. A failing one cancels the other."""
-    async with asyncio.TaskGroup() as tg:
-        tg.create_task(_a_gcs_hold_on_px4_sitl_ends_the_run_and_px4_keeps_the_pilots_mode(tmp_path))
-        tg.create_task(_takeoff_land_on_px4_sitl_completes_without_a_false_takeover(tmp_path))
