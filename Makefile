@@ -18,14 +18,15 @@ demo: $(STAMP)
 
 ## test: lint, then the whole test suite (pytest-xdist): the lockstep and unit tests on two workers,
 ## then the real-time ones on three, as many at once as the machine keeps up with
-## (tests/machine_share.py). Exit code 5, "no tests collected", fails too.
+## (tests/machine_share.py). Both phases run; either failing fails, and so does exit code 5 ("no
+## tests collected").
 PYTEST := $(BIN)/python -m pytest -q
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(PYTEST) -n 2 -m "not realtime and not install"; rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc; \
-	  $(PYTEST) -n 3 --dist worksteal -m "realtime or install"; rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "pytest collected no real-time tests: failing"; exit 1; fi; exit $$rc
+	$(PYTEST) -n 2 -m "not realtime and not install"; a=$$?; \
+	  $(PYTEST) -n 3 --dist worksteal -m "realtime or install"; b=$$?; \
+	  for rc in $$a $$b; do if [ $$rc -eq 5 ]; then echo "pytest collected no tests in a phase: failing"; exit 1; fi; done; \
+	  if [ $$a -ne 0 ]; then exit $$a; fi; exit $$b
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -8,16 +8,22 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import json
+import os
 import signal
 import socket
 import sys
 import tempfile
+from collections.abc import AsyncIterator
 from pathlib import Path
 
 from .errors import LanderError
 
 READY_LINE = "simulator ready"
+# one PX4 SITL start at a time on a machine (machine_lock): its launcher picks a free instance by
+# its ports, which the PX4 it starts binds seconds later
+PX4_START = "px4-sitl-start"
 
 
 def free_udp_port() -> int:
@@ -25,6 +31,26 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@contextlib.asynccontextmanager
+async def machine_lock(name: str, poll_s: float = 0.1) -> AsyncIterator[None]:
+    """``async with machine_lock("px4-sitl-start"):`` one holder at a time on this machine among
+    this user's processes (an fcntl lock in the temporary folder; the wait can be cancelled). For
+    what every process takes from the machine as a whole, such as PX4 SITL's instances and ports."""
+    fd = os.open(
+        Path(tempfile.gettempdir()) / f"offboard-lander-{name}-{os.getuid()}.lock", os.O_RDWR | os.O_CREAT
+    )
+    try:
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                await asyncio.sleep(poll_s)
+        yield
+    finally:
+        os.close(fd)  # and with it the lock
 
 
 def free_tcp_port() -> int:

@@ -11,13 +11,13 @@ import asyncio
 import contextlib
 import os
 import re
-import tempfile
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from machine_share import exclusive
+
+from offboard_lander.sim_process import PX4_START, machine_lock
 
 SCRIPT = Path(os.environ.get("PX4_SITL", ""))
 
@@ -52,11 +52,6 @@ def require_px4() -> None:
         pytest.skip(f"{why} (PX4_SITL: the px4-sitl launcher)")
 
 
-# one start at a time on this machine (every test, every pytest worker): PX4's ports are the
-# machine's, and two starts at once would pick the same free instance
-STARTING = Path(tempfile.gettempdir()) / "offboard-lander-px4-sitl-start.lock"
-
-
 async def _start(*args: str) -> tuple[int, str, str]:
     proc = await asyncio.create_subprocess_exec(
         str(SCRIPT), "start", *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
@@ -69,7 +64,7 @@ async def _start(*args: str) -> tuple[int, str, str]:
 async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
     """A PX4 on the first free instance from ``first_instance`` (its system id: instance + 1)."""
     require_px4()
-    async with exclusive(STARTING):
+    async with machine_lock(PX4_START):  # every test, worker and benchmark of this machine
         rc, out, err = 1, "", f"no free instance from {first_instance} to 30"
         if first_instance == 1:
             rc, out, err = await _start()

@@ -1,8 +1,8 @@
 """`offboard-lander fly` and `demo` over real MAVLink against `offboard-lander sim`, in real time.
 
 Each scenario runs the CLI in its own process against its own simulator on free ports; outcomes
-come from the simulator's ground-truth report. One flight per test: the Makefile runs two tests at
-a time, and a test that starts several CLIs at once runs alone (tests/machine_share.py).
+come from the simulator's ground-truth report. One flight per test: the Makefile runs several tests
+at once, each holding its share of the machine (tests/machine_share.py).
 """
 
 from __future__ import annotations
@@ -144,6 +144,7 @@ def _landed_on_the_deck(speed: str, rc: int, outcome: dict, report: dict) -> Non
 
 
 @pytest.mark.install
+@pytest.mark.slots(4)  # the wheel's build (a core) when it runs first, then a camera flight
 @pytest.mark.timeout(600)  # the wheel's build and install (a session fixture) count here when it runs first
 async def test_lands_on_the_moving_ugv_at_0_4_m_s_from_the_installed_wheel(tmp_path, installed_wheel):
     """The paper's 0.4 m/s as a user runs it: `offboard-lander demo` installed from the wheel, from

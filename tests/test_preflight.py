@@ -128,7 +128,7 @@ def _fast_mission(tmp_path: Path, connection: str, system_id: int = 1) -> Path:
 
 
 @pytest.mark.realtime
-@pytest.mark.slots(1)  # no camera
+@pytest.mark.slots(1)  # a frame or two of the camera, no flight
 async def test_fly_does_not_arm_on_a_blocking_parameter_and_set_params_fixes_it(tmp_path):
     async with SimProcess(free_udp_port(), free_udp_port()) as sim:
         mission = _fast_mission(tmp_path, sim.uav_url)
