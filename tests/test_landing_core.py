@@ -1095,6 +1095,35 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     assert back.height_m > held.core.p.follow_altitude_m - 0.25  # up, then FOLLOW
 
 
+@pytest.mark.parametrize("max_retries", [1, 0])
+def test_a_descent_not_down_within_its_timeout_goes_around_and_aborts_once_the_retries_are_used(max_retries):
+    """In and out of the cone (gusts), each return inside long enough to restart the pause clock (here:
+    a pause time it never reaches), the descent is not down within descend_timeout_s: it goes around,
+    up to the follow altitude, with one of max_retries; with none left it aborts to a hover."""
+    p = preset("default", descent_pause_max_s=1000.0, descend_timeout_s=12.0, max_retries=max_retries)
+    loop = Loop(p, straight(0.4), seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 2.5)
+    t0 = loop.t
+
+    def windy(o):
+        loop.vel[1] += 1.0 * DT / loop.tau_s  # the 1 m/s wind of the test below: rides the cone's edge
+        return o.phase is not Phase.DESCEND
+
+    out = loop.run(40, until=windy)
+    *_, descend, ended = loop.core.transitions
+    said = ended.reason
+    assert descend.new is Phase.DESCEND and descend.t_s <= t0, descend
+    assert "not down within the descend timeout" in said, said
+    assert p.descend_timeout_s <= ended.t_s - descend.t_s < p.descend_timeout_s + 0.1  # at its timeout
+    assert out.t_s - t0 > 4.0  # it rode the cone's edge for seconds first
+    if max_retries:
+        assert out.phase is Phase.REACQUIRE and loop.core.retries == 1, (out.phase, said)
+        loop.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
+        assert loop.log[-1].height_m > p.follow_altitude_m - 0.25  # up to the follow altitude first
+    else:
+        assert out.phase is Phase.ABORT and "re-acquisitions used up" in said, (out.phase, said)
+
+
 def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():
     """A 1 m/s wind the PID holds 0.2 m off (P 0.5 m/s at 0.2 m, the I term at its 0.5 m/s limit):
     the cone holds 0.2 m at 1.33 m, so the UAV climbs out of it there and sinks back in, again and

@@ -689,9 +689,11 @@ class LandingCore:
             why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
             self._go(t, Phase.TOUCHDOWN, why)
             return self._on_touchdown(t, inputs, est)
-        if self._elapsed(t) > p.descend_timeout_s:
-            self._go(t, Phase.ABORT, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)")
-            return self._on_abort(t, inputs, est)
+        if self._elapsed(t) > p.descend_timeout_s:  # in and out of the cone (gusts): up, and again
+            return self._go_around(
+                t, inputs, est, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)",
+                climb_to_m=max(p.follow_altitude_m, h or 0.0),
+            )  # fmt: skip
         if (h is None or h >= p.blind_height_m) and self._track_agrees(t, inputs.ugv, est) is None:
             return self._drop_track(t, inputs)
         (vn, ve), err = self._track(t, uav, est)
