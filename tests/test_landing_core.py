@@ -1095,33 +1095,38 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     assert back.height_m > held.core.p.follow_altitude_m - 0.25  # up, then FOLLOW
 
 
-@pytest.mark.parametrize("max_retries", [1, 0])
-def test_a_descent_not_down_within_its_timeout_goes_around_and_aborts_once_the_retries_are_used(max_retries):
-    """In and out of the cone (gusts), each return inside long enough to restart the pause clock (here:
-    a pause time it never reaches), the descent is not down within descend_timeout_s: it goes around,
-    up to the follow altitude, with one of max_retries; with none left it aborts to a hover."""
+@pytest.mark.parametrize("max_retries", [3, 0])
+def test_a_descent_not_down_within_its_timeout_goes_around_once_then_aborts(max_retries):
+    """In and out of the cone (a wind the PID holds at the cone's edge), each return inside long
+    enough to restart the pause clock (here: a pause time it never reaches): the descent is not down
+    within descend_timeout_s. It goes around, up to the follow altitude, with one of max_retries,
+    once; the second such descent aborts (with no retries left, the first)."""
     p = preset("default", descent_pause_max_s=1000.0, descend_timeout_s=12.0, max_retries=max_retries)
     loop = Loop(p, straight(0.4), seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 2.5)
-    t0 = loop.t
 
     def windy(o):
-        loop.vel[1] += 1.0 * DT / loop.tau_s  # the 1 m/s wind of the test below: rides the cone's edge
-        return o.phase is not Phase.DESCEND
+        if o.phase is Phase.DESCEND:
+            loop.vel[1] += 1.0 * DT / loop.tau_s  # the 1 m/s wind of the test below, while descending
+        return o.phase in (Phase.ABORT, Phase.TOUCHDOWN)
 
-    out = loop.run(40, until=windy)
-    *_, descend, ended = loop.core.transitions
-    said = ended.reason
-    assert descend.new is Phase.DESCEND and descend.t_s <= t0, descend
-    assert "not down within the descend timeout" in said, said
-    assert p.descend_timeout_s <= ended.t_s - descend.t_s < p.descend_timeout_s + 0.1  # at its timeout
-    assert out.t_s - t0 > 4.0  # it rode the cone's edge for seconds first
+    loop.run(150, until=windy)
+    ends = [tr for tr in loop.core.transitions if tr.old is Phase.DESCEND]
+    starts = [tr for tr in loop.core.transitions if tr.new is Phase.DESCEND]
+    assert all("not down within the descend timeout" in tr.reason for tr in ends), ends
+    for start, end in zip(starts, ends, strict=True):  # each descent its own timeout, not sooner
+        assert p.descend_timeout_s <= end.t_s - start.t_s < p.descend_timeout_s + p.blind_max_s + 0.1
+        downs = [o for o in loop.log if start.t_s < o.t_s < end.t_s and o.vel_ned_m_s[2] > 0.1]
+        ups = [o for o in loop.log if start.t_s < o.t_s < end.t_s and o.vel_ned_m_s[2] < -0.1]
+        assert len(downs) > 10 and len(ups) > 10, (len(downs), len(ups))  # it rode the cone's edge
     if max_retries:
-        assert out.phase is Phase.REACQUIRE and loop.core.retries == 1, (out.phase, said)
-        loop.run(30, until=lambda o: o.phase is not Phase.REACQUIRE)
-        assert loop.log[-1].height_m > p.follow_altitude_m - 0.25  # up to the follow altitude first
+        assert [tr.new for tr in ends] == [Phase.REACQUIRE, Phase.ABORT], ends
+        assert "the second time" in ends[-1].reason and loop.core.retries == 1
+        between = [tr.new for tr in loop.core.transitions if ends[0].t_s <= tr.t_s <= starts[1].t_s]
+        assert between == [Phase.REACQUIRE, Phase.FOLLOW, Phase.DESCEND], between
+        climbed = max(o.height_m for o in loop.log if ends[0].t_s <= o.t_s <= starts[1].t_s)
+        assert climbed > p.follow_altitude_m - 0.25  # up to the follow altitude before it followed
     else:
-        assert out.phase is Phase.ABORT and "re-acquisitions used up" in said, (out.phase, said)
+        assert [tr.new for tr in ends] == [Phase.ABORT] and "re-acquisitions used up" in ends[0].reason
 
 
 def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():

@@ -8,7 +8,8 @@ A lost tag: coast on the estimate for ``coast_s``; below ``blind_height_m`` the 
 blind for at most ``blind_max_s`` (the nested marker keeps that segment short); otherwise
 REACQUIRE (climb towards the search altitude over the estimated UGV position) up to
 ``max_retries`` times, then ABORT to a hover at the search altitude. It never descends blind
-from high up, and it never climbs unless the tag is lost or the landing is aborted.
+from high up. A descent out of its cone climbs back into it; out too long (``descent_pause_max_s``),
+or not down within ``descend_timeout_s`` (once; the second time ABORT), it goes around.
 
 Stale inputs: a UGV report older than ``ugv_stale_s`` stops the search where it is (hovering at
 the search altitude) for at most ``ugv_stale_timeout_s``, then ABORT; once the tag is tracked the
@@ -168,6 +169,7 @@ class LandingCore:
         self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
         self._inside_since: float | None = None  # ... and back inside it since then
         self._settle = False  # REACQUIRE waits for the UGV's reports to stop contradicting the estimate
+        self._descend_timed_out = False  # a descent has gone around at descend_timeout_s (once only)
         self._climb_to_m: float | None = None  # ... or climbs to this height above the deck first
         self._mismatch_since: float | None = None  # the track off the UGV's reported velocity since
         self._mismatch_said: tuple = ((0.0, 0.0), (0.0, 0.0))  # (the track's, the UGV's) when dropped
@@ -689,11 +691,6 @@ class LandingCore:
             why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
             self._go(t, Phase.TOUCHDOWN, why)
             return self._on_touchdown(t, inputs, est)
-        if self._elapsed(t) > p.descend_timeout_s:  # in and out of the cone (gusts): up, and again
-            return self._go_around(
-                t, inputs, est, f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)",
-                climb_to_m=max(p.follow_altitude_m, h or 0.0),
-            )  # fmt: skip
         if (h is None or h >= p.blind_height_m) and self._track_agrees(t, inputs.ugv, est) is None:
             return self._drop_track(t, inputs)
         (vn, ve), err = self._track(t, uav, est)
@@ -701,6 +698,14 @@ class LandingCore:
             why = self._estimate_contradicted(t, inputs.ugv, est)
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
                 return self._go_around(t, inputs, est, f"at {h:.2f} m {why}", settle=True)
+        last_segment = h is not None and h < p.blind_height_m  # a timeout there waits blind_max_s more
+        if self._elapsed(t) > p.descend_timeout_s + (p.blind_max_s if last_segment else 0.0):
+            why = f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)"
+            if self._descend_timed_out:  # once: a second such descent would outlast the mission's timeout
+                self._go(t, Phase.ABORT, f"{why}, the second time")
+                return self._on_abort(t, inputs, est)
+            self._descend_timed_out = True  # in and out of the cone (gusts): up, and once more
+            return self._go_around(t, inputs, est, why, climb_to_m=max(p.follow_altitude_m, h or 0.0))
         if not self._fresh(t):
             self._inside_since = None  # unseen is not back inside the cone
             if h is not None and h < p.blind_height_m:

@@ -144,7 +144,7 @@ class LandingParams(BaseModel):
     center_hold_s: NonNeg = 0.3
     follow_timeout_s: Pos = 60.0
     descent_speed_m_s: Pos = 1.5
-    descend_timeout_s: Pos = 30.0  # DESCEND (its pauses in the cone included) longer: a go-around
+    descend_timeout_s: Pos = 30.0  # DESCEND (its pauses in the cone included) longer: a go-around, once
     descent_gain_per_s: Pos = 1.0  # ... slower in proportion to the height (a constant time to contact)
     final_descent_speed_m_s: Pos = 0.4  # below final_height_m
     # if the app's link dies, PX4 flies its last setpoint for COM_OF_LOSS_T (1 s, the preflight holds
