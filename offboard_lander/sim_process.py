@@ -21,9 +21,6 @@ from pathlib import Path
 from .errors import LanderError
 
 READY_LINE = "simulator ready"
-# one PX4 SITL start at a time on a machine (machine_lock): its launcher picks a free instance by
-# its ports, which the PX4 it starts binds seconds later
-PX4_START = "px4-sitl-start"
 
 
 def free_udp_port() -> int:
@@ -51,6 +48,25 @@ async def machine_lock(name: str, poll_s: float = 0.1) -> AsyncIterator[None]:
         yield
     finally:
         os.close(fd)  # and with it the lock
+
+
+async def start_px4_sitl(script: str, instances: range | None = None) -> tuple[int, str, str]:
+    """``px4-sitl start`` (the launcher ``script``; docs/px4_sitl.md) on the first free instance of
+    ``instances``, or on the launcher's own choice; its exit code, output and error output (the
+    output's last line names the PX4: ``pid=... instance=... url=...``). One start at a time on
+    this machine: the launcher picks an instance by its free ports, which the PX4 it starts binds
+    seconds later."""
+    rc, out, err = 1, "", f"no free instance in {instances}"
+    async with machine_lock("px4-sitl-start"):
+        for args in [()] if instances is None else [("--instance", str(i)) for i in instances]:
+            proc = await asyncio.create_subprocess_exec(
+                script, "start", *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+            )
+            raw_out, raw_err = await asyncio.wait_for(proc.communicate(), 90)
+            rc, out, err = proc.returncode, raw_out.decode(), raw_err.decode()
+            if rc == 0 or not ("is taken" in err or "already running" in err):
+                break
+    return rc, out, err
 
 
 def free_tcp_port() -> int:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import yaml
 
-from offboard_lander.sim_process import PX4_START, SimProcess, free_udp_port, machine_lock
+from offboard_lander.sim_process import SimProcess, free_udp_port, start_px4_sitl
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = ROOT / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
@@ -33,18 +33,11 @@ MISSION = ROOT / "missions" / "land.yaml"
 
 
 async def start_px4(script: str) -> dict:
-    async with machine_lock(PX4_START):  # the tests' PX4 starts too (tests/px4_sitl.py)
-        for instance in range(2, 31):  # from 2: PX4's system id (instance + 1) is not the UGV's 2
-            proc = await asyncio.create_subprocess_exec(
-                script, "start", "--instance", str(instance),
-                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
-            )  # fmt: skip
-            out, err = await asyncio.wait_for(proc.communicate(), 90)
-            if proc.returncode == 0:
-                return dict(part.split("=", 1) for part in out.decode().strip().splitlines()[-1].split())
-            if b"is taken" not in err and b"already running" not in err:
-                sys.exit(f"px4-sitl start failed: {err.decode()[-500:]}")
-    sys.exit("px4-sitl: no free instance from 2 to 30")
+    # from instance 2: PX4's system id (instance + 1) is not the UGV's 2
+    rc, out, err = await start_px4_sitl(script, range(2, 31))
+    if rc != 0:
+        sys.exit(f"px4-sitl start failed: {err[-500:]}")
+    return dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())
 
 
 async def one_run(

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from offboard_lander.sim_process import PX4_START, machine_lock
+from offboard_lander.sim_process import start_px4_sitl
 
 SCRIPT = Path(os.environ.get("PX4_SITL", ""))
 
@@ -52,27 +52,12 @@ def require_px4() -> None:
         pytest.skip(f"{why} (PX4_SITL: the px4-sitl launcher)")
 
 
-async def _start(*args: str) -> tuple[int, str, str]:
-    proc = await asyncio.create_subprocess_exec(
-        str(SCRIPT), "start", *args, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
-    )
-    out, err = await asyncio.wait_for(proc.communicate(), 90)
-    return proc.returncode, out.decode(), err.decode()
-
-
 @contextlib.asynccontextmanager
 async def px4_sitl(first_instance: int = 1) -> AsyncIterator[Px4]:
     """A PX4 on the first free instance from ``first_instance`` (its system id: instance + 1)."""
     require_px4()
-    async with machine_lock(PX4_START):  # every test, worker and benchmark of this machine
-        rc, out, err = 1, "", f"no free instance from {first_instance} to 30"
-        if first_instance == 1:
-            rc, out, err = await _start()
-        else:
-            for instance in range(first_instance, 31):
-                rc, out, err = await _start("--instance", str(instance))
-                if rc == 0 or not ("is taken" in err or "already running" in err):
-                    break
+    instances = None if first_instance == 1 else range(first_instance, 31)  # None: the launcher's choice
+    rc, out, err = await start_px4_sitl(str(SCRIPT), instances)
     if rc != 0:
         pytest.fail(f"px4-sitl start failed: {err[-2000:]}")
     fields = dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())

@@ -691,14 +691,14 @@ class LandingCore:
             why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
             self._go(t, Phase.TOUCHDOWN, why)
             return self._on_touchdown(t, inputs, est)
-        if (h is None or h >= p.blind_height_m) and self._track_agrees(t, inputs.ugv, est) is None:
+        last_segment = h is not None and h < p.blind_height_m  # the blind segment's heights
+        if not last_segment and self._track_agrees(t, inputs.ugv, est) is None:
             return self._drop_track(t, inputs)
         (vn, ve), err = self._track(t, uav, est)
-        if h is not None and h < p.blind_height_m:
+        if last_segment:
             why = self._estimate_contradicted(t, inputs.ugv, est)
             if why is not None:  # the estimate the last centimetres fly on is wrong: go around
                 return self._go_around(t, inputs, est, f"at {h:.2f} m {why}", settle=True)
-        last_segment = h is not None and h < p.blind_height_m  # a timeout there waits blind_max_s more
         if self._elapsed(t) > p.descend_timeout_s + (p.blind_max_s if last_segment else 0.0):
             why = f"not down within the descend timeout ({p.descend_timeout_s:.0f} s)"
             if self._descend_timed_out:  # once: a second such descent would outlast the mission's timeout
@@ -708,7 +708,7 @@ class LandingCore:
             return self._go_around(t, inputs, est, why, climb_to_m=max(p.follow_altitude_m, h or 0.0))
         if not self._fresh(t):
             self._inside_since = None  # unseen is not back inside the cone
-            if h is not None and h < p.blind_height_m:
+            if last_segment:
                 self._blind_since = t if self._blind_since is None else self._blind_since
                 if t - self._blind_since > p.blind_max_s:
                     return self._go_around(
