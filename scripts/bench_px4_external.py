@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import platform
 import statistics
@@ -96,8 +97,8 @@ async def one_run(
 def table(rows: list[dict]) -> str:
     out = [
         "| pad speed [m/s] | runs | completed | on the pad | error median / max [m] "
-        "| rel. speed median [m/s] | land cmd -> touchdown median [s] |",
-        "|---|---|---|---|---|---|---|",
+        "| ahead / right of it median [m] | rel. speed median [m/s] | land cmd -> touchdown median [s] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for speed in sorted({r["speed_m_s"] for r in rows}):
         rs = [r for r in rows if r["speed_m_s"] == speed]
@@ -106,10 +107,18 @@ def table(rows: list[dict]) -> str:
         errs = [t["marker_distance_m"] for t in on]
         err = f"{statistics.median(errs):.3f} / {max(errs):.3f}" if errs else "nan"
         rel = f"{statistics.median(t['rel_speed_m_s'] for t in on):.2f}" if on else "nan"
+        fwd, right = (
+            (statistics.median(t["marker_offset_fwd_right_m"][i] for t in on) for i in (0, 1))
+            if on
+            else (math.nan,) * 2
+        )
         times = [r["land_to_touchdown_s"] for r in rs if "land_to_touchdown_s" in r]
         t = f"{statistics.median(times):.1f}" if times else "nan"
         done = sum(r["rc"] == 0 for r in rs)
-        out.append(f"| {speed:.1f} | {len(rs)} | {done} | {len(on)} | {err} | {rel} | {t} |")
+        out.append(
+            f"| {speed:.1f} | {len(rs)} | {done} | {len(on)} | {err} "
+            f"| {fwd:+.3f} / {right:+.3f} | {rel} | {t} |"
+        )
     return "\n".join(out)
 
 
@@ -145,7 +154,11 @@ def main() -> None:
                 row = asyncio.run(one_run(args.px4_sitl, speed, seed, Path(tmp), args.logs, mission))
                 td = row["touchdown"] or {}
                 off, on = td.get("marker_distance_m"), td.get("on_ugv_deck")
-                print(f"{speed:.1f} m/s seed {seed}: {row['outcome']}; touchdown {off} m off, on pad {on}")
+                fr = td.get("marker_offset_fwd_right_m")
+                print(
+                    f"{speed:.1f} m/s seed {seed}: {row['outcome']}; touchdown {off} m off "
+                    f"(ahead, right: {fr}), on pad {on}"
+                )
                 rows.append(row)
     print(
         f"\ncommit {commit.stdout.strip()}, {platform.machine()}, {os.cpu_count()} cores, PX4 SITL (SIH)"

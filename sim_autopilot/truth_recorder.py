@@ -23,6 +23,9 @@ class Touchdown:
     on_ugv_deck: bool
     surface: str
     marker_distance_m: float  # horizontal, UAV centre to marker centre
+    # ... the same in the UGV's frame: ahead of the marker along the UGV's heading, and to its right
+    # (a landing behind a marker moving forward, by its speed x a delay, shows as a negative forward)
+    marker_offset_fwd_right_m: tuple[float, float]
     rel_speed_m_s: float  # UAV relative to the surface it touched, 3D
     rel_vel_ned_m_s: tuple[float, float, float]
     uav_ned_m: tuple[float, float, float]
@@ -128,11 +131,14 @@ class TruthRecorder:
         w = self.world
         pos = w.uav_body.truth.pos_ned_m
         mn, me, _ = w.marker_ned_m()
+        c, s = math.cos(w.ugv_body.heading_rad), math.sin(w.ugv_body.heading_rad)
+        dn, de = pos[0] - mn, pos[1] - me
         return Touchdown(
             time_s=round(t_s, 4),
             on_ugv_deck=contact.surface.name == "ugv_deck",
             surface=contact.surface.name,
-            marker_distance_m=round(math.hypot(pos[0] - mn, pos[1] - me), 4),
+            marker_distance_m=round(math.hypot(dn, de), 4),
+            marker_offset_fwd_right_m=(round(c * dn + s * de, 4), round(-s * dn + c * de, 4)),
             rel_speed_m_s=round(contact.rel_speed_m_s, 4),
             rel_vel_ned_m_s=tuple(round(v, 4) for v in contact.rel_vel_ned_m_s),
             uav_ned_m=tuple(round(float(v), 4) for v in pos),

@@ -87,10 +87,15 @@ def test_the_truth_is_interpolated_to_now_and_dead_reckoned_briefly_past_the_new
     assert uav.armed and uav.nav_mode == "OFFBOARD"
 
 
-def test_the_world_follows_an_external_uav_sees_the_pad_and_judges_its_touchdown():
+@pytest.mark.parametrize("heading_deg", [0.0, 90.0])
+def test_the_world_follows_an_external_uav_sees_the_pad_and_judges_its_touchdown(heading_deg):
     config = load_world(ROOT / "sim_autopilot" / "worlds" / "px4_sitl.yaml")
+    start = config.ugv.start.model_copy(update={"heading_deg": heading_deg})
     config = config.model_copy(
-        update={"home": config.home.model_copy(update={"alt_amsl_m": HOME.alt_amsl_m})}
+        update={
+            "home": config.home.model_copy(update={"alt_amsl_m": HOME.alt_amsl_m}),
+            "ugv": config.ugv.model_copy(update={"start": start}),
+        }
     )
     link, now = FakeLink(), [0.0]
     uav = _uav(link, now)
@@ -116,11 +121,13 @@ def test_the_world_follows_an_external_uav_sees_the_pad_and_judges_its_touchdown
     assert patch.std() > 40  # the marker's black and white, not bare ground
     fly_to((0.0, 0.0, -3.0), seconds=3.0)  # 3 s after lift-off the pad starts north at 0.4 m/s
     assert world.ugv_body.speed_m_s > 0.3
-    pad_n = world.ugv_body.north_m
-    fly_to((pad_n + 0.1, 0.05, 0.0), vel=(0.4, 0.0, 0.3))  # down on the pad, just off its centre
+    pad_n, pad_e, pad_v = world.ugv_body.north_m, world.ugv_body.east_m, world.ugv_body.vel_ned_m_s
+    fly_to((pad_n + 0.1, pad_e + 0.05, 0.0), vel=(pad_v[0], pad_v[1], 0.3))  # down, just off its centre
     (td,) = world.recorder.touchdowns
     assert td.on_ugv_deck and td.surface == "ugv_deck"
     assert td.marker_distance_m == pytest.approx(math.hypot(0.1, 0.05), abs=0.02)
+    ahead, right = (0.1, 0.05) if heading_deg == 0.0 else (0.05, -0.1)  # north of an eastbound pad: left
+    assert td.marker_offset_fwd_right_m == pytest.approx((ahead, right), abs=0.02)
     assert td.rel_speed_m_s == pytest.approx(0.3, abs=0.1)  # the pad moves with it; the descent remains
     report = world.recorder.report()["uav"]
     assert report["final_armed"] and report["final_mode"] == "OFFBOARD"  # PX4's, as it said

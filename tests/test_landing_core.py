@@ -1154,7 +1154,7 @@ def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():
 
 
 def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_holds_the_error():
-    """Kicked 0.28 m off at 0.6 m (the cone holds 0.1 m there): no command goes down while it is out,
+    """Kicked 0.28 m off at 0.6 m (the cone holds 0.09 m there): no command goes down while it is out,
     the command climbs (towards 1.9 m, where the cone holds 0.28 m) and the UAV rises till it is
     back inside; then it lands."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
@@ -1172,6 +1172,36 @@ def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_hold
     assert outside[-1].height_m > lowest + 0.02  # the UAV rose while it was out
     loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
+
+
+def test_out_of_the_cone_just_above_the_deck_it_does_not_touch_down_but_climbs_till_it_is_back_inside():
+    """Kicked 0.2 m off at 0.25 m, its vertical lag carrying it on down (PX4 SITL: out of the cone at
+    0.35 m, under touchdown_height_m 0.4 s later): between contact_height_m and touchdown_height_m,
+    with the tag in view and the error out of the cone, there is no TOUCHDOWN; the command climbs, the
+    UAV never reaches the deck before it is back inside; then it lands near the marker."""
+    loop = Loop(preset("default"), straight(0.4), seed=1)
+    p = loop.core.p
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.25)
+    loop.vel[1] += 0.7  # 0.7 m/s east, decaying in tau (0.3 s): 0.2 m
+    t_push = loop.t
+    loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    down = next(tr for tr in loop.core.transitions if tr.new is Phase.TOUCHDOWN)
+    descend = [o for o in loop.log if t_push <= o.t_s < down.t_s]
+
+    def out_of_cone(o) -> bool:
+        return o.tag_fresh and math.hypot(*o.error_ne_m) > loop.core._allowed_error_m(o.height_m) + 0.005
+
+    band = [
+        o
+        for o in loop.log
+        if o.t_s >= t_push and out_of_cone(o) and p.contact_height_m <= o.height_m < p.touchdown_height_m
+    ]
+    assert len(band) > 5  # the kick put it there: out of the cone, under the touchdown height
+    assert all(o.phase is Phase.DESCEND for o in band)  # no touchdown while seen out of the cone there
+    assert all(o.vel_ned_m_s[2] < 0.0 for o in band)  # upward
+    assert min(o.height_m for o in descend) > p.contact_height_m  # never down on the deck meanwhile
+    assert down.t_s - t_push < p.descent_pause_max_s  # back inside and down, not a go-around
+    assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < p.descent_cone_floor_m + 0.03
 
 
 def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster_than_it_takes():

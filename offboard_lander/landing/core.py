@@ -687,7 +687,10 @@ class LandingCore:
         p, uav = self.p, inputs.uav
         h, clearance = self._height(uav), self._clearance(uav)
         landed = uav.landed and (clearance is None or clearance < p.blind_height_m)  # not a false one high up
-        if landed or (clearance is not None and clearance < p.touchdown_height_m):
+        low = clearance is not None and clearance < p.touchdown_height_m
+        if low and clearance >= p.contact_height_m and self._seen_out_of_cone(t, uav, est, h):
+            low = False  # not on the deck yet (PX4's vertical lag carried it here): up, as out of the cone
+        if landed or low:
             why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
             self._go(t, Phase.TOUCHDOWN, why)
             return self._on_touchdown(t, inputs, est)
@@ -826,6 +829,11 @@ class LandingCore:
         if why is not None:
             self._contradicted_t = t
         return why
+
+    def _seen_out_of_cone(self, t: float, uav: UavState, est, h: float | None) -> bool:
+        """A fresh tag puts the horizontal error outside the descent's cone at height ``h``."""
+        err = self._error(uav, est)
+        return self._fresh(t) and err is not None and math.hypot(*err) > self._allowed_error_m(h)
 
     def _allowed_error_m(self, h: float | None) -> float:
         """The largest horizontal error the descent goes on with, at height ``h``."""

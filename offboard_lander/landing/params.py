@@ -160,14 +160,18 @@ class LandingParams(BaseModel):
     # ... or, nearer the deck, than this per m of height (a cone: a UAV that lags its setpoints in a
     # fast descent is centred before the last metre; 0: no cone), but never under descent_cone_floor_m.
     # On PX4 SITL the UAV drifts 0.1-0.2 m off during a fast descent (its EKF's velocity error changes):
-    # this cone stops it at 0.1 m below 0.67 m (PX4 SITL at 0 / 0.4 / 1 m/s, with the I term at 1 m/s:
-    # 7 landings without it 0.04-0.18 m off, 6 with it 0.01-0.09 m). Out of the cone it climbs towards
-    # the height whose cone holds the error (core.CONE_CLIMB_MAX_M_S); out when the tag goes below
-    # blind_height_m it does not descend blind; out longer than descent_pause_max_s it goes around.
-    # A floor under the 0.1 m the PID holds there stalls; resuming only well inside the cone
-    # (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds)
+    # the cone stops it (PX4 SITL at 0.4 / 1 m/s, 3 landings each at d97da31: 0.03-0.05 and 0.05-0.11 m
+    # off with it, 0.02-0.06 and 0.13-0.15 m without). Out of the cone it climbs towards the height
+    # whose cone holds the error (core.CONE_CLIMB_MAX_M_S), and does not touch down till it is back
+    # inside (unless under contact_height_m); out when the tag goes below blind_height_m it does not
+    # descend blind; out longer than descent_pause_max_s it goes around. The floor is about how far
+    # off a UAV lands whose velocity loop barely follows small setpoints: 0.1 -> 0.07 took lockstep
+    # sih-quadx with PX4 SITL's EKF on a pad at 0.4 / 1 m/s (8 seeds each) from 0.080 / 0.079 m median
+    # to 0.049 / 0.048 m, 0.7 / 2.7 s slower (0.08: 0.055 / 0.065 m). A floor under the error the PID
+    # can hold near the deck stalls the descent till it goes around; resuming only well inside the cone
+    # (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds): none
     descent_cone_per_m: NonNeg = 0.15
-    descent_cone_floor_m: Pos = 0.1
+    descent_cone_floor_m: Pos = 0.07
     descent_pause_max_s: Pos = 8.0
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
