@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from landing_loop import DT, Braking, Loop, straight, turning
+from landing_loop import DECK_DOWN_M, DT, Braking, Loop, straight, turning
 
 from offboard_lander.fly import LiveStatus
 from offboard_lander.landing.controller import HorizontalPid, vertical_velocity
@@ -1177,16 +1177,22 @@ def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_hold
 def test_out_of_the_cone_just_above_the_deck_it_does_not_touch_down_but_climbs_till_it_is_back_inside():
     """Kicked 0.2 m off at 0.25 m, its vertical lag carrying it on down (PX4 SITL: out of the cone at
     0.35 m, under touchdown_height_m 0.4 s later): between contact_height_m and touchdown_height_m,
-    with the tag in view and the error out of the cone, there is no TOUCHDOWN; the command climbs, the
-    UAV never reaches the deck before it is back inside; then it lands near the marker."""
+    with the tag in view and the error out of the cone, there is no TOUCHDOWN; it climbs, and never
+    reaches the deck before it is back inside; TOUCHDOWN begins inside the cone; it lands near the
+    marker."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
     p = loop.core.p
     loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.25)
     loop.vel[1] += 0.7  # 0.7 m/s east, decaying in tau (0.3 s): 0.2 m
     t_push = loop.t
-    loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
-    down = next(tr for tr in loop.core.transitions if tr.new is Phase.TOUCHDOWN)
-    descend = [o for o in loop.log if t_push <= o.t_s < down.t_s]
+    true_h: list[tuple[float, float]] = []  # the UAV's true height above the deck, each DESCEND tick
+
+    def watch(o) -> bool:
+        if o.phase is Phase.DESCEND:
+            true_h.append((o.t_s, DECK_DOWN_M - loop.uav_pos[2]))
+        return o.phase in (Phase.DONE, Phase.ABORT)
+
+    loop.run(30, until=watch)
 
     def out_of_cone(o) -> bool:
         return o.tag_fresh and math.hypot(*o.error_ne_m) > loop.core._allowed_error_m(o.height_m) + 0.005
@@ -1198,10 +1204,36 @@ def test_out_of_the_cone_just_above_the_deck_it_does_not_touch_down_but_climbs_t
     ]
     assert len(band) > 5  # the kick put it there: out of the cone, under the touchdown height
     assert all(o.phase is Phase.DESCEND for o in band)  # no touchdown while seen out of the cone there
-    assert all(o.vel_ned_m_s[2] < 0.0 for o in band)  # upward
-    assert min(o.height_m for o in descend) > p.contact_height_m  # never down on the deck meanwhile
-    assert down.t_s - t_push < p.descent_pause_max_s  # back inside and down, not a go-around
+    assert all(o.vel_ned_m_s[2] < 0.0 for o in band)  # upward ...
+    after = [h for t, h in true_h if t >= band[0].t_s]
+    assert max(after) > min(after) + 0.01  # ... and it rose
+    assert min(h for _, h in true_h) > 0.02  # never down on the deck while descending
+    first = next(o for o in loop.log if o.phase is Phase.TOUCHDOWN)
+    assert not out_of_cone(first)  # its touchdown began back inside the cone
+    assert first.t_s - t_push < p.descent_pause_max_s  # not a go-around
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < p.descent_cone_floor_m + 0.03
+
+
+def test_without_a_cone_an_error_over_the_pause_error_just_above_the_deck_touches_down_not_hovers():
+    """With no cone (descent_cone_per_m 0) DESCEND holds its height while the error is over
+    descent_pause_error_m: climbing would not help. Kicked 0.35 m off at 0.25 m, under
+    touchdown_height_m it touches down, not hovers centimetres over the deck."""
+    loop = Loop(preset("default", descent_cone_per_m=0.0), straight(0.4), seed=1)
+    p = loop.core.p
+    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.25)
+    loop.vel[1] += 2.5  # 2.5 m/s east, decaying in tau (0.3 s)
+    t_push = loop.t
+    loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    band = [
+        o
+        for o in loop.log
+        if o.t_s >= t_push
+        and o.tag_fresh
+        and math.hypot(*o.error_ne_m) > p.descent_pause_error_m
+        and p.contact_height_m <= o.height_m < p.touchdown_height_m
+    ]
+    assert band and all(o.phase is Phase.TOUCHDOWN for o in band)
+    assert loop.log[-1].phase is Phase.DONE
 
 
 def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster_than_it_takes():

@@ -688,7 +688,7 @@ class LandingCore:
         h, clearance = self._height(uav), self._clearance(uav)
         landed = uav.landed and (clearance is None or clearance < p.blind_height_m)  # not a false one high up
         low = clearance is not None and clearance < p.touchdown_height_m
-        if low and clearance >= p.contact_height_m and self._seen_out_of_cone(t, uav, est, h):
+        if low and clearance >= p.contact_height_m and self._climbs_out_of_cone(t, uav, est, h):
             low = False  # not on the deck yet (PX4's vertical lag carried it here): up, as out of the cone
         if landed or low:
             why = "PX4 reports it landed" if landed else f"{clearance:.2f} m above the deck"
@@ -830,10 +830,14 @@ class LandingCore:
             self._contradicted_t = t
         return why
 
-    def _seen_out_of_cone(self, t: float, uav: UavState, est, h: float | None) -> bool:
-        """A fresh tag puts the horizontal error outside the descent's cone at height ``h``."""
+    def _climbs_out_of_cone(self, t: float, uav: UavState, est, h: float) -> bool:
+        """A fresh tag puts the horizontal error outside the descent's cone at height ``h``, and the
+        cone's height for it is above ``h``: DESCEND would climb (without a cone it would hold)."""
         err = self._error(uav, est)
-        return self._fresh(t) and err is not None and math.hypot(*err) > self._allowed_error_m(h)
+        if not self._fresh(t) or err is None:
+            return False
+        e = math.hypot(*err)
+        return e > self._allowed_error_m(h) and self._cone_height_m(e, h) > h
 
     def _allowed_error_m(self, h: float | None) -> float:
         """The largest horizontal error the descent goes on with, at height ``h``."""

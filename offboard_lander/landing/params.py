@@ -162,14 +162,17 @@ class LandingParams(BaseModel):
     # On PX4 SITL the UAV drifts 0.1-0.2 m off during a fast descent (its EKF's velocity error changes):
     # the cone stops it (PX4 SITL at 0.4 / 1 m/s, 3 landings each at d97da31: 0.03-0.05 and 0.05-0.11 m
     # off with it, 0.02-0.06 and 0.13-0.15 m without). Out of the cone it climbs towards the height
-    # whose cone holds the error (core.CONE_CLIMB_MAX_M_S), and does not touch down till it is back
-    # inside (unless under contact_height_m); out when the tag goes below blind_height_m it does not
-    # descend blind; out longer than descent_pause_max_s it goes around. The floor is about how far
-    # off a UAV lands whose velocity loop barely follows small setpoints: 0.1 -> 0.07 took lockstep
-    # sih-quadx with PX4 SITL's EKF on a pad at 0.4 / 1 m/s (8 seeds each) from 0.080 / 0.079 m median
-    # to 0.049 / 0.048 m, 0.7 / 2.7 s slower (0.08: 0.055 / 0.065 m). A floor under the error the PID
-    # can hold near the deck stalls the descent till it goes around; resuming only well inside the cone
-    # (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds): none
+    # whose cone holds the error (core.CONE_CLIMB_MAX_M_S), and above contact_height_m, a fresh tag
+    # putting it out, it does not begin its touchdown; out when the tag goes below blind_height_m it
+    # does not descend blind; out longer than descent_pause_max_s it goes around. The floor is about
+    # how far off a UAV lands whose velocity loop barely follows small setpoints: 0.1 -> 0.07 took
+    # lockstep sih-quadx with PX4 SITL's EKF on a pad at 0.4 / 1 m/s (8 seeds each, 0312bff) from
+    # 0.080 / 0.079 m median to 0.049 / 0.048 m, 0.7 / 2.7 s slower (0.08: 0.055 / 0.065 m); the
+    # landing benchmark's SIH row from p95 0.100 to 0.078 m, its gusty row from 0.152 to 0.122 m
+    # (+0.8 s, +2.1 s; 188503a and 25761b6 against 0312bff). A floor under the error the PID can hold
+    # near the deck stalls the descent till it goes around; resuming only well inside the cone
+    # (hysteresis, 0.8 x) landed the gusty row 0.087 m off against 0.067 (lockstep, 16 seeds), so it
+    # resumes as soon as it is inside
     descent_cone_per_m: NonNeg = 0.15
     descent_cone_floor_m: Pos = 0.07
     descent_pause_max_s: Pos = 8.0
