@@ -752,7 +752,7 @@ class LandingCore:
         # the further below it; what it climbed it keeps while out (not back down, blind or not)
         if self._pause_h is None:
             self._pause_h = h
-        up_to = min(self._cone_height_m(math.hypot(*err), h), p.follow_altitude_m)
+        up_to = self._cone_height_m(math.hypot(*err), h)
         if up_to > h:
             self._pause_h = max(self._pause_h, h)
             return (vn, ve, self._vertical_to(uav, up_to, CONE_CLIMB_MAX_M_S)), Request.NONE
@@ -844,14 +844,15 @@ class LandingCore:
         return min(self.p.descent_pause_error_m, self._cone_m(h))
 
     def _cone_height_m(self, error_m: float, h: float) -> float:
-        """The lowest height whose cone holds ``error_m``: ``h`` without a cone or under its floor; for
-        an error over descent_pause_error_m, which no height's cone holds, the follow altitude."""
+        """Where out of the cone climbs to: the lowest height whose cone holds ``error_m``, at most the
+        follow altitude (for an error over descent_pause_error_m, which no height's cone holds, that);
+        ``h`` (a hold) without a cone or under its floor."""
         p = self.p
         if p.descent_cone_per_m <= 0 or error_m <= p.descent_cone_floor_m:
             return h
         if error_m > p.descent_pause_error_m:
             return p.follow_altitude_m
-        return error_m / p.descent_cone_per_m
+        return min(error_m / p.descent_cone_per_m, p.follow_altitude_m)
 
     def _cone_m(self, h: float | None) -> float:
         """The descent cone's radius at height ``h`` (inf: no cone)."""
