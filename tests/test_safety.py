@@ -26,7 +26,7 @@ from offboard_lander.landing.core import Phase
 from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
 from offboard_lander.mission.manager import Outcome
 from offboard_lander.mission.schema import parse_mission
-from offboard_lander.vehicle.authority import ON_GROUND_GRACE_S, GuardedVehicle
+from offboard_lander.vehicle.authority import MODE_REPORT_SKEW_S, ON_GROUND_GRACE_S, GuardedVehicle
 from offboard_lander.vehicle.geo import global_from_local, local_ned_m
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
 from sim_autopilot.modes import FlightMode
@@ -47,6 +47,7 @@ class ScriptedVehicle:
         self.unanswered, self.deaf = unanswered, deaf
         self.failsafe = False  # CURRENT_MODE: a failsafe flies another mode than the intended one
         self.heartbeat: tuple[bool, str] | None = None  # the last HEARTBEAT's (armed, mode)
+        self.mode_t_s: float | None = None  # when the mode was heard (None: with the state, at t_s)
         self.pos_ned_m = (0.0, 0.0, -5.0)
         self.last_velocity_ned_m_s = None
 
@@ -55,7 +56,7 @@ class ScriptedVehicle:
         return VehicleState(
             self.t_s, self.pos_ned_m, (0.0, 0.0, self.vz_m_s), 0.0, 0.0, 0.3, here, HERE, HERE,
             self.armed, self.in_air, self.landed_state, self.mode, failsafe=self.failsafe,
-            heartbeat=self.heartbeat,
+            heartbeat=self.heartbeat, mode_t_s=self.mode_t_s,
         )  # fmt: skip
 
     async def _do(self, what: str, mode: str | None = None) -> None:
@@ -95,6 +96,9 @@ class ScriptedVehicle:
 
     async def start_offboard(self):
         await self._do("offboard start", "OFFBOARD")
+
+    async def stop_offboard(self):
+        await self._do("offboard stop", "HOLD")
 
     async def set_velocity_ned(self, vel, yaw_rad):
         self.log.append(f"{self.name} setpoint {tuple(vel)}")
@@ -319,6 +323,75 @@ def test_a_failsafe_hold_is_a_takeover_though_the_apps_own_unanswered_goto_leads
     with pytest.raises(TakenOver):
         asyncio.run(g.goto_location(HERE))
     assert log == ["uav goto"]
+
+
+def test_a_hold_heard_late_between_the_apps_own_stop_and_restart_of_offboard_is_not_a_takeover():
+    """The goto ends in Hold and the landing restarts OFFBOARD 3 ms later; the report of that Hold,
+    sent before the restart's acknowledgement, is heard after it. Only a report heard well after the restart counts: then a Hold is the pilot's."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="OFFBOARD")
+    v.t_s = v.mode_t_s = 10.0
+    g = guarded(v, "OFFBOARD")
+    asyncio.run(g.stop_offboard())
+    v.mode = "OFFBOARD"  # the goto's OFFBOARD, still the latest report heard
+    asyncio.run(g.start_offboard())
+    for t_s, mode in ((10.01, "OFFBOARD"), (10.05, "HOLD"), (10.1, "OFFBOARD"), (10.6, "OFFBOARD")):
+        v.t_s = v.mode_t_s = t_s
+        v.mode = mode
+        g.state()
+        assert g.taken_over is None, (t_s, mode)
+    v.t_s = v.mode_t_s = 11.0
+    v.mode = "HOLD"  # a ground station's, well after the restart
+    g.state()
+    assert g.taken_over is not None and g.taken_over.mode == "HOLD" and g.taken_over.expected == ("OFFBOARD",)
+
+
+def test_the_old_mode_reported_while_a_command_awaits_its_answer_is_not_a_takeover():
+    """Until PX4 answers, it may not have switched yet: a report of the mode before is no takeover,
+    however long ago the command before this one was answered; nor does a report of the new mode
+    heard then confirm it (it may be the last but one)."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="OFFBOARD")
+    g = guarded(v, "OFFBOARD")
+    v.t_s = 1.0
+    asyncio.run(g.hold())  # answered at 1.0
+    v.t_s = 10.0
+    g.state()
+
+    async def start_answered_late():
+        log.append("uav offboard start")
+        v.t_s = 10.2  # the manager's watch reads the state while the command waits for its answer
+        g.state()
+        assert g.taken_over is None
+        v.mode = "OFFBOARD"
+
+    v.start_offboard = start_answered_late
+    asyncio.run(g.start_offboard())
+    v.t_s = 10.3
+    v.mode = "HOLD"  # the report before the switch, heard late
+    g.state()
+    assert g.taken_over is None
+
+
+def test_a_pilot_who_switches_back_right_after_the_apps_command_still_wins():
+    """A switch back to the mode the app just left, within MODE_REPORT_SKEW_S of the command: a late
+    report, perhaps, until one heard later still shows it. Then it is a takeover, and the app stops."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD")
+    v.t_s = 20.0
+    g = guarded(v, "HOLD")
+    asyncio.run(g.start_offboard())
+    v.mode = "HOLD"  # the pilot's switch, 0.1 s after the acknowledgement
+    for t_s in (20.1, 20.0 + MODE_REPORT_SKEW_S - 0.05):
+        v.t_s = t_s
+        g.state()
+        assert g.taken_over is None
+    v.t_s = 20.0 + MODE_REPORT_SKEW_S + 0.05
+    g.state()
+    assert g.taken_over is not None and g.taken_over.mode == "HOLD"
+    with pytest.raises(TakenOver):
+        asyncio.run(g.set_velocity_ned((1.0, 0.0, 0.0), 0.0))
+    assert log == ["uav offboard start"]
 
 
 # -- over the simulated world, in lockstep --------------------------------------------------------------

@@ -23,11 +23,21 @@ the mode from one vehicle_status: PX4 switches to the mode for after a disarm on
 the ground whose heartbeats are all lost, before PX4's auto-disarm, is let go with the disarm.
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
 have been obeyed, so both the old and the new modes stay the app's.
+
+A mode report can be older than it looks: PX4 may send one more report of the old mode after a
+command's acknowledgement (it publishes the new mode up to a stream period later), and the
+acknowledgement and the reports reach the app through separate MAVSDK subscriptions. The app's own
+goto ends in Hold and its landing restarts OFFBOARD milliseconds later: the Hold between them can
+be read after the restart. So a report heard within ``MODE_REPORT_SKEW_S`` of a command's answer
+neither confirms the command (the app's earlier modes stay its own) nor, showing one of those
+earlier modes, counts as someone else's. A report heard later does: the new mode confirms it, and
+once the command was acknowledged an earlier mode means someone else switched back to it.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
@@ -39,6 +49,9 @@ log = logging.getLogger(__name__)
 # PX4's heartbeat comes at 1 Hz: the one that shows the disarm may be lost on a lossy link, and the
 # next one too (a landing with 10 % of its packets lost saw a false takeover at a 1.5 s grace)
 ON_GROUND_GRACE_S = 3.5
+# how much later than a command's answer a mode report sent before it may be heard (a CURRENT_MODE
+# period of 50 ms, and the hand-over between MAVSDK's subscriptions on a loaded machine)
+MODE_REPORT_SKEW_S = 0.5
 
 # the modes (as MAVSDK's Telemetry names them) that each of the app's commands leads to
 MODES_AFTER: dict[str, frozenset[str]] = {
@@ -78,6 +91,8 @@ class GuardedVehicle:
         self.taken_over: Takeover | None = None
         self._allowed: frozenset[str] | None = None  # None: the app is not in command
         self._target: frozenset[str] = frozenset()  # the last command's modes, until seen
+        self._answered_s = -math.inf  # when the last mode command was answered (inf: not yet)
+        self._acknowledged = False  # ... and accepted
         self._seen_armed = False
         self._mode_seen = ""  # the last mode judged, for the message
         self._unexplained: tuple[float, str] | None = None  # on the ground: since when, which mode
@@ -110,10 +125,13 @@ class GuardedVehicle:
         if st.failsafe:
             self._take_over(st.t_s, f"{mode} (a PX4 failsafe flies it)")
             return
+        after = self._heard_after_the_answer(st)
         if mode in self._target:
-            self._allowed, self._target = self._target, frozenset()
-        elif mode not in self._allowed:
-            # on the ground, PX4's own switch on a disarm not shown yet, perhaps: a moment, unless a
+            if after:
+                self._allowed, self._target = self._target, frozenset()
+        elif mode not in self._allowed or (self._target and self._acknowledged and after):
+            # a mode not the app's, or an earlier one of the app's reported after a command it obeyed.
+            # On the ground, PX4's own switch on a disarm not shown yet, perhaps: a moment, unless a
             # HEARTBEAT (one vehicle_status) shows the vehicle armed in that mode: no disarm explains it
             if st.landed_state == "ON_GROUND" and st.heartbeat != (True, mode):
                 since = self._unexplained[0] if self._unexplained else st.t_s
@@ -124,6 +142,11 @@ class GuardedVehicle:
             return
         self._unexplained = None
         self._mode_seen = mode
+
+    def _heard_after_the_answer(self, st: VehicleState) -> bool:
+        """The mode report was heard so long after the last command's answer that it was sent after it."""
+        heard_s = st.t_s if st.mode_t_s is None else st.mode_t_s
+        return heard_s > self._answered_s + MODE_REPORT_SKEW_S
 
     def _take_over(self, t_s: float, mode: str) -> None:
         said = self.inner.last_status_text(t_s - 2.0)
@@ -142,15 +165,25 @@ class GuardedVehicle:
         """A command that changes the mode: the vehicle may be in its old mode until it has switched."""
         st = self.state()  # the guard looks at the mode first
         self._refuse_if_taken_over(what)
-        before = (self._allowed, self._target)
+        before = (self._allowed, self._target, self._answered_s, self._acknowledged)
         self._target = MODES_AFTER[what]
         self._allowed = self._target | (self._allowed or frozenset()) | {st.flight_mode}
+        self._answered_s, self._acknowledged = math.inf, False  # till the answer, any mode may be stale
         try:
             await call()
         except CommandRefused:
             if self.taken_over is None:
-                self._allowed, self._target = before  # refused: nothing changed
+                self._allowed, self._target, self._answered_s, self._acknowledged = before  # unchanged
             raise
+        except BaseException:  # unanswered or cancelled: perhaps obeyed, perhaps never heard
+            self._answered(acknowledged=False)
+            raise
+        self._answered(acknowledged=True)
+
+    def _answered(self, acknowledged: bool) -> None:
+        st = self.inner.state()  # the latest the app has heard of the vehicle: a lower bound on now
+        self._answered_s = st.t_s if st.mode_t_s is None else max(st.t_s, st.mode_t_s)
+        self._acknowledged = acknowledged
 
     async def arm(self) -> None:
         self._refuse_if_taken_over("arm")

@@ -46,6 +46,8 @@ class VehicleState:
     # the last HEARTBEAT's armed bit and mode: one snapshot of PX4's vehicle_status, where MAVSDK's
     # armed state and the faster CURRENT_MODE may be a moment apart (None: none heard yet)
     heartbeat: tuple[bool, str] | None = None
+    # when the mode was last heard, on the local clock (None: with the rest of the state, at t_s)
+    mode_t_s: float | None = None
 
 
 class Vehicle(Protocol):

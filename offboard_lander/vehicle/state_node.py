@@ -6,17 +6,10 @@ position and velocity arrived, so a vehicle that falls silent has a state that s
 the actions' StaleWatch sees it. Vehicle timestamps (ATTITUDE's boot time) give the map from the
 vehicle's clock to the local one that frames stamped by the vehicle need (``local_time``).
 
-The flight mode comes from MAVSDK's telemetry (the 1 Hz HEARTBEAT) and, faster, from PX4's
-CURRENT_MODE, which PX4 sends when its vehicle_status changes (src/modules/mavlink/streams/
-CURRENT_MODE.hpp) once asked for at 20 Hz: a mode change by anyone else is seen within a few tens of
-milliseconds rather than up to a second later. A vehicle without it keeps the heartbeat's pace.
-CURRENT_MODE also says whether one of PX4's failsafes flies: its mode is then not the user's
-intended one (PX4's offboard-loss Hold: HOLD, intending OFFBOARD), which a mode alone does not
-tell: that Hold looks like the Hold the app's own reposition leads to. The HEARTBEAT's
-MAV_STATE_CRITICAL is the word of a PX4 without CURRENT_MODE, out of OFFBOARD only: some PX4
-versions raise it for a mere warning (src/modules/commander/failsafe/framework.h, inFailsafe()).
-The HEARTBEAT carries the armed bit and the mode from one vehicle_status, where MAVSDK's armed
-state (from an earlier heartbeat) and CURRENT_MODE may be a moment apart.
+The flight mode comes from PX4's HEARTBEAT and, faster, from its CURRENT_MODE, asked for at 20 Hz
+(PX4 sends it when its vehicle_status changes): a mode change by anyone else is seen within a few
+tens of milliseconds rather than up to a second later. ``ModeReports`` folds the two, one source at a
+time, and says whether one of PX4's failsafes flies the vehicle (mode_reports.py).
 
 The local frame's origin is asked for once (GPS_GLOBAL_ORIGIN: PX4's EKF origin). It is not the
 home: PX4 moves home to wherever the vehicle arms, so after a flight that landed somewhere else
@@ -40,7 +33,7 @@ from ..clock import Clock
 from ..errors import LinkError
 from .clock_map import VehicleClockMap
 from .interface import GeoPosition, VehicleState
-from .px4_mode import mode_name
+from .mode_reports import ModeReports
 
 log = logging.getLogger(__name__)
 
@@ -49,13 +42,11 @@ ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
 CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status: armed, a failsafe active (or, on some PX4, a warning)
 
 
 class StateNode:
     def __init__(self, name: str, telemetry: TelemetryAsync, clock: Clock,
-                 direct: MavlinkDirectAsync | None = None, sysid: int = 1):  # fmt: skip
+                 direct: MavlinkDirectAsync, sysid: int = 1):  # fmt: skip
         self.name = name
         self.tel = telemetry
         self.direct, self.sysid = direct, sysid
@@ -71,10 +62,7 @@ class StateNode:
         self._armed = False
         self._in_air = False
         self._landed = "UNKNOWN"
-        self._mode = "UNKNOWN"
-        self._failsafe = False
-        self._current_mode_heard = False
-        self._hb: tuple[bool, str] | None = None  # the last HEARTBEAT: (armed, mode)
+        self._modes = ModeReports()
         self._armable = False
         self._health_ok = False
         self._battery_pct = math.nan
@@ -88,17 +76,13 @@ class StateNode:
         for set_rate in (self.tel.set_rate_position_velocity_ned, self.tel.set_rate_attitude_euler):
             with contextlib.suppress(Exception):  # a vehicle that refuses keeps its own rate
                 await asyncio.wait_for(set_rate(STATE_RATE_HZ), 3.0)
-        if self.direct is not None:
-            await self._ask_current_mode()
+        await self._ask_current_mode()
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._ask_origin())
-            if self.direct is not None:
-                tg.create_task(self._keep(self._current_mode))
-                tg.create_task(self._keep(self._heartbeat))
             for follow in (
                 self._position_velocity, self._attitude, self._position, self._home_position,
-                self._armed_state, self._in_air_state, self._landed_state, self._flight_mode,
-                self._health, self._battery, self._status_text,
+                self._armed_state, self._in_air_state, self._landed_state, self._current_mode,
+                self._heartbeat, self._health, self._battery, self._status_text,
             ):  # fmt: skip
                 tg.create_task(self._keep(follow))
 
@@ -169,11 +153,6 @@ class StateNode:
             self._landed = s.name
             self._heard.add("landed")
 
-    async def _flight_mode(self) -> None:
-        async for m in self.tel.subscribe_flight_mode():
-            self._mode = m.name  # an IntEnum: str() would print a number
-            self._heard.add("mode")
-
     async def _ask_current_mode(self) -> None:
         """PX4's CURRENT_MODE at up to 20 Hz, asked for once (one that refuses keeps the heartbeat's pace)."""
         interval = {"command": 511, "param1": CURRENT_MODE_ID, "param2": CURRENT_MODE_INTERVAL_US}
@@ -188,21 +167,16 @@ class StateNode:
             if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
                 cm = json.loads(msg.fields_json)
                 custom, intended = int(cm["custom_mode"]), int(cm["intended_custom_mode"])
-                self._mode = mode_name(custom)
-                self._failsafe = intended not in (0, custom)  # 0: PX4 does not say which it intends
-                self._current_mode_heard = intended != 0
+                self._modes.current_mode(self.clock.now(), custom, intended)
 
     async def _heartbeat(self) -> None:
         async for msg in self.direct.subscribe_message("HEARTBEAT"):
             if msg.system_id == self.sysid and msg.component_id == 1:  # the autopilot's
                 hb = json.loads(msg.fields_json)
-                armed = bool(int(hb["base_mode"]) & MAV_MODE_FLAG_SAFETY_ARMED)
-                self._hb = (armed, mode_name(int(hb["custom_mode"])))
-                if not self._current_mode_heard:  # a PX4 without CURRENT_MODE: its heartbeat's word,
-                    # out of OFFBOARD (a failsafe that flies leaves it; in it, the flag may be a warning)
-                    self._failsafe = (
-                        int(hb["system_status"]) == MAV_STATE_CRITICAL and self._hb[1] != "OFFBOARD"
-                    )
+                self._modes.heartbeat_heard(
+                    self.clock.now(), int(hb["base_mode"]), int(hb["custom_mode"]), int(hb["system_status"])
+                )
+                self._heard.add("mode")
 
     async def _health(self) -> None:
         async for h in self.tel.subscribe_health():
@@ -251,11 +225,12 @@ class StateNode:
             armed=self._armed,
             in_air=self._in_air,
             landed_state=self._landed,
-            flight_mode=self._mode,
+            flight_mode=self._modes.mode,
+            mode_t_s=self._modes.mode_t_s,
             armable=self._armable and self._health_ok,
             battery_pct=self._battery_pct,
-            failsafe=self._armed and self._failsafe,
-            heartbeat=self._hb,
+            failsafe=self._armed and self._modes.failsafe,
+            heartbeat=self._modes.heartbeat,
         )
 
     def local_time(self, t_vehicle_s: float) -> float:

@@ -30,6 +30,8 @@ CAPABILITIES = 59647  # 0xE8FF, PX4's AUTOPILOT_VERSION.capabilities
 PARAM_ENCODE_BYTEWISE = 16
 
 MAV_STATE_UNINIT, MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 0, 3, 4, 5
+# PX4 publishes vehicle_status at 2 Hz, and at once when it changes (src/modules/commander/Commander.cpp)
+STATUS_PERIOD_S = 0.5
 
 
 class TelemetryEncoder:
@@ -47,6 +49,7 @@ class TelemetryEncoder:
         self.origin = ned_to_geo(world_ref, *origin_ned_m)
         self._boot_unix_s = boot_unix_s
         self._statustext_id = 0
+        self._mode_sent: tuple[tuple[int, int], float] | None = None  # CURRENT_MODE's last: modes, when
 
     def pack(self, msg) -> bytes:
         return msg.pack(self.mav)
@@ -74,9 +77,18 @@ class TelemetryEncoder:
         )
 
     def current_mode(self, t_s: float):
-        """The mode now, and the user's intention (PX4's src/modules/mavlink/streams/CURRENT_MODE.hpp)."""
-        actual, intended = px4_modes.custom_mode(self.flight_mode()), px4_modes.custom_mode(self.model.mode)
-        return development.MAVLink_current_mode_message(0, actual, intended)
+        """The mode now, and the user's intention (PX4's src/modules/mavlink/streams/CURRENT_MODE.hpp):
+        at the stream's pace only when vehicle_status was published since the last (None otherwise),
+        so a mode held for less than the stream's period may never be reported."""
+        modes = (px4_modes.custom_mode(self.flight_mode()), px4_modes.custom_mode(self.model.mode))
+        if (
+            self._mode_sent is not None
+            and self._mode_sent[0] == modes
+            and t_s < self._mode_sent[1] + STATUS_PERIOD_S
+        ):
+            return None
+        self._mode_sent = (modes, t_s)
+        return development.MAVLink_current_mode_message(0, *modes)
 
     def sys_status(self, t_s: float):
         health = SENSORS_HEALTH if self.model.preflight_ok() else SENSORS_HEALTH & ~PREARM_CHECK
