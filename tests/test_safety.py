@@ -327,7 +327,8 @@ def test_a_failsafe_hold_is_a_takeover_though_the_apps_own_unanswered_goto_leads
 
 def test_a_hold_heard_late_between_the_apps_own_stop_and_restart_of_offboard_is_not_a_takeover():
     """The goto ends in Hold and the landing restarts OFFBOARD 3 ms later; the report of that Hold,
-    sent before the restart's acknowledgement, is heard after it. Only a report heard well after the restart counts: then a Hold is the pilot's."""
+    sent before the restart's acknowledgement, is heard after it. Only a report heard well after the
+    restart counts: then a Hold is the pilot's."""
     log: list[str] = []
     v = ScriptedVehicle("uav", log, mode="OFFBOARD")
     v.t_s = v.mode_t_s = 10.0
