@@ -1247,3 +1247,19 @@ def test_a_descent_flown_on_for_px4s_offboard_timeout_never_hits_the_deck_faster
         flown_on_m = v * p.setpoint_loss_s + v * v / (2 * p.setpoint_loss_brake_m_s2)  # then braked
         assert v <= p.safe_contact_speed_m_s + 1e-9 or flown_on_m <= h - p.setpoint_loss_margin_m + 1e-9, h
     assert core._descent_speed(5.0) == p.descent_speed_m_s  # high up: as fast as ever
+
+
+def test_the_touchdown_flies_the_estimates_velocity_not_a_biased_report_of_the_deck():
+    """The UGV's GPS velocity 0.2 m/s too fast (its position true): the touchdown's feedforward is the
+    estimate's (the tag's), held within blind_velocity_mismatch_m_s of the report. On the report it
+    landed 3 cm ahead of the marker, on the estimate 3-4 mm off."""
+    for seed in (1, 2, 3):
+        deck = straight(0.4)
+
+        def reported_too_fast(t, deck=deck):
+            (n, e), (vn, ve) = deck(t)
+            return (n, e), (vn + 0.2, ve)
+
+        loop = Loop(preset("default"), reported_too_fast, seed=seed)
+        loop.run(90, until=lambda o: o.phase is Phase.DONE)
+        assert loop.landed and loop.touchdown_error_m < 0.015, (seed, loop.touchdown_error_m)

@@ -897,9 +897,10 @@ class LandingCore:
 
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        ff = self._ugv_velocity_ne(t, inputs.ugv)  # the deck's own velocity, not the estimate's lag
+        deck = self._ugv_velocity_ne(t, inputs.ugv)  # the deck's own velocity, while its report is fresh
+        ff = self._touchdown_feedforward(deck, est)
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
-        base = ff if ff is not None else (est.vel_ne_m_s if est is not None else (0.0, 0.0))
+        base = deck if deck is not None else ff
         dn, de = vn - base[0], ve - base[1]
         k = min(1.0, TOUCHDOWN_CORRECTION_MAX_M_S / max(math.hypot(dn, de), 1e-9))
         vn, ve = base[0] + k * dn, base[1] + k * de  # at the feet: never a dash across the deck
@@ -912,6 +913,20 @@ class LandingCore:
             self._go(t, Phase.DONE, f"no contact detected within {p.done_timeout_s:.0f} s: landing anyway")
             return down, Request.LAND
         return down, Request.NONE
+
+    def _touchdown_feedforward(self, deck: tuple[float, float] | None, est) -> tuple[float, float]:
+        """The estimate's velocity, held within blind_velocity_mismatch_m_s of the deck's fresh report:
+        fitted to the tag in the UAV's own frame, it carries the EKF's velocity error that PX4 flies
+        (the landing benchmark's x500 on PX4's EKF landed 0.031 / 0.074 m off on it, median / p95,
+        against 0.040 / 0.114 m on the report; 20 seeds). The report alone while the UGV manoeuvres
+        (the estimate lags a brake), or with no estimate."""
+        if est is None or (deck is not None and self._manoeuvre.active):
+            return deck if deck is not None else (0.0, 0.0)
+        if deck is None:
+            return est.vel_ne_m_s
+        dn, de = est.vel_ne_m_s[0] - deck[0], est.vel_ne_m_s[1] - deck[1]
+        k = min(1.0, self.p.blind_velocity_mismatch_m_s / max(math.hypot(dn, de), 1e-9))
+        return deck[0] + k * dn, deck[1] + k * de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
         ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
