@@ -9,6 +9,10 @@ class LinkError(LanderError):
     """The vehicle link: connection, discovery, commands that were refused or timed out."""
 
 
+class ModeNotSeen(LinkError):
+    """The vehicle acknowledged a mode command, but its reports did not show the mode in time."""
+
+
 class CommandRefused(LinkError):
     """The vehicle answered a command with a refusal (its result, and PX4's STATUSTEXT if any)."""
 

@@ -20,13 +20,18 @@ from test_mission_manager import TAKEOFF, manager_for, mission, run_lockstep
 
 from offboard_lander.actions.common import OFFBOARD_START_TRIES, start_offboard
 from offboard_lander.clock import LoopClock
-from offboard_lander.errors import CommandRefused, LanderError, LinkError, TakenOver
+from offboard_lander.errors import CommandRefused, LanderError, LinkError, ModeNotSeen, TakenOver
 from offboard_lander.interrupts import Interrupts
 from offboard_lander.landing.core import Phase
 from offboard_lander.mission.emergency import Report, make_uav_safe, stop_ugv
 from offboard_lander.mission.manager import Outcome
 from offboard_lander.mission.schema import parse_mission
-from offboard_lander.vehicle.authority import MODE_REPORT_SKEW_S, ON_GROUND_GRACE_S, GuardedVehicle
+from offboard_lander.vehicle.authority import (
+    MODE_REPORT_SKEW_S,
+    MODE_SETTLE_MAX_S,
+    ON_GROUND_GRACE_S,
+    GuardedVehicle,
+)
 from offboard_lander.vehicle.geo import global_from_local, local_ned_m
 from offboard_lander.vehicle.interface import GeoPosition, VehicleState
 from sim_autopilot.modes import FlightMode
@@ -303,6 +308,43 @@ def test_a_lost_acknowledgement_keeps_both_modes_the_apps():
         asyncio.run(g.hold())
     g.state()
     assert g.taken_over is None and g.in_command
+    v.mode = "OFFBOARD"  # ... or it never heard the hold: the old mode, reported well after, is the app's
+    v.t_s = 5.0
+    g.state()
+    assert g.taken_over is None and g.in_command
+
+
+def test_an_acknowledged_offboard_start_never_shown_still_makes_a_switch_back_a_takeover():
+    """PX4 acknowledged the start, but no report showed OFFBOARD in time (ModeNotSeen): obeyed all the
+    same, so a Hold reported well after it is someone else's."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD")
+    g = guarded(v, "HOLD")
+
+    async def acknowledged_not_seen():
+        log.append("uav offboard start")
+        raise ModeNotSeen("uav: offboard start: still HOLD after 3 s, not OFFBOARD")
+
+    v.start_offboard = acknowledged_not_seen
+    with pytest.raises(ModeNotSeen):
+        asyncio.run(g.start_offboard())
+    v.t_s = 3.6
+    g.state()
+    assert g.taken_over is not None and g.taken_over.mode == "HOLD"
+
+
+def test_a_refused_command_leaves_the_judgement_of_the_one_before_as_it_was():
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="OFFBOARD", refuse=("offboard start",))
+    v.t_s = 10.0
+    g = guarded(v, "OFFBOARD")
+    asyncio.run(g.stop_offboard())  # acknowledged at 10.0: HOLD
+    v.t_s = 10.1
+    with pytest.raises(CommandRefused):
+        asyncio.run(g.start_offboard())
+    v.t_s, v.mode = 10.7, "OFFBOARD"  # a ground station's OFFBOARD, reported well after the stop
+    g.state()
+    assert g.taken_over is not None and g.taken_over.mode == "OFFBOARD"
 
 
 def test_a_failsafe_hold_is_a_takeover_though_the_apps_own_unanswered_goto_leads_to_hold():
@@ -341,6 +383,10 @@ def test_a_hold_heard_late_between_the_apps_own_stop_and_restart_of_offboard_is_
         v.mode = mode
         g.state()
         assert g.taken_over is None, (t_s, mode)
+        if mode == "HOLD":  # the position's reports go on, the next mode report is late: the Hold
+            v.t_s = 10.58  # shown was heard at 10.05 all the same
+            g.state()
+            assert g.taken_over is None
     v.t_s = v.mode_t_s = 11.0
     v.mode = "HOLD"  # a ground station's, well after the restart
     g.state()
@@ -393,6 +439,42 @@ def test_a_pilot_who_switches_back_right_after_the_apps_command_still_wins():
     with pytest.raises(TakenOver):
         asyncio.run(g.set_velocity_ned((1.0, 0.0, 0.0), 0.0))
     assert log == ["uav offboard start"]
+
+
+class ScriptedReports:
+    """A clock for the guard's waits whose sleeps let the vehicle's time go on, and hand it the mode
+    reports of ``script`` ((heard at s, mode), in order) as their time comes."""
+
+    def __init__(self, v: ScriptedVehicle, script: list[tuple[float, str]]):
+        self.v, self.script = v, list(script)
+
+    def now(self) -> float:
+        return self.v.t_s
+
+    async def sleep_until(self, t_s: float) -> None:
+        self.v.t_s = max(self.v.t_s, t_s)
+        while self.script and self.script[0][0] <= self.v.t_s:
+            self.v.mode_t_s, self.v.mode = self.script.pop(0)
+
+
+def test_a_command_never_goes_out_over_a_switch_back_too_fresh_to_judge():
+    """The landing's OFFBOARD restart is acknowledged at 10.0; at 10.2 a ground station selects Hold,
+    reported at once; at 10.3 the app's emergency would send its own Hold (then Land). A Hold heard
+    within MODE_REPORT_SKEW_S may be a late report: the command waits for the next report (PX4's
+    2 Hz), which shows the Hold still, a takeover, and nothing is sent."""
+    log: list[str] = []
+    v = ScriptedVehicle("uav", log, mode="HOLD")
+    v.t_s = v.mode_t_s = 10.0
+    g = guarded(v, "HOLD")
+    g.clock = ScriptedReports(v, [(10.2, "HOLD"), (10.7, "HOLD")])
+    asyncio.run(g.start_offboard())
+    asyncio.run(g.clock.sleep_until(10.3))
+    g.state()
+    assert g.taken_over is None  # undecided
+    with pytest.raises(TakenOver):
+        asyncio.run(g.hold())
+    assert log == ["uav offboard start"] and g.taken_over.mode == "HOLD"
+    assert v.t_s - 10.3 < MODE_SETTLE_MAX_S  # decided by the next report, not the wait's bound
 
 
 # -- over the simulated world, in lockstep --------------------------------------------------------------

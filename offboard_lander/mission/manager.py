@@ -99,7 +99,7 @@ class MissionManager:
         control tick outside it (the UAV's activity, its state, the UGV's report, the velocity
         setpoint it flies in OFFBOARD), for the log."""
         self.mission = mission
-        self.vehicles = {name: GuardedVehicle(v) for name, v in vehicles.items()}
+        self.vehicles = {name: GuardedVehicle(v, clock) for name, v in vehicles.items()}
         self.clock = clock
         self.vision = vision
         self.on_tick = on_tick

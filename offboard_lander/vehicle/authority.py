@@ -31,7 +31,9 @@ goto ends in Hold and its landing restarts OFFBOARD milliseconds later: the Hold
 be read after the restart. So a report heard within ``MODE_REPORT_SKEW_S`` of a command's answer
 neither confirms the command (the app's earlier modes stay its own) nor, showing one of those
 earlier modes, counts as someone else's. A report heard later does: the new mode confirms it, and
-once the command was acknowledged an earlier mode means someone else switched back to it.
+once the command was acknowledged an earlier mode means someone else switched back to it. A new
+mode command while the vehicle shows such an undecided earlier mode waits for a later report (at
+most ``MODE_SETTLE_MAX_S``): a switch back is a takeover, and the command is not sent over it.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
-from ..errors import CommandRefused, TakenOver
+from ..clock import Clock, LoopClock
+from ..errors import CommandRefused, ModeNotSeen, TakenOver
 from .interface import GeoPosition, Vehicle, VehicleState
 
 log = logging.getLogger(__name__)
@@ -52,6 +55,10 @@ ON_GROUND_GRACE_S = 3.5
 # how much later than a command's answer a mode report sent before it may be heard (a CURRENT_MODE
 # period of 50 ms, and the hand-over between MAVSDK's subscriptions on a loaded machine)
 MODE_REPORT_SKEW_S = 0.5
+# a command waits at most this long for a report that decides an earlier mode (PX4 reports its mode
+# at 2 Hz at least: one lost)
+MODE_SETTLE_MAX_S = MODE_REPORT_SKEW_S + 1.0
+MODE_SETTLE_POLL_S = 0.02
 
 # the modes (as MAVSDK's Telemetry names them) that each of the app's commands leads to
 MODES_AFTER: dict[str, frozenset[str]] = {
@@ -85,8 +92,9 @@ class Takeover:
 class GuardedVehicle:
     """A Vehicle that stops obeying the app once someone else has changed its mode."""
 
-    def __init__(self, inner: Vehicle):
+    def __init__(self, inner: Vehicle, clock: Clock | None = None):
         self.inner = inner
+        self.clock = clock or LoopClock()
         self.name = inner.name
         self.taken_over: Takeover | None = None
         self._allowed: frozenset[str] | None = None  # None: the app is not in command
@@ -145,8 +153,23 @@ class GuardedVehicle:
 
     def _heard_after_the_answer(self, st: VehicleState) -> bool:
         """The mode report was heard so long after the last command's answer that it was sent after it."""
-        heard_s = st.t_s if st.mode_t_s is None else st.mode_t_s
-        return heard_s > self._answered_s + MODE_REPORT_SKEW_S
+        return _heard_s(st) > self._answered_s + MODE_REPORT_SKEW_S
+
+    def _undecided(self, st: VehicleState) -> bool:
+        """The vehicle shows one of the app's earlier modes in a report heard since the last command was
+        acknowledged, too soon after to tell a late report from someone's switch back to it."""
+        return (
+            bool(self._target)
+            and self._acknowledged
+            and st.flight_mode in (self._allowed or frozenset()) - self._target
+            and self._answered_s < _heard_s(st) <= self._answered_s + MODE_REPORT_SKEW_S
+        )
+
+    async def _settle(self) -> None:
+        """Wait (at most MODE_SETTLE_MAX_S) till the mode shown is decided: ``state`` judges each report."""
+        deadline = self.clock.now() + MODE_SETTLE_MAX_S
+        while self.taken_over is None and self._undecided(self.state()) and self.clock.now() < deadline:
+            await self.clock.sleep_until(self.clock.now() + MODE_SETTLE_POLL_S)
 
     def _take_over(self, t_s: float, mode: str) -> None:
         said = self.inner.last_status_text(t_s - 2.0)
@@ -163,6 +186,8 @@ class GuardedVehicle:
     # -- commands ---------------------------------------------------------------------------------
     async def _mode_command(self, what: str, call: Callable[[], Awaitable[None]]) -> None:
         """A command that changes the mode: the vehicle may be in its old mode until it has switched."""
+        self._refuse_if_taken_over(what)
+        await self._settle()  # never over someone's switch back to the app's earlier mode
         st = self.state()  # the guard looks at the mode first
         self._refuse_if_taken_over(what)
         before = (self._allowed, self._target, self._answered_s, self._acknowledged)
@@ -175,6 +200,9 @@ class GuardedVehicle:
             if self.taken_over is None:
                 self._allowed, self._target, self._answered_s, self._acknowledged = before  # unchanged
             raise
+        except ModeNotSeen:  # acknowledged: obeyed, though no report has shown it
+            self._answered(acknowledged=True)
+            raise
         except BaseException:  # unanswered or cancelled: perhaps obeyed, perhaps never heard
             self._answered(acknowledged=False)
             raise
@@ -182,7 +210,7 @@ class GuardedVehicle:
 
     def _answered(self, acknowledged: bool) -> None:
         st = self.inner.state()  # the latest the app has heard of the vehicle: a lower bound on now
-        self._answered_s = st.t_s if st.mode_t_s is None else max(st.t_s, st.mode_t_s)
+        self._answered_s = max(st.t_s, _heard_s(st))
         self._acknowledged = acknowledged
 
     async def arm(self) -> None:
@@ -230,3 +258,8 @@ class GuardedVehicle:
 
     def last_status_text(self, since_s: float) -> str | None:
         return self.inner.last_status_text(since_s)
+
+
+def _heard_s(st: VehicleState) -> float:
+    """When the state's mode report was heard (with the rest of the state, if it does not say)."""
+    return st.t_s if st.mode_t_s is None else st.mode_t_s

@@ -27,7 +27,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from ..clock import Clock
-from ..errors import CommandRefused, LinkError
+from ..errors import CommandRefused, LinkError, ModeNotSeen
 from ..sched import make_realtime_since, native_threads
 from .discovery import add_connections, check_url, ground_station, systems_by_id
 from .interface import GeoPosition, VehicleState
@@ -93,7 +93,8 @@ class MavsdkVehicle:
         while self.node.state().flight_mode != mode:
             if self.clock.now() > deadline:
                 got = self.node.state().flight_mode  # acknowledged, not seen: it may yet switch
-                raise LinkError(f"{self.name}: {what}: still {got} after {MODE_TIMEOUT_S:.0f} s, not {mode}")
+                raise ModeNotSeen(f"{self.name}: {what}: still {got} after {MODE_TIMEOUT_S:.0f} s, "
+                                  f"not {mode}")  # fmt: skip
             await self.clock.sleep_until(self.clock.now() + 0.02)
 
     async def arm(self) -> None:

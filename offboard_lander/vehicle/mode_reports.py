@@ -1,13 +1,13 @@
 """Which mode a PX4 vehicle flies, from its two reports of it, and when that was heard.
 
-PX4 reports its mode in the 1 Hz HEARTBEAT and, once asked for, in CURRENT_MODE, sent whenever
-its vehicle_status is published: at once on a change, and at 2 Hz at least
-(src/modules/mavlink/streams/CURRENT_MODE.hpp; src/modules/commander/Commander.cpp). The two arrive
-through separate subscriptions, in no guaranteed order between them: a heartbeat sent during a Hold
-of a few milliseconds, between the app's own stop and restart of OFFBOARD, can be read after the
-CURRENT_MODE that shows the OFFBOARD after it. So the mode has one source at a time: CURRENT_MODE
-while one has been heard within ``CURRENT_MODE_FRESH_S``, the heartbeat otherwise (a PX4 without
-CURRENT_MODE, or a link that lost several in a row).
+PX4 reports its mode in the 1 Hz HEARTBEAT and in CURRENT_MODE; streamed at the 20 Hz the state node
+asks for, CURRENT_MODE is sent whenever PX4's vehicle_status is published: at once on a change, and
+at 2 Hz at least (src/modules/mavlink/streams/CURRENT_MODE.hpp; src/modules/commander/Commander.cpp).
+The two arrive through separate subscriptions, in no guaranteed order between them: a heartbeat
+sent during a Hold of a few milliseconds, between the app's own stop and restart of OFFBOARD, can
+be read after the CURRENT_MODE that shows the OFFBOARD after it. So the mode has one source at a
+time: CURRENT_MODE while one has been heard within ``CURRENT_MODE_FRESH_S``, the heartbeat
+otherwise (a PX4 without CURRENT_MODE, or a link that lost several in a row).
 
 CURRENT_MODE also says whether one of PX4's failsafes flies the vehicle: its mode is then not the
 user's intended one (PX4's offboard-loss Hold: HOLD, intending OFFBOARD), which a mode alone does
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from .px4_mode import mode_name
 
-CURRENT_MODE_FRESH_S = 2.5  # five of PX4's slowest periods (2 Hz): one lost now and then keeps it
+CURRENT_MODE_FRESH_S = 1.5  # three of its periods at 2 Hz: two lost in a row keep it the source
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status: armed, a failsafe active (or, on some PX4, a warning)
 

@@ -159,8 +159,11 @@ class StateNode:
         fields = {"target_system": self.sysid, "target_component": 1, "confirmation": 0, **interval}
         fields |= {f"param{i}": 0 for i in range(3, 8)}
         ask = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, 1, json.dumps(fields))
-        with contextlib.suppress(Exception):  # MAVSDK raises plain errors too
+        try:
             await asyncio.wait_for(self.direct.send_command(ask), 3.0)
+        except Exception as err:  # MAVSDK raises plain errors too
+            log.info("%s: CURRENT_MODE at 20 Hz not granted (%s): mode changes are seen more slowly",
+                     self.name, err)  # fmt: skip
 
     async def _current_mode(self) -> None:
         async for msg in self.direct.subscribe_message("CURRENT_MODE"):

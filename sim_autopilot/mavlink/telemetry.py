@@ -77,10 +77,16 @@ class TelemetryEncoder:
         )
 
     def current_mode(self, t_s: float):
-        """The mode now, and the user's intention (PX4's src/modules/mavlink/streams/CURRENT_MODE.hpp):
-        at the stream's pace only when vehicle_status was published since the last (None otherwise),
-        so a mode held for less than the stream's period may never be reported."""
+        """The mode now, and the user's intention (PX4's src/modules/mavlink/streams/CURRENT_MODE.hpp)."""
         modes = (px4_modes.custom_mode(self.flight_mode()), px4_modes.custom_mode(self.model.mode))
+        return development.MAVLink_current_mode_message(0, *modes)
+
+    def current_mode_stream(self, t_s: float):
+        """CURRENT_MODE at the stream's pace only when vehicle_status was published since the last (a
+        change, or PX4's 2 Hz; None otherwise), as PX4 streams it: a mode held for less than the
+        stream's period may never be reported."""
+        msg = self.current_mode(t_s)
+        modes = (msg.custom_mode, msg.intended_custom_mode)
         if (
             self._mode_sent is not None
             and self._mode_sent[0] == modes
@@ -88,7 +94,7 @@ class TelemetryEncoder:
         ):
             return None
         self._mode_sent = (modes, t_s)
-        return development.MAVLink_current_mode_message(0, *modes)
+        return msg
 
     def sys_status(self, t_s: float):
         health = SENSORS_HEALTH if self.model.preflight_ok() else SENSORS_HEALTH & ~PREARM_CHECK
@@ -266,7 +272,7 @@ STREAMS = {
     "HOME_POSITION": TelemetryEncoder.home_position,
     "EXTENDED_SYS_STATE": TelemetryEncoder.extended_sys_state,
     "ESTIMATOR_STATUS": TelemetryEncoder.estimator_status,
-    "CURRENT_MODE": TelemetryEncoder.current_mode,  # not streamed unless asked for
+    "CURRENT_MODE": TelemetryEncoder.current_mode_stream,  # not streamed unless asked for
 }
 MESSAGE_IDS = {name: getattr(development, f"MAVLINK_MSG_ID_{name}") for name in STREAMS}
 ON_REQUEST = {  # sent when asked for (REQUEST_MESSAGE), not streamed
@@ -274,7 +280,8 @@ ON_REQUEST = {  # sent when asked for (REQUEST_MESSAGE), not streamed
     "GPS_GLOBAL_ORIGIN": TelemetryEncoder.gps_global_origin,
 }
 REQUESTABLE = {**MESSAGE_IDS, **{n: getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in ON_REQUEST}}
-REQUEST_BUILDERS = {**STREAMS, **ON_REQUEST}
+# a request is answered whatever the stream last sent
+REQUEST_BUILDERS = {**STREAMS, "CURRENT_MODE": TelemetryEncoder.current_mode, **ON_REQUEST}
 
 
 def unix_now_s() -> float:
