@@ -3,6 +3,7 @@
 import dataclasses
 import itertools
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -1263,3 +1264,21 @@ def test_the_touchdown_flies_the_estimates_velocity_not_a_biased_report_of_the_d
         loop = Loop(preset("default"), reported_too_fast, seed=seed)
         loop.run(90, until=lambda o: o.phase is Phase.DONE)
         assert loop.landed and loop.touchdown_error_m < 0.015, (seed, loop.touchdown_error_m)
+
+
+def test_the_touchdowns_feedforward_is_the_estimate_held_near_the_report_and_the_report_after_a_manoeuvre():
+    core, deck = LandingCore(preset("default")), (0.4, 0.0)
+    mismatch = core.p.blind_velocity_mismatch_m_s
+
+    def est(vn):
+        return SimpleNamespace(vel_ne_m_s=(vn, 0.0))
+
+    assert core._touchdown_feedforward(10.0, deck, est(0.5)) == pytest.approx((0.5, 0.0))
+    assert core._touchdown_feedforward(10.0, deck, est(1.2)) == pytest.approx((0.4 + mismatch, 0.0))
+    assert core._touchdown_feedforward(10.0, deck, None) == deck
+    core._manoeuvre_t = 10.0 - core.p.go_around_settle_s / 2  # a brake just seen: the estimate lags it
+    assert core._touchdown_feedforward(10.0, deck, est(0.5)) == deck
+    settled_s = 10.0 + core.p.go_around_settle_s
+    assert core._touchdown_feedforward(settled_s, deck, est(0.5)) == pytest.approx((0.5, 0.0))
+    paper = LandingCore(preset("paper"))  # least squares, no manoeuvre detector: the report
+    assert paper._touchdown_feedforward(10.0, deck, est(0.5)) == deck

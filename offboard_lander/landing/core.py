@@ -181,6 +181,7 @@ class LandingCore:
         self._fused_t = -math.inf
         self._manoeuvre = ManoeuvreDetector(params.ugv_manoeuvre_accel_m_s2, params.ugv_manoeuvre_window_s)
         self._contradicted_t = -math.inf  # when the UGV's reports last contradicted the estimate
+        self._manoeuvre_t = -math.inf  # when the UGV was last seen manoeuvring
         self._pending: Transition | None = None
         self._notes: list[str] = []  # for this tick's output
         self._ugv_stale_since: float | None = None
@@ -443,6 +444,8 @@ class LandingCore:
             self._fused_t = ugv.t_s
             self.estimator.fuse_velocity(t_s, v[0], v[1], p.ugv_velocity_sigma_m_s)
         self._manoeuvre.update(ugv.t_s, v[0], v[1])
+        if self._manoeuvre.active:
+            self._manoeuvre_t = t_s
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None,
                feedforward_ne_m_s: tuple[float, float] | None = None):  # fmt: skip
@@ -898,9 +901,9 @@ class LandingCore:
     def _on_touchdown(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
         deck = self._ugv_velocity_ne(t, inputs.ugv)  # the deck's own velocity, while its report is fresh
-        ff = self._touchdown_feedforward(deck, est)
+        ff = self._touchdown_feedforward(t, deck, est) if deck is not None else None  # None: the estimate's
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
-        base = deck if deck is not None else ff
+        base = deck if deck is not None else (est.vel_ne_m_s if est is not None else (0.0, 0.0))
         dn, de = vn - base[0], ve - base[1]
         k = min(1.0, TOUCHDOWN_CORRECTION_MAX_M_S / max(math.hypot(dn, de), 1e-9))
         vn, ve = base[0] + k * dn, base[1] + k * de  # at the feet: never a dash across the deck
@@ -914,18 +917,20 @@ class LandingCore:
             return down, Request.LAND
         return down, Request.NONE
 
-    def _touchdown_feedforward(self, deck: tuple[float, float] | None, est) -> tuple[float, float]:
-        """The estimate's velocity, held within blind_velocity_mismatch_m_s of the deck's fresh report:
-        fitted to the tag in the UAV's own frame, it carries the EKF's velocity error that PX4 flies
-        (the landing benchmark's x500 on PX4's EKF landed 0.031 / 0.074 m off on it, median / p95,
-        against 0.040 / 0.114 m on the report; 20 seeds). The report alone while the UGV manoeuvres
-        (the estimate lags a brake), or with no estimate."""
-        if est is None or (deck is not None and self._manoeuvre.active):
-            return deck if deck is not None else (0.0, 0.0)
-        if deck is None:
-            return est.vel_ne_m_s
+    def _touchdown_feedforward(self, t: float, deck: tuple[float, float], est) -> tuple[float, float]:
+        """Given the deck's fresh report: the estimate's velocity, held within
+        blind_velocity_mismatch_m_s of it. Fitted to the tag in the UAV's own frame, the estimate
+        carries the EKF's velocity error that PX4 flies (the landing benchmark's x500 on PX4's EKF
+        landed 0.031 / 0.074 m off on it, median / p95, against 0.040 / 0.114 m on the report; 20
+        seeds). The report alone with no estimate, with the paper's least squares (no manoeuvre
+        detector: it would fly a brake on an estimate that never forgets), and while the UGV
+        manoeuvres and go_around_settle_s after (the estimate lags a brake)."""
+        p = self.p
+        kalman = isinstance(self.estimator, KalmanTracker)
+        if est is None or not kalman or t - self._manoeuvre_t < p.go_around_settle_s:
+            return deck
         dn, de = est.vel_ne_m_s[0] - deck[0], est.vel_ne_m_s[1] - deck[1]
-        k = min(1.0, self.p.blind_velocity_mismatch_m_s / max(math.hypot(dn, de), 1e-9))
+        k = min(1.0, p.blind_velocity_mismatch_m_s / max(math.hypot(dn, de), 1e-9))
         return deck[0] + k * dn, deck[1] + k * de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):

@@ -187,9 +187,9 @@ class LandingParams(BaseModel):
     coast_s: NonNeg = 1.0  # fly on the estimate this long before calling the tag lost
     blind_height_m: NonNeg = 0.35  # below this the descent goes on blind ...
     blind_max_s: NonNeg = 2.0  # ... for at most this long,
-    blind_velocity_mismatch_m_s: Pos = (
-        0.3  # ... and while the UGV's own velocity is this close to the estimate
-    )
+    # ... and while the UGV's own velocity is this close to the estimate; TOUCHDOWN flies the estimate's
+    # velocity held this close to the UGV's fresh report (core._touchdown_feedforward)
+    blind_velocity_mismatch_m_s: Pos = 0.3
     reacquire_climb_m_s: Pos = 1.0
     go_around_settle_s: NonNeg = 1.0  # a go-around for a contradicted estimate climbs till it holds this long
     reacquire_timeout_s: Pos = 20.0

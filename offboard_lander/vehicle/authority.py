@@ -22,7 +22,8 @@ the mode from one vehicle_status: PX4 switches to the mode for after a disarm on
 ``UserModeIntention::onDisarm``). A mode a pilot sets on
 the ground whose heartbeats are all lost, before PX4's auto-disarm, is let go with the disarm.
 A command the vehicle refuses changes nothing; one left unanswered (a lost acknowledgement) may
-have been obeyed, so both the old and the new modes stay the app's.
+have been obeyed, so both the old and the new modes stay the app's. One acknowledged whose mode no
+report showed in time (``ModeNotSeen``) was obeyed: a later report of the old mode is someone else's.
 
 A mode report can be older than it looks: PX4 may send one more report of the old mode after a
 command's acknowledgement (it publishes the new mode up to a stream period later), and the
@@ -32,8 +33,9 @@ be read after the restart. So a report heard within ``MODE_REPORT_SKEW_S`` of a 
 neither confirms the command (the app's earlier modes stay its own) nor, showing one of those
 earlier modes, counts as someone else's. A report heard later does: the new mode confirms it, and
 once the command was acknowledged an earlier mode means someone else switched back to it. A new
-mode command while the vehicle shows such an undecided earlier mode waits for a later report (at
-most ``MODE_SETTLE_MAX_S``): a switch back is a takeover, and the command is not sent over it.
+mode command while the vehicle shows such an undecided earlier mode waits (at most
+``MODE_SETTLE_MAX_S``) for a report that decides it: one heard later, or one of the commanded mode.
+A switch back is a takeover, and the command is not sent over it.
 """
 
 from __future__ import annotations
@@ -186,7 +188,6 @@ class GuardedVehicle:
     # -- commands ---------------------------------------------------------------------------------
     async def _mode_command(self, what: str, call: Callable[[], Awaitable[None]]) -> None:
         """A command that changes the mode: the vehicle may be in its old mode until it has switched."""
-        self._refuse_if_taken_over(what)
         await self._settle()  # never over someone's switch back to the app's earlier mode
         st = self.state()  # the guard looks at the mode first
         self._refuse_if_taken_over(what)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from .px4_mode import mode_name
 
-CURRENT_MODE_FRESH_S = 1.5  # three of its periods at 2 Hz: two lost in a row keep it the source
+CURRENT_MODE_FRESH_S = 2.0  # four of its periods at 2 Hz: three lost in a row keep it the source
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_STATE_CRITICAL = 5  # HEARTBEAT.system_status: armed, a failsafe active (or, on some PX4, a warning)
 
