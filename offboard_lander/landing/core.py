@@ -30,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..vision.transform import TagObservation
-from .controller import HorizontalPid, vertical_velocity
+from .controller import HorizontalPid, clamp_norm, vertical_velocity
 from .estimators import (
     FixResult,
     FrameJumpDetector,
@@ -904,9 +904,8 @@ class LandingCore:
         ff = self._touchdown_feedforward(t, deck, est) if deck is not None else None  # None: the estimate's
         (vn, ve), _ = self._track(t, uav, est, feedforward_ne_m_s=ff)  # keep correcting to the last cm
         base = deck if deck is not None else (est.vel_ne_m_s if est is not None else (0.0, 0.0))
-        dn, de = vn - base[0], ve - base[1]
-        k = min(1.0, TOUCHDOWN_CORRECTION_MAX_M_S / max(math.hypot(dn, de), 1e-9))
-        vn, ve = base[0] + k * dn, base[1] + k * de  # at the feet: never a dash across the deck
+        dn, de = clamp_norm([vn - base[0], ve - base[1]], TOUCHDOWN_CORRECTION_MAX_M_S)
+        vn, ve = base[0] + dn, base[1] + de  # at the feet: never a dash across the deck
         down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:
@@ -929,9 +928,10 @@ class LandingCore:
         kalman = isinstance(self.estimator, KalmanTracker)
         if est is None or not kalman or t - self._manoeuvre_t < p.go_around_settle_s:
             return deck
-        dn, de = est.vel_ne_m_s[0] - deck[0], est.vel_ne_m_s[1] - deck[1]
-        k = min(1.0, p.blind_velocity_mismatch_m_s / max(math.hypot(dn, de), 1e-9))
-        return deck[0] + k * dn, deck[1] + k * de
+        dn, de = clamp_norm(
+            [est.vel_ne_m_s[0] - deck[0], est.vel_ne_m_s[1] - deck[1]], p.blind_velocity_mismatch_m_s
+        )
+        return deck[0] + dn, deck[1] + de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
         ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
