@@ -171,9 +171,14 @@ def main(verbose: int) -> None:
 @click.option(
     "--external-uav-sysid", type=click.IntRange(1, 255), help="The external PX4's system id (default: found)."
 )
+@click.option(
+    "--calibration-out", "calibration_path", type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the camera's calibration here (OpenCV YAML: the lens as a careful calibration "
+    "measures it) for the mission's uav.camera.calibration.",
+)  # fmt: skip
 def sim(
     world_path, report_path, duration, uav_port, ugv_port, gcs_port, camera_port, no_camera, host, bind_host,
-    record_setpoints, external_url, external_uav_sysid,
+    record_setpoints, external_url, external_uav_sysid, calibration_path,
 ) -> None:  # fmt: skip
     """Run the simulator in real time: a PX4 quadrotor, a PX4 rover and a camera.
 
@@ -182,6 +187,7 @@ def sim(
 
     \b
     offboard-lander sim                                   # both vehicles simulated
+    offboard-lander sim --calibration-out cam.yaml        # and its camera's calibration, for fly
     offboard-lander sim --world px4_sitl \\
         --external-uav udpout:127.0.0.1:18572 --ugv-port 14600   # the UAV: PX4 SITL instance 2
     """
@@ -200,8 +206,14 @@ def sim(
         config = load_world(world_path)
     except SimError as err:
         _fail(str(err))
-    if report_path is not None and not report_path.parent.exists():
-        _fail(f"--report: folder {report_path.parent} does not exist")
+    for option, path in (("--report", report_path), ("--calibration-out", calibration_path)):
+        if path is not None and not path.parent.exists():
+            _fail(f"{option}: folder {path.parent} does not exist")
+    if calibration_path is not None:
+        from sim_autopilot.world import World
+
+        World(config).camera.lander_calibration.save(calibration_path)  # the world's seed draws it
+        click.echo(f"camera calibration written to {calibration_path}")
     camera = None if no_camera else camera_port
     ports = Ports(uav=uav_port, ugv=ugv_port, gcs=gcs_port, camera=camera, host=host, bind_host=bind_host)
     external = None

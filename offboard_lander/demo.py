@@ -27,13 +27,23 @@ async def run_demo(
 ) -> dict:
     async with SimProcess(free_udp_port(), free_udp_port(), world=world_path) as sim:
         echo(f"simulator up: UAV {sim.uav_url}, UGV {sim.ugv_url}, camera {sim.camera_url}")
-        flown = with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url)
+        flown = with_calibration(with_links(mission, sim.uav_url, sim.ugv_url, sim.camera_url), sim)
         result = await fly_mission(flown, FlyOptions(log_path=log_path, set_params=True), echo, interrupts)
         await sim.stop()
         report = sim.report or {}
     if report_path is not None and report:
         await asyncio.to_thread(report_path.write_text, json.dumps(report, indent=2) + "\n")
     return outcome(result.outcome, result.reason, report)
+
+
+def with_calibration(mission: Mission, sim: SimProcess) -> Mission:
+    """The simulator's camera calibration for a mission that names none (as a user calibrates theirs)."""
+    cam = mission.uav.camera
+    if cam.calibration is not None:
+        return mission
+    camera = cam.model_copy(update={"calibration": sim.calibration_path})
+    uav = mission.uav.model_copy(update={"camera": camera})
+    return mission.model_copy(update={"uav": uav})
 
 
 def outcome(mission_outcome: str, reason: str, report: dict) -> dict:

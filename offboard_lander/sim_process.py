@@ -76,7 +76,8 @@ def free_tcp_port() -> int:
 
 
 class SimProcess:
-    """``async with SimProcess(uav_port=..., ugv_port=...) as sim: ...``; ``sim.report`` after exit."""
+    """``async with SimProcess(uav_port=..., ugv_port=...) as sim: ...``; ``sim.report`` after exit;
+    ``sim.calibration_path``: its camera's calibration (for a mission that names none)."""
 
     def __init__(
         self,
@@ -90,6 +91,7 @@ class SimProcess:
         self.camera_port = free_tcp_port()
         self._dir = tempfile.TemporaryDirectory(prefix="offboard-lander-sim-")
         self.report_path = Path(self._dir.name) / "report.json"
+        self.calibration_path = Path(self._dir.name) / "camera.yaml"
         ports = [
             "--uav-port",
             str(uav_port),
@@ -99,6 +101,7 @@ class SimProcess:
             str(self.camera_port),
         ]
         self.args = [*ports, "--report", str(self.report_path)]
+        self.args += ["--calibration-out", str(self.calibration_path)]
         if world is not None:
             self.args += ["--world", str(world)]
         self.args += extra or []

@@ -32,6 +32,7 @@ from .mission.schema import Mission
 from .mission.vision import vision_pipeline
 from .tuning.metrics import overshoot_m, settling_time_s
 from .vehicle.inprocess import InProcessVehicle
+from .vision.calibration import CameraCalibration
 from .vision.inprocess_source import InProcessCamera
 from .vision.pipeline import VisionPipeline
 
@@ -80,14 +81,19 @@ class Lockstep:
 async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
     """Run inside a virtual-time loop (aiotools.VirtualClock): the world advances whenever all wait.
 
-    The vision pipeline is the mission's (its camera and marker), as ``fly`` builds it."""
+    The vision pipeline is the mission's (its camera and marker), as ``fly`` builds it; a mission
+    that names no calibration file gets the simulated camera's (sim_autopilot/camera/lens.py: the
+    true lens as a careful calibration measures it), as a user calibrates their camera."""
     clock = LoopClock()
+    cal = world.camera.lander_calibration
     ls = Lockstep(
         world,
         clock,
         {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
-        InProcessCamera(world),
-        vision_pipeline(mission, in_thread=False),
+        InProcessCamera(world, mission.uav.camera.latency_s),
+        vision_pipeline(
+            mission, False, CameraCalibration(cal.width_px, cal.height_px, cal.camera_matrix, cal.distortion)
+        ),
     )
 
     async def world_task() -> None:

@@ -4,8 +4,10 @@ Flies missions/land.yaml against the 0.4 m/s world (take off, go to (-10, 20) m,
 in lockstep for --seeds seeds, one after another in this process (OpenCV on one thread), and
 prints each trial's simulated time, wall time and speed, then the median. It also times a fixed
 pure-Python workload, so that figures taken on a VM whose speed drifts can be compared.
+``--idealised``: the same world with its idealisations back (sim_autopilot/world_file.py's
+IDEALISED: a pinhole perfectly aligned and calibrated, true capture times, a flat ground).
 
-    python scripts/bench_lockstep.py [--seeds 5] [--first-seed 101]
+    python scripts/bench_lockstep.py [--seeds 5] [--first-seed 101] [--idealised]
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ import time
 from pathlib import Path
 
 import cv2
+import yaml
 
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.trial import run_trial
-from sim_autopilot.world_file import load_world
+from sim_autopilot.world_file import IDEALISED, merged, parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,10 +44,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=101)
+    p.add_argument("--idealised", action="store_true", help="the world with its idealisations back")
     args = p.parse_args()
     cv2.setNumThreads(1)
     mission = load_mission(ROOT / "missions" / "land.yaml")
-    world = load_world(ROOT / "sim_autopilot" / "worlds" / "ugv_0_4.yaml")
+    path = ROOT / "sim_autopilot" / "worlds" / "ugv_0_4.yaml"
+    data = yaml.safe_load(path.read_text())
+    world = parse_world(merged(data, IDEALISED) if args.idealised else data, str(path))
     ref_before = python_reference_ms()
     speeds = []
     print("| seed | simulated [s] | wall [s] | speed [x real time] | landed on deck |")

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from .noise import Normals
-from .world_file import EstimatorErrorSpec
+from .world_file import AttitudeErrorSpec, EstimatorErrorSpec
 
 SMOOTHING_TIME_S = 2.0  # the low-pass filter's time constant
 
@@ -91,3 +91,29 @@ class EstimatorError:
     @property
     def vel_ned_m_s(self) -> np.ndarray:
         return self.error[3:]
+
+
+class AttitudeError:
+    """PX4-like error on the reported attitude: per axis (roll, pitch, yaw) a first-order
+    Gauss-Markov bias plus white noise on every sample (rad), advanced once per control tick."""
+
+    def __init__(self, config: AttitudeErrorSpec, rng: np.random.Generator):
+        c = config
+        on = 1.0 if c.enabled else 0.0
+        axes_deg = (c.bias_sigma_deg, c.bias_sigma_deg, c.yaw_bias_sigma_deg)
+        self._sigma = [math.radians(s) * on for s in axes_deg]
+        self._noise = math.radians(c.noise_sigma_deg) * on
+        self._tau = c.correlation_time_s
+        self.enabled = bool(on) and (any(self._sigma) or self._noise > 0)
+        self._bias = (rng.normal(0.0, 1.0, 3) * self._sigma).tolist()  # the stationary state
+        self._normals = Normals(rng, 6)
+        self.error_rad: tuple[float, float, float] = tuple(self._bias)
+
+    def step(self, dt: float) -> None:
+        if not self.enabled or dt <= 0:
+            return
+        phi = math.exp(-dt / self._tau)
+        drive = math.sqrt(1 - phi * phi)
+        n = self._normals.next()
+        self._bias = [phi * b + drive * s * z for b, s, z in zip(self._bias, self._sigma, n[:3], strict=True)]
+        self.error_rad = tuple(b + self._noise * z for b, z in zip(self._bias, n[3:], strict=True))

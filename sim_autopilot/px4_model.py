@@ -11,19 +11,19 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from . import failsafe
 from .airframes import Airframe
-from .estimator_error import EstimatorError
+from .estimator_error import AttitudeError, EstimatorError
 from .land_detector import LandDetector
 from .modes import CommandResult, FlightMode, LandedState, Severity, StatusText
 from .multicopter import AttitudeCommand, Multicopter
 from .params import Params
 from .position_control import PositionController, TrajectorySetpoint, VelocityLimits
-from .rotation import matrix_to_euler, wrap_pi
+from .rotation import euler_to_matrix, matrix_to_euler, wrap_pi
 from .setpoints import OffboardSetpoint, SetpointFrame
 
 log = logging.getLogger(__name__)
@@ -83,11 +83,13 @@ class Px4Multicopter:
         estimator_error: EstimatorError,
         ready_after_s: float = 3.7,
         healthy: bool = True,
+        attitude_error: AttitudeError | None = None,
     ):
         self.frame = frame
         self.params = params
         self.body = body
         self.estimator_error = estimator_error
+        self.attitude_error = attitude_error
         self.ready_after_s = ready_after_s
         self.healthy = healthy
         self.outbox: deque[StatusText] = deque(maxlen=64)
@@ -341,6 +343,9 @@ class Px4Multicopter:
     def _estimate(self) -> EstimatedState:
         tr = self.body.truth
         roll, pitch, yaw = matrix_to_euler(tr.rot)
+        if self.attitude_error is not None:  # what the EKF reports, not the truth
+            er, ep, ey = self.attitude_error.error_rad
+            roll, pitch, yaw = roll + er, pitch + ep, wrap_pi(yaw + ey)
         pos = tr.pos_ned_m - self.origin_ned_m + self.estimator_error.pos_ned_m
         if self.report_offset_ne_m != (0.0, 0.0):  # faults: a GPS jump, a reset of its frame
             pos = pos + np.array([*self.report_offset_ne_m, 0.0])
@@ -358,6 +363,8 @@ class Px4Multicopter:
         """Commander, navigator and position control, once per control period."""
         self._t = t_s
         self.estimator_error.step(dt, grounded=self.body.truth.grounded)
+        if self.attitude_error is not None:
+            self.attitude_error.step(dt)
         self.est = self._estimate()
         self._update_land_detector()
         self._check_failsafes()
@@ -375,9 +382,19 @@ class Px4Multicopter:
             self.controller.reset()
             return
         est = self.est
-        self.attitude_cmd = self.controller.update(
-            sp, est.pos_ned_m, est.vel_ned_m_s, est.yaw_rad, dt, limits, tilt_max
+        self.attitude_cmd = self._in_true_attitude(
+            self.controller.update(sp, est.pos_ned_m, est.vel_ned_m_s, est.yaw_rad, dt, limits, tilt_max)
         )
+
+    def _in_true_attitude(self, cmd: AttitudeCommand) -> AttitudeCommand:
+        """PX4 steers its estimated attitude to the setpoint; the rigid body's controller steers the
+        true one: the setpoint less the estimate's error is where the truth ends up."""
+        if self.attitude_error is None or not self.attitude_error.enabled:
+            return cmd
+        roll, pitch, yaw = matrix_to_euler(np.array(cmd.attitude_flat).reshape(3, 3))
+        er, ep, ey = self.attitude_error.error_rad
+        flat = tuple(euler_to_matrix(roll - er, pitch - ep, yaw - ey).ravel().tolist())
+        return replace(cmd, attitude_flat=flat)
 
     def _wants_takeoff(self, sp: TrajectorySetpoint | None) -> bool:
         """PX4's takeoff state machine: the setpoint asks to climb (and the motors have spun up)."""

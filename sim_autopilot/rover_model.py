@@ -132,7 +132,7 @@ class Px4Rover:
     # -- the control tick ---------------------------------------------------------------------
     def _estimate(self) -> EstimatedState:
         b = self.body
-        en, ee, _, evn, eve, _ = self.estimator_error.error.tolist()  # a rover reports no vertical error
+        en, ee, ed, evn, eve, _ = self.estimator_error.error.tolist()  # its GPS altitude off too
         on, oe, od = self.origin_ned_m.tolist()
         vn, ve, _ = b.vel_ned_m_s
         return EstimatedState(
@@ -140,7 +140,7 @@ class Px4Rover:
                 (
                     b.north_m - on + en + self.report_offset_ne_m[0],
                     b.east_m - oe + ee + self.report_offset_ne_m[1],
-                    -od,
+                    -od + ed,
                 )
             ),
             vel_ned_m_s=np.array((vn + evn, ve + eve, 0.0)),

@@ -14,7 +14,7 @@ import numpy as np
 from .airframes import airframe
 from .camera.camera import DownwardCamera
 from .errors import SimError
-from .estimator_error import EstimatorError
+from .estimator_error import AttitudeError, EstimatorError
 from .external_uav import ExternalUav
 from .faults import Faults
 from .geo import GeoPoint
@@ -57,7 +57,7 @@ class World:
         self.control_divider = config.physics_hz // CONTROL_HZ
         self.control_dt = 1.0 / CONTROL_HZ
         self.home = GeoPoint(config.home.lat_deg, config.home.lon_deg, config.home.alt_amsl_m)
-        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(5)]
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(7)]
 
         u = config.ugv
         shape = UgvShape(
@@ -71,9 +71,9 @@ class World:
         self.ugv_body = UgvBody(shape, u.start.north_m, u.start.east_m, math.radians(u.start.heading_deg))
         script = ScriptRunner(u.motion.segments, u.motion.loop) if u.motion else None
         gps = EstimatorErrorSpec(
-            enabled=u.gps.sigma_m > 0 or u.gps.vel_sigma_m_s > 0,
+            enabled=u.gps.sigma_m > 0 or u.gps.vel_sigma_m_s > 0 or u.gps.alt_sigma_m > 0,
             pos_horizontal_sigma_m=u.gps.sigma_m,
-            pos_vertical_sigma_m=0.0,
+            pos_vertical_sigma_m=u.gps.alt_sigma_m,
             vel_horizontal_sigma_m_s=u.gps.vel_sigma_m_s,
             vel_vertical_sigma_m_s=0.0,
             correlation_time_s=u.gps.correlation_time_s,
@@ -85,7 +85,7 @@ class World:
         if external_uav is not None:
             self.uav = self.uav_body = external_uav
         else:
-            self._build_uav(config, shape, rngs[1])
+            self._build_uav(config, shape, rngs[1], rngs[5])
         w = config.wind
         self.wind = Wind((w.mean_north_m_s, w.mean_east_m_s, 0.0), w.gust_sigma_m_s, w.gust_time_s, rngs[2])
         self.faults = Faults(config.faults, rngs[4])
@@ -93,9 +93,12 @@ class World:
         self.recorder = TruthRecorder(self)
         self._motion_start = u.motion.start if u.motion else None
         self._camera_rng = rngs[3]
+        self._camera_imperfection_rng = rngs[6]  # its mounting, its calibration, its latency
         self._camera: DownwardCamera | None = None
 
-    def _build_uav(self, config: WorldConfig, shape: UgvShape, rng: np.random.Generator) -> None:
+    def _build_uav(
+        self, config: WorldConfig, shape: UgvShape, rng: np.random.Generator, att_rng: np.random.Generator
+    ) -> None:
         a = config.uav
         frame = airframe(a.airframe)
         if a.start.on_ugv:
@@ -107,13 +110,14 @@ class World:
         self.uav_body = Multicopter(frame, uav_params, start, math.radians(a.start.yaw_deg))
         self.uav_body.truth.surface = self._surface_at(start[0], start[1])
         est = EstimatorError(a.estimator_error, rng)
-        self.uav = Px4Multicopter(frame, uav_params, self.uav_body, est, a.ready_after_s, a.healthy)
+        attitude = AttitudeError(a.attitude_error, att_rng)
+        self.uav = Px4Multicopter(frame, uav_params, self.uav_body, est, a.ready_after_s, a.healthy, attitude)
 
     @property
     def camera(self) -> DownwardCamera:
         """The UAV's downward camera, built on first use (rendering costs nothing until asked for)."""
         if self._camera is None:
-            self._camera = DownwardCamera(self, self._camera_rng)
+            self._camera = DownwardCamera(self, self._camera_rng, self._camera_imperfection_rng)
         return self._camera
 
     @property

@@ -55,6 +55,17 @@ class EstimatorErrorSpec(_Strict):
     ground_converge_m_s: NonNegFloat = 0.0  # on the ground the height is pulled to the truth this fast
 
 
+class AttitudeErrorSpec(_Strict):
+    """What PX4's EKF reports for the attitude, against the truth: a slow bias per axis (Gauss-Markov)
+    and white noise on every sample, a few tenths of a degree (ideal: ``enabled: false``)."""
+
+    enabled: bool = True
+    bias_sigma_deg: NonNegFloat = 0.3  # roll, pitch
+    yaw_bias_sigma_deg: NonNegFloat = 0.5
+    correlation_time_s: PositiveFloat = 30.0
+    noise_sigma_deg: NonNegFloat = 0.05
+
+
 class UavStart(_Strict):
     north_m: float = 0.0
     east_m: float = 0.0
@@ -77,6 +88,7 @@ class UavSpec(_Strict):
     start: UavStart = UavStart()
     params: Px4Params = {}
     estimator_error: EstimatorErrorSpec = EstimatorErrorSpec()
+    attitude_error: AttitudeErrorSpec = AttitudeErrorSpec()
     ready_after_s: NonNegFloat = 3.7  # PX4's preflight checks pass this long after boot
     healthy: bool = True  # False: the preflight checks never pass (arming is refused)
 
@@ -151,9 +163,11 @@ class Motion(_Strict):
 
 
 class GpsNoise(_Strict):
-    """The UGV's reported position: a slow bias (Gauss-Markov), realistically about 1 m."""
+    """The UGV's reported position: a slow bias (Gauss-Markov), realistically about 1 m across and
+    1.5 m in altitude (a GPS's vertical error is about 1.5 times its horizontal one)."""
 
     sigma_m: NonNegFloat = 1.0
+    alt_sigma_m: NonNegFloat = 1.5
     correlation_time_s: PositiveFloat = 60.0
     vel_sigma_m_s: NonNegFloat = 0.05
 
@@ -194,15 +208,42 @@ class UgvSpec(_Strict):
         return self
 
 
+Distortion = tuple[float, float, float, float, float]  # OpenCV's k1, k2, p1, p2, k3
+
+
+class CalibrationErrorSpec(_Strict):
+    """How the calibration the lander is given differs from the true lens, drawn per seed: what a
+    careful checkerboard calibration leaves (ideal: ``enabled: false``, the truth itself)."""
+
+    enabled: bool = True
+    focal_sigma: NonNegFloat = 0.005  # relative, fx and fy together
+    principal_point_sigma_px: NonNegFloat = 1.0
+    distortion_sigma: Distortion = (0.004, 0.002, 0.0002, 0.0002, 0.0)
+
+
 class CameraSpec(_Strict):
-    """The UAV's downward camera: a pinhole rigidly mounted under the body (tilts with it)."""
+    """The UAV's downward camera, rigidly mounted under the body (tilts with it): a lens with
+    distortion, mounted a little off true, and a calibration that is close to the truth. Each
+    imperfection can be set to ideal (a pinhole, perfectly aligned, perfectly calibrated, frames
+    stamped with their true capture time, the ground a flat sliding texture)."""
 
     width_px: Annotated[int, Field(ge=64, le=4096)] = 640
     height_px: Annotated[int, Field(ge=48, le=4096)] = 480
     hfov_deg: Annotated[float, Field(gt=10, lt=170)] = 82.0  # fx = fy = 368.1 px at 640 px
     rate_hz: Annotated[float, Field(gt=0, le=100)] = 30.0
     mount_offset_m: tuple[float, float, float] = (0.0, 0.0, -0.10)  # body FRD, from the UAV's reference point
-    latency_s: NonNegFloat = 0.03  # capture -> frame out of the stream
+    # the true lens: mildly barrel-distorting, as a wide-angle board camera's (0: a pinhole)
+    distortion: Distortion = (-0.08, 0.012, 0.0004, -0.0003, 0.0)
+    misalignment_sigma_deg: NonNegFloat = 0.6  # per axis, drawn per seed (about 1 degree in all)
+    calibration_error: CalibrationErrorSpec = CalibrationErrorSpec()
+    # capture -> frame out of the stream, on average: the missions configure 0.03 s, so the lander's
+    # host-stamped capture times are 8 ms late, and the latency jitters by latency_jitter_s (sd)
+    latency_s: NonNegFloat = 0.038
+    latency_jitter_s: NonNegFloat = 0.003
+    # frames carry their true capture time (the stream's X-Capture-Time, the in-process camera's
+    # vehicle clock); without it (a real camera) the lander stamps them on arrival minus its latency_s
+    stamps_capture_time: bool = False
+    perspective_ground: bool = True  # the ground seen through the camera's pose (False: a sliding texture)
     exposure_s: NonNegFloat = 0.008  # motion blur: the image motion during this time
     noise_sigma: NonNegFloat = 3.0  # grey levels (0-255)
     jpeg_quality: Annotated[int, Field(ge=10, le=100)] = 85
@@ -271,6 +312,32 @@ class WorldConfig(_Strict):
         if v % 100:
             raise ValueError("must be an integer multiple of the 100 Hz control rate")
         return v
+
+
+# the world's idealisations, each switched back on: merged into a world file (deep), a world as the
+# simulator's first versions had it (a pinhole perfectly aligned and calibrated, true capture
+# times, true attitude and UGV altitude, a flat ground); for tests that need a world that exact
+IDEALISED: dict = {
+    "uav": {"attitude_error": {"enabled": False}},
+    "ugv": {"gps": {"alt_sigma_m": 0.0}},
+    "camera": {
+        "distortion": [0.0] * 5,
+        "misalignment_sigma_deg": 0.0,
+        "calibration_error": {"enabled": False},
+        "latency_s": 0.03,
+        "latency_jitter_s": 0.0,
+        "stamps_capture_time": True,
+        "perspective_ground": False,
+    },
+}
+
+
+def merged(base: dict, extra: dict) -> dict:
+    """``base`` with ``extra`` merged in, mappings deeply (neither is changed)."""
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def _format_errors(path: str, err: ValidationError) -> str:

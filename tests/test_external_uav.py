@@ -95,6 +95,7 @@ def test_the_world_follows_an_external_uav_sees_the_pad_and_judges_its_touchdown
         update={
             "home": config.home.model_copy(update={"alt_amsl_m": HOME.alt_amsl_m}),
             "ugv": config.ugv.model_copy(update={"start": start}),
+            "camera": config.camera.model_copy(update={"misalignment_sigma_deg": 0.0}),  # straight down
         }
     )
     link, now = FakeLink(), [0.0]

@@ -33,6 +33,15 @@ async def sim():
         yield s
 
 
+@pytest.fixture
+async def stamping_sim(tmp_path):
+    """A simulator whose stream carries each frame's true capture time (X-Capture-Time)."""
+    world = tmp_path / "world.yaml"
+    world.write_text("camera: {stamps_capture_time: true}\n")
+    async with SimProcess(free_udp_port(), free_udp_port(), world) as s:
+        yield s
+
+
 @pytest.mark.realtime
 async def test_plain_cv2_videocapture_reads_the_simulators_stream(sim):
     def grab(n):
@@ -51,8 +60,17 @@ async def test_plain_cv2_videocapture_reads_the_simulators_stream(sim):
 
 
 @pytest.mark.realtime
-async def test_mjpeg_source_stamps_frames_with_the_vehicles_capture_time(sim):
+async def test_the_default_stream_is_stamped_on_arrival_as_a_real_cameras(sim):
     async with open_frame_source(sim.camera_url) as source:
+        frames = [await source.read(timeout_s=2.0) for _ in range(5)]
+        received_s = time.monotonic()
+    assert all(f.time_base is TimeBase.HOST for f in frames)
+    assert received_s - 1.0 < frames[-1].capture_time_s <= received_s  # the host's clock
+
+
+@pytest.mark.realtime
+async def test_mjpeg_source_stamps_frames_with_the_vehicles_capture_time(stamping_sim):
+    async with open_frame_source(stamping_sim.camera_url) as source:
         frames = [await source.read(timeout_s=2.0) for _ in range(31)]
     assert all(f.time_base is TimeBase.VEHICLE and f.image.shape == (480, 640) for f in frames)
     times = np.array([f.capture_time_s for f in frames])

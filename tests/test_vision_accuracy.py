@@ -11,6 +11,7 @@ import pytest
 from vision_helpers import camera_world, detector, horizontal_error_m, pose_uav, random_view, sight
 
 from offboard_lander.vision.detector import best_detection, reprojection_bound_px
+from sim_autopilot.camera.renderer import R_BODY_FROM_CAM
 
 SAMPLES = 40
 
@@ -43,6 +44,28 @@ def test_median_horizontal_error_3_cm_at_7_m_and_1_cm_below_2_m(sweep):
     assert sweep[7.0][1] <= 0.03
     for height in (0.3, 0.5, 1.0, 1.5):
         assert sweep[height][1] <= 0.01, f"{height} m: {sweep[height][1]:.4f} m"
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_through_a_real_lens_the_error_is_the_mountings_and_the_calibrations(seed):
+    """The world's own camera (distorted, mounted off by its misalignment, the lander given a close
+    calibration): every position within what the mounting's angle and the calibration's principal
+    point (2 px, twice its sigma) make of the height, plus the pipeline's own error (3 cm)."""
+    w = camera_world(seed=seed, ideal=False)
+    angle = math.acos(min(1.0, (np.trace(w.camera.r_body_cam @ R_BODY_FROM_CAM.T) - 1) / 2))
+    f_px = w.camera.lander_calibration.camera_matrix[0, 0]
+    rng = np.random.default_rng(seed)
+    calibrated = detector(roi=False, w=w)
+    worst_excess = -math.inf
+    for height in (0.5, 2.0, 5.0):
+        for _ in range(15):
+            attitude = random_view(w, rng, height, moving=False)
+            frame = w.camera.capture()
+            obs = sight(calibrated, frame, attitude)
+            assert obs is not None, f"no detection at {height} m"
+            bound_m = (height + 0.5) * (math.tan(angle) + 2.0 / f_px)
+            worst_excess = max(worst_excess, horizontal_error_m(obs, frame) - bound_m)
+    assert worst_excess <= 0.03
 
 
 def test_attitude_compensation_beats_a_fixed_rotation_at_10_deg_roll():

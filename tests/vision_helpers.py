@@ -7,21 +7,31 @@ import math
 import numpy as np
 from sim_helpers import world
 
-from offboard_lander.vision.calibration import pinhole
+from offboard_lander.vision.calibration import CameraCalibration, pinhole
 from offboard_lander.vision.detector import MarkerDetector, best_detection
 from offboard_lander.vision.markers import MarkerTable
 from offboard_lander.vision.transform import CameraMount, TagObservation, VehiclePose, observe
 from sim_autopilot.camera.camera import SimFrame
 from sim_autopilot.camera.views import pose_uav, random_view  # noqa: F401 (re-exported for the tests)
 from sim_autopilot.world import World
+from sim_autopilot.world_file import IDEALISED
 
 
-def camera_world(seed: int = 1, **camera) -> World:
-    return world(seed=seed, ugv={"motion": None, "start": {"north_m": 0.0}}, camera=camera)
+def camera_world(seed: int = 1, ideal: bool = True, **camera) -> World:
+    """The UGV standing at the origin; the camera ideal (a pinhole, aligned, no distortion: for the
+    conventions and the pipeline's own accuracy) unless ``ideal=False`` (the world's default camera)."""
+    cam = {**IDEALISED["camera"], **camera} if ideal else camera
+    return world(seed=seed, ugv={"motion": None, "start": {"north_m": 0.0}}, camera=cam)
 
 
-def detector(roi: bool = True) -> MarkerDetector:
-    return MarkerDetector(MarkerTable(), pinhole(), roi_tracking=roi)
+def detector(roi: bool = True, w: World | None = None) -> MarkerDetector:
+    """The lander's detector with a pinhole, or with ``w``'s camera's calibration (its lens as a
+    careful calibration measures it, what a trial gives the lander)."""
+    if w is None:
+        return MarkerDetector(MarkerTable(), pinhole(), roi_tracking=roi)
+    c = w.camera.lander_calibration
+    cal = CameraCalibration(c.width_px, c.height_px, c.camera_matrix, c.distortion)
+    return MarkerDetector(MarkerTable(), cal, roi_tracking=roi)
 
 
 def sight(det: MarkerDetector, frame: SimFrame, attitude: tuple[float, float, float], level: bool = False

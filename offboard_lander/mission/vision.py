@@ -4,7 +4,7 @@ settings too."""
 
 from __future__ import annotations
 
-from ..vision.calibration import load_calibration, pinhole
+from ..vision.calibration import CameraCalibration, load_calibration, pinhole
 from ..vision.detector import MarkerDetector
 from ..vision.markers import MarkerTable
 from ..vision.pipeline import VisionPipeline
@@ -12,14 +12,17 @@ from ..vision.transform import CameraMount, PoseHistory
 from .schema import Mission
 
 
-def vision_pipeline(m: Mission, in_thread: bool = True) -> VisionPipeline:
-    """``in_thread=False`` for virtual time (VisionPipeline)."""
+def vision_pipeline(
+    m: Mission, in_thread: bool = True, default_calibration: CameraCalibration | None = None
+) -> VisionPipeline:
+    """``in_thread=False`` for virtual time (VisionPipeline). Without a calibration file in the
+    mission, ``default_calibration`` (a trial's: the simulated camera's), else a pinhole of the
+    mission's camera geometry."""
     cam, mk = m.uav.camera, m.marker
-    cal = (
-        load_calibration(cam.calibration)
-        if cam.calibration
-        else pinhole(cam.width_px, cam.height_px, cam.hfov_deg)
-    )
+    if cam.calibration:
+        cal = load_calibration(cam.calibration)
+    else:
+        cal = default_calibration or pinhole(cam.width_px, cam.height_px, cam.hfov_deg)
     sizes = {mk.id: mk.size_m} | ({mk.nested.id: mk.nested.size_m} if mk.nested else {})
     table = MarkerTable(mk.dictionary, sizes, {mk.nested.id: mk.id} if mk.nested else {})
     return VisionPipeline(

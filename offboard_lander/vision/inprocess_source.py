@@ -1,5 +1,10 @@
 """The simulator's camera as a frame source, in-process: frames rendered on the world's clock
-(sim_autopilot's ``World.camera``), delivered after their latency, for trials on a virtual clock."""
+(sim_autopilot's ``World.camera``), delivered after their latency, for trials on a virtual clock.
+
+Stamped as the world's ``camera.stamps_capture_time`` says: with their true capture time (the
+vehicle's clock), or, as a real camera's frames are, on arrival minus the latency the mission
+configures (``latency_s``: the world's true latency differs from it and jitters). The in-process
+vehicle's clock is the world's, so arrival is read on it."""
 
 from __future__ import annotations
 
@@ -22,9 +27,11 @@ class InProcessCamera(FrameSource):
 
     name = "in-process camera"
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, latency_s: float):
+        """``latency_s``: what the mission configures (capture -> arrival), for host stamps."""
         self.world = world
-        self.latency_s = world.config.camera.latency_s
+        self.latency_s = latency_s
+        self._true_stamps = world.config.camera.stamps_capture_time
         self._queue: deque[tuple[float, Frame]] = deque(maxlen=QUEUE_FRAMES)
         self._new = asyncio.Event()
         self._watched_until = -1.0
@@ -38,7 +45,7 @@ class InProcessCamera(FrameSource):
         f = w.camera.capture()
         self.rendered += 1
         self._queue.append(
-            (f.capture_time_s + self.latency_s, Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+            (f.capture_time_s + f.latency_s, Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
         )
         self._new.set()
 
@@ -65,8 +72,11 @@ class InProcessCamera(FrameSource):
             if not self._open:
                 raise FrameSourceError(f"{self.name}: closed while a read waited")
         ready, frame = self._queue.popleft()
+        arrived_s = max(ready, self.world.time_s)  # waited for, or read late from the queue
         await asyncio.sleep(max(ready - self.world.time_s, 0.0))  # the capture latency
-        return frame
+        if self._true_stamps:
+            return frame
+        return Frame(frame.seq, arrived_s - self.latency_s, frame.image, TimeBase.HOST)
 
     async def close(self) -> None:
         self._open = False

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..rotation import cross3
+from .lens import Calibration, lander_calibration, misalignment
 from .renderer import R_BODY_FROM_CAM, CameraPose, DeckPose, Renderer
 from .scene import make_deck, make_ground, make_pad
 
@@ -38,12 +39,20 @@ class SimFrame:
     capture_time_s: float  # simulation time = the UAV's boot time, like ATTITUDE.time_boot_ms
     image: np.ndarray | None  # greyscale uint8 (None in a snapshot not rendered yet)
     truth: FrameTruth
+    latency_s: float  # capture -> out of the camera, this frame's (the world's latency and its jitter)
 
 
 class DownwardCamera:
-    def __init__(self, world: World, rng: np.random.Generator):
+    """``imperfection_rng`` draws its mounting error, the lander's calibration and each frame's
+    latency jitter (apart from ``rng``, the renderer's, so that ideal worlds render as before)."""
+
+    def __init__(self, world: World, rng: np.random.Generator, imperfection_rng: np.random.Generator):
         self.world = world
         self.spec = world.config.camera
+        self._imperfection_rng = imperfection_rng
+        self.r_body_cam = misalignment(self.spec, imperfection_rng) @ R_BODY_FROM_CAM
+        # what a careful calibration of this camera gives the lander (never used to render)
+        self.lander_calibration: Calibration = lander_calibration(self.spec, imperfection_rng)
         u = world.config.ugv
         self.renderer = Renderer(self.spec, make_deck(u.shape, u.marker), make_ground(rng), rng)
         centred = {"nested": None, "offset_forward_m": 0.0, "offset_right_m": 0.0}  # a pad is all marker
@@ -70,7 +79,7 @@ class DownwardCamera:
 
     def pose(self) -> CameraPose:
         tr = self.world.uav_body.truth
-        return CameraPose(tr.pos_ned_m + tr.rot @ self.mount_offset_m, tr.rot @ R_BODY_FROM_CAM)
+        return CameraPose(tr.pos_ned_m + tr.rot @ self.mount_offset_m, tr.rot @ self.r_body_cam)
 
     def capture(self) -> SimFrame:
         """A frame of the world as it is now."""
@@ -117,7 +126,13 @@ class DownwardCamera:
             marker_px=(u, v) if depth > 0 else None,
         )
         self.seq += 1
-        return SimFrame(self.seq, w.uav_boot_time_s, None, truth), render
+        return SimFrame(self.seq, w.uav_boot_time_s, None, truth, self._latency_s()), render
+
+    def _latency_s(self) -> float:
+        jitter = self.spec.latency_jitter_s
+        if not jitter:
+            return self.spec.latency_s
+        return max(self.spec.latency_s + jitter * float(self._imperfection_rng.standard_normal()), 0.0)
 
     def _count_false_in_view(self, cam: CameraPose, t_s: float) -> None:
         for (_, pose), seen in zip(self.on_ground, self.false_in_view, strict=True):

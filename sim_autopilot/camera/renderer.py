@@ -1,9 +1,12 @@
-"""Render one downward-camera frame: the deck by homography into its region, over a prepared ground.
+"""Render one downward-camera frame: the deck by homography into its region, over the ground.
 
-Only the deck's on-screen bounding box is warped; the rest of the frame is a window cut from a
-pre-noised ground texture, so a frame costs well under a millisecond while the deck is small.
-Noise is added from pre-drawn noise frames; motion blur is a line kernel along the deck's image
-motion during the exposure. Frames are greyscale uint8 (what ArUco detection uses).
+The ground is the ground texture seen through the camera's pose (one warp of the frame), or, with
+``perspective_ground`` off, a window cut from a pre-noised texture that slides with the camera.
+Only the deck's on-screen bounding box is rendered: by homography, or through the lens's
+distortion (each distorted pixel's ideal pixel, from lens.py, then the homography) when it has one.
+The ground is not distorted: a random texture looks the same either way. Noise is added from
+pre-drawn noise frames; motion blur is a line kernel along the deck's image motion during the
+exposure. Frames are greyscale uint8 (what ArUco detection uses).
 """
 
 from __future__ import annotations
@@ -16,18 +19,16 @@ import cv2
 import numpy as np
 
 from ..world_file import CameraSpec
+from .lens import distort_px, true_calibration, undistort_map
 from .scene import GROUND_PX_PER_M, DeckTexture
+
+MIN_GROUND_VIEW = 0.3  # the optical axis this far down (cosine of its tilt) or more shows the ground
 
 # camera axes (OpenCV: x right, y down, z out of the lens) in the body frame (FRD), looking down:
 # the image's right is the body's right, the image's up is the body's forward
 R_BODY_FROM_CAM = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 NOISE_FRAMES = 8
 NOISE_SHIFT_PX = 64
-
-
-def intrinsics(spec: CameraSpec) -> np.ndarray:
-    f = (spec.width_px / 2) / math.tan(math.radians(spec.hfov_deg) / 2)
-    return np.array([[f, 0.0, spec.width_px / 2], [0.0, f, spec.height_px / 2], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +50,11 @@ class DeckPose:
 class Renderer:
     def __init__(self, spec: CameraSpec, deck: DeckTexture, ground: np.ndarray, rng: np.random.Generator):
         self.spec = spec
-        self.k = intrinsics(spec)
+        self.lens = true_calibration(spec)
+        self.k = self.lens.camera_matrix
+        self.distorted = bool(np.any(self.lens.distortion))
+        if self.distorted:
+            self._ideal_px, self._max_radius = undistort_map(self.lens)
         self.deck = deck
         self.rng = rng
         self._period = ground.shape[0]
@@ -75,6 +80,9 @@ class Renderer:
         if noise:
             g = cv2.add(g, _tiled(noise[0], n + h, n + w), dtype=cv2.CV_8U)  # saturated: 0..255
         self._ground_noisy = np.ascontiguousarray(g)
+        # the ground for perspective: one period, clean (the noise is the sensor's, added per frame),
+        # and at half resolution for when the camera is high
+        self._ground_levels = (ground, cv2.pyrDown(ground))
 
     def _plane_homography(self, cam: CameraPose, tex: DeckTexture, pose: DeckPose, ppm: float) -> np.ndarray:
         """Texture pixel (col, row, 1) -> image pixel (homogeneous), for a plate at ``pose``."""
@@ -107,6 +115,8 @@ class Renderer:
             return 0, 0, w, h
         uv = (self.k @ pts.T).T
         uv = uv[:, :2] / uv[:, 2:3]
+        if self.distorted:
+            return self._distorted_box(*uv.min(axis=0).tolist(), *uv.max(axis=0).tolist())
         x0, y0 = np.floor(uv.min(axis=0)).astype(int) - 2
         x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 2
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
@@ -115,7 +125,34 @@ class Renderer:
         return int(x0), int(y0), int(x1), int(y1)
 
     def background(self, cam: CameraPose) -> np.ndarray:
-        """A window of the ground texture that slides as the camera moves (fixed scale)."""
+        """The ground: in perspective (clean: the noise comes after), or a window of the pre-noised
+        texture that slides as the camera moves (fixed scale)."""
+        if self.spec.perspective_ground and cam.r_ned_cam[2, 2] >= MIN_GROUND_VIEW:
+            return self._perspective_ground(cam)
+        return self._sliding_ground(cam)
+
+    def _perspective_ground(self, cam: CameraPose) -> np.ndarray:
+        """The ground plane (down = 0) through the camera: texture column = east, row = -north."""
+        period_m = self._period / GROUND_PX_PER_M  # the texture repeats: move the camera into one period
+        pos = cam.pos_ned_m.copy()
+        pos[:2] = np.mod(pos[:2], period_m)
+        height_m = max(-pos[2], 0.05)
+        level = 0 if self.k[0, 0] / height_m >= GROUND_PX_PER_M / 2 else 1
+        tex = self._ground_levels[level]
+        ppm = GROUND_PX_PER_M / 2**level
+        r_cam_ned = cam.r_ned_cam.T
+        col, row = np.array([0.0, 1.0 / ppm, 0.0]), np.array([-1.0 / ppm, 0.0, 0.0])
+        m = np.column_stack([r_cam_ned @ col, r_cam_ned @ row, -r_cam_ned @ pos])
+        # rendered at half resolution, then doubled: the ground is a background of soft blobs (its
+        # finest grain 2-4 texture pixels), and a full-size warp costs most of a frame
+        w, h = self.spec.width_px, self.spec.height_px
+        half = np.diag([0.5, 0.5, 1.0]) @ self.k @ m
+        small = cv2.warpPerspective(
+            tex, half, ((w + 1) // 2, (h + 1) // 2), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
+        )
+        return cv2.resize(small, (w, h), interpolation=cv2.INTER_NEAREST)
+
+    def _sliding_ground(self, cam: CameraPose) -> np.ndarray:
         w, h = self.spec.width_px, self.spec.height_px
         x = int(cam.pos_ned_m[1] * GROUND_PX_PER_M) % self._period
         y = int(-cam.pos_ned_m[0] * GROUND_PX_PER_M) % self._period
@@ -130,10 +167,21 @@ class Renderer:
     ) -> np.ndarray:
         """The ground, the plates lying on it (``on_ground``: a false marker), then the deck."""
         img = self.background(cam)
+        clean = self.spec.perspective_ground and cam.r_ned_cam[2, 2] >= MIN_GROUND_VIEW
         for tex, pose in on_ground:
-            self._draw(img, cam, tex, pose, image_motion_px)
-        self._draw(img, cam, self.deck, deck, image_motion_px)
+            self._draw(img, cam, tex, pose, image_motion_px, noise=not clean)
+        self._draw(img, cam, self.deck, deck, image_motion_px, noise=not clean)
+        if clean and self._noise_parts:  # the sensor's noise over the whole frame
+            up, down = self._noise_parts[self._next_noise()]
+            img = cv2.subtract(cv2.add(img, up), down)
         return img
+
+    def _next_noise(self) -> int:
+        i = int(self.rng.integers(NOISE_FRAMES))
+        if i == self._last_noise:  # a real sensor never gives the same noise twice running
+            i = (i + 1) % NOISE_FRAMES
+        self._last_noise = i
+        return i
 
     def _draw(
         self,
@@ -142,8 +190,10 @@ class Renderer:
         tex: DeckTexture,
         pose: DeckPose,
         motion_px: tuple[float, float],
+        noise: bool = True,
     ) -> None:
-        """A plate into the image: warped, blurred by the motion, with the sensor's noise."""
+        """A plate into the image: warped (through the lens), blurred by the motion, with the
+        sensor's noise unless it comes later."""
         box = self._bbox(cam, tex, pose)
         if box is None:
             return
@@ -154,32 +204,54 @@ class Renderer:
         screen_ppm = self.k[0, 0] / max(depth, 0.05)
         level, ppm = tex.level_for(screen_ppm)
         h_img = self._plane_homography(cam, tex, pose, ppm)
-        shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
         roi = img[y0:y1, x0:x1].copy()  # contiguous, so OpenCV writes into it
-        cv2.warpPerspective(
-            level,
-            shift @ h_img,
-            (x1 - x0, y1 - y0),
-            dst=roi,
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_TRANSPARENT,
-        )
+        if self.distorted:  # each pixel's ideal pixel, then the texture's
+            ideal = np.ascontiguousarray(self._ideal_px[y0:y1, x0:x1])
+            at_tex = cv2.perspectiveTransform(ideal, np.linalg.inv(h_img))
+            cv2.remap(level, at_tex, None, cv2.INTER_LINEAR, dst=roi, borderMode=cv2.BORDER_TRANSPARENT)
+        else:
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            cv2.warpPerspective(
+                level,
+                shift @ h_img,
+                (x1 - x0, y1 - y0),
+                dst=roi,
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_TRANSPARENT,
+            )
         if math.hypot(*motion_px) >= 1.0:
             roi = cv2.filter2D(roi, -1, _line_kernel(motion_px))
-        if self._noise_parts:
-            i = int(self.rng.integers(NOISE_FRAMES))
-            if i == self._last_noise:  # a real sensor never gives the same noise twice running
-                i = (i + 1) % NOISE_FRAMES
-            self._last_noise = i
-            up, down = self._noise_parts[i]
+        if noise and self._noise_parts:
+            up, down = self._noise_parts[self._next_noise()]
             roi = cv2.subtract(cv2.add(roi, up[y0:y1, x0:x1]), down[y0:y1, x0:x1])
         img[y0:y1, x0:x1] = roi
 
+    def _distorted_box(self, x0: float, y0: float, x1: float, y1: float) -> tuple[int, int, int, int] | None:
+        """The region of the distorted image that shows the ideal image's box (x0, y0)-(x1, y1):
+        its edges through the lens (the whole frame when the box reaches past what it shows)."""
+        w, h = self.spec.width_px, self.spec.height_px
+        t = np.linspace(0.0, 1.0, 9)
+        u = np.concatenate([x0 + (x1 - x0) * t, x0 + (x1 - x0) * t, np.full(9, x0), np.full(9, x1)])
+        v = np.concatenate([np.full(9, y0), np.full(9, y1), y0 + (y1 - y0) * t, y0 + (y1 - y0) * t])
+        k = self.k
+        if np.hypot((u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1]).max() > self._max_radius:
+            return 0, 0, w, h
+        ud, vd = distort_px(self.lens, u, v)
+        bx0, by0 = max(math.floor(ud.min()) - 2, 0), max(math.floor(vd.min()) - 2, 0)
+        bx1, by1 = min(math.ceil(ud.max()) + 2, w), min(math.ceil(vd.max()) + 2, h)
+        if bx1 <= bx0 or by1 <= by0:
+            return None
+        return bx0, by0, bx1, by1
+
     def project(self, cam: CameraPose, point_ned_m: np.ndarray) -> tuple[float, float, float]:
-        """(u, v, depth) of a world point."""
+        """(u, v, depth) of a world point: where it is in the (distorted) image."""
         p = cam.r_ned_cam.T @ (np.asarray(point_ned_m) - cam.pos_ned_m)
         uv = self.k @ p
-        return float(uv[0] / uv[2]), float(uv[1] / uv[2]), float(p[2])
+        u, v = uv[0] / uv[2], uv[1] / uv[2]
+        if self.distorted and p[2] > 0:
+            ud, vd = distort_px(self.lens, np.array([u]), np.array([v]))
+            u, v = ud[0], vd[0]
+        return float(u), float(v), float(p[2])
 
 
 def _tiled(tile: np.ndarray, height: int, width: int) -> np.ndarray:

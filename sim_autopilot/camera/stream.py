@@ -4,10 +4,12 @@
     http://127.0.0.1:8090/              a page showing it
     http://127.0.0.1:8090/snapshot.jpg  the latest frame
 
-Each part carries ``X-Capture-Time`` (simulation seconds, the UAV's boot clock, the time base of
-ATTITUDE.time_boot_ms), ``X-Frame-Seq``, and ``X-Capture-Monotonic`` (the host's monotonic clock at
-capture, for measuring the latency of a pipeline on the same machine). Frames leave the
-simulator ``latency_s`` after their capture. Slow clients get the newest frame, never a backlog.
+Each part carries ``X-Frame-Seq`` and ``X-Capture-Monotonic`` (the host's monotonic clock at
+capture, for measuring the latency of a pipeline on the same machine), and with the world's
+``camera.stamps_capture_time`` ``X-Capture-Time`` (simulation seconds, the UAV's boot clock, the
+time base of ATTITUDE.time_boot_ms); without it, as from a real camera, the reader stamps frames on
+arrival. Frames leave the simulator after their latency (the world's ``latency_s`` and its
+jitter). Slow clients get the newest frame, never a backlog.
 """
 
 from __future__ import annotations
@@ -55,9 +57,10 @@ class MjpegServer:
                     await self._server.wait_closed()
 
     def publish(
-        self, jpeg: bytes, capture_time_s: float, seq: int, captured_monotonic_s: float = 0.0
+        self, jpeg: bytes, capture_time_s: float | None, seq: int, captured_monotonic_s: float = 0.0
     ) -> None:
-        """Hand a frame to every client (called when its latency has elapsed)."""
+        """Hand a frame to every client (called when its latency has elapsed); ``capture_time_s``
+        None: the frame carries no capture time."""
         self.latest = (jpeg, capture_time_s, seq, captured_monotonic_s)
         for q in self._clients:
             if q.full():
@@ -100,10 +103,10 @@ class MjpegServer:
                 if item is None:
                     return
                 jpeg, t, seq, mono = item
+                stamp = f"X-Capture-Time: {t:.6f}\r\n" if t is not None else ""
                 head = (
                     f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n"
-                    f"X-Capture-Time: {t:.6f}\r\nX-Frame-Seq: {seq}\r\n"
-                    f"X-Capture-Monotonic: {mono:.6f}\r\n\r\n"
+                    f"{stamp}X-Frame-Seq: {seq}\r\nX-Capture-Monotonic: {mono:.6f}\r\n\r\n"
                 )
                 writer.write(head.encode() + jpeg + b"\r\n")
                 async with asyncio.timeout(5):
@@ -117,7 +120,9 @@ class MjpegServer:
 
 def _headers(status: int, ctype: str, length: int, t: float | None = None, seq: int | None = None) -> bytes:
     reason = {200: "OK", 404: "Not Found"}[status]
-    extra = f"X-Capture-Time: {t:.6f}\r\nX-Frame-Seq: {seq}\r\n" if t is not None else ""
+    extra = (f"X-Capture-Time: {t:.6f}\r\n" if t is not None else "") + (
+        f"X-Frame-Seq: {seq}\r\n" if seq is not None else ""
+    )
     return (
         f"HTTP/1.1 {status} {reason}\r\nContent-Type: {ctype}\r\nContent-Length: {length}\r\n{extra}"
         "Connection: close\r\n\r\n"

@@ -192,13 +192,14 @@ class SimServer:
         captured_monotonic = time.monotonic()
         loop = asyncio.get_running_loop()
         quality = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
-        publish_at = loop.time() + world.config.camera.latency_s
+        publish_at = loop.time() + frame.latency_s
+        stamp = frame.capture_time_s if world.config.camera.stamps_capture_time else None
         encoding = loop.run_in_executor(self._encoder, lambda: cv2.imencode(".jpg", render(), quality))
 
         def publish(done: asyncio.Future) -> None:
             ok, jpeg = done.result()
             if ok:
-                args = (jpeg.tobytes(), frame.capture_time_s, frame.seq, captured_monotonic)
+                args = (jpeg.tobytes(), stamp, frame.seq, captured_monotonic)
                 loop.call_at(max(publish_at, loop.time()), stream.publish, *args)
 
         encoding.add_done_callback(publish)
