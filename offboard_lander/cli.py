@@ -212,7 +212,10 @@ def sim(
     if calibration_path is not None:
         from sim_autopilot.world import World
 
-        World(config).camera.lander_calibration.save(calibration_path)  # the world's seed draws it
+        try:
+            World(config).camera.lander_calibration.save(calibration_path)  # the world's seed draws it
+        except SimError as err:
+            _fail(f"--calibration-out: {err}")
         click.echo(f"camera calibration written to {calibration_path}")
     camera = None if no_camera else camera_port
     ports = Ports(uav=uav_port, ugv=ugv_port, gcs=gcs_port, camera=camera, host=host, bind_host=bind_host)

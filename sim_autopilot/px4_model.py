@@ -343,7 +343,7 @@ class Px4Multicopter:
     def _estimate(self) -> EstimatedState:
         tr = self.body.truth
         roll, pitch, yaw = matrix_to_euler(tr.rot)
-        if self.attitude_error is not None:  # what the EKF reports, not the truth
+        if self.attitude_error is not None and self.attitude_error.enabled:  # the EKF's, not the truth
             er, ep, ey = self.attitude_error.error_rad
             roll, pitch, yaw = roll + er, pitch + ep, wrap_pi(yaw + ey)
         pos = tr.pos_ned_m - self.origin_ned_m + self.estimator_error.pos_ned_m

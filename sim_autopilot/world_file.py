@@ -36,6 +36,10 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class _Finite(_Strict):
+    model_config = ConfigDict(allow_inf_nan=False)  # with _Strict's: every number finite
+
+
 class Home(_Strict):
     """PX4 SITL's default home."""
 
@@ -55,7 +59,7 @@ class EstimatorErrorSpec(_Strict):
     ground_converge_m_s: NonNegFloat = 0.0  # on the ground the height is pulled to the truth this fast
 
 
-class AttitudeErrorSpec(_Strict):
+class AttitudeErrorSpec(_Finite):
     """What PX4's EKF reports for the attitude, against the truth: a slow bias per axis (Gauss-Markov)
     and white noise on every sample, a few tenths of a degree (ideal: ``enabled: false``)."""
 
@@ -162,7 +166,7 @@ class Motion(_Strict):
     segments: list[Segment] = [Constant(type="constant", speed_m_s=0.4, duration_s=3600.0)]
 
 
-class GpsNoise(_Strict):
+class GpsNoise(_Finite):
     """The UGV's reported position: a slow bias (Gauss-Markov), realistically about 1 m across and
     1.5 m in altitude (a GPS's vertical error is about 1.5 times its horizontal one)."""
 
@@ -211,17 +215,19 @@ class UgvSpec(_Strict):
 Distortion = tuple[float, float, float, float, float]  # OpenCV's k1, k2, p1, p2, k3
 
 
-class CalibrationErrorSpec(_Strict):
+class CalibrationErrorSpec(_Finite):
     """How the calibration the lander is given differs from the true lens, drawn per seed: what a
     careful checkerboard calibration leaves (ideal: ``enabled: false``, the truth itself)."""
 
     enabled: bool = True
     focal_sigma: NonNegFloat = 0.005  # relative, fx and fy together
     principal_point_sigma_px: NonNegFloat = 1.0
-    distortion_sigma: Distortion = (0.004, 0.002, 0.0002, 0.0002, 0.0)
+    distortion_sigma: tuple[NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat] = (
+        0.004, 0.002, 0.0002, 0.0002, 0.0,
+    )  # fmt: skip
 
 
-class CameraSpec(_Strict):
+class CameraSpec(_Finite):
     """The UAV's downward camera, rigidly mounted under the body (tilts with it): a lens with
     distortion, mounted a little off true, and a calibration that is close to the truth. Each
     imperfection can be set to ideal (a pinhole, perfectly aligned, perfectly calibrated, frames
@@ -247,6 +253,23 @@ class CameraSpec(_Strict):
     exposure_s: NonNegFloat = 0.008  # motion blur: the image motion during this time
     noise_sigma: NonNegFloat = 3.0  # grey levels (0-255)
     jpeg_quality: Annotated[int, Field(ge=10, le=100)] = 85
+
+    @model_validator(mode="after")
+    def _lens_folds_nowhere(self) -> CameraSpec:
+        """The lens's radial distortion must grow with the radius to well past the frame's corner
+        (1.5 times its pinhole radius): a polynomial that folds back there is no lens."""
+        k1, k2, _, _, k3 = self.distortion
+        corner = math.hypot(self.width_px / 2, self.height_px / 2) / (
+            (self.width_px / 2) / math.tan(math.radians(self.hfov_deg) / 2)
+        )
+        for i in range(1, 201):
+            r2 = (1.5 * corner * i / 200) ** 2
+            if 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2 + 7 * k3 * r2**3 <= 0:  # d(r (1 + k1 r² ...))/dr
+                raise ValueError(
+                    f"distortion {list(self.distortion)} folds back at a normalised radius of "
+                    f"{math.sqrt(r2):.2f}, inside 1.5 x the frame's corner ({corner:.2f})"
+                )
+        return self
 
 
 class WindSpec(_Strict):

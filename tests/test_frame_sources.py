@@ -61,11 +61,14 @@ async def test_plain_cv2_videocapture_reads_the_simulators_stream(sim):
 
 @pytest.mark.realtime
 async def test_the_default_stream_is_stamped_on_arrival_as_a_real_cameras(sim):
-    async with open_frame_source(sim.camera_url) as source:
-        frames = [await source.read(timeout_s=2.0) for _ in range(5)]
-        received_s = time.monotonic()
+    async with open_frame_source(sim.camera_url, latency_s=0.03) as source:
+        frames = []
+        for _ in range(5):
+            frames.append(await source.read(timeout_s=2.0))
+            received_s = time.monotonic()
     assert all(f.time_base is TimeBase.HOST for f in frames)
-    assert received_s - 1.0 < frames[-1].capture_time_s <= received_s  # the host's clock
+    # the host's clock at reception less the 30 ms it was told
+    assert 0.03 <= received_s - frames[-1].capture_time_s < 0.03 + 0.2
 
 
 @pytest.mark.realtime

@@ -121,7 +121,7 @@ def test_px4_reports_its_attitude_a_few_tenths_of_a_degree_off_and_flies_its_est
     assert np.degrees(matrix_to_euler(w.uav_body.truth.rot)[2]) == pytest.approx(90.0, abs=2.0)
     ideal = airborne(world(uav={"start": {"on_ugv": False}, "attitude_error": {"enabled": False}}))
     true = matrix_to_euler(ideal.uav_body.truth.rot)
-    assert (ideal.uav.est.roll_rad, ideal.uav.est.pitch_rad, ideal.uav.est.yaw_rad) == pytest.approx(true)
+    assert (ideal.uav.est.roll_rad, ideal.uav.est.pitch_rad, ideal.uav.est.yaw_rad) == true
 
 
 def test_the_attitude_bias_over_many_worlds_is_a_few_tenths_of_a_degree():

@@ -5,7 +5,7 @@ from sim_helpers import run_cli
 
 from sim_autopilot.errors import WorldFileError
 from sim_autopilot.world import World
-from sim_autopilot.world_file import WorldConfig, bundled_world, load_world
+from sim_autopilot.world_file import IDEALISED, WorldConfig, bundled_world, load_world, merged, parse_world
 
 BAD = {
     "yaml syntax": ("uav: {airframe: x500\n", "not valid YAML"),
@@ -23,6 +23,13 @@ BAD = {
     "latitude": ("home: {lat_deg: 123}\n", "home.lat_deg"),
     "heartbeat rate": ("telemetry: {rates_hz: {HEARTBEAT: 5}}\n", "fixed at 1 Hz"),
     "unknown stream": ("telemetry: {rates_hz: {FOO: 5}}\n", "unknown stream"),
+    "a lens that folds back": ("camera: {distortion: [-0.3, 0, 0, 0, 0]}\n", "folds back"),
+    "a lens of nan": ("camera: {distortion: [.nan, 0, 0, 0, 0]}\n", "camera.distortion.0"),
+    "infinite jitter": ("camera: {latency_jitter_s: .inf}\n", "camera.latency_jitter_s"),
+    "a negative residual": (
+        "camera: {calibration_error: {distortion_sigma: [-1, 0, 0, 0, 0]}}\n",
+        "camera.calibration_error.distortion_sigma.0",
+    ),
 }
 
 
@@ -32,6 +39,21 @@ def test_no_file_is_the_papers_scenario():
     assert cfg.uav.start.on_ugv and cfg.ugv.motion.segments[0].speed_m_s == 0.4
     assert cfg.ugv.motion.start.after_uav_liftoff_s == 3.0
     assert (cfg.home.lat_deg, cfg.home.lon_deg, cfg.home.alt_amsl_m) == (47.397742, 8.545594, 488.0)
+
+
+def test_the_bundled_default_world_spells_out_exactly_the_defaults():
+    assert load_world(bundled_world("default")) == WorldConfig()
+
+
+def test_idealised_puts_every_idealisation_back():
+    """IDEALISED's fields, merged into any world, are the ideal values (nothing realistic left)."""
+    w = parse_world(merged({"camera": {"hfov_deg": 70.0}}, IDEALISED))
+    c = w.camera
+    assert c.hfov_deg == 70.0 and not any(c.distortion) and c.misalignment_sigma_deg == 0.0
+    assert not c.calibration_error.enabled and c.stamps_capture_time and not c.perspective_ground
+    assert c.latency_jitter_s == 0.0 and not w.uav.attitude_error.enabled and w.ugv.gps.alt_sigma_m == 0.0
+    realistic = WorldConfig()
+    assert any(realistic.camera.distortion) and not realistic.camera.stamps_capture_time
 
 
 @pytest.mark.parametrize(
@@ -80,6 +102,8 @@ def test_sim_command_rejects_a_bad_world_before_starting(tmp_path):
         (["--host", "not-an-ip"], "--host"),
         (["--duration", "-1"], "--duration"),
         (["--uav-port", "15000", "--ugv-port", "15000"], "must differ"),
+        (["--calibration-out", "/no/such/folder/cam.yaml"], "--calibration-out"),
+        (["--calibration-out", "/proc/cam.yaml"], "cannot be written"),
     ],
 )
 def test_sim_command_rejects_bad_arguments(args, expected):

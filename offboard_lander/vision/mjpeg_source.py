@@ -88,10 +88,10 @@ class MjpegHttpSource(FrameSource):
         if image is None:
             raise FrameDecodeError(f"{self.url}: a frame of {len(jpeg)} bytes is not a decodable image")
         self._seq = int(headers.get("x-frame-seq", self._seq + 1))
-        mono = float(headers["x-capture-monotonic"]) if "x-capture-monotonic" in headers else None
         if "x-capture-time" in headers:
+            mono = float(headers["x-capture-monotonic"]) if "x-capture-monotonic" in headers else None
             return Frame(self._seq, float(headers["x-capture-time"]), image, TimeBase.VEHICLE, mono)
-        return Frame(self._seq, received - self.latency_s, image, TimeBase.HOST, mono)
+        return Frame(self._seq, received - self.latency_s, image, TimeBase.HOST)
 
     async def _next_part(self) -> tuple[bytes, dict[str, str]]:
         reader = self._reader

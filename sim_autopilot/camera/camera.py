@@ -68,6 +68,7 @@ class DownwardCamera:
         self.period_s = 1.0 / self.spec.rate_hz
         self._last_image: np.ndarray | None = None  # what a frozen camera sends again
         self._next_s = 0.0
+        self._last_out_s = -math.inf  # when the last frame left the camera
         self.seq = 0
 
     def due(self, t_s: float) -> bool:
@@ -126,13 +127,17 @@ class DownwardCamera:
             marker_px=(u, v) if depth > 0 else None,
         )
         self.seq += 1
-        return SimFrame(self.seq, w.uav_boot_time_s, None, truth, self._latency_s()), render
+        return SimFrame(self.seq, w.uav_boot_time_s, None, truth, self._latency_s(w.uav_boot_time_s)), render
 
-    def _latency_s(self) -> float:
+    def _latency_s(self, capture_s: float) -> float:
+        """This frame's latency: the world's, jittering, never out before the frame before it."""
         jitter = self.spec.latency_jitter_s
-        if not jitter:
-            return self.spec.latency_s
-        return max(self.spec.latency_s + jitter * float(self._imperfection_rng.standard_normal()), 0.0)
+        latency = self.spec.latency_s
+        if jitter:
+            latency = max(latency + jitter * float(self._imperfection_rng.standard_normal()), 0.0)
+        latency = max(latency, self._last_out_s - capture_s)
+        self._last_out_s = capture_s + latency
+        return latency
 
     def _count_false_in_view(self, cam: CameraPose, t_s: float) -> None:
         for (_, pose), seen in zip(self.on_ground, self.false_in_view, strict=True):

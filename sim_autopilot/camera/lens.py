@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..errors import SimError
 from ..rotation import euler_to_matrix
 from ..world_file import CameraSpec
 
@@ -37,7 +38,12 @@ class Calibration:
 
     def save(self, path: str | Path) -> None:
         """As OpenCV's calibration file (FileStorage YAML: what ``fly``'s ``calibration`` loads)."""
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        try:
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        except cv2.error:
+            fs = None
+        if fs is None or not fs.isOpened():
+            raise SimError(f"{path}: cannot be written")
         fs.write("image_width", self.width_px)
         fs.write("image_height", self.height_px)
         fs.write("camera_matrix", self.camera_matrix)
@@ -92,7 +98,10 @@ def _undistort_map(width: int, height: int, k: tuple, dist: tuple) -> tuple[np.n
     pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-9)
     k_mat = cal.camera_matrix
-    ideal = cv2.undistortPoints(pts, k_mat, cal.distortion, None, None, k_mat, criteria)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4's name for it
+        ideal = cv2.undistortPointsIter(pts, k_mat, cal.distortion, None, k_mat, criteria)
+    else:  # OpenCV 5: one function
+        ideal = cv2.undistortPoints(pts, k_mat, cal.distortion, None, None, k_mat, criteria)
     ideal = ideal.reshape(height, width, 2).astype(np.float32)
     ideal.setflags(write=False)
     # how far from the principal point (normalised) the frame reaches in the ideal image

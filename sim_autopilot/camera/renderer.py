@@ -55,6 +55,8 @@ class Renderer:
         self.distorted = bool(np.any(self.lens.distortion))
         if self.distorted:
             self._ideal_px, self._max_radius = undistort_map(self.lens)
+            lo, hi = self._ideal_px.reshape(-1, 2).min(axis=0), self._ideal_px.reshape(-1, 2).max(axis=0)
+            self._ideal_extent = (*lo.tolist(), *hi.tolist())  # what of the ideal image the frame shows
         self.deck = deck
         self.rng = rng
         self._period = ground.shape[0]
@@ -227,15 +229,17 @@ class Renderer:
         img[y0:y1, x0:x1] = roi
 
     def _distorted_box(self, x0: float, y0: float, x1: float, y1: float) -> tuple[int, int, int, int] | None:
-        """The region of the distorted image that shows the ideal image's box (x0, y0)-(x1, y1):
-        its edges through the lens (the whole frame when the box reaches past what it shows)."""
+        """The region of the distorted image that shows the ideal image's box (x0, y0)-(x1, y1): its
+        edges, clipped to what the frame shows of the ideal image, through the lens (the world
+        file's lens is monotonic that far: world_file.py); None when the frame shows none of it."""
         w, h = self.spec.width_px, self.spec.height_px
+        ex0, ey0, ex1, ey1 = self._ideal_extent
+        x0, y0, x1, y1 = max(x0, ex0), max(y0, ey0), min(x1, ex1), min(y1, ey1)
+        if x1 <= x0 or y1 <= y0:
+            return None
         t = np.linspace(0.0, 1.0, 9)
         u = np.concatenate([x0 + (x1 - x0) * t, x0 + (x1 - x0) * t, np.full(9, x0), np.full(9, x1)])
         v = np.concatenate([np.full(9, y0), np.full(9, y1), y0 + (y1 - y0) * t, y0 + (y1 - y0) * t])
-        k = self.k
-        if np.hypot((u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1]).max() > self._max_radius:
-            return 0, 0, w, h
         ud, vd = distort_px(self.lens, u, v)
         bx0, by0 = max(math.floor(ud.min()) - 2, 0), max(math.floor(vd.min()) - 2, 0)
         bx1, by1 = min(math.ceil(ud.max()) + 2, w), min(math.ceil(vd.max()) + 2, h)
@@ -244,11 +248,12 @@ class Renderer:
         return bx0, by0, bx1, by1
 
     def project(self, cam: CameraPose, point_ned_m: np.ndarray) -> tuple[float, float, float]:
-        """(u, v, depth) of a world point: where it is in the (distorted) image."""
+        """(u, v, depth) of a world point: where it is in the (distorted) image (beyond what the
+        frame shows, where the ideal pinhole puts it: off the frame too)."""
         p = cam.r_ned_cam.T @ (np.asarray(point_ned_m) - cam.pos_ned_m)
         uv = self.k @ p
         u, v = uv[0] / uv[2], uv[1] / uv[2]
-        if self.distorted and p[2] > 0:
+        if self.distorted and p[2] > 0 and math.hypot(p[0] / p[2], p[1] / p[2]) <= self._max_radius:
             ud, vd = distort_px(self.lens, np.array([u]), np.array([v]))
             u, v = ud[0], vd[0]
         return float(u), float(v), float(p[2])

@@ -16,6 +16,8 @@ uav:
     vel_horizontal_sigma_m_s: 0.05
     vel_vertical_sigma_m_s: 0.05
     correlation_time_s: 20.0
+  attitude_error:           # the reported attitude = truth + a slow bias per axis + noise
+    {enabled: true, bias_sigma_deg: 0.3, yaw_bias_sigma_deg: 0.5, correlation_time_s: 30.0, noise_sigma_deg: 0.05}
   ready_after_s: 3.7        # PX4's preflight checks pass this long after boot
   healthy: true
 ugv:
@@ -26,11 +28,25 @@ ugv:
     loop: false
     segments:               # constant, turn, accelerate, stop, waypoints
       - {type: constant, speed_m_s: 0.4, duration_s: 3600}
-  gps: {sigma_m: 1.0, correlation_time_s: 60.0, vel_sigma_m_s: 0.05}
+  gps: {sigma_m: 1.0, alt_sigma_m: 1.5, correlation_time_s: 60.0, vel_sigma_m_s: 0.05}
   marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, border_m: 0.1, offset_forward_m: 0.0, offset_right_m: 0.0, nested: {id: 3, size_m: 0.06}}
-camera:                     # the UAV's downward camera
-  {width_px: 640, height_px: 480, hfov_deg: 82.0, rate_hz: 30.0, mount_offset_m: [0.0, 0.0, -0.10],
-   latency_s: 0.03, exposure_s: 0.008, noise_sigma: 3.0, jpeg_quality: 85}
+camera:                     # the UAV's downward camera (each imperfection can be set to ideal)
+  width_px: 640
+  height_px: 480
+  hfov_deg: 82.0
+  rate_hz: 30.0
+  mount_offset_m: [0.0, 0.0, -0.10]
+  distortion: [-0.08, 0.012, 0.0004, -0.0003, 0.0]   # the true lens (OpenCV's k1 k2 p1 p2 k3); zeros: a pinhole
+  misalignment_sigma_deg: 0.6   # per axis, drawn per seed; 0: mounted true
+  calibration_error:            # the lander's calibration against the truth, drawn per seed
+    {enabled: true, focal_sigma: 0.005, principal_point_sigma_px: 1.0, distortion_sigma: [0.004, 0.002, 0.0002, 0.0002, 0.0]}
+  latency_s: 0.038              # capture -> out of the camera (the missions configure 0.03)
+  latency_jitter_s: 0.003
+  stamps_capture_time: false    # true: frames carry their true capture time (no real camera does)
+  perspective_ground: true      # false: the ground a flat texture sliding under the camera
+  exposure_s: 0.008
+  noise_sigma: 3.0
+  jpeg_quality: 85
 wind: {mean_north_m_s: 0.0, mean_east_m_s: 0.0, gust_sigma_m_s: 0.3, gust_time_s: 3.0}
 telemetry:
   rates_hz: {}              # override PX4's default stream rates, e.g. {ATTITUDE: 50}
