@@ -19,6 +19,7 @@ from pathlib import Path
 
 import aiotools
 
+from sim_autopilot.outcome import not_landed_because
 from sim_autopilot.world import World
 from sim_autopilot.world_file import WorldConfig, parse_world
 
@@ -220,7 +221,10 @@ def trial_metrics(report: dict, world: World) -> dict:
     land_cmd = lander.get("land_command_s")
     deck = [td for td in report["uav"]["touchdowns"] if land_cmd is not None and td["time_s"] >= land_cmd]
     first = deck[0] if deck else None
-    success = bool(first and first["on_ugv_deck"]) and lander.get("error") is None
+    not_landed = not_landed_because(first)  # footprint on the deck, gently, level, still there 2 s on
+    if lander.get("error") is not None:
+        not_landed.append("the lander failed")
+    success = not not_landed
     phases: dict[str, float] = {}
     for e in lander["timeline"]:
         phases.setdefault(e["phase"], e["t_s"])  # the first time each phase was entered
@@ -230,6 +234,7 @@ def trial_metrics(report: dict, world: World) -> dict:
     follow = next((e for e in lander["timeline"] if "estimate_error_m_s" in e), None)
     return {
         "success": success,
+        "not_landed_because": not_landed,
         "touchdown_error_m": first["marker_distance_m"] if first else math.nan,
         "touchdown_rel_speed_m_s": first["rel_speed_m_s"] if first else math.nan,
         "land_to_touchdown_s": (first["time_s"] - land_cmd) if first else math.nan,

@@ -3,9 +3,12 @@
     python scripts/bench_landing.py [--seeds 20] [--rows paper|beyond|all] [--workers 2] [--out bench.json]
 
 Each trial flies missions/land.yaml (take off, go to (-10, 20) m, land on the UGV) against a world
-that only differs by the row's UGV motion or wind, with GPS noise, estimator error, camera noise,
-latency and light wind on. Every figure comes from the simulator's ground truth. One trial is one
-pure function of (row, preset, seed): the sweep moves to a cluster engine unchanged.
+that only differs by the row's UGV motion or wind, in the simulator's realistic world. Every figure
+comes from the simulator's ground truth. "Landed" is sim_autopilot/outcome.py's: on the deck with
+the UAV's footprint inside it, at most 0.5 m/s relative to it, level, still there 2 s later; the
+touchdown error's statistics are over all trials (a trial with no touchdown counts as infinite),
+the reasons for the failures beside them. One trial is one pure function of (row, preset, seed):
+the sweep moves to a cluster engine unchanged.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import os
 import platform
 import statistics
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -140,6 +144,17 @@ def _p95(values):
     return v[min(len(v) - 1, int(0.95 * (len(v) - 1) + 0.5))] if v else math.nan
 
 
+def _all_errors(rs: list[dict]) -> list[float]:
+    """Every trial's touchdown error, landed or not (no touchdown after the land command: inf)."""
+    return [math.inf if math.isnan(r["touchdown_error_m"]) else r["touchdown_error_m"] for r in rs]
+
+
+def _failures(rs: list[dict]) -> str:
+    """Why the trials that did not land did not, counted ("2 footprint over the deck's edge")."""
+    why = Counter((r.get("not_landed_because") or ["crashed"])[0] for r in rs if not r["success"])
+    return ", ".join(f"{n} {reason}" for reason, n in why.most_common()) or "–"
+
+
 def summarise(results: list[dict]) -> list[dict]:
     out = []
     for row in ROWS:
@@ -150,8 +165,9 @@ def summarise(results: list[dict]) -> list[dict]:
             ok = [r for r in rs if r["success"]]
             out.append({
                 "row": row, "preset": preset, "trials": len(rs), "success": len(ok) / len(rs),
-                "touchdown_median_m": _median([r["touchdown_error_m"] for r in ok]),
-                "touchdown_p95_m": _p95([r["touchdown_error_m"] for r in ok]),
+                "failures": _failures(rs),  # over all trials: a failure's error counts too
+                "touchdown_median_m": statistics.median(_all_errors(rs)),
+                "touchdown_p95_m": _p95(_all_errors(rs)),
                 "land_to_touchdown_s": _median([r["land_to_touchdown_s"] for r in ok]),
                 "estimate_s": _median([r.get("estimate_converge_s", math.nan) for r in rs]),
                 "estimate_error_m_s": _median([r.get("estimate_error_m_s", math.nan) for r in rs]),
@@ -161,13 +177,13 @@ def summarise(results: list[dict]) -> list[dict]:
 
 def markdown(rows: list[dict]) -> str:
     lines = [
-        "| row | preset | trials | landed on deck | touchdown error median / p95 [m] "
+        "| row | preset | trials | landed on deck | not landed | touchdown error median / p95 [m] "
         "| land cmd -> touchdown [s] | estimate converged [s] | estimate error [m/s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['row']} | {r['preset']} | {r['trials']} | {100 * r['success']:.0f} % | "
+            f"| {r['row']} | {r['preset']} | {r['trials']} | {100 * r['success']:.0f} % | {r['failures']} | "
             f"{r['touchdown_median_m']:.3f} / {r['touchdown_p95_m']:.3f} | {r['land_to_touchdown_s']:.1f} | "
             f"{r['estimate_s']:.2f} | {r['estimate_error_m_s']:.3f} |"
         )

@@ -30,6 +30,7 @@ class Airframe:
     drag_linear_n_per_m_s: float
     drag_quadratic_n_per_m2_s2: float
     size_m: float  # rotor tip to tip, for the report and contact footprint
+    motor_offset_m: float  # each motor this far from the centre along both body axes (its arms' span)
     # a downward distance sensor: PX4's AUTO.LAND then crawls the last MPC_LAND_ALT3 (SIH simulates
     # one, src/modules/simulation/simulator_sih/sih.cpp; Gazebo's x500 has none, x500_lidar_down has)
     range_sensor: bool
@@ -54,6 +55,7 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         drag_linear_n_per_m_s=1.0,
         drag_quadratic_n_per_m2_s2=0.0,
         size_m=0.5,
+        motor_offset_m=0.2,  # SIH's L_ROLL = L_PITCH
         range_sensor=True,
     ),
     AirframeName.X500: Airframe(
@@ -66,6 +68,7 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         drag_linear_n_per_m_s=0.25,
         drag_quadratic_n_per_m2_s2=0.05,
         size_m=0.75,  # arms 0.174 m per axis (0.246 m to each motor) and 10-inch props: 2 x (0.246 + 0.127)
+        motor_offset_m=0.174,
         range_sensor=False,
     ),
 }

@@ -19,6 +19,30 @@ UNSAFE_GROUND_M_S = 2.0
 UGV_CLEARANCE_M = 0.5
 AWAY_M = 50.0
 
+# what counts as a landing on the deck (the landing benchmark's "landed"): a touchdown on it with
+# the UAV's footprint (its arms' span) inside the deck, at most this fast relative to it, not tipped
+# over, and still on it STILL_ON_DECK_S later
+LANDED_REL_SPEED_M_S = 0.5
+STILL_ON_DECK_S = 2.0
+
+
+def not_landed_because(td: dict | None) -> list[str]:
+    """Why a touchdown (the recorder's) is not a landing on the deck; empty if it is one."""
+    if td is None:
+        return ["no touchdown"]
+    if not td["on_ugv_deck"]:
+        return ["off the deck"]
+    why = []
+    if not td["footprint_on_deck"]:
+        why.append("footprint over the deck's edge")
+    if td["rel_speed_m_s"] > LANDED_REL_SPEED_M_S:
+        why.append(f"touched at {td['rel_speed_m_s']:.2f} m/s")
+    if td["tilt_deg"] > UNSAFE_TILT_DEG:
+        why.append(f"tilted {td['tilt_deg']:.0f} deg")
+    if not td["on_deck_after_s"]:
+        why.append(f"not on the deck {STILL_ON_DECK_S:.0f} s later")
+    return why
+
 
 def unsafe_reasons(touchdowns: list[dict], max_away_m: float) -> list[str]:
     """What made the flight unsafe, if anything (``touchdowns``: the recorder's, with ``tilt_deg``

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from .airframes import airframe
 from .multicopter import Contact
-from .outcome import outcome
+from .outcome import STILL_ON_DECK_S, outcome
 
 if TYPE_CHECKING:
     from .world import World
@@ -32,7 +32,9 @@ class Touchdown:
     ugv_speed_m_s: float
     tilt_deg: float  # the UAV's tilt from level as it touched
     ugv_clearance_m: float  # from the UAV's footprint (its rotors' span) to the UGV's (0: on the deck)
+    footprint_on_deck: bool  # its four motors (its arms' span) over the deck as it touched
     bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
+    on_deck_after_s: bool | None = None  # at rest on the deck STILL_ON_DECK_S later (None: not yet seen)
 
 
 @dataclass
@@ -70,7 +72,9 @@ class TruthRecorder:
 
     def __init__(self, world: World):
         self.world = world
-        self.uav_radius_m = airframe(world.config.uav.airframe).size_m / 2  # (an external PX4's too)
+        frame = airframe(world.config.uav.airframe)  # (an external PX4's too)
+        self.uav_radius_m = frame.size_m / 2
+        self.motor_offset_m = frame.motor_offset_m
         self.ugv_strikes_s: list[float] = []  # the UAV's footprint ran into the UGV's side, beside its deck
         self._striking = False
         self.touchdowns: list[Touchdown] = []
@@ -86,8 +90,10 @@ class TruthRecorder:
         return self.liftoffs_s[0] if self.liftoffs_s else None
 
     def sample(self, t_s: float) -> None:
-        """At the control rate: the strikes; every SAMPLE_EVERY_S: the trajectories."""
+        """At the control rate: the strikes, the touchdowns' checks STILL_ON_DECK_S later; every
+        SAMPLE_EVERY_S: the trajectories."""
         self._check_strike(t_s)
+        self._check_still_on_deck(t_s)
         if t_s + 1e-9 < self._next_sample_s:
             return
         self._next_sample_s = t_s + self.SAMPLE_EVERY_S
@@ -113,6 +119,19 @@ class TruthRecorder:
         if striking and not self._striking:
             self.ugv_strikes_s.append(round(t_s, 4))
         self._striking = striking
+
+    def _check_still_on_deck(self, t_s: float) -> None:
+        tr = self.world.uav_body.truth
+        for td in self.touchdowns:
+            if td.on_deck_after_s is None and t_s + 1e-9 >= td.time_s + STILL_ON_DECK_S:
+                td.on_deck_after_s = bool(tr.grounded and tr.surface.name == "ugv_deck")
+
+    def _footprint_on_deck(self) -> bool:
+        """All four motors (at +-motor_offset_m along both body axes) over the deck's rectangle."""
+        tr, b = self.world.uav_body.truth, self.world.ugv_body
+        m = self.motor_offset_m
+        motors = (tr.pos_ned_m + tr.rot @ (f * m, r * m, 0.0) for f in (-1, 1) for r in (-1, 1))
+        return all(b.contains(float(p[0]), float(p[1])) for p in motors)
 
     def liftoff(self, t_s: float) -> None:
         self.liftoffs_s.append(round(t_s, 4))
@@ -145,6 +164,7 @@ class TruthRecorder:
             ugv_speed_m_s=round(abs(w.ugv_body.speed_m_s), 4),
             tilt_deg=round(contact.tilt_deg, 2),
             ugv_clearance_m=round(self._footprint_clearance_m(pos, contact), 4),
+            footprint_on_deck=contact.surface.name == "ugv_deck" and self._footprint_on_deck(),
         )
 
     def _footprint_clearance_m(self, pos, contact: Contact) -> float:
