@@ -107,10 +107,15 @@ def plot_bench(result_path: str | Path, out_path: str | Path) -> plt.Figure:
         rows = [r for r in summary if r["preset"] == preset and r["row"].startswith("paper")]
         v = [float(SPEED.search(r["row"]).group(1)) for r in rows]
         ok_ax.plot(v, [100 * r["success"] for r in rows], "o-", color=colour, label=preset)
-        err_ax.plot(v, [r["touchdown_median_m"] for r in rows], "o-", color=colour, label=f"{preset} median")
-        err_ax.plot(v, [r["touchdown_p95_m"] for r in rows], "s--", color=colour, label=f"{preset} p95")
+        for key, style, what in (("touchdown_median_m", "o-", "median"), ("touchdown_p95_m", "s--", "p95")):
+            err = [r[key] for r in rows]  # None: infinite (trials that never touched down)
+            err_ax.plot(
+                v, [math.nan if e is None else e for e in err], style, color=colour, label=f"{preset} {what}"
+            )
+            for x in (x for x, e in zip(v, err, strict=True) if e is None):
+                err_ax.annotate("inf", (x, 0), color=colour, fontsize=7)  # off the chart
     ok_ax.set(title="Landed on the deck", xlabel="UGV speed [m/s]", ylabel="[%]", ylim=(0, 105))
-    err_ax.set(title="Touchdown error", xlabel="UGV speed [m/s]", ylabel="[m]")
+    err_ax.set(title="Touchdown error, all trials", xlabel="UGV speed [m/s]", ylabel="[m]")
     for ax in (ok_ax, err_ax):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

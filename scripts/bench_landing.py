@@ -122,6 +122,7 @@ def one_trial(row: str, preset: str, seed: int) -> dict:
         report = run_trial(world_for(row, seed), mission)
     except Exception as err:  # a crash is a failed landing in the table, not a lost benchmark
         return {"row": row, "preset": preset, "seed": seed, "success": False, "error": f"crash: {err!r}",
+                "not_landed_because": ["crashed"], "touchdown_error_m": math.nan,
                 "speed_x": math.nan}  # fmt: skip
     est = [e for e in report["lander"]["timeline"] if e["phase"] == "follow"]
     extra = {"error": report["lander"]["error"], "speed_x": report["lockstep"]["speed_x"]}
@@ -145,8 +146,10 @@ def _p95(values):
 
 
 def _all_errors(rs: list[dict]) -> list[float]:
-    """Every trial's touchdown error, landed or not (no touchdown after the land command: inf)."""
-    return [math.inf if math.isnan(r["touchdown_error_m"]) else r["touchdown_error_m"] for r in rs]
+    """Every trial's touchdown error, landed or not (no touchdown after the land command, or a
+    crashed trial: inf)."""
+    errors = [r.get("touchdown_error_m", math.nan) for r in rs]
+    return [math.inf if e is None or math.isnan(e) else e for e in errors]
 
 
 def _failures(rs: list[dict]) -> str:
@@ -212,9 +215,12 @@ def main() -> None:
         for f in tqdm(as_completed(futures), total=len(futures), desc="landings"):
             results.append(f.result())
     wall = time.perf_counter() - t0
-    table = summarise(results)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"results": results, "summary": table}, indent=1) + "\n")
+    args.out.write_text(json.dumps({"results": results}, indent=1) + "\n")  # kept if summarising fails
+    table = summarise(results)
+    # strict JSON: an infinite error (trials with no touchdown) is null, a missing figure NaN as before
+    finite = [{k: None if isinstance(v, float) and math.isinf(v) else v for k, v in r.items()} for r in table]
+    args.out.write_text(json.dumps({"results": results, "summary": finite}, indent=1) + "\n")
     cpu = platform.processor() or platform.machine()
     print(f"\nmachine: {cpu}, {os.cpu_count()} cores")
     print(f"{len(jobs)} trials in {wall:.0f} s with {args.workers} workers")

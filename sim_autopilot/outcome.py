@@ -35,11 +35,14 @@ def not_landed_because(td: dict | None) -> list[str]:
     why = []
     if not td["footprint_on_deck"]:
         why.append("footprint over the deck's edge")
-    if td["rel_speed_m_s"] > LANDED_REL_SPEED_M_S:
-        why.append(f"touched at {td['rel_speed_m_s']:.2f} m/s")
+    speed = max(td["rel_speed_m_s"], td.get("bounce_rel_speed_m_s", 0.0))  # its bounces' contacts too
+    if speed > LANDED_REL_SPEED_M_S:
+        why.append(f"touched at {speed:.2f} m/s")
     if td["tilt_deg"] > UNSAFE_TILT_DEG:
         why.append(f"tilted {td['tilt_deg']:.0f} deg")
-    if not td["on_deck_after_s"]:
+    if td["on_deck_after_s"] is None:
+        why.append(f"the run ended within {STILL_ON_DECK_S:.0f} s of it")
+    elif not td["on_deck_after_s"]:
         why.append(f"not on the deck {STILL_ON_DECK_S:.0f} s later")
     return why
 

@@ -34,6 +34,7 @@ class Touchdown:
     ugv_clearance_m: float  # from the UAV's footprint (its rotors' span) to the UGV's (0: on the deck)
     footprint_on_deck: bool  # its four motors (its arms' span) over the deck as it touched
     bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
+    bounce_rel_speed_m_s: float = 0.0  # the fastest of its bounces' contacts
     on_deck_after_s: bool | None = None  # at rest on the deck STILL_ON_DECK_S later (None: not yet seen)
 
 
@@ -121,10 +122,14 @@ class TruthRecorder:
         self._striking = striking
 
     def _check_still_on_deck(self, t_s: float) -> None:
+        """STILL_ON_DECK_S after each touchdown: resting on the deck, its footprint inside it, and
+        not lifted off since (a bounce is not a lift-off)."""
         tr = self.world.uav_body.truth
         for td in self.touchdowns:
             if td.on_deck_after_s is None and t_s + 1e-9 >= td.time_s + STILL_ON_DECK_S:
-                td.on_deck_after_s = bool(tr.grounded and tr.surface.name == "ugv_deck")
+                stayed = not any(t > td.time_s for t in self.liftoffs_s)
+                on_deck = tr.grounded and tr.surface.name == "ugv_deck"
+                td.on_deck_after_s = bool(stayed and on_deck and self._footprint_on_deck())
 
     def _footprint_on_deck(self) -> bool:
         """All four motors (at +-motor_offset_m along both body axes) over the deck's rectangle."""
@@ -141,8 +146,11 @@ class TruthRecorder:
             last_off = self.liftoffs_s[-1]
             if t_s - last_off < self.BOUNCE_S and 0 <= last_off - self.touchdowns[-1].time_s < self.BOUNCE_S:
                 self.liftoffs_s.pop()
-                self.touchdowns[-1].bounces += 1
-                self.bounce_contacts.append(self._contact(t_s, contact))  # judged as any touchdown
+                bounce = self._contact(t_s, contact)
+                td = self.touchdowns[-1]
+                td.bounces += 1
+                td.bounce_rel_speed_m_s = max(td.bounce_rel_speed_m_s, bounce.rel_speed_m_s)
+                self.bounce_contacts.append(bounce)  # judged as any touchdown
                 return
         self.touchdowns.append(self._contact(t_s, contact))
 

@@ -256,18 +256,20 @@ class CameraSpec(_Finite):
 
     @model_validator(mode="after")
     def _lens_folds_nowhere(self) -> CameraSpec:
-        """The lens's radial distortion must grow with the radius to well past the frame's corner
-        (1.5 times its pinhole radius): a polynomial that folds back there is no lens."""
+        """The lens's radial distortion must grow with the radius until the image it makes reaches
+        past the frame's corner (1.1 times its normalised radius): a polynomial that folds back
+        before has corners that no point of the scene reaches, and is no lens."""
         k1, k2, _, _, k3 = self.distortion
         corner = math.hypot(self.width_px / 2, self.height_px / 2) / (
             (self.width_px / 2) / math.tan(math.radians(self.hfov_deg) / 2)
         )
-        for i in range(1, 201):
-            r2 = (1.5 * corner * i / 200) ** 2
-            if 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2 + 7 * k3 * r2**3 <= 0:  # d(r (1 + k1 r² ...))/dr
+        r = 0.0
+        while r * (1 + k1 * r**2 + k2 * r**4 + k3 * r**6) < 1.1 * corner:
+            r += 0.002
+            if 1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6 <= 0:  # d(r (1 + k1 r² ...))/dr
                 raise ValueError(
                     f"distortion {list(self.distortion)} folds back at a normalised radius of "
-                    f"{math.sqrt(r2):.2f}, inside 1.5 x the frame's corner ({corner:.2f})"
+                    f"{r:.2f}, before its image reaches 1.1 x the frame's corner ({corner:.2f})"
                 )
         return self
 

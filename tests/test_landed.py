@@ -3,9 +3,12 @@ recorder's touchdowns): the footprint inside the deck, at most 0.5 m/s, level, s
 
 from __future__ import annotations
 
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sim_autopilot.multicopter import Contact
 from sim_autopilot.outcome import not_landed_because
@@ -32,7 +35,8 @@ def test_each_criterion_alone_makes_it_no_landing():
     }
     for field, (value, reason) in cases.items():
         assert not_landed_because({**GOOD, field: value}) == [reason], field
-    assert not_landed_because({**GOOD, "on_deck_after_s": None}) == ["not on the deck 2 s later"]
+    assert not_landed_because({**GOOD, "on_deck_after_s": None}) == ["the run ended within 2 s of it"]
+    assert not_landed_because({**GOOD, "bounce_rel_speed_m_s": 0.7}) == ["touched at 0.70 m/s"]
     assert not_landed_because(None) == ["no touchdown"]
 
 
@@ -79,3 +83,52 @@ def test_still_on_the_deck_2_s_later_is_seen_at_2_s_not_before():
     tr.grounded, tr.pos_ned_m[2] = False, tr.pos_ned_m[2] - 1.0  # gone from the deck within the 2 s
     w.recorder.sample(w.time_s + 1.05)
     assert td[-1].on_deck_after_s is False
+
+
+def test_a_hop_off_the_deck_and_back_within_the_2_s_is_not_still_on_it():
+    """Lifted off for longer than a bounce (0.5 s) and down again before the check: not a landing
+    that stayed, though the UAV is on the deck at 2 s."""
+    w = _resting_world()
+    rec = w.recorder
+    rec.touchdown(w.time_s, Contact(w.uav_body.truth.surface, (0.0, 0.0, 0.2), 1.0))
+    first = rec.touchdowns[-1]
+    w.run_for(0.6)
+    rec.liftoff(w.time_s)
+    w.run_for(0.8)
+    rec.touchdown(w.time_s, Contact(w.uav_body.truth.surface, (0.0, 0.0, 0.2), 1.0))
+    assert rec.touchdowns[-1] is not first  # a new touchdown, not a bounce
+    w.run_for(0.7)
+    assert first.on_deck_after_s is False
+
+
+def _bench_landing():
+    path = Path(__file__).parents[1] / "scripts" / "bench_landing.py"
+    spec = importlib.util.spec_from_file_location("bench_landing", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_benchmarks_error_is_over_all_trials_with_the_failures_beside_it():
+    """A row of 20: 17 landed 0.01-0.03 m off, one off the deck 0.6 m away, one that never touched
+    down, one crashed: the median is the 20's, the p95 infinite, each failure counted by its reason."""
+    bench = _bench_landing()
+    row = next(iter(bench.ROWS))
+    landed = [
+        {"row": row, "preset": "default", "success": True, "not_landed_because": [], "touchdown_error_m": e,
+         "land_to_touchdown_s": 14.0}
+        for e in np.linspace(0.01, 0.03, 17)
+    ]  # fmt: skip
+    off = {"row": row, "preset": "default", "success": False, "not_landed_because": ["off the deck"],
+           "touchdown_error_m": 0.6, "land_to_touchdown_s": 15.0}  # fmt: skip
+    never = {**off, "not_landed_because": ["no touchdown"], "touchdown_error_m": math.nan}
+    crashed = {"row": row, "preset": "default", "success": False, "not_landed_because": ["crashed"],
+               "touchdown_error_m": math.nan}  # fmt: skip
+    (summary,) = bench.summarise([*landed, off, never, crashed])
+    assert summary["success"] == 17 / 20
+    assert summary["touchdown_median_m"] == pytest.approx(
+        np.median([*np.linspace(0.01, 0.03, 17), 0.6, 9, 9])
+    )
+    assert math.isinf(summary["touchdown_p95_m"])
+    assert summary["failures"] == "1 off the deck, 1 no touchdown, 1 crashed"
+    assert summary["land_to_touchdown_s"] == 14.0  # the landed trials' own

@@ -16,6 +16,12 @@ from offboard_lander.landing.estimators import KalmanTracker, PaperLeastSquares
 from offboard_lander.landing.params import PAPER_PER_SAMPLE_AT_30_HZ, PidGains, preset
 from offboard_lander.vision.transform import TagObservation
 
+
+def descending_below(height_m: float):
+    """An ``until`` for Loop.run: in DESCEND, the core's height above the deck under ``height_m``."""
+    return lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < height_m
+
+
 # -- estimators -------------------------------------------------------------------------------------
 
 
@@ -215,7 +221,7 @@ def test_tag_lost_high_up_is_re_acquired_instead_of_descending_blind():
 
 def test_lost_near_the_deck_finishes_the_descent_on_the_estimate():
     loop = Loop(preset("default"), straight(0.4), seed=1)
-    loop.run(150, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.3)
+    loop.run(150, until=descending_below(0.3))
     loop.visible = lambda t: False  # the tag leaves the view in the last centimetres
     out = loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     assert out.phase is Phase.DONE and loop.touchdown_error_m < 0.1
@@ -413,7 +419,7 @@ def test_the_pid_integral_fades_when_told_and_integrates_again_after():
 def test_while_the_ugv_brakes_the_integral_only_fades():
     ugv = Braking(1.0, 2.0)
     loop = Loop(preset("default"), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 4.0)
+    loop.run(90, until=descending_below(4.0))
     ugv.t_brake_s = loop.t
     norms = []  # the integral's size on each tick while the UGV is seen to manoeuvre
 
@@ -439,7 +445,7 @@ def test_a_ugv_braking_during_the_descent_is_tracked_not_rejected(decel_m_s2, br
     0.25 m/s^2 noise and a sub-centimetre tag noise near the deck predicts a brake far too tightly)."""
     ugv = Braking(1.0, decel_m_s2)
     loop = Loop(preset("default"), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < brake_height_m)
+    loop.run(90, until=descending_below(brake_height_m))
     ugv.t_brake_s = loop.t
     _landing(loop)
     stats = loop.core.estimator.stats
@@ -760,7 +766,7 @@ def _blind_brake(**overrides) -> Loop:
     the blind segment flies on an estimate that no longer holds."""
     ugv = Braking(1.0, 3.0)
     loop = Loop(preset("default", **overrides), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    loop.run(90, until=descending_below(0.3))
     ugv.t_brake_s = loop.t
     loop.visible = lambda t: t > ugv.t_brake_s + 1.5  # hidden for 1.5 s from the brake
     loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
@@ -790,7 +796,7 @@ def test_a_ugv_that_brakes_under_the_last_centimetres_is_gone_around_even_with_t
     below blind_height_m sends the UAV around while the tag is still seen."""
     ugv = Braking(1.0, 1.0)
     loop = Loop(preset("default"), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.6)
+    loop.run(90, until=descending_below(0.6))
     ugv.t_brake_s = loop.t
     loop.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
     (go_around,) = [tr for tr in loop.core.transitions if "the UGV manoeuvres" in tr.reason]
@@ -854,7 +860,7 @@ def test_a_contradiction_that_persists_ends_in_an_abort_and_a_hold_never_a_loop_
         return pos, (vn + 0.5, ve)
 
     loop = Loop(preset("default", ugv_velocity_sigma_m_s=100.0), ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m < 0.3)
+    loop.run(90, until=descending_below(0.3))
     loop.ugv = liar  # the reports only: the tag still shows the truth
     out = loop.run(120, until=lambda o: o.request is Request.HOLD)
     said = [tr.reason for tr in loop.core.transitions]
@@ -909,7 +915,7 @@ def _paused_low_then_blind(params):
     the pause holds it, and there the tag is lost."""
     ugv = straight(0.4)
     loop = Loop(params, ugv, seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.5)
+    loop.run(90, until=descending_below(0.5))
     t0 = loop.t
 
     def darting(t):
@@ -1063,7 +1069,7 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     (a wind it cannot beat), the descent is given up upward: it climbs back to the follow altitude
     before it follows again."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 1.5)
+    loop.run(90, until=descending_below(1.5))
     loop.vel[1] += 2.5  # a gust's kick: 2.5 m/s east, decaying in tau (0.3 s): 0.75 m
     t_push, h_push = loop.t, loop.log[-1].height_m
     out = loop.run(20, until=lambda o: o.t_s > t_push + 0.1 and math.hypot(*o.error_ne_m) < 0.1)
@@ -1081,7 +1087,7 @@ def test_pushed_out_of_the_descent_cone_it_stops_going_down_at_once_and_climbs_i
     assert loop.log[-1].phase is Phase.DONE and loop.touchdown_error_m < 0.1
 
     held = Loop(preset("default"), straight(0.4), seed=1)
-    held.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 1.5)
+    held.run(90, until=descending_below(1.5))
 
     def windy(o):  # from here a 1.6 m/s wind it cannot beat (its velocity loop loses 1.6 m/s east)
         held.vel[1] += 1.6 * DT / held.tau_s
@@ -1136,7 +1142,7 @@ def test_a_descent_riding_the_cones_edge_goes_around_within_the_pause_time():
     again. Brief returns inside the cone do not restart the clock: it goes around once it has been
     out (or only just in) for descent_pause_max_s, not at the descend timeout."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 2.5)
+    loop.run(90, until=descending_below(2.5))
     t0 = loop.t
 
     def windy(o):
@@ -1159,7 +1165,7 @@ def test_out_of_the_cone_low_over_the_deck_the_descent_climbs_till_the_cone_hold
     the command climbs (towards 1.9 m, where the cone holds 0.28 m) and the UAV rises till it is
     back inside; then it lands."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.6)
+    loop.run(90, until=descending_below(0.6))
     loop.vel[1] += 2.0  # 2 m/s east, decaying in tau (0.3 s)
     t_push = loop.t
     loop.run(20, until=lambda o: o.t_s > t_push + 0.3 and math.hypot(*o.error_ne_m) < 0.05)
@@ -1183,7 +1189,7 @@ def test_out_of_the_cone_just_above_the_deck_it_does_not_touch_down_but_climbs_t
     marker."""
     loop = Loop(preset("default"), straight(0.4), seed=1)
     p = loop.core.p
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.25)
+    loop.run(90, until=descending_below(0.25))
     loop.vel[1] += 0.7  # 0.7 m/s east, decaying in tau (0.3 s): 0.2 m
     t_push = loop.t
     true_h: list[tuple[float, float]] = []  # the UAV's true height above the deck, each DESCEND tick
@@ -1221,7 +1227,7 @@ def test_without_a_cone_an_error_over_the_pause_error_just_above_the_deck_touche
     touchdown_height_m it touches down, not hovers centimetres over the deck."""
     loop = Loop(preset("default", descent_cone_per_m=0.0), straight(0.4), seed=1)
     p = loop.core.p
-    loop.run(90, until=lambda o: o.phase is Phase.DESCEND and o.height_m is not None and o.height_m < 0.25)
+    loop.run(90, until=descending_below(0.25))
     loop.vel[1] += 2.5  # 2.5 m/s east, decaying in tau (0.3 s)
     t_push = loop.t
     loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))

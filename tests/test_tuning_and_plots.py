@@ -128,5 +128,5 @@ def test_the_benchmark_plot_has_success_and_error_versus_speed(tmp_path):
     result.write_text(json.dumps({"results": [], "summary": rows}))
     fig = plot_bench(result, tmp_path / "bench.png")
     ok_ax, err_ax = fig.axes
-    assert ok_ax.get_title() == "Landed on the deck" and err_ax.get_title() == "Touchdown error"
+    assert ok_ax.get_title() == "Landed on the deck" and err_ax.get_title() == "Touchdown error, all trials"
     assert [list(line.get_xdata()) for line in ok_ax.get_lines()] == [[0.0, 0.4, 1.0]] * 2

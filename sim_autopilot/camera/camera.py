@@ -69,6 +69,7 @@ class DownwardCamera:
         self._last_image: np.ndarray | None = None  # what a frozen camera sends again
         self._next_s = 0.0
         self._last_out_s = -math.inf  # when the last frame left the camera
+        self._last_capture_s = -math.inf
         self.seq = 0
 
     def due(self, t_s: float) -> bool:
@@ -130,13 +131,16 @@ class DownwardCamera:
         return SimFrame(self.seq, w.uav_boot_time_s, None, truth, self._latency_s(w.uav_boot_time_s)), render
 
     def _latency_s(self, capture_s: float) -> float:
-        """This frame's latency: the world's, jittering, never out before the frame before it."""
+        """This frame's latency: the world's, jittering, never out before the frame before it (by at
+        most a frame period more; a capture clock that steps back starts over)."""
         jitter = self.spec.latency_jitter_s
         latency = self.spec.latency_s
         if jitter:
             latency = max(latency + jitter * float(self._imperfection_rng.standard_normal()), 0.0)
-        latency = max(latency, self._last_out_s - capture_s)
-        self._last_out_s = capture_s + latency
+        if capture_s < self._last_capture_s:
+            self._last_out_s = -math.inf
+        latency = max(latency, min(self._last_out_s - capture_s, latency + self.period_s))
+        self._last_capture_s, self._last_out_s = capture_s, capture_s + latency
         return latency
 
     def _count_false_in_view(self, cam: CameraPose, t_s: float) -> None:

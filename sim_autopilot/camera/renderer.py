@@ -248,12 +248,17 @@ class Renderer:
         return bx0, by0, bx1, by1
 
     def project(self, cam: CameraPose, point_ned_m: np.ndarray) -> tuple[float, float, float]:
-        """(u, v, depth) of a world point: where it is in the (distorted) image (beyond what the
-        frame shows, where the ideal pinhole puts it: off the frame too)."""
+        """(u, v, depth) of a world point: where it is in the (distorted) image; beyond what the
+        frame shows, a pixel off the frame in its direction (twice the frame's half-diagonal out)."""
         p = cam.r_ned_cam.T @ (np.asarray(point_ned_m) - cam.pos_ned_m)
         uv = self.k @ p
         u, v = uv[0] / uv[2], uv[1] / uv[2]
-        if self.distorted and p[2] > 0 and math.hypot(p[0] / p[2], p[1] / p[2]) <= self._max_radius:
+        if self.distorted and p[2] > 0:
+            if math.hypot(p[0] / p[2], p[1] / p[2]) > self._max_radius:
+                cx, cy = self.k[0, 2], self.k[1, 2]
+                out = 2 * math.hypot(self.spec.width_px, self.spec.height_px) / 2
+                scale = out / max(math.hypot(u - cx, v - cy), 1e-9)
+                return float(cx + (u - cx) * scale), float(cy + (v - cy) * scale), float(p[2])
             ud, vd = distort_px(self.lens, np.array([u]), np.array([v]))
             u, v = ud[0], vd[0]
         return float(u), float(v), float(p[2])
