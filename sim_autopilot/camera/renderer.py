@@ -86,6 +86,15 @@ class Renderer:
         # and at half resolution for when the camera is high
         self._ground_levels = (ground, cv2.pyrDown(ground))
 
+    def _texture_homography(
+        self, cam_pos_ned_m: np.ndarray, r_cam_ned: np.ndarray, origin_ned_m: np.ndarray, col: np.ndarray,
+        row: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """Texture pixel (col, row, 1) -> image pixel (homogeneous), for a texture lying flat with
+        its pixel (0, 0) at ``origin_ned_m`` and one column / one row the NED steps ``col`` / ``row``."""
+        m = np.column_stack([r_cam_ned @ col, r_cam_ned @ row, r_cam_ned @ (origin_ned_m - cam_pos_ned_m)])
+        return self.k @ m
+
     def _plane_homography(self, cam: CameraPose, tex: DeckTexture, pose: DeckPose, ppm: float) -> np.ndarray:
         """Texture pixel (col, row, 1) -> image pixel (homogeneous), for a plate at ``pose``."""
         c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
@@ -95,11 +104,8 @@ class Renderer:
         origin = (
             np.array([pose.north_m, pose.east_m, pose.down_m]) + half_l * fwd - half_w * right
         )  # texture (0,0)
-        a = right / ppm  # one column to the right
-        b = -fwd / ppm  # one row towards the back
-        r_cam_ned = cam.r_ned_cam.T
-        m = np.column_stack([r_cam_ned @ a, r_cam_ned @ b, r_cam_ned @ (origin - cam.pos_ned_m)])
-        return self.k @ m
+        # one column to the right, one row towards the back
+        return self._texture_homography(cam.pos_ned_m, cam.r_ned_cam.T, origin, right / ppm, -fwd / ppm)
 
     def _bbox(self, cam: CameraPose, tex: DeckTexture, pose: DeckPose) -> tuple[int, int, int, int] | None:
         c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
@@ -129,9 +135,12 @@ class Renderer:
     def background(self, cam: CameraPose) -> np.ndarray:
         """The ground: in perspective (clean: the noise comes after), or a window of the pre-noised
         texture that slides as the camera moves (fixed scale)."""
-        if self.spec.perspective_ground and cam.r_ned_cam[2, 2] >= MIN_GROUND_VIEW:
-            return self._perspective_ground(cam)
-        return self._sliding_ground(cam)
+        return (
+            self._perspective_ground(cam) if self._ground_in_perspective(cam) else self._sliding_ground(cam)
+        )
+
+    def _ground_in_perspective(self, cam: CameraPose) -> bool:
+        return self.spec.perspective_ground and cam.r_ned_cam[2, 2] >= MIN_GROUND_VIEW
 
     def _perspective_ground(self, cam: CameraPose) -> np.ndarray:
         """The ground plane (down = 0) through the camera: texture column = east, row = -north."""
@@ -142,13 +151,13 @@ class Renderer:
         level = 0 if self.k[0, 0] / height_m >= GROUND_PX_PER_M / 2 else 1
         tex = self._ground_levels[level]
         ppm = GROUND_PX_PER_M / 2**level
-        r_cam_ned = cam.r_ned_cam.T
         col, row = np.array([0.0, 1.0 / ppm, 0.0]), np.array([-1.0 / ppm, 0.0, 0.0])
-        m = np.column_stack([r_cam_ned @ col, r_cam_ned @ row, -r_cam_ned @ pos])
         # rendered at half resolution, then doubled: the ground is a background of soft blobs (its
         # finest grain 2-4 texture pixels), and a full-size warp costs most of a frame
         w, h = self.spec.width_px, self.spec.height_px
-        half = np.diag([0.5, 0.5, 1.0]) @ self.k @ m
+        half = np.diag([0.5, 0.5, 1.0]) @ self._texture_homography(
+            pos, cam.r_ned_cam.T, np.zeros(3), col, row
+        )
         small = cv2.warpPerspective(
             tex, half, ((w + 1) // 2, (h + 1) // 2), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
         )
@@ -169,7 +178,7 @@ class Renderer:
     ) -> np.ndarray:
         """The ground, the plates lying on it (``on_ground``: a false marker), then the deck."""
         img = self.background(cam)
-        clean = self.spec.perspective_ground and cam.r_ned_cam[2, 2] >= MIN_GROUND_VIEW
+        clean = self._ground_in_perspective(cam)
         for tex, pose in on_ground:
             self._draw(img, cam, tex, pose, image_motion_px, noise=not clean)
         self._draw(img, cam, self.deck, deck, image_motion_px, noise=not clean)
