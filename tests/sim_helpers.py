@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 from sim_autopilot.modes import FlightMode
 from sim_autopilot.setpoints import OffboardSetpoint, SetpointFrame
@@ -71,6 +73,15 @@ def speed_down_m_s(w: World) -> float:
 
 def isclose(a: float, b: float, tol: float) -> bool:
     return math.isfinite(a) and abs(a - b) <= tol
+
+
+def load_script(name: str):
+    """scripts/NAME.py as a module (its functions and tables, its main not run)."""
+    path = Path(__file__).parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def run_cli(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:

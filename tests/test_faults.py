@@ -5,7 +5,6 @@ so each is tested once, on the world."""
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -13,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from sim_helpers import airborne, run_until, world
+from sim_helpers import airborne, load_script, run_until, world
 from vision_helpers import detector, pose_uav
 
 from offboard_lander.actions.common import STALE_TELEMETRY_S, StaleWatch
@@ -548,11 +547,7 @@ def test_a_camera_fault_low_in_the_descent_ends_on_the_deck(fault):
 
 
 def _fault_matrix():
-    path = Path(__file__).parents[1] / "scripts" / "fault_matrix.py"
-    spec = importlib.util.spec_from_file_location("fault_matrix", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("fault_matrix")
 
 
 def test_the_fault_matrix_draws_valid_faults_the_same_for_the_same_seed():

@@ -3,12 +3,11 @@ recorder's touchdowns): the footprint inside the deck, at most 0.5 m/s, level, s
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from sim_helpers import load_script
 
 from sim_autopilot.multicopter import Contact
 from sim_autopilot.outcome import not_landed_because
@@ -101,18 +100,10 @@ def test_a_hop_off_the_deck_and_back_within_the_2_s_is_not_still_on_it():
     assert first.on_deck_after_s is False
 
 
-def _bench_landing():
-    path = Path(__file__).parents[1] / "scripts" / "bench_landing.py"
-    spec = importlib.util.spec_from_file_location("bench_landing", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_benchmarks_error_is_over_all_trials_with_the_failures_beside_it():
     """A row of 20: 17 landed 0.01-0.03 m off, one off the deck 0.6 m away, one that never touched
     down, one crashed: the median is the 20's, the p95 infinite, each failure counted by its reason."""
-    bench = _bench_landing()
+    bench = load_script("bench_landing")
     row = next(iter(bench.ROWS))
     landed = [
         {"row": row, "preset": "default", "success": True, "not_landed_because": [], "touchdown_error_m": e,
