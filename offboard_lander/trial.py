@@ -78,6 +78,13 @@ class Lockstep:
     vision: VisionPipeline
 
 
+def simulated_camera_calibration(world: World) -> CameraCalibration:
+    """The world's camera as a careful calibration measures it (sim_autopilot/camera/lens.py), in
+    the lander's type: what a trial gives a mission that names no calibration file."""
+    c = world.camera.lander_calibration
+    return CameraCalibration(c.width_px, c.height_px, c.camera_matrix, c.distortion)
+
+
 @contextlib.asynccontextmanager
 async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
     """Run inside a virtual-time loop (aiotools.VirtualClock): the world advances whenever all wait.
@@ -86,15 +93,12 @@ async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
     that names no calibration file gets the simulated camera's (sim_autopilot/camera/lens.py: the
     true lens as a careful calibration measures it), as a user calibrates their camera."""
     clock = LoopClock()
-    cal = world.camera.lander_calibration
     ls = Lockstep(
         world,
         clock,
         {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
         InProcessCamera(world, mission.uav.camera.latency_s),
-        vision_pipeline(
-            mission, False, CameraCalibration(cal.width_px, cal.height_px, cal.camera_matrix, cal.distortion)
-        ),
+        vision_pipeline(mission, False, simulated_camera_calibration(world)),
     )
 
     async def world_task() -> None:

@@ -7,7 +7,8 @@ import math
 import numpy as np
 from sim_helpers import world
 
-from offboard_lander.vision.calibration import CameraCalibration, pinhole
+from offboard_lander.trial import simulated_camera_calibration
+from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetector, best_detection
 from offboard_lander.vision.markers import MarkerTable
 from offboard_lander.vision.transform import CameraMount, TagObservation, VehiclePose, observe
@@ -29,9 +30,7 @@ def detector(roi: bool = True, w: World | None = None) -> MarkerDetector:
     careful calibration measures it, what a trial gives the lander)."""
     if w is None:
         return MarkerDetector(MarkerTable(), pinhole(), roi_tracking=roi)
-    c = w.camera.lander_calibration
-    cal = CameraCalibration(c.width_px, c.height_px, c.camera_matrix, c.distortion)
-    return MarkerDetector(MarkerTable(), cal, roi_tracking=roi)
+    return MarkerDetector(MarkerTable(), simulated_camera_calibration(w), roi_tracking=roi)
 
 
 def sight(det: MarkerDetector, frame: SimFrame, attitude: tuple[float, float, float], level: bool = False
