@@ -91,18 +91,28 @@ async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
 
     The vision pipeline is the mission's (its camera and marker), as ``fly`` builds it; a mission
     that names no calibration file gets the simulated camera's (sim_autopilot/camera/lens.py: the
-    true lens as a careful calibration measures it), as a user calibrates their camera."""
+    true lens as a careful calibration measures it), as a user calibrates their camera. What the
+    real-time path costs (the world's lockstep section: JPEG, decode and detection time, telemetry
+    latency) is spent on the virtual clock."""
     clock = LoopClock()
+    anchor = clock.now() - world.time_s  # the loop's time at the world's time 0
+    costs = world.config.lockstep
+
+    def detect_time_s(searched_px: int) -> float:
+        return costs.detect_fixed_s + costs.detect_s_per_mpx * searched_px / 1e6
+
+    def world_now_s() -> float:
+        return clock.now() - anchor
+
     ls = Lockstep(
         world,
         clock,
-        {r: InProcessVehicle(world, r) for r in ("uav", "ugv")},
+        {r: InProcessVehicle(world, r, costs.telemetry_latency_s, world_now_s) for r in ("uav", "ugv")},
         InProcessCamera(world, mission.uav.camera.latency_s),
-        vision_pipeline(mission, False, simulated_camera_calibration(world)),
+        vision_pipeline(mission, False, simulated_camera_calibration(world), detect_time_s),
     )
 
     async def world_task() -> None:
-        anchor = clock.now() - world.time_s
         while True:
             await clock.sleep_until(anchor + world.time_s + WORLD_STEP_S)
             world.run_for(WORLD_STEP_S)

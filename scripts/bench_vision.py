@@ -84,14 +84,25 @@ def descent_frames(n: int = 300) -> list[np.ndarray]:
     return frames
 
 
-def detect_times(frames: list[np.ndarray], roi: bool) -> tuple[list[float], MarkerDetector]:
+def detect_times(frames: list[np.ndarray], roi: bool) -> tuple[list[float], MarkerDetector, list[int]]:
+    """Each frame's detection time [s], the detector, and the pixels each detection searched."""
     det = MarkerDetector(MarkerTable(), pinhole(), roi_tracking=roi)
-    times = []
+    times, searched = [], []
     for img in frames:
         t0 = time.perf_counter()
         det.detect(img)
         times.append(time.perf_counter() - t0)
-    return times, det
+        searched.append(det.searched_px)
+    return times, det, searched
+
+
+def cost_model(times_s: list[float], searched_px: list[int]) -> tuple[float, float, float]:
+    """Detection time = fixed + per-megapixel x the megapixels searched, fitted by least squares (the
+    world file's lockstep.detect_fixed_s and detect_s_per_mpx); and the fit's median relative error."""
+    t = np.array(times_s)
+    a = np.column_stack([np.ones(len(t)), np.array(searched_px) / 1e6])
+    (fixed, per_mpx), *_ = np.linalg.lstsq(a, t, rcond=None)
+    return float(fixed), float(per_mpx), float(np.median(np.abs(a @ (fixed, per_mpx) - t) / t))
 
 
 def accuracy(samples: int, width: int, height: int) -> list[dict]:
@@ -184,8 +195,8 @@ def main() -> None:
         print(f"| {h:.1f} m above the deck | {med:.3f} | {p95:.3f} |")
 
     frames = descent_frames()
-    full, _ = detect_times(frames, roi=False)
-    roi, det = detect_times(frames, roi=True)
+    full, _, full_px = detect_times(frames, roi=False)
+    roi, det, roi_px = detect_times(frames, roi=True)
     fm, fp = stats_ms(full)
     rm, rp = stats_ms(roi)
     cols = "median [ms] | p95 [ms] | total [ms]"
@@ -197,6 +208,12 @@ def main() -> None:
     print(
         f"speed-up (median): {fm / rm:.1f}x, (total) {sum(full) / sum(roi):.1f}x; ROI hits {hits} "
         f"({same} by the same-size search), full-frame searches {fulls}"
+    )
+    fixed, per_mpx, rel = cost_model(full + roi, full_px + roi_px)
+    print(
+        f"detection cost model (both runs): {1000 * fixed:.2f} ms + {1000 * per_mpx:.1f} ms per megapixel "
+        f"searched (median error of the fit {100 * rel:.0f} %): the world file's lockstep.detect_fixed_s "
+        "and detect_s_per_mpx"
     )
 
     vga = accuracy(args.samples, 640, 480)

@@ -319,6 +319,20 @@ class TelemetrySpec(_Strict):
         return {**DEFAULT_RATES_HZ, **self.rates_hz}
 
 
+class LockstepSpec(_Strict):
+    """What the real-time path costs the lander, spent in lockstep's virtual time as ``fly`` spends
+    it in real time (each 0 or false: free, as an infinitely fast computer and network would make
+    it). The real-time simulator ignores this section: there the costs are real.
+    Measured on a 2-core x86_64 VM: scripts/bench_vision.py (the detection's cost model, the decode)
+    and scripts/bench_telemetry_latency.py (the telemetry's age at the lander's loop)."""
+
+    jpeg: bool = True  # frames go through JPEG at camera.jpeg_quality, as the MJPEG stream's do
+    decode_s: NonNegFloat = 0.0005  # the lander's JPEG decode of a 640x480 frame, before detection
+    detect_fixed_s: NonNegFloat = 0.0003  # a detection's time: this, plus ...
+    detect_s_per_mpx: NonNegFloat = 0.018  # ... this per megapixel OpenCV searched (full frame: 5.8 ms)
+    telemetry_latency_s: Annotated[float, Field(ge=0, le=0.5)] = 0.001  # PX4's message -> the lander's loop
+
+
 class WorldConfig(_Strict):
     version: Literal[1] = 1
     seed: int = 1
@@ -329,6 +343,7 @@ class WorldConfig(_Strict):
     wind: WindSpec = WindSpec()
     telemetry: TelemetrySpec = TelemetrySpec()
     camera: CameraSpec = CameraSpec()
+    lockstep: LockstepSpec = LockstepSpec()
     faults: list[Fault] = []
 
     @field_validator("physics_hz")
@@ -353,6 +368,13 @@ IDEALISED: dict = {
         "latency_jitter_s": 0.0,
         "stamps_capture_time": True,
         "perspective_ground": False,
+    },
+    "lockstep": {
+        "jpeg": False,
+        "decode_s": 0.0,
+        "detect_fixed_s": 0.0,
+        "detect_s_per_mpx": 0.0,
+        "telemetry_latency_s": 0.0,
     },
 }
 

@@ -1,10 +1,16 @@
 """The Vehicle interface over the simulator's in-process API (sim_autopilot.inprocess): what MAVSDK
-would see of the simulator's PX4, called directly, for trials on a virtual clock (offboard_lander.trial)."""
+would see of the simulator's PX4, called directly, for trials on a virtual clock (offboard_lander.trial).
+
+Telemetry arrives as MAVSDK's does, ``latency_s`` after the vehicle sent it, and is stamped on
+arrival (vehicle/state_node.py stamps each position on receipt); 0: the instant it is made."""
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Callable
+
 from sim_autopilot.geo import GeoPoint
-from sim_autopilot.inprocess import Ack, SimVehicle
+from sim_autopilot.inprocess import Ack, Reported, SimVehicle
 from sim_autopilot.modes import CommandResult, FlightMode
 from sim_autopilot.world import World
 
@@ -39,7 +45,13 @@ def _geo(p: GeoPoint) -> GeoPosition:
 
 
 class InProcessVehicle:
-    def __init__(self, world: World, which: str):
+    def __init__(
+        self, world: World, which: str, latency_s: float = 0.0, now_s: Callable[[], float] | None = None
+    ):
+        """``now_s``: the lander's clock on the world's time base (needed with a latency: the world
+        steps in 10 ms ticks, the lander reads between them)."""
+        if latency_s > 0 and now_s is None:
+            raise ValueError("a telemetry latency needs the lander's clock (now_s)")
         self.sim = SimVehicle(world, which)
         self.name = which
         self.commands: list[str] = []  # every command sent, in order
@@ -51,6 +63,9 @@ class InProcessVehicle:
         # PX4's heartbeats come on its own 1 Hz schedule, lost or not (a lost link loses some): after
         # a link lost both ways the re-sends, every 50 ms, reach PX4 before the next one reaches MAVSDK
         self._resend_at, self._heartbeat_at = 0.0, HEARTBEAT_PHASE_S[which]
+        self._latency_s, self._now_s = latency_s, now_s
+        self._arrived = self.sim.reported()  # the newest report that has reached the lander ...
+        self._in_flight: deque[Reported] = deque()  # ... and those on their way, oldest first
 
     def mavsdk_tick(self, t_s: float) -> None:
         """Once a world tick: what MAVSDK does unasked (the offboard plugin's re-sends, and its stop
@@ -59,20 +74,34 @@ class InProcessVehicle:
             self._resend_at = t_s + MAVSDK_RESEND_S
             send, *args = self._last_setpoint
             send(*args)
+        if self._latency_s > 0:
+            r = self.sim.reported()
+            if r is not self._arrived and (not self._in_flight or r is not self._in_flight[-1]):
+                self._in_flight.append(r)
         if t_s >= self._heartbeat_at:
             self._heartbeat_at += HEARTBEAT_S
             r = self.sim.reported()
             if r.t_s >= t_s and r.mode is not FlightMode.OFFBOARD:  # heard (not lost), another mode
                 self._streaming = False
 
+    def _received(self) -> Reported:
+        """The newest report that has reached the lander by now."""
+        if self._latency_s <= 0:
+            return self.sim.reported()
+        now = self._now_s()
+        while self._in_flight and self._in_flight[0].t_s + self._latency_s <= now + 1e-9:
+            self._arrived = self._in_flight.popleft()
+        return self._arrived
+
     def state(self) -> VehicleState:
-        """What the vehicle reports now (the same object within one world tick)."""
-        r = self.sim.reported()
+        """What the vehicle reports now, as it has reached the lander (the same object until the
+        next report arrives)."""
+        r = self._received()
         if self._state is not None and self._state[0] is r:
             return self._state[1]
         mode = MODE_NAMES[r.mode]
         state = VehicleState(
-            t_s=r.t_s,
+            t_s=r.t_s + self._latency_s,  # stamped on arrival
             pos_ned_m=r.pos_ned_m,
             vel_ned_m_s=r.vel_ned_m_s,
             roll_rad=r.roll_rad,

@@ -93,6 +93,7 @@ class MarkerDetector:
         self._roi: tuple[int, int, int, int] | None = None
         self._roi_side_px = 0.0
         self.stats: Counter = Counter()
+        self.searched_px = 0  # the pixels OpenCV searched in the last detect (its cost goes with them)
 
     def reset(self) -> None:
         self._roi = None
@@ -118,6 +119,7 @@ class MarkerDetector:
             p.minMarkerPerimeterRate, p.adaptiveThreshWinSizeMax = rate, win_max
             self._aruco.setDetectorParameters(p)
         corners, ids, _ = self._aruco.detectMarkers(img)
+        self.searched_px += img.shape[0] * img.shape[1]
         found: dict[int, np.ndarray] = {}
         if ids is None:
             return found
@@ -211,6 +213,7 @@ class MarkerDetector:
         """
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         found: dict[int, np.ndarray] = {}
+        self.searched_px = 0
         if self.tracking:
             found = self._track(gray, prefer_px)
             self.stats["roi_hit" if found else "roi_miss"] += 1

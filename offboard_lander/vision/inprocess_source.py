@@ -4,12 +4,17 @@
 Stamped as the world's ``camera.stamps_capture_time`` says: with their true capture time (the
 vehicle's clock), or, as a real camera's frames are, on arrival minus the latency the mission
 configures (``latency_s``: the world's true latency differs from it and jitters). The in-process
-vehicle's clock is the world's, so arrival is read on it."""
+vehicle's clock is the world's, so arrival is read on it. As the MJPEG stream's, each frame goes
+through JPEG at the camera's quality and is decoded after it arrives (the world's lockstep section:
+``jpeg``, ``decode_s``), unless the world makes that free."""
 
 from __future__ import annotations
 
 import asyncio
 from collections import deque
+
+import cv2
+import numpy as np
 
 from sim_autopilot.world import World
 
@@ -32,6 +37,9 @@ class InProcessCamera(FrameSource):
         self.world = world
         self.latency_s = latency_s
         self._true_stamps = world.config.camera.stamps_capture_time
+        costs = world.config.lockstep
+        self._jpeg = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality] if costs.jpeg else None
+        self._decode_s = costs.decode_s
         self._queue: deque[tuple[float, Frame]] = deque(maxlen=QUEUE_FRAMES)
         self._new = asyncio.Event()
         self._watched_until = -1.0
@@ -44,8 +52,9 @@ class InProcessCamera(FrameSource):
             return
         f = w.camera.capture()
         self.rendered += 1
+        image = f.image if self._jpeg is None else _through_jpeg(f.image, self._jpeg)
         self._queue.append(
-            (f.capture_time_s + f.latency_s, Frame(f.seq, f.capture_time_s, f.image, TimeBase.VEHICLE))
+            (f.capture_time_s + f.latency_s, Frame(f.seq, f.capture_time_s, image, TimeBase.VEHICLE))
         )
         self._new.set()
 
@@ -73,7 +82,7 @@ class InProcessCamera(FrameSource):
                 raise FrameSourceError(f"{self.name}: closed while a read waited")
         ready, frame = self._queue.popleft()
         arrived_s = max(ready, self.world.time_s)  # waited for, or read late from the queue
-        await asyncio.sleep(max(ready - self.world.time_s, 0.0))  # the capture latency
+        await asyncio.sleep(max(ready - self.world.time_s, 0.0) + self._decode_s)  # latency, then decode
         if self._true_stamps:
             return frame
         return Frame(frame.seq, arrived_s - self.latency_s, frame.image, TimeBase.HOST)
@@ -83,3 +92,11 @@ class InProcessCamera(FrameSource):
         self._queue.clear()
         self._watched_until = -1.0  # nothing is rendered for a closed camera
         self._new.set()  # a read waiting now sees it closed
+
+
+def _through_jpeg(image: np.ndarray, params: list[int]) -> np.ndarray:
+    """The image as the lander decodes it from the stream's JPEG (the simulator's encoder's settings)."""
+    ok, jpeg = cv2.imencode(".jpg", image, params)
+    if not ok:
+        raise FrameSourceError("in-process camera: JPEG encoding failed")
+    return cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE)

@@ -14,7 +14,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -76,8 +76,11 @@ class VisionPipeline:
         in_thread: bool = True,
         max_reprojection_error_px: float = MAX_REPROJECTION_ERROR_PX,
         max_reprojection_error_per_side: float = MAX_REPROJECTION_ERROR_PER_SIDE,
+        detect_time_s: Callable[[int], float] | None = None,
     ):
-        """``in_thread=False`` detects inline: for virtual time, where a thread's work takes no time.
+        """``in_thread=False`` detects inline: for virtual time, where a thread's work takes no time;
+        ``detect_time_s`` then gives the time a detection would have taken from the pixels it
+        searched (detector.searched_px), spent on the loop's clock before its result is used.
         A marker whose pose reprojects worse than these allow (detector.reprojection_bound_px) is no
         tag fix."""
         self.detector = detector
@@ -85,6 +88,7 @@ class VisionPipeline:
         self.mount = mount
         self.poses = poses
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision") if in_thread else None
+        self._detect_time_s = detect_time_s
         self._prediction: TagPrediction | None = None
         self._full_scan_s: float | None = None  # the last one (or the first frame without a track)
         self._last_image = None  # a real sensor's noise makes every image differ: one that does not is stuck
@@ -148,6 +152,8 @@ class VisionPipeline:
         t0 = time.perf_counter()
         if self._executor is None:
             detections = self.detector.detect(frame.image, box, prefer)
+            if self._detect_time_s is not None:
+                await asyncio.sleep(self._detect_time_s(self.detector.searched_px))
         else:
             detect = self.detector.detect
             detections = await loop.run_in_executor(self._executor, detect, frame.image, box, prefer)

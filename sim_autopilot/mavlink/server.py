@@ -153,6 +153,9 @@ class SimServer:
         self.stale_truth_frames = 0  # external UAV: frames not taken, its ground truth too old
         self.cpu_s = 0.0
         self.wall_s = 0.0
+        # the monotonic time (CLOCK_MONOTONIC, the same in every process) at world time 0, as the
+        # run first anchored it (an overrun moves it): what a client's receipt times are measured on
+        self.t0_monotonic_s: float | None = None
         self.ready = asyncio.Event()
 
     async def _open(self) -> None:
@@ -221,6 +224,7 @@ class SimServer:
         loop = asyncio.get_running_loop()
         cpu0, wall0 = time.process_time(), loop.time()
         anchor_wall, anchor_tick = loop.time(), world.tick
+        self.t0_monotonic_s = anchor_wall - anchor_tick / world.physics_hz  # loop.time() is monotonic
         self.ready.set()
         try:
             while (duration_s is None or world.time_s < duration_s) and not (stop and stop.is_set()):
@@ -269,6 +273,7 @@ class SimServer:
             "cpu_s": round(self.cpu_s, 3),
             "cpu_percent": round(100 * self.cpu_s / self.wall_s, 1) if self.wall_s else None,
             "overruns": self.overruns,
+            "t0_monotonic_s": self.t0_monotonic_s,
             "stale_truth_frames": self.stale_truth_frames,
         }
         return rep
