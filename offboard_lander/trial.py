@@ -108,7 +108,7 @@ async def lockstep(world: World, mission: Mission) -> AsyncIterator[Lockstep]:
         world,
         clock,
         {r: InProcessVehicle(world, r, costs.telemetry_latency_s, world_now_s) for r in ("uav", "ugv")},
-        InProcessCamera(world, mission.uav.camera.latency_s),
+        InProcessCamera(world, mission.uav.camera.latency_s, world_now_s),
         vision_pipeline(mission, False, simulated_camera_calibration(world), detect_time_s),
     )
 

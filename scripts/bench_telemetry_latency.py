@@ -1,9 +1,11 @@
 """Benchmark: how late the simulator's telemetry reaches a MAVSDK client's asyncio loop.
 
-A MAVSDK 4 client asks for the attitude at 100 Hz (as `fly` does) and stamps each message with the
-host's monotonic clock as its coroutine sees it; the simulator's report gives the monotonic time of
-its world time 0, so each message's age is (receipt) - (world time 0 + the message's own time).
-The median is what lockstep spends for it (the world file's lockstep.telemetry_latency_s).
+A MAVSDK 4 client on `fly`'s event loop (offboard_lander/clock.py's run_realtime, at normal
+priority) asks for the attitude at 100 Hz, as `fly` does, and stamps each message with the host's
+monotonic clock as its coroutine sees it; the simulator's report gives the monotonic time of its
+world time 0, so each message's age is (receipt) - (world time 0 + the message's own time). The
+median is what lockstep spends for it (the world file's lockstep.telemetry_latency_s). A run in
+which the simulator fell behind real time (an overrun moves its clock) measures nothing: refused.
 
     python scripts/bench_telemetry_latency.py [--seconds 20]
 """
@@ -19,6 +21,7 @@ import time
 
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+from offboard_lander.clock import run_realtime
 from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vehicle.discovery import add_connections, ground_station, systems_by_id
 
@@ -55,7 +58,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     args = ap.parse_args()
-    ages, rt = asyncio.run(measure(args.seconds))
+    ages, rt = run_realtime(measure(args.seconds))
+    if rt.get("overruns"):
+        raise SystemExit(f"the simulator fell behind real time ({rt['overruns']} overruns): run it again")
     ages.sort()
     cpu = platform.processor() or platform.machine()
     print(f"machine: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")

@@ -30,9 +30,11 @@ from offboard_lander.sim_process import SimProcess, free_udp_port
 from offboard_lander.vision.calibration import pinhole
 from offboard_lander.vision.detector import MarkerDetector, best_detection
 from offboard_lander.vision.markers import MarkerTable
+from offboard_lander.vision.mjpeg_source import decode_jpeg
 from offboard_lander.vision.open_source import open_frame_source
 from offboard_lander.vision.pipeline import VisionPipeline
 from offboard_lander.vision.transform import CameraMount, PoseHistory, VehiclePose, observe
+from sim_autopilot.camera.stream import encode_jpeg
 from sim_autopilot.camera.views import pose_uav, random_view
 from sim_autopilot.world import World
 from sim_autopilot.world_file import parse_world
@@ -97,8 +99,9 @@ def detect_times(frames: list[np.ndarray], roi: bool) -> tuple[list[float], Mark
 
 
 def cost_model(times_s: list[float], searched_px: list[int]) -> tuple[float, float, float]:
-    """Detection time = fixed + per-megapixel x the megapixels searched, fitted by least squares (the
-    world file's lockstep.detect_fixed_s and detect_s_per_mpx); and the fit's median relative error."""
+    """Detection time = fixed + per-megapixel x the megapixels searched (MarkerDetector.searched_px),
+    fitted by least squares (the world file's lockstep.detect_fixed_s and detect_s_per_mpx); and the
+    fit's median relative error."""
     t = np.array(times_s)
     a = np.column_stack([np.ones(len(t)), np.array(searched_px) / 1e6])
     (fixed, per_mpx), *_ = np.linalg.lstsq(a, t, rcond=None)
@@ -194,7 +197,10 @@ def main() -> None:
     for h, med, p95 in render_times():
         print(f"| {h:.1f} m above the deck | {med:.3f} | {p95:.3f} |")
 
-    frames = descent_frames()
+    jpegs = [encode_jpeg(f, 85) for f in descent_frames()]  # as the stream sends them
+    t0 = time.perf_counter()
+    frames = [decode_jpeg(j) for j in jpegs]  # as the lander decodes them
+    decode_ms = 1000 * (time.perf_counter() - t0) / len(frames)
     full, _, full_px = detect_times(frames, roi=False)
     roi, det, roi_px = detect_times(frames, roi=True)
     fm, fp = stats_ms(full)
@@ -211,9 +217,10 @@ def main() -> None:
     )
     fixed, per_mpx, rel = cost_model(full + roi, full_px + roi_px)
     print(
-        f"detection cost model (both runs): {1000 * fixed:.2f} ms + {1000 * per_mpx:.1f} ms per megapixel "
-        f"searched (median error of the fit {100 * rel:.0f} %): the world file's lockstep.detect_fixed_s "
-        "and detect_s_per_mpx"
+        f"lockstep's costs: JPEG decode {decode_ms:.2f} ms a frame (lockstep.decode_s); detection "
+        f"{1000 * fixed:.2f} ms + {1000 * per_mpx:.1f} ms per megapixel searched, a pixel once per "
+        f"threshold window (both runs fitted, median error {100 * rel:.0f} %; lockstep.detect_fixed_s, "
+        "detect_s_per_mpx)"
     )
 
     vga = accuracy(args.samples, 640, 480)

@@ -30,10 +30,13 @@ from pathlib import Path
 
 import yaml
 
-from offboard_lander.mission.schema import load_mission
+from offboard_lander.errors import LanderError
+from offboard_lander.mission.schema import Mission, load_mission
+from offboard_lander.preflight import PARAMS, Needs, assess, settable
 from offboard_lander.sim_process import SimProcess, free_udp_port
-from offboard_lander.trial import APP_GONE_S, run_trial
+from offboard_lander.trial import APP_GONE_S, EMERGENCY_MAX_S, run_trial
 from sim_autopilot.outcome import not_landed_because
+from sim_autopilot.world import World
 from sim_autopilot.world_file import parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,9 +49,18 @@ def world_data(speed_m_s: float, seed: int) -> dict:
     return {"seed": seed, "ugv": {"motion": {"segments": [drive]}}}
 
 
-def judged(touchdowns: list[dict], app_ok: bool) -> dict:
-    """One rule for both ways: the first touchdown (none before the landing in this mission)."""
-    first = touchdowns[0] if touchdowns else None
+def fly_set_params(data: dict, mission: Mission) -> dict[str, float]:
+    """What `fly --set-params` sets on this world's simulated PX4 for the mission (its preflight)."""
+    params = World(parse_world(data)).uav.params
+    values = {name: params[name] if name in params else None for name, _ in PARAMS}  # noqa: SIM401
+    return settable(assess(values, Needs.of(mission)))
+
+
+def judged(touchdowns: list[dict], land_command_s: float | None, app_ok: bool) -> dict:
+    """trial_metrics' rule, from the truth: the first touchdown after the land command."""
+    first = next(
+        (td for td in touchdowns if land_command_s is not None and td["time_s"] >= land_command_s), None
+    )
     why = not_landed_because(first) + ([] if app_ok else ["the lander failed"])
     return {
         "success": not why,
@@ -58,37 +70,60 @@ def judged(touchdowns: list[dict], app_ok: bool) -> dict:
     }
 
 
-def lockstep_trial(speed_m_s: float, seed: int) -> dict:
-    report = run_trial(parse_world(world_data(speed_m_s, seed)), load_mission(MISSION))
-    return judged(report["uav"]["touchdowns"], report["lander"]["error"] is None)
+def lockstep_trial(speed_m_s: float, seed: int, mission: Mission) -> dict:
+    data = world_data(speed_m_s, seed)
+    data["uav"] = {"params": fly_set_params(data, mission)}  # the PX4 that `fly --set-params` flies
+    report = run_trial(parse_world(data), mission)
+    lander = report["lander"]
+    return judged(report["uav"]["touchdowns"], lander.get("land_command_s"), lander["error"] is None)
 
 
-async def realtime_trial(speed_m_s: float, seed: int, folder: Path) -> dict:
+async def realtime_trial(speed_m_s: float, seed: int, mission: Mission, folder: Path) -> dict:
     world = folder / f"world_{speed_m_s}_{seed}.yaml"
     world.write_text(yaml.safe_dump(world_data(speed_m_s, seed)))
+    land_at, lines = None, []
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
         mission_data = yaml.safe_load(MISSION.read_text())
         mission_data["uav"]["camera"]["calibration"] = str(sim.calibration_path)  # as a user calibrates
-        mission = folder / "land.yaml"
-        mission.write_text(yaml.safe_dump(mission_data))
+        flown = folder / "land.yaml"
+        flown.write_text(yaml.safe_dump(mission_data))
         fly = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "offboard_lander", "fly", "--mission", str(mission),
+            sys.executable, "-m", "offboard_lander", "fly", "--mission", str(flown),
             "--connection", sim.uav_url, "--ugv", sim.ugv_url, "--camera", sim.camera_url,
             "--command-port", "0", "--set-params",
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
         )  # fmt: skip
-        try:
-            out, _ = await asyncio.wait_for(fly.communicate(), FLY_TIMEOUT_S)
+        try:  # lockstep's bound, and a minute to connect and check the parameters
+            async with asyncio.timeout(mission.timeouts_s + EMERGENCY_MAX_S + 60.0):
+                async for raw in fly.stdout:
+                    lines.append(raw.decode(errors="replace"))
+                    if land_at is None and "uav: land_on_ugv" in lines[-1]:
+                        land_at = time.monotonic()
+                await fly.wait()
         except TimeoutError:
-            fly.kill()
-            out, _ = await fly.communicate()
+            lines.append("fly not over within its bound: stopped\n")
+        finally:
+            if fly.returncode is None:
+                fly.kill()
+                await fly.wait()
         await asyncio.sleep(APP_GONE_S)  # the world runs on after the app, as in lockstep
         await sim.stop()
     report = sim.report or {}
-    row = judged(report.get("uav", {}).get("touchdowns", []), fly.returncode == 0)
+    t0 = report.get("realtime", {}).get("t0_monotonic_s")
+    land_s = land_at - t0 if land_at is not None and t0 is not None else None  # on the world's clock
+    row = judged(report.get("uav", {}).get("touchdowns", []), land_s, fly.returncode == 0)
+    if report.get("realtime", {}).get("overruns"):
+        row["simulator_overruns"] = report["realtime"]["overruns"]  # it fell behind real time
     if fly.returncode != 0:
-        row["fly_tail"] = out.decode(errors="replace").splitlines()[-3:]
+        row["fly_tail"] = [ln.strip() for ln in lines[-3:]]
     return row
+
+
+def agreement(rows: list[dict]) -> tuple[float, float]:
+    """The landed share (%) and the touchdown error's median over all trials (m)."""
+    return 100 * sum(r["success"] for r in rows) / len(rows), statistics.median(
+        r["touchdown_error_m"] for r in rows
+    )
 
 
 def summary(rows: list[dict]) -> str:
@@ -121,27 +156,41 @@ def main() -> None:
     commit = subprocess.run(git, check=False, capture_output=True, text=True, cwd=ROOT).stdout.strip() or "?"
     cpu = platform.processor() or platform.machine()
     print(f"commit {commit}, {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    mission = load_mission(MISSION)
     results: dict[str, dict[str, list[dict]]] = {"lockstep": {}, "real time": {}}
     t0 = time.perf_counter()
     for speed in speeds:
-        results["lockstep"][str(speed)] = [lockstep_trial(speed, s) | {"seed": s} for s in seeds]
+        results["lockstep"][str(speed)] = [lockstep_trial(speed, s, mission) | {"seed": s} for s in seeds]
     lockstep_s = time.perf_counter() - t0
     with tempfile.TemporaryDirectory(prefix="cmp-") as tmp:
         for speed in speeds:
             rows = results["real time"].setdefault(str(speed), [])
             for s in seeds:
-                rows.append(asyncio.run(realtime_trial(speed, s, Path(tmp))) | {"seed": s})
+                try:
+                    row = asyncio.run(realtime_trial(speed, s, mission, Path(tmp)))
+                except (OSError, LanderError) as err:  # the simulator did not start, or died
+                    row = {"success": False, "not_landed_because": [f"not flown: {err}"],
+                           "touchdown_error_m": math.inf, "rel_speed_m_s": math.nan}  # fmt: skip
+                rows.append(row | {"seed": s})
                 print(f"real time {speed} m/s seed {s}: {rows[-1]}", file=sys.stderr, flush=True)
     realtime_s = time.perf_counter() - t0 - lockstep_s
     n = len(speeds) * len(seeds)
     print(f"{n} trials each way: lockstep {lockstep_s:.0f} s, real time {realtime_s:.0f} s\n")
     print("| UGV speed [m/s] | way | landed | error median [m] | p95 [m] | rel. speed median [m/s] |")
     print("|---|---|---|---|---|---|")
+    apart = []
     for speed in speeds:
-        for way in results:
-            print(f"| {speed:.1f} | {way} {summary(results[way][str(speed)])}")
+        ways = [results[way][str(speed)] for way in results]
+        for way, rows in zip(results, ways, strict=True):
+            print(f"| {speed:.1f} | {way} {summary(rows)}")
+        (rate_a, med_a), (rate_b, med_b) = (agreement(rows) for rows in ways)
+        if abs(rate_a - rate_b) > 5.0 or not abs(med_a - med_b) <= 0.01:
+            rates, medians = f"{rate_a:.0f} % vs {rate_b:.0f} %", f"{med_a:.3f} vs {med_b:.3f} m"
+            apart.append(f"{speed:g} m/s: landed {rates}, medians {medians}")
+    print("\nagree within 5 points and 1 cm on every row" if not apart else "\napart: " + "; ".join(apart))
     if args.out:
         args.out.write_text(json.dumps(results, indent=1, default=str) + "\n")
+    sys.exit(1 if apart else 0)
 
 
 if __name__ == "__main__":

@@ -327,10 +327,11 @@ class LockstepSpec(_Strict):
     and scripts/bench_telemetry_latency.py (the telemetry's age at the lander's loop)."""
 
     jpeg: bool = True  # frames go through JPEG at camera.jpeg_quality, as the MJPEG stream's do
-    decode_s: NonNegFloat = 0.0005  # the lander's JPEG decode of a 640x480 frame, before detection
-    detect_fixed_s: NonNegFloat = 0.0003  # a detection's time: this, plus ...
-    detect_s_per_mpx: NonNegFloat = 0.018  # ... this per megapixel OpenCV searched (full frame: 5.8 ms)
-    telemetry_latency_s: Annotated[float, Field(ge=0, le=0.5)] = 0.001  # PX4's message -> the lander's loop
+    decode_s: NonNegFloat = 0.0011  # the lander's JPEG decode of a 640x480 frame, before detection
+    detect_fixed_s: NonNegFloat = 0.0004  # a detection's time: this, plus ...
+    # ... this per megapixel OpenCV searched, a pixel once per threshold window (a full frame: 6 ms)
+    detect_s_per_mpx: NonNegFloat = 0.0092
+    telemetry_latency_s: Annotated[float, Field(ge=0, le=0.5)] = 0.0013  # PX4's message -> the lander's loop
 
 
 class WorldConfig(_Strict):

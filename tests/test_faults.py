@@ -123,8 +123,8 @@ def test_a_false_marker_on_the_ground_is_never_chased():
     dropped (it lies still, the UGV reports 0.4 m/s) and the landing ends on the deck. With the
     landing's gates off it chases it and comes down off the deck."""
     motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
-    # where the UAV, coming in, sees it before the deck (the "not its deck" below says it did; on
-    # some seeds it sees the deck first, lands on it, and never meets the fake)
+    # where the UAV, coming in, sees it before the deck on this seed (the "not its deck" below checks
+    # that it did: the scenario hangs on the approach, and on other seeds it meets the deck first)
     fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": 7.5, "east_m": -1.0}
     world_cfg = parse_world({"seed": 101, "ugv": {"motion": motion}, "faults": [fake]})
     mission = load_mission(MISSION)

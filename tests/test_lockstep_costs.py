@@ -9,7 +9,6 @@ import asyncio
 from pathlib import Path
 
 import aiotools
-import cv2
 import numpy as np
 import pytest
 from vision_helpers import pose_uav
@@ -20,6 +19,8 @@ from offboard_lander.trial import WORLD_STEP_S, run_trial, simulated_camera_cali
 from offboard_lander.vehicle.inprocess import InProcessVehicle
 from offboard_lander.vision.frames import Frame, TimeBase
 from offboard_lander.vision.inprocess_source import InProcessCamera
+from offboard_lander.vision.mjpeg_source import decode_jpeg
+from sim_autopilot.camera.stream import encode_jpeg
 from sim_autopilot.world import World
 from sim_autopilot.world_file import IDEALISED, merged, parse_world
 
@@ -63,11 +64,11 @@ def _world(quality: int, jpeg: bool, decode_s: float = 0.0) -> World:
 
 async def test_lockstep_frames_are_the_streams_jpeg_at_the_worlds_quality():
     """The same world and seed, the frame rendered identically: with JPEG on, the lander gets that
-    render through JPEG at the world's quality (exactly OpenCV's encode and decode), else the render."""
+    render as the real-time simulator's stream encodes it at the world's quality and the MJPEG
+    source decodes it; else the render itself."""
     raw, _ = await _first_frame(_world(20, jpeg=False))
     jpeg, _ = await _first_frame(_world(20, jpeg=True))
-    ok, coded = cv2.imencode(".jpg", raw.image, [cv2.IMWRITE_JPEG_QUALITY, 20])
-    assert ok and np.array_equal(jpeg.image, cv2.imdecode(coded, cv2.IMREAD_GRAYSCALE))
+    assert np.array_equal(jpeg.image, decode_jpeg(encode_jpeg(raw.image, 20)))
     assert np.mean(np.abs(jpeg.image.astype(int) - raw.image.astype(int))) > 1.0  # quality 20 shows
 
 
@@ -81,10 +82,11 @@ async def test_the_decode_is_spent_after_arrival_and_never_moves_the_stamp():
 
 
 async def test_a_detection_takes_the_modelled_time_of_the_pixels_it_searched():
-    """Without a track or a prediction the whole frame is searched: its 640 x 480 pixels are what the
-    cost model is given, and its result comes that much later on the loop's clock."""
+    """Without a track or a prediction the whole frame is searched, with two threshold windows: its
+    640 x 480 pixels twice are what the cost model is given, and the result comes that much later on
+    the loop's clock. The next frame, its tag tracked, costs a small region's pixels."""
     w = _world(85, jpeg=False)
-    frame, _ = await _first_frame(w)
+    first, _ = await _first_frame(w)
     asked: list[int] = []
 
     def cost_s(searched_px: int) -> float:
@@ -95,9 +97,12 @@ async def test_a_detection_takes_the_modelled_time_of_the_pixels_it_searched():
     with aiotools.VirtualClock().patch_loop():
         loop = asyncio.get_running_loop()
         t0 = loop.time()
-        await pipeline.process(frame)
+        await pipeline.process(first)
         took_s = loop.time() - t0
-    assert asked == [640 * 480] and took_s == pytest.approx(0.25)
+        w.run_for(0.04)
+        await pipeline.process(Frame(first.seq + 1, w.time_s, w.camera.capture().image, TimeBase.HOST))
+    assert asked[0] == 2 * 640 * 480 and took_s == pytest.approx(0.25)
+    assert pipeline.detector.tracking and 0 < asked[1] < asked[0] / 4
 
 
 def test_telemetry_reaches_the_lander_late_and_is_stamped_on_arrival():
@@ -116,6 +121,8 @@ def test_telemetry_reaches_the_lander_late_and_is_stamped_on_arrival():
     now[0] = tick_s + 0.004
     assert late.state().t_s == pytest.approx(tick_s + 0.004)
     assert at_once.state().t_s == pytest.approx(tick_s)
+    assert late.state() is late.state()  # nothing new arrived: the same state
+    assert late.local_time(1.0) == pytest.approx(1.004)  # a vehicle time, where the lander sees it
     with pytest.raises(ValueError, match="clock"):
         InProcessVehicle(w, "uav", 0.004)
 
@@ -129,12 +136,15 @@ def test_the_ideal_world_spends_nothing():
 
 
 def test_a_trial_with_every_cost_is_still_a_pure_function_of_its_seed():
-    """The costs come from models, never from this machine's clock: the same seed, the same flight."""
-    world = {
-        "seed": 7,
-        "ugv": {"motion": {"segments": [{"type": "constant", "speed_m_s": 1.0, "duration_s": 3600}]}},
-    }
+    """The costs come from models, never from this machine's clock: the same seed, the same flight.
+    And they are spent: with a detection that takes 100 ms, the pipeline keeps up with about a third
+    of the camera's 30 frames a second (the newest are read, never a backlog)."""
+    drive = {"segments": [{"type": "constant", "speed_m_s": 1.0, "duration_s": 3600}]}
+    world = {"seed": 7, "ugv": {"motion": drive}}
     mission = load_mission(MISSION)
     a, b = (run_trial(parse_world(world), mission) for _ in range(2))
     assert a["metrics"] == b["metrics"] and a["uav"]["touchdowns"] == b["uav"]["touchdowns"]
     assert a["lander"]["timeline"] == b["lander"]["timeline"] and a["metrics"]["success"]
+    slow = run_trial(parse_world({**world, "lockstep": {"detect_fixed_s": 0.1}}), mission)["lander"]
+    kept, slow_kept = (r["frames"] / r["rendered_frames"] for r in (a["lander"], slow))
+    assert kept > 0.9 and slow_kept < 0.5, (kept, slow_kept)

@@ -74,14 +74,18 @@ class InProcessVehicle:
             self._resend_at = t_s + MAVSDK_RESEND_S
             send, *args = self._last_setpoint
             send(*args)
-        if self._latency_s > 0:
-            r = self.sim.reported()
-            if r is not self._arrived and (not self._in_flight or r is not self._in_flight[-1]):
-                self._in_flight.append(r)
+        r = self.sim.reported()  # PX4 reports every tick, read or not (a packet_loss draw each)
+        if (
+            self._latency_s > 0
+            and r is not self._arrived
+            and (not self._in_flight or r is not self._in_flight[-1])
+        ):
+            self._in_flight.append(r)
         if t_s >= self._heartbeat_at:
             self._heartbeat_at += HEARTBEAT_S
-            r = self.sim.reported()
-            if r.t_s >= t_s and r.mode is not FlightMode.OFFBOARD:  # heard (not lost), another mode
+            r = self._received()  # heard: the newest report that can have arrived (not lost), ...
+            fresh = r.t_s > t_s - self._latency_s - self.sim.world.control_dt + 1e-9
+            if fresh and r.mode is not FlightMode.OFFBOARD:  # ... showing another mode
                 self._streaming = False
 
     def _received(self) -> Reported:
@@ -170,7 +174,9 @@ class InProcessVehicle:
         self._check("return", self.sim.return_to_launch())
 
     def local_time(self, t_vehicle_s: float) -> float:
-        return t_vehicle_s  # one clock: the world's
+        """One clock, the world's; its reports stamped on arrival, as fly's clock map (the least
+        receipt - stamp) puts a vehicle time ``latency_s`` later."""
+        return t_vehicle_s + self._latency_s
 
     def last_status_text(self, since_s: float) -> str | None:
         return self.sim.last_status_text()

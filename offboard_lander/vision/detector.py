@@ -93,7 +93,10 @@ class MarkerDetector:
         self._roi: tuple[int, int, int, int] | None = None
         self._roi_side_px = 0.0
         self.stats: Counter = Counter()
-        self.searched_px = 0  # the pixels OpenCV searched in the last detect (its cost goes with them)
+        # the last detect's work: each pixel OpenCV searched, once per adaptive-threshold window (its
+        # time goes with them: scripts/bench_vision.py fits it), and those a tracked region's
+        # downscaling read
+        self.searched_px = 0
 
     def reset(self) -> None:
         self._roi = None
@@ -119,7 +122,8 @@ class MarkerDetector:
             p.minMarkerPerimeterRate, p.adaptiveThreshWinSizeMax = rate, win_max
             self._aruco.setDetectorParameters(p)
         corners, ids, _ = self._aruco.detectMarkers(img)
-        self.searched_px += img.shape[0] * img.shape[1]
+        windows = 1 + (p.adaptiveThreshWinSizeMax - p.adaptiveThreshWinSizeMin) // p.adaptiveThreshWinSizeStep
+        self.searched_px += img.shape[0] * img.shape[1] * windows
         found: dict[int, np.ndarray] = {}
         if ids is None:
             return found
@@ -174,6 +178,7 @@ class MarkerDetector:
         if downscaled:  # an integer factor on a region trimmed to its multiple: exact pixel mapping
             x1, y1 = x0 + (x1 - x0) // k * k, y0 + (y1 - y0) // k * k
             small = cv2.resize(gray[y0:y1, x0:x1], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA)
+            self.searched_px += (y1 - y0) * (x1 - x0)
             origin = np.array([x0, y0], dtype=np.float32)
             near = None if prefer_px is None else (prefer_px - origin + 0.5) / k - 0.5  # in the small image
             found = {

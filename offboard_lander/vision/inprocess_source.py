@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import asyncio
 from collections import deque
+from collections.abc import Callable
 
-import cv2
-import numpy as np
-
+from sim_autopilot.camera.stream import encode_jpeg
 from sim_autopilot.world import World
 
 from ..errors import FrameSourceError, FrameStall
 from .frames import Frame, FrameSource, TimeBase
+from .mjpeg_source import decode_jpeg
 
 WATCHED_S = 1.0  # a reader within this long counts as watching
 QUEUE_FRAMES = 2  # like a real stream: the newest frames, never a backlog
@@ -32,13 +32,16 @@ class InProcessCamera(FrameSource):
 
     name = "in-process camera"
 
-    def __init__(self, world: World, latency_s: float):
-        """``latency_s``: what the mission configures (capture -> arrival), for host stamps."""
+    def __init__(self, world: World, latency_s: float, now_s: Callable[[], float] | None = None):
+        """``latency_s``: what the mission configures (capture -> arrival), for host stamps;
+        ``now_s``: the lander's clock on the world's time base (default: the world's own, which
+        moves in 10 ms steps), read when a frame arrives and is stamped."""
         self.world = world
         self.latency_s = latency_s
+        self._now_s = now_s or (lambda: world.time_s)
         self._true_stamps = world.config.camera.stamps_capture_time
         costs = world.config.lockstep
-        self._jpeg = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality] if costs.jpeg else None
+        self._jpeg_quality = world.config.camera.jpeg_quality if costs.jpeg else None
         self._decode_s = costs.decode_s
         self._queue: deque[tuple[float, Frame]] = deque(maxlen=QUEUE_FRAMES)
         self._new = asyncio.Event()
@@ -52,7 +55,7 @@ class InProcessCamera(FrameSource):
             return
         f = w.camera.capture()
         self.rendered += 1
-        image = f.image if self._jpeg is None else _through_jpeg(f.image, self._jpeg)
+        image = f.image if self._jpeg_quality is None else _through_jpeg(f.image, self._jpeg_quality)
         self._queue.append(
             (f.capture_time_s + f.latency_s, Frame(f.seq, f.capture_time_s, image, TimeBase.VEHICLE))
         )
@@ -81,8 +84,9 @@ class InProcessCamera(FrameSource):
             if not self._open:
                 raise FrameSourceError(f"{self.name}: closed while a read waited")
         ready, frame = self._queue.popleft()
-        arrived_s = max(ready, self.world.time_s)  # waited for, or read late from the queue
-        await asyncio.sleep(max(ready - self.world.time_s, 0.0) + self._decode_s)  # latency, then decode
+        now = self._now_s()
+        arrived_s = max(ready, now)  # waited for, or read late from the queue
+        await asyncio.sleep(max(ready - now, 0.0) + self._decode_s)  # the latency, then the decode
         if self._true_stamps:
             return frame
         return Frame(frame.seq, arrived_s - self.latency_s, frame.image, TimeBase.HOST)
@@ -94,9 +98,10 @@ class InProcessCamera(FrameSource):
         self._new.set()  # a read waiting now sees it closed
 
 
-def _through_jpeg(image: np.ndarray, params: list[int]) -> np.ndarray:
-    """The image as the lander decodes it from the stream's JPEG (the simulator's encoder's settings)."""
-    ok, jpeg = cv2.imencode(".jpg", image, params)
-    if not ok:
-        raise FrameSourceError("in-process camera: JPEG encoding failed")
-    return cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE)
+def _through_jpeg(image, quality: int):
+    """The image as the lander decodes it from the simulator's stream (its encoder, its decoder)."""
+    jpeg = encode_jpeg(image, quality)
+    decoded = None if jpeg is None else decode_jpeg(jpeg)
+    if decoded is None:
+        raise FrameSourceError("in-process camera: a frame did not survive its JPEG encoding")
+    return decoded

@@ -84,7 +84,7 @@ class MjpegHttpSource(FrameSource):
         except (asyncio.LimitOverrunError, ValueError) as err:
             raise FrameSourceError(f"{self.url}: malformed stream ({err})") from None
         received = time.monotonic()
-        image = await asyncio.to_thread(cv2.imdecode, np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        image = await asyncio.to_thread(decode_jpeg, jpeg)
         if image is None:
             raise FrameDecodeError(f"{self.url}: a frame of {len(jpeg)} bytes is not a decodable image")
         self._seq = int(headers.get("x-frame-seq", self._seq + 1))
@@ -130,3 +130,8 @@ def _parse_head(head: bytes) -> tuple[int, dict[str, str]]:
             k, v = line.split(":", 1)
             headers[k.strip().lower()] = v.strip()
     return status, headers
+
+
+def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
+    """A stream's frame as the lander detects on it: greyscale (None: not a decodable image)."""
+    return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)

@@ -152,8 +152,9 @@ class VisionPipeline:
         t0 = time.perf_counter()
         if self._executor is None:
             detections = self.detector.detect(frame.image, box, prefer)
-            if self._detect_time_s is not None:
-                await asyncio.sleep(self._detect_time_s(self.detector.searched_px))
+            spent_s = self._detect_time_s(self.detector.searched_px) if self._detect_time_s else 0.0
+            if spent_s > 0:
+                await asyncio.sleep(spent_s)
         else:
             detect = self.detector.detect
             detections = await loop.run_in_executor(self._executor, detect, frame.image, box, prefer)

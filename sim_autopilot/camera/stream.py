@@ -18,6 +18,9 @@ import asyncio
 import contextlib
 import logging
 
+import cv2
+import numpy as np
+
 log = logging.getLogger(__name__)
 
 BOUNDARY = "frame"
@@ -25,6 +28,13 @@ PAGE = (
     b"<!doctype html><title>offboard-lander sim camera</title>"
     b"<body style='margin:0;background:#222'><img src='/camera.mjpg' style='width:100%'></body>"
 )
+
+
+def encode_jpeg(image: np.ndarray, quality: int) -> bytes | None:
+    """A frame as the stream sends it, at the world's ``camera.jpeg_quality`` (None: OpenCV could
+    not encode it)."""
+    ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return jpeg.tobytes() if ok else None
 
 
 class MjpegServer:

@@ -21,9 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-
-from ..camera.stream import MjpegServer
+from ..camera.stream import MjpegServer, encode_jpeg
 from ..world import World
 from .endpoint import VehicleEndpoint
 from .telemetry import MAV_TYPE_GROUND_ROVER, MAV_TYPE_QUADROTOR, TelemetryEncoder, unix_now_s
@@ -154,7 +152,8 @@ class SimServer:
         self.cpu_s = 0.0
         self.wall_s = 0.0
         # the monotonic time (CLOCK_MONOTONIC, the same in every process) at world time 0, as the
-        # run first anchored it (an overrun moves it): what a client's receipt times are measured on
+        # run first anchored it (after an overrun the world runs behind it): what a client's receipt
+        # times are measured on, while ``overruns`` is 0
         self.t0_monotonic_s: float | None = None
         self.ready = asyncio.Event()
 
@@ -194,15 +193,15 @@ class SimServer:
         frame, render = world.camera.snapshot()
         captured_monotonic = time.monotonic()
         loop = asyncio.get_running_loop()
-        quality = [cv2.IMWRITE_JPEG_QUALITY, world.config.camera.jpeg_quality]
+        quality = world.config.camera.jpeg_quality
         publish_at = loop.time() + frame.latency_s
         stamp = frame.capture_time_s if world.config.camera.stamps_capture_time else None
-        encoding = loop.run_in_executor(self._encoder, lambda: cv2.imencode(".jpg", render(), quality))
+        encoding = loop.run_in_executor(self._encoder, lambda: encode_jpeg(render(), quality))
 
         def publish(done: asyncio.Future) -> None:
-            ok, jpeg = done.result()
-            if ok:
-                args = (jpeg.tobytes(), stamp, frame.seq, captured_monotonic)
+            jpeg = done.result()
+            if jpeg is not None:
+                args = (jpeg, stamp, frame.seq, captured_monotonic)
                 loop.call_at(max(publish_at, loop.time()), stream.publish, *args)
 
         encoding.add_done_callback(publish)

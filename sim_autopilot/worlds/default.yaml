@@ -52,8 +52,8 @@ telemetry:
   rates_hz: {}              # override PX4's default stream rates, e.g. {ATTITUDE: 50}
 lockstep:                   # the real-time path's costs, spent in lockstep's virtual time (0/false: free)
   jpeg: true                # frames through JPEG at camera.jpeg_quality, as the MJPEG stream's
-  decode_s: 0.0005          # the lander's JPEG decode
-  detect_fixed_s: 0.0003    # a detection: this, plus ...
-  detect_s_per_mpx: 0.018   # ... this per megapixel searched (a 640x480 full frame: 5.8 ms)
-  telemetry_latency_s: 0.001  # PX4's message -> the lander's loop
+  decode_s: 0.0011          # the lander's JPEG decode
+  detect_fixed_s: 0.0004    # a detection: this, plus ...
+  detect_s_per_mpx: 0.0092  # ... this per megapixel searched, once per threshold window (a 640x480 full frame: 6 ms)
+  telemetry_latency_s: 0.0013  # PX4's message -> the lander's loop
 faults: []                  # what goes wrong, and when: sim_autopilot/fault_spec.py
