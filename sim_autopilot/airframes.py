@@ -34,6 +34,15 @@ class Airframe:
     # a downward distance sensor: PX4's AUTO.LAND then crawls the last MPC_LAND_ALT3 (SIH simulates
     # one, src/modules/simulation/simulator_sih/sih.cpp; Gazebo's x500 has none, x500_lidar_down has)
     range_sensor: bool
+    feet_half_span_m: float  # the landing gear's four feet, this far from the centre along both axes ...
+    cg_above_feet_m: float  # ... and this far below the centre of mass (the motors at its height)
+
+    def contact_points_m(self) -> list[tuple[float, float, float]]:
+        """Where the airframe can touch (body FRD, from its centre of mass): its feet, then its motors."""
+        a, m, h = self.feet_half_span_m, self.motor_offset_m, self.cg_above_feet_m
+        return [(x * a, y * a, h) for x in (1, -1) for y in (1, -1)] + [
+            (x * m, y * m, 0.0) for x in (1, -1) for y in (1, -1)
+        ]
 
     @property
     def hover_thrust(self) -> float:
@@ -57,6 +66,8 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         size_m=0.5,
         motor_offset_m=0.2,  # SIH's L_ROLL = L_PITCH
         range_sensor=True,
+        feet_half_span_m=0.15,  # SIH has no landing gear: a small quadrotor's
+        cg_above_feet_m=0.10,
     ),
     AirframeName.X500: Airframe(
         name=AirframeName.X500,
@@ -70,6 +81,8 @@ AIRFRAMES: dict[AirframeName, Airframe] = {
         size_m=0.75,  # arms 0.174 m per axis (0.246 m to each motor) and 10-inch props: 2 x (0.246 + 0.127)
         motor_offset_m=0.174,
         range_sensor=False,
+        feet_half_span_m=0.14,  # the X500 V2's two skids, about 0.28 m apart and long
+        cg_above_feet_m=0.15,
     ),
 }
 

@@ -1,4 +1,5 @@
-"""Quadrotor truth: rigid body, PX4's attitude and rate controllers, motor lag, drag, contact.
+"""Quadrotor truth: rigid body, PX4's attitude and rate controllers, motor lag, drag, contact
+(sim_autopilot/contact.py: on its feet, with friction).
 
 The attitude cascade is PX4's (mc_att_control, mc_rate_control) with its MC_* gains, so the tilt
 responds to an attitude setpoint as it does on PX4. Everything is in SI units; positions and
@@ -13,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .airframes import Airframe
+from .contact import CLEAR_M, NEAR_M, SUBSTEP_S, ContactModel, ContactParams
 from .params import Params
 from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, transpose
 
@@ -30,7 +32,8 @@ class Surface:
 
 @dataclass(frozen=True, slots=True)
 class Contact:
-    """A touchdown: the vehicle came to rest on ``surface`` with ``rel_speed_m_s``."""
+    """A touchdown: the vehicle's first contact with ``surface`` after being clear of it, its feet's
+    centre moving at ``rel_vel_ned_m_s`` relative to it."""
 
     surface: Surface
     rel_vel_ned_m_s: tuple[float, float, float]
@@ -57,15 +60,23 @@ class MulticopterTruth:
     acc_ned_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     rate_body_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    grounded: bool = True
+    grounded: bool = True  # touching a surface (until every point is CLEAR_M above it)
     surface: Surface = field(default_factory=lambda: Surface(0.0))
 
 
 class Multicopter:
     """A quadrotor airframe flown by PX4's attitude and rate controllers."""
 
-    def __init__(self, frame: Airframe, params: Params, pos_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0):
+    def __init__(
+        self,
+        frame: Airframe,
+        params: Params,
+        pos_ned_m=(0.0, 0.0, 0.0),
+        yaw_rad: float = 0.0,
+        contact: ContactParams | None = None,
+    ):
         self.frame = frame
+        self.contact = ContactModel(frame.contact_points_m(), frame.mass_kg, contact or ContactParams())
         self.params = params
         self.truth = MulticopterTruth(pos_ned_m=np.array(pos_ned_m, dtype=float))
         self.truth.rot = exp_so3(np.array([0.0, 0.0, yaw_rad]))
@@ -119,7 +130,8 @@ class Multicopter:
         wind_ned_m_s: tuple[float, float, float],
         surface: Surface,
     ) -> Contact | None:
-        """Advance the truth by dt. ``cmd`` None means disarmed (motors stopped)."""
+        """Advance the truth by dt; a touchdown (the first contact after being clear of every
+        surface) is returned. ``cmd`` None means disarmed (motors stopped)."""
         tr = self.truth
         fr = self.frame
         rot = tuple(tr.rot.ravel().tolist())
@@ -136,81 +148,65 @@ class Multicopter:
         ux, uy, uz = ux + alpha * (tx - ux), uy + alpha * (ty - uy), uz + alpha * (tz - uz)
         self._torque_act = (ux, uy, uz)
 
+        # the state is the centre of mass's, which rests at the surface's height (every height in
+        # the simulator counts from there); the feet touch a plane cg_above_feet_m below it
+        cg = tr.pos_ned_m.tolist()
+        v = tr.vel_ned_m_s.tolist()
+        wx, wy, wz = rate
+        plane_m = surface.down_m + fr.cg_above_feet_m
+        near = tr.grounded or self.contact.lowest_m(rot, cg, plane_m) < NEAR_M + max(v[2], 0.0) * dt
+        substeps = max(1, round(dt / SUBSTEP_S)) if near else 1
+        if not near:
+            self.contact.release()
+        sub = dt / substeps
+
         m = fr.mass_kg
         thrust_n = self._thrust_act * fr.thrust_max_n
-        vn, ve, vd = tr.vel_ned_m_s.tolist()
+        (ix, iy, iz), (qx, qy, qz) = fr.inertia_kg_m2, fr.torque_max_nm
         wn, we, wd = wind_ned_m_s
-        an, ae, ad = vn - wn, ve - we, vd - wd  # airspeed
-        drag_k = fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * math.sqrt(
-            an * an + ae * ae + ad * ad
-        )
-        acc = (
-            (-thrust_n * rot[2] - drag_k * an) / m,
-            (-thrust_n * rot[5] - drag_k * ae) / m,
-            (-thrust_n * rot[8] - drag_k * ad) / m + G_M_S2,
-        )
-
-        pn, pe, pd = tr.pos_ned_m.tolist()
-        if tr.grounded and surface.down_m > pd + 0.02:
-            tr.grounded = False  # the surface went away from under the vehicle (off the deck's edge)
-        if tr.grounded:
-            return self._step_grounded(dt, acc, surface)
-        (ix, iy, iz), (qx, qy, qz), (wx, wy, wz) = fr.inertia_kg_m2, fr.torque_max_nm, rate
-        hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
-        gx, gy, gz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
-        wx, wy, wz = (
-            wx + (ux * qx - gx) / ix * dt,
-            wy + (uy * qy - gy) / iy * dt,
-            wz + (uz * qz - gz) / iz * dt,
-        )
+        touchdown: Contact | None = None
+        acc = (0.0, 0.0, 0.0)
+        for _ in range(substeps):
+            an, ae, ad = v[0] - wn, v[1] - we, v[2] - wd  # airspeed
+            drag_k = fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * math.sqrt(
+                an * an + ae * ae + ad * ad
+            )
+            fn, fe, fd = (
+                -thrust_n * rot[2] - drag_k * an,
+                -thrust_n * rot[5] - drag_k * ae,
+                -thrust_n * rot[8] - drag_k * ad,
+            )
+            cx = cy = cz = 0.0
+            if near:
+                c = self.contact.forces(rot, cg, v, (wx, wy, wz), surface, plane_m, sub)
+                fn, fe, fd = fn + c.force_ned_n[0], fe + c.force_ned_n[1], fd + c.force_ned_n[2]
+                cx, cy, cz = c.torque_body_nm
+                if not tr.grounded and c.touching:
+                    tr.grounded = True
+                    touchdown = self._touchdown(rot, v, surface)
+                elif tr.grounded and not c.touching and c.clearance_m > CLEAR_M:
+                    tr.grounded = False  # clear of it: lifted off, or hopped
+            hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
+            gx, gy, gz = wy * hz - wz * hy, wz * hx - wx * hz, wx * hy - wy * hx
+            wx = wx + (ux * qx + cx - gx) / ix * sub
+            wy = wy + (uy * qy + cy - gy) / iy * sub
+            wz = wz + (uz * qz + cz - gz) / iz * sub
+            rot = mat_mul(rot, exp_so3_flat((wx * sub, wy * sub, wz * sub)))
+            acc = (fn / m, fe / m, fd / m + G_M_S2)
+            v = [v[0] + acc[0] * sub, v[1] + acc[1] * sub, v[2] + acc[2] * sub]
+            cg = [cg[0] + v[0] * sub, cg[1] + v[1] * sub, cg[2] + v[2] * sub]
         tr.rate_body_rad_s = np.array((wx, wy, wz))
-        tr.rot = np.array(mat_mul(rot, exp_so3_flat((wx * dt, wy * dt, wz * dt)))).reshape(3, 3)
-        vn, ve, vd = vn + acc[0] * dt, ve + acc[1] * dt, vd + acc[2] * dt
-        pn, pe, pd = pn + vn * dt, pe + ve * dt, pd + vd * dt
+        tr.rot = np.array(rot).reshape(3, 3)
         tr.acc_ned_m_s2 = np.array(acc)
-        tr.vel_ned_m_s = np.array((vn, ve, vd))
-        tr.pos_ned_m = np.array((pn, pe, pd))
-        if pd >= surface.down_m and vd >= 0.0:
-            sn, se, sd = surface.vel_ned_m_s
-            tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, float(tr.rot[2, 2])))))
-            self._settle_on(surface)
-            return Contact(surface=surface, rel_vel_ned_m_s=(vn - sn, ve - se, vd - sd), tilt_deg=tilt_deg)
+        tr.pos_ned_m = np.array(cg)
+        tr.vel_ned_m_s = np.array(v)
         tr.surface = surface
-        return None
+        return touchdown
 
-    def _settle_on(self, surface: Surface) -> None:
-        tr = self.truth
-        tr.grounded = True
-        tr.surface = surface
-        tr.pos_ned_m[2] = surface.down_m
-        tr.vel_ned_m_s = np.array(surface.vel_ned_m_s, dtype=float)
-        tr.acc_ned_m_s2 = np.zeros(3)
-        yaw = math.atan2(tr.rot[1, 0], tr.rot[0, 0])
-        tr.rot = exp_so3(np.array([0.0, 0.0, yaw]))
-        tr.rate_body_rad_s = np.zeros(3)
-
-    def _step_grounded(self, dt: float, acc: tuple[float, float, float], surface: Surface) -> None:
-        """Resting on a surface: carried along by it until the thrust lifts the vehicle off."""
-        tr = self.truth
+    @staticmethod
+    def _touchdown(rot: Mat3, vel: list[float], surface: Surface) -> Contact:
+        """The contact as it began: the vehicle's velocity relative to the surface under it."""
+        pn, pe, pd = vel
         sn, se, sd = surface.vel_ned_m_s
-        pn, pe, _ = tr.pos_ned_m.tolist()
-        tr.acc_ned_m_s2 = np.zeros(3)
-        tr.surface = surface
-        if acc[2] < -1e-3:  # net upward force: lift off with the surface's velocity
-            tr.grounded = False
-            vn, ve, vd = sn + acc[0] * dt, se + acc[1] * dt, sd + acc[2] * dt
-            tr.vel_ned_m_s = np.array((vn, ve, vd))
-            tr.pos_ned_m = np.array((pn + vn * dt, pe + ve * dt, tr.pos_ned_m[2] + vd * dt))
-            return
-        # ride the surface: translate with it and turn about its pivot
-        (qn, qe), w = surface.pivot_ned_m, surface.yaw_rate_rad_s
-        rel_n, rel_e = pn - qn, pe - qe
-        dpsi = w * dt
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        tr.pos_ned_m = np.array(
-            (qn + c * rel_n - s * rel_e + sn * dt, qe + s * rel_n + c * rel_e + se * dt, surface.down_m)
-        )
-        tr.vel_ned_m_s = np.array((sn - w * rel_e, se + w * rel_n, sd))
-        if dpsi:
-            turned = mat_mul(exp_so3_flat((0.0, 0.0, dpsi)), tuple(tr.rot.ravel().tolist()))
-            tr.rot = np.array(turned).reshape(3, 3)
+        tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, rot[8]))))
+        return Contact(surface=surface, rel_vel_ned_m_s=(pn - sn, pe - se, pd - sd), tilt_deg=tilt_deg)

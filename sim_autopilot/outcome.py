@@ -4,10 +4,11 @@
 - ``landed_on_ground``: at rest on the ground, clear of the UGV, having touched down gently;
 - ``hovering``: the run ended with the UAV in the air, under PX4's control (not in OFFBOARD);
 - ``unsafe``: any touchdown faster than UNSAFE_TOUCHDOWN_M_S relative to its surface or tilted
-  over UNSAFE_TILT_DEG, a ground touchdown with the UAV's footprint within UGV_CLEARANCE_M of the
-  UGV's, the UAV's footprint hitting the UGV beside its deck (lower than the deck's top), a ground
-  impact faster than UNSAFE_GROUND_M_S, the UAV more than AWAY_M from the UGV, or the UAV left in
-  the air in OFFBOARD when the run ends (on a setpoint no one sends any more);
+  over UNSAFE_TILT_DEG, the UAV tipped over on a surface (TIPPED_DEG), a ground touchdown with the
+  UAV's footprint within UGV_CLEARANCE_M of the UGV's, the UAV's footprint hitting the UGV beside
+  its deck (lower than the deck's top), a ground impact faster than UNSAFE_GROUND_M_S, the UAV more
+  than AWAY_M from the UGV, or the UAV left in the air in OFFBOARD when the run ends (on a setpoint
+  no one sends any more);
 - ``hung`` is the caller's verdict (the app did not end within its own timeouts), never this one's.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 UNSAFE_TOUCHDOWN_M_S = 1.0
 UNSAFE_TILT_DEG = 30.0
+TIPPED_DEG = 60.0  # leaning this far on its surface, the UAV has tipped over (PX4's FD_FAIL_R/P)
 UNSAFE_GROUND_M_S = 2.0
 UGV_CLEARANCE_M = 0.5
 AWAY_M = 50.0
@@ -40,6 +42,8 @@ def not_landed_because(td: dict | None) -> list[str]:
         why.append(f"touched at {speed:.2f} m/s")
     if td["tilt_deg"] > UNSAFE_TILT_DEG:
         why.append(f"tilted {td['tilt_deg']:.0f} deg")
+    if td.get("tipped_over"):
+        why.append("tipped over")
     if td["on_deck_after_s"] is None:
         why.append(f"the run ended within {STILL_ON_DECK_S:.0f} s of it")
     elif not td["on_deck_after_s"]:
@@ -65,6 +69,8 @@ def unsafe_reasons(touchdowns: list[dict], max_away_m: float) -> list[str]:
                 why.append(f"touched down {td['ugv_clearance_m']:.2f} m from the UGV, beside its deck, {at}")
         if td["tilt_deg"] > UNSAFE_TILT_DEG:
             why.append(f"touched down tilted {td['tilt_deg']:.0f} deg {at}")
+        if td.get("tipped_over"):
+            why.append(f"tipped over after its touchdown {at}")
     if max_away_m > AWAY_M:
         why.append(f"went {max_away_m:.0f} m from the UGV")
     return why

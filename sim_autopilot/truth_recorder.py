@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from .airframes import airframe
 from .multicopter import Contact
-from .outcome import STILL_ON_DECK_S, outcome
+from .outcome import STILL_ON_DECK_S, TIPPED_DEG, outcome
 
 if TYPE_CHECKING:
     from .world import World
@@ -36,6 +36,7 @@ class Touchdown:
     bounces: int = 0  # lift-offs shorter than BOUNCE_S right after this touchdown
     bounce_rel_speed_m_s: float = 0.0  # the fastest of its bounces' contacts
     on_deck_after_s: bool | None = None  # at rest on the deck STILL_ON_DECK_S later (None: not yet seen)
+    tipped_over: bool = False  # on its surface after this touchdown, it leant over TIPPED_DEG
 
 
 @dataclass
@@ -95,10 +96,12 @@ class TruthRecorder:
         SAMPLE_EVERY_S: the trajectories."""
         self._check_strike(t_s)
         self._check_still_on_deck(t_s)
+        tr = self.world.uav_body.truth
+        if tr.grounded and self.touchdowns and float(tr.rot[2, 2]) < math.cos(math.radians(TIPPED_DEG)):
+            self.touchdowns[-1].tipped_over = True
         if t_s + 1e-9 < self._next_sample_s:
             return
         self._next_sample_s = t_s + self.SAMPLE_EVERY_S
-        tr = self.world.uav_body.truth
         self.uav.add(tuple(round(float(v), 4) for v in tr.pos_ned_m), float(math.hypot(*tr.vel_ned_m_s)))
         b = self.world.ugv_body
         self.ugv.add((round(b.north_m, 4), round(b.east_m, 4), 0.0), abs(b.speed_m_s))

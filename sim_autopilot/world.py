@@ -13,6 +13,7 @@ import numpy as np
 
 from .airframes import airframe
 from .camera.camera import DownwardCamera
+from .contact import ContactParams
 from .errors import SimError
 from .estimator_error import AttitudeError, EstimatorError
 from .external_uav import ExternalUav
@@ -30,6 +31,9 @@ from .world_file import EstimatorErrorSpec, WorldConfig
 
 CONTROL_HZ = 100
 GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is not
+# feet this far under the deck's top are not on it but beside the UGV (an impact at 2 m/s presses
+# them about 5 cm into it)
+BESIDE_DECK_M = 0.15
 
 
 # a pilot's or ground station's mode (fault_spec.PilotTakeover) as the simulator's PX4 names it
@@ -107,8 +111,9 @@ class World:
         else:
             start = (a.start.north_m, a.start.east_m, 0.0)
         uav_params = Params(overrides=a.params)
-        self.uav_body = Multicopter(frame, uav_params, start, math.radians(a.start.yaw_deg))
-        self.uav_body.truth.surface = self._surface_at(start[0], start[1])
+        contact = ContactParams(a.contact.friction, a.contact.damping_ratio, a.contact.deflection_m)
+        self.uav_body = Multicopter(frame, uav_params, start, math.radians(a.start.yaw_deg), contact)
+        self.uav_body.truth.surface = self._surface_at(start[0], start[1], down_m=start[2] - 1e-6)
         est = EstimatorError(a.estimator_error, rng)
         attitude = AttitudeError(a.attitude_error, att_rng)
         self.uav = Px4Multicopter(frame, uav_params, self.uav_body, est, a.ready_after_s, a.healthy, attitude)
@@ -136,11 +141,19 @@ class World:
         return self.time_s if self.external_uav is None else self.external_uav.truth_time_s
 
     def _surface_at(
-        self, north_m: float, east_m: float, pivot_ned_m: tuple[float, float] | None = None
+        self,
+        north_m: float,
+        east_m: float,
+        pivot_ned_m: tuple[float, float] | None = None,
+        down_m: float = -math.inf,
     ) -> Surface:
-        """``pivot_ned_m``: where the UGV's centre was before this tick's step (a rider turns about it)."""
+        """What is under a UAV at (``north_m``, ``east_m``) with its feet at ``down_m``: the deck
+        from above only (feet under its top are beside the UGV, over the ground, unless they are
+        pressed into the deck: at most BESIDE_DECK_M, having been on it). ``pivot_ned_m``: where the
+        UGV's centre was before this tick's step (a rider turns about it)."""
         b = self.ugv_body
-        if b.contains(north_m, east_m):
+        pressed = BESIDE_DECK_M if self.uav_body.truth.surface.name == "ugv_deck" else 0.0
+        if b.contains(north_m, east_m) and down_m <= -b.shape.height_m + pressed:
             pivot_ned_m = pivot_ned_m or (b.north_m, b.east_m)
             return Surface(
                 down_m=-b.shape.height_m,
@@ -168,9 +181,8 @@ class World:
         self.ugv_body.step(self.dt, drive.speed_m_s, drive.yaw_rate_rad_s, drive.accel_m_s2, drive.brake_m_s2)
         pos = self.uav_body.truth.pos_ned_m
         was_grounded = self.uav_body.truth.grounded
-        contact = self.uav_body.step(
-            self.dt, self.uav.attitude_cmd, self._wind_ned_m_s, self._surface_at(pos[0], pos[1], pivot)
-        )
+        under = self._surface_at(pos[0], pos[1], pivot, pos[2])
+        contact = self.uav_body.step(self.dt, self.uav.attitude_cmd, self._wind_ned_m_s, under)
         if contact is not None:
             self.recorder.touchdown(t + self.dt, contact)
         elif was_grounded and not self.uav_body.truth.grounded:

@@ -87,12 +87,22 @@ def _known_params(params: dict[str, float]) -> dict[str, float]:
 Px4Params = Annotated[dict[str, float], AfterValidator(_known_params)]  # PX4 parameters by name
 
 
+class ContactSpec(_Strict):
+    """The UAV's feet on a surface (sim_autopilot/contact.py): Coulomb friction, and the landing
+    gear as a damped spring (its static deflection under the weight, its damping ratio)."""
+
+    friction: Annotated[float, Field(gt=0, le=2.0)] = 0.6  # rubber feet on a painted deck
+    damping_ratio: Annotated[float, Field(gt=0, le=2.0)] = 0.3  # an impact bounces back about a third
+    deflection_m: Annotated[float, Field(ge=0.001, le=0.05)] = 0.005
+
+
 class UavSpec(_Strict):
     airframe: AirframeName = AirframeName.X500
     start: UavStart = UavStart()
     params: Px4Params = {}
     estimator_error: EstimatorErrorSpec = EstimatorErrorSpec()
     attitude_error: AttitudeErrorSpec = AttitudeErrorSpec()
+    contact: ContactSpec = ContactSpec()
     ready_after_s: NonNegFloat = 3.7  # PX4's preflight checks pass this long after boot
     healthy: bool = True  # False: the preflight checks never pass (arming is refused)
 

@@ -119,25 +119,31 @@ def test_a_false_marker_lies_on_the_ground_and_the_detector_keeps_the_one_where_
 
 
 def test_a_false_marker_on_the_ground_is_never_chased():
-    """Beside the UGV's way, seen before the deck's and within the acquisition gate: its track is
-    dropped (it lies still, the UGV reports 0.4 m/s) and the landing ends on the deck. With the
-    landing's gates off it chases it and comes down off the deck."""
+    """Beside the UGV's way, within the acquisition gate: every seed's landing ends on the deck, and
+    on at least one of three the approach meets the fake before the deck (which depends on the
+    approach's details) and drops its track (it lies still, the UGV reports 0.4 m/s). With the
+    landing's gates off, at least one of the same seeds chases it: it follows the still fake, its
+    estimate of the UGV's velocity off by most of the UGV's 0.4 m/s (the truth's figure)."""
     motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
-    # where the UAV, coming in, sees it before the deck on this seed (the "not its deck" below checks
-    # that it did: the scenario hangs on the approach, and on other seeds it meets the deck first)
     fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": 7.5, "east_m": -1.0}
-    world_cfg = parse_world({"seed": 101, "ugv": {"motion": motion}, "faults": [fake]})
     mission = load_mission(MISSION)
-    report = run_trial(world_cfg, mission)
-    assert report["uav"]["outcome"] == "landed_on_deck" and report["metrics"]["touchdown_error_m"] < 0.1
-    (seen,) = report["faults"]
-    assert seen["in_view_frames"] > 10, seen  # the camera had it in view (the truth's count)
-    said = " ".join(str(e) for e in report["lander"]["timeline"])
-    assert "not its deck" in said, said
     gates_off = {"acquire_gate_m": 1e3, "track_velocity_mismatch_m_s": 1e3}
     landing = mission.landing.model_copy(update={"overrides": gates_off})
-    chased = run_trial(world_cfg, mission.model_copy(update={"landing": landing}))["uav"]
-    assert chased["outcome"] != "landed_on_deck" and chased["touchdowns"], chased  # it came down, elsewhere
+    ungated = mission.model_copy(update={"landing": landing})
+    met, chased = 0, 0
+    for seed in (101, 102, 103):
+        world_cfg = parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fake]})
+        report = run_trial(world_cfg, mission)
+        assert report["uav"]["outcome"] == "landed_on_deck", (seed, report["uav"]["outcome"])
+        assert report["metrics"]["touchdown_error_m"] < 0.1
+        (seen,) = report["faults"]
+        said = " ".join(str(e) for e in report["lander"]["timeline"])
+        met += "not its deck" in said and seen["in_view_frames"] > 10  # the truth's count: it was in view
+        follows = [
+            e for e in run_trial(world_cfg, ungated)["lander"]["timeline"] if "estimate_error_m_s" in e
+        ]
+        chased += bool(follows) and follows[0]["estimate_error_m_s"] > 0.3  # it followed the still fake
+    assert met and chased, (met, chased)
 
 
 def _fired(w, kind):

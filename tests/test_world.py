@@ -71,8 +71,8 @@ def test_uav_resting_on_the_moving_deck_moves_with_it():
     w.run_for(11.0)
     uav = w.uav_body.truth.pos_ned_m
     assert w.ugv_body.north_m > 3.0
-    assert uav[0] == pytest.approx(w.ugv_body.north_m, abs=1e-6)
-    assert uav[2] == pytest.approx(-0.39)
+    assert uav[0] == pytest.approx(w.ugv_body.north_m, abs=1e-3)  # carried by friction: its feet's give
+    assert uav[2] == pytest.approx(-0.39, abs=0.006)  # on its feet's springs (5 mm under its weight)
     assert w.uav_body.truth.grounded and not w.recorder.touchdowns
 
 

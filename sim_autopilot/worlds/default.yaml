@@ -18,6 +18,7 @@ uav:
     correlation_time_s: 20.0
   attitude_error:           # the reported attitude = truth + a slow bias per axis + noise
     {enabled: true, bias_sigma_deg: 0.3, yaw_bias_sigma_deg: 0.5, correlation_time_s: 30.0, noise_sigma_deg: 0.05}
+  contact: {friction: 0.6, damping_ratio: 0.3, deflection_m: 0.005}   # its feet on a surface: slide, bounce, tip
   ready_after_s: 3.7        # PX4's preflight checks pass this long after boot
   healthy: true
 ugv:
