@@ -13,7 +13,7 @@ goes); once that spring would need more than friction allows, it slides, at fric
 Nothing is snapped: the vehicle can slide on the deck, bounce off it, rock on its feet and tip
 over, and the attitude controller and thrust keep acting on it while it touches; a deck that moves,
 brakes or turns carries it along only through the friction at its feet. The contact is evaluated
-on 1 ms substeps.
+on 1 ms substeps; a disarmed vehicle at rest on a still surface stays put without them.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from .rotation import G_M_S2, Mat3, Vec3
 SUBSTEP_S = 0.001
 NEAR_M = 0.05  # a point this close above the contact plane: the contact's substeps begin
 CLEAR_M = 0.002  # no point pushing and every one this far above the plane: off it (lift-off, or a hop)
-# a sticking foot's give, per point: as stiff as its normal spring, damped, and soft enough for 1 ms
-# substeps with the feet 0.15 m under the centre of mass (its rotational mode included)
+# a sticking foot's give, per point: as stiff as its normal spring, and damped (soft enough for the
+# substeps with the feet 0.15 m under the centre of mass, its rotational mode included)
 GRIP_DAMPING_N_S_M = 100.0
 
 

@@ -18,6 +18,8 @@ from .contact import CLEAR_M, NEAR_M, SUBSTEP_S, ContactModel, ContactParams
 from .params import Params
 from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, transpose
 
+REST_M_S = 1e-4  # a disarmed vehicle on a still surface moving slower than this (and turning): at rest
+
 
 @dataclass(frozen=True, slots=True)
 class Surface:
@@ -148,6 +150,9 @@ class Multicopter:
         ux, uy, uz = ux + alpha * (tx - ux), uy + alpha * (ty - uy), uz + alpha * (tz - uz)
         self._torque_act = (ux, uy, uz)
 
+        if cmd is None and tr.grounded and self._at_rest(surface):
+            tr.surface = surface
+            return None  # disarmed, still on a still surface: nothing moves it (its grip holds the wind)
         # the state is the centre of mass's, which rests at the surface's height (every height in
         # the simulator counts from there); the feet touch a plane cg_above_feet_m below it
         cg = tr.pos_ned_m.tolist()
@@ -202,6 +207,15 @@ class Multicopter:
         tr.vel_ned_m_s = np.array(v)
         tr.surface = surface
         return touchdown
+
+    def _at_rest(self, surface: Surface) -> bool:
+        tr = self.truth
+        still = not any(surface.vel_ned_m_s) and not surface.yaw_rate_rad_s
+        return (
+            still
+            and max(map(abs, (*tr.vel_ned_m_s, *tr.rate_body_rad_s))) < REST_M_S
+            and not self._thrust_act > 1e-6
+        )
 
     @staticmethod
     def _touchdown(rot: Mat3, vel: list[float], surface: Surface) -> Contact:
