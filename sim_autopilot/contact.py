@@ -77,18 +77,19 @@ class ContactModel:
         vel_ned_m_s: Vec3,
         rate_body_rad_s: Vec3,
         surface,
+        pivot_ned_m: tuple[float, float],
         plane_down_m: float,
         dt: float,
     ) -> ContactResult:
         """The surface's push and friction on every point below the contact plane at
         ``plane_down_m``, over the next ``dt``. ``surface``: a multicopter.Surface (its velocity,
-        yaw rate about its pivot)."""
+        and its yaw rate about ``pivot_ned_m``, where its centre is now)."""
         r = rot
         cn, ce, cd = cg_ned_m
         vn, ve, vd = vel_ned_m_s
         wx, wy, wz = rate_body_rad_s
         sn, se, sd = surface.vel_ned_m_s
-        (qn, qe), yaw_rate = surface.pivot_ned_m, surface.yaw_rate_rad_s
+        (qn, qe), yaw_rate = pivot_ned_m, surface.yaw_rate_rad_s
         mu, k, c, kg = self.params.friction, self.k_n_m, self.c_n_s_m, self.k_grip_n_m
         fn = fe = fd = 0.0
         tn = te = td = 0.0  # torque, world frame

@@ -34,12 +34,12 @@ class Surface:
 
 @dataclass(frozen=True, slots=True)
 class Contact:
-    """A touchdown: the vehicle's first contact with ``surface`` after being clear of it, its feet's
-    centre moving at ``rel_vel_ned_m_s`` relative to it."""
+    """A touchdown: the vehicle's first contact with ``surface`` after being clear of it, moving at
+    ``rel_vel_ned_m_s`` relative to the surface under its centre."""
 
     surface: Surface
     rel_vel_ned_m_s: tuple[float, float, float]
-    tilt_deg: float = 0.0  # from level as it touched (before it settles level on the surface)
+    tilt_deg: float = 0.0  # from level as it touched
 
     @property
     def rel_speed_m_s(self) -> float:
@@ -79,6 +79,7 @@ class Multicopter:
     ):
         self.frame = frame
         self.contact = ContactModel(frame.contact_points_m(), frame.mass_kg, contact or ContactParams())
+        self._settled = False  # at rest on its loaded springs after the last step
         self.params = params
         self.truth = MulticopterTruth(pos_ned_m=np.array(pos_ned_m, dtype=float))
         self.truth.rot = exp_so3(np.array([0.0, 0.0, yaw_rad]))
@@ -150,9 +151,9 @@ class Multicopter:
         ux, uy, uz = ux + alpha * (tx - ux), uy + alpha * (ty - uy), uz + alpha * (tz - uz)
         self._torque_act = (ux, uy, uz)
 
-        if cmd is None and tr.grounded and self._at_rest(surface):
+        if cmd is None and self._settled and self._at_rest(surface, wind_ned_m_s):
             tr.surface = surface
-            return None  # disarmed, still on a still surface: nothing moves it (its grip holds the wind)
+            return None  # disarmed, settled on a still surface, the wind well within its grip
         # the state is the centre of mass's, which rests at the surface's height (every height in
         # the simulator counts from there); the feet touch a plane cg_above_feet_m below it
         cg = tr.pos_ned_m.tolist()
@@ -160,7 +161,7 @@ class Multicopter:
         wx, wy, wz = rate
         plane_m = surface.down_m + fr.cg_above_feet_m
         near = tr.grounded or self.contact.lowest_m(rot, cg, plane_m) < NEAR_M + max(v[2], 0.0) * dt
-        substeps = max(1, round(dt / SUBSTEP_S)) if near else 1
+        substeps = max(1, math.ceil(dt / SUBSTEP_S - 1e-9)) if near else 1
         if not near:
             self.contact.release()
         sub = dt / substeps
@@ -171,7 +172,10 @@ class Multicopter:
         wn, we, wd = wind_ned_m_s
         touchdown: Contact | None = None
         acc = (0.0, 0.0, 0.0)
-        for _ in range(substeps):
+        (qn, qe), (sn, se, _) = surface.pivot_ned_m, surface.vel_ned_m_s
+        touching = False
+        for k in range(substeps):
+            pivot = (qn + sn * (k + 0.5) * sub, qe + se * (k + 0.5) * sub)  # the deck's centre, mid-substep
             an, ae, ad = v[0] - wn, v[1] - we, v[2] - wd  # airspeed
             drag_k = fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * math.sqrt(
                 an * an + ae * ae + ad * ad
@@ -183,12 +187,13 @@ class Multicopter:
             )
             cx = cy = cz = 0.0
             if near:
-                c = self.contact.forces(rot, cg, v, (wx, wy, wz), surface, plane_m, sub)
+                c = self.contact.forces(rot, cg, v, (wx, wy, wz), surface, pivot, plane_m, sub)
+                touching = c.touching
                 fn, fe, fd = fn + c.force_ned_n[0], fe + c.force_ned_n[1], fd + c.force_ned_n[2]
                 cx, cy, cz = c.torque_body_nm
                 if not tr.grounded and c.touching:
                     tr.grounded = True
-                    touchdown = self._touchdown(rot, v, surface)
+                    touchdown = self._touchdown(rot, cg, v, surface, pivot)
                 elif tr.grounded and not c.touching and c.clearance_m > CLEAR_M:
                     tr.grounded = False  # clear of it: lifted off, or hopped
             hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum; w x h is the gyroscopic torque
@@ -205,22 +210,29 @@ class Multicopter:
         tr.acc_ned_m_s2 = np.array(acc)
         tr.pos_ned_m = np.array(cg)
         tr.vel_ned_m_s = np.array(v)
+        calm = max(map(abs, (*v, wx, wy, wz))) < REST_M_S
+        self._settled = tr.grounded and touching and calm  # resting on its loaded springs
         tr.surface = surface
         return touchdown
 
-    def _at_rest(self, surface: Surface) -> bool:
-        tr = self.truth
-        still = not any(surface.vel_ned_m_s) and not surface.yaw_rate_rad_s
-        return (
-            still
-            and max(map(abs, (*tr.vel_ned_m_s, *tr.rate_body_rad_s))) < REST_M_S
-            and not self._thrust_act > 1e-6
-        )
+    def _at_rest(self, surface: Surface, wind_ned_m_s) -> bool:
+        """Nothing can move it: the motors still, the surface still, the wind's drag well within the
+        friction that holds it."""
+        fr, p = self.frame, self.contact.params
+        if any(surface.vel_ned_m_s) or surface.yaw_rate_rad_s or self._thrust_act > 1e-6:
+            return False
+        if max(map(abs, self._torque_act)) > 1e-6:
+            return False
+        wind = math.hypot(wind_ned_m_s[0], wind_ned_m_s[1])
+        drag_n = (fr.drag_linear_n_per_m_s + fr.drag_quadratic_n_per_m2_s2 * wind) * wind
+        return drag_n < 0.25 * p.friction * fr.mass_kg * G_M_S2
 
     @staticmethod
-    def _touchdown(rot: Mat3, vel: list[float], surface: Surface) -> Contact:
-        """The contact as it began: the vehicle's velocity relative to the surface under it."""
+    def _touchdown(rot: Mat3, cg: list[float], vel: list[float], surface: Surface, pivot) -> Contact:
+        """The contact as it began: the vehicle's velocity relative to the surface under it (the
+        deck's own, turning about its centre)."""
         pn, pe, pd = vel
-        sn, se, sd = surface.vel_ned_m_s
+        (vn, ve, sd), w = surface.vel_ned_m_s, surface.yaw_rate_rad_s
+        sn, se = vn - w * (cg[1] - pivot[1]), ve + w * (cg[0] - pivot[0])
         tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, rot[8]))))
         return Contact(surface=surface, rel_vel_ned_m_s=(pn - sn, pe - se, pd - sd), tilt_deg=tilt_deg)

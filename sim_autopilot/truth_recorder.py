@@ -110,9 +110,9 @@ class TruthRecorder:
         )
 
     def _check_strike(self, t_s: float) -> None:
-        """The UAV (its reference point is its underside) lower than the deck's top, its centre beside
-        the deck and its footprint over the UGV's: it has hit the UGV's side, or the UGV has driven
-        into it on the ground. Each such episode counts once."""
+        """The UAV (its centre of mass, at rest at the surface's height) lower than the deck's top,
+        its centre beside the deck and its footprint over the UGV's: it has hit the UGV's side, or
+        the UGV has driven into it on the ground. Each such episode counts once."""
         pos, b = self.world.uav_body.truth.pos_ned_m, self.world.ugv_body
         if b.shape.height_m <= self.STRUCK_BELOW_DECK_M:  # a pad on the ground: it has no side to hit
             return

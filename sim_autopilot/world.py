@@ -31,9 +31,11 @@ from .world_file import EstimatorErrorSpec, WorldConfig
 
 CONTROL_HZ = 100
 GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is not
-# feet this far under the deck's top are not on it but beside the UGV (an impact at 2 m/s presses
-# them about 5 cm into it)
-BESIDE_DECK_M = 0.15
+# a UAV on the deck (its centre of mass at the deck's height at rest) is on it while no lower than
+# this under its top: pressed into its feet's springs (an impact at 2 m/s presses them about 5 cm),
+# or tipped over onto its motors (0.15 m for the X500); lower, it is beside the UGV
+BESIDE_DECK_M = 0.25
+ABOVE_DECK_TOLERANCE_M = 0.02  # ... and coming onto it, from this little under its top (at rest: 5 mm)
 
 
 # a pilot's or ground station's mode (fault_spec.PilotTakeover) as the simulator's PX4 names it
@@ -147,12 +149,13 @@ class World:
         pivot_ned_m: tuple[float, float] | None = None,
         down_m: float = -math.inf,
     ) -> Surface:
-        """What is under a UAV at (``north_m``, ``east_m``) with its feet at ``down_m``: the deck
-        from above only (feet under its top are beside the UGV, over the ground, unless they are
-        pressed into the deck: at most BESIDE_DECK_M, having been on it). ``pivot_ned_m``: where the
-        UGV's centre was before this tick's step (a rider turns about it)."""
+        """What is under a UAV at (``north_m``, ``east_m``), its centre of mass at ``down_m`` (at
+        rest, at the surface's height): the deck from above only (a UAV lower than its top is beside
+        the UGV, over the ground, unless it is down on the deck: pressed into its springs, or tipped
+        over on it, at most BESIDE_DECK_M, having been on it). ``pivot_ned_m``: where the UGV's
+        centre was before this tick's step (a rider turns about it)."""
         b = self.ugv_body
-        pressed = BESIDE_DECK_M if self.uav_body.truth.surface.name == "ugv_deck" else 0.0
+        pressed = BESIDE_DECK_M if self.uav_body.truth.surface.name == "ugv_deck" else ABOVE_DECK_TOLERANCE_M
         if b.contains(north_m, east_m) and down_m <= -b.shape.height_m + pressed:
             pivot_ned_m = pivot_ned_m or (b.north_m, b.east_m)
             return Surface(

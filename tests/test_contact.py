@@ -41,14 +41,17 @@ def test_friction_carries_the_uav_through_a_gentle_brake_and_lets_it_slide_in_a_
 
 
 def _drop(vel_ned_m_s: tuple[float, float, float], tilt_deg: float = 0.0) -> tuple[World, dict]:
-    """The disarmed UAV let go 3 cm above the ground, far from the UGV, moving and tilted (pitched
-    nose up): the world after 2 s, and its touchdown record."""
+    """The disarmed UAV let go with its lowest point 3 cm above the ground, far from the UGV, moving
+    and tilted (pitched nose up): the world after 2 s, and its touchdown record."""
     w = World(parse_world({"ugv": {"motion": None}, "uav": {"start": {"on_ugv": False}}, "wind": CALM}))
-    tr = w.uav_body.truth
+    body = w.uav_body
+    tr = body.truth
     tr.grounded = False
-    tr.pos_ned_m = np.array([10.0, 10.0, -0.03])
-    tr.vel_ned_m_s = np.array(vel_ned_m_s, dtype=float)
     tr.rot = exp_so3(np.array([0.0, math.radians(tilt_deg), 0.0]))
+    lowest_below_cg_m = max(float((tr.rot @ p)[2]) for p in body.frame.contact_points_m())
+    plane_m = body.frame.cg_above_feet_m  # the ground's contact plane, under the centre of mass at rest
+    tr.pos_ned_m = np.array([10.0, 10.0, plane_m - 0.03 - lowest_below_cg_m])
+    tr.vel_ned_m_s = np.array(vel_ned_m_s, dtype=float)
     w.run_for(2.0)
     return w, w.recorder.report()["uav"]["touchdowns"][0]
 

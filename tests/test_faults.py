@@ -118,19 +118,27 @@ def test_a_false_marker_lies_on_the_ground_and_the_detector_keeps_the_one_where_
     assert all(np.hypot(*(d.corners_px.mean(axis=0) - (u, v))) > 50 for d in found)  # no fault: nothing there
 
 
+def _follow_estimate_error_m_s(report: dict) -> float:
+    """How far the UGV-velocity estimate FOLLOW began on was from the UGV's true velocity."""
+    return next(
+        (e["estimate_error_m_s"] for e in report["lander"]["timeline"] if "estimate_error_m_s" in e), 0.0
+    )
+
+
 def test_a_false_marker_on_the_ground_is_never_chased():
-    """Beside the UGV's way, within the acquisition gate: every seed's landing ends on the deck, and
-    on at least one of three the approach meets the fake before the deck (which depends on the
-    approach's details) and drops its track (it lies still, the UGV reports 0.4 m/s). With the
-    landing's gates off, at least one of the same seeds chases it: it follows the still fake, its
-    estimate of the UGV's velocity off by most of the UGV's 0.4 m/s (the truth's figure)."""
+    """Beside the UGV's way, within the acquisition gate: every seed's landing ends on the deck. On
+    a seed whose approach meets the fake before the deck (which depends on the approach's details;
+    at least one of three does), its track is dropped (it lies still, the UGV reports 0.4 m/s), and
+    the same seed with the landing's gates off chases it: it follows the still fake, its estimate of
+    the UGV's velocity off by most of the UGV's 0.4 m/s (the truth's figure), where the gated
+    landing's was close."""
     motion = {"segments": [{"type": "constant", "speed_m_s": 0.4, "duration_s": 3600}]}
     fake = {"type": "false_marker", "id": 16, "size_m": 0.4, "north_m": 7.5, "east_m": -1.0}
     mission = load_mission(MISSION)
     gates_off = {"acquire_gate_m": 1e3, "track_velocity_mismatch_m_s": 1e3}
     landing = mission.landing.model_copy(update={"overrides": gates_off})
     ungated = mission.model_copy(update={"landing": landing})
-    met, chased = 0, 0
+    shown = []
     for seed in (101, 102, 103):
         world_cfg = parse_world({"seed": seed, "ugv": {"motion": motion}, "faults": [fake]})
         report = run_trial(world_cfg, mission)
@@ -138,12 +146,13 @@ def test_a_false_marker_on_the_ground_is_never_chased():
         assert report["metrics"]["touchdown_error_m"] < 0.1
         (seen,) = report["faults"]
         said = " ".join(str(e) for e in report["lander"]["timeline"])
-        met += "not its deck" in said and seen["in_view_frames"] > 10  # the truth's count: it was in view
-        follows = [
-            e for e in run_trial(world_cfg, ungated)["lander"]["timeline"] if "estimate_error_m_s" in e
-        ]
-        chased += bool(follows) and follows[0]["estimate_error_m_s"] > 0.3  # it followed the still fake
-    assert met and chased, (met, chased)
+        if "not its deck" in said and seen["in_view_frames"] > 10:  # the truth's count: it was in view
+            gated, chased = (
+                _follow_estimate_error_m_s(report),
+                _follow_estimate_error_m_s(run_trial(world_cfg, ungated)),
+            )
+            shown.append((seed, gated, chased))
+    assert any(gated < 0.15 and chased > 0.3 for _, gated, chased in shown), shown
 
 
 def _fired(w, kind):
