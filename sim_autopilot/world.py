@@ -35,7 +35,6 @@ GROUND = Surface(0.0)  # the flat ground, under the vehicle wherever the deck is
 # this under its top: pressed into its feet's springs (an impact at 2 m/s presses them about 5 cm),
 # or tipped over onto its motors (0.15 m for the X500); lower, it is beside the UGV
 BESIDE_DECK_M = 0.25
-ABOVE_DECK_TOLERANCE_M = 0.02  # ... and coming onto it, from this little under its top (at rest: 5 mm)
 
 
 # a pilot's or ground station's mode (fault_spec.PilotTakeover) as the simulator's PX4 names it
@@ -155,7 +154,7 @@ class World:
         over on it, at most BESIDE_DECK_M, having been on it). ``pivot_ned_m``: where the UGV's
         centre was before this tick's step (a rider turns about it)."""
         b = self.ugv_body
-        pressed = BESIDE_DECK_M if self.uav_body.truth.surface.name == "ugv_deck" else ABOVE_DECK_TOLERANCE_M
+        pressed = BESIDE_DECK_M if self.uav_body.truth.surface.name == "ugv_deck" else 0.0
         if b.contains(north_m, east_m) and down_m <= -b.shape.height_m + pressed:
             pivot_ned_m = pivot_ned_m or (b.north_m, b.east_m)
             return Surface(

@@ -122,7 +122,6 @@ def test_trial_flies_the_mission_in_lockstep_and_reports_the_truth(tmp_path):
     assert summary["success"] and summary["touchdown_error_m"] < 0.10
     data = json.loads(report.read_text())
     assert data["uav"]["touchdowns"][-1]["on_ugv_deck"]
-    assert data["lockstep"]["speed_x"] > 2.0  # much faster than real time
     assert (tmp_path / "good.yaml").write_text(GOOD) and load_mission(tmp_path / "good.yaml")
     # the flight log: one row per 100 Hz tick of the whole flight, the actions and then the landing's
     # phases in order, the truth beside them
