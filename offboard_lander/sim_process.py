@@ -15,6 +15,7 @@ import signal
 import socket
 import sys
 import tempfile
+import time
 from collections.abc import AsyncIterator
 from pathlib import Path
 
@@ -67,6 +68,31 @@ async def start_px4_sitl(script: str, instances: range | None = None) -> tuple[i
             if rc == 0 or not ("is taken" in err or "already running" in err):
                 break
     return rc, out, err
+
+
+async def watch_fly(
+    fly: asyncio.subprocess.Process, timeout_s: float, mark: str
+) -> tuple[list[str], float | None, bool]:
+    """A `fly` child's output (stdout with stderr) until it ends: its lines, the monotonic time of
+    the first line holding ``mark`` (None: none did), and whether it ended within ``timeout_s``
+    (else it is killed, and a line saying so closes its output)."""
+    lines: list[str] = []
+    marked_at, ended = None, False
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for raw in fly.stdout:
+                lines.append(raw.decode(errors="replace"))
+                if marked_at is None and mark in lines[-1]:
+                    marked_at = time.monotonic()
+            await fly.wait()
+            ended = True
+    except TimeoutError:
+        lines.append(f"fly not over within {timeout_s:.0f} s: stopped\n")
+    finally:
+        if fly.returncode is None:
+            fly.kill()
+            await fly.wait()
+    return lines, marked_at, ended
 
 
 def free_tcp_port() -> int:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import yaml
 
-from offboard_lander.sim_process import SimProcess, free_udp_port, start_px4_sitl
+from offboard_lander.sim_process import SimProcess, free_udp_port, start_px4_sitl, watch_fly
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = ROOT / "sim_autopilot" / "worlds" / "px4_sitl.yaml"
@@ -63,20 +63,8 @@ async def one_run(
                 *(["--log", str(logs / f"fly_{speed_m_s}_{seed}.csv")] if logs else []),
                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
             )  # fmt: skip
-            lines, land_at, rc = [], None, None
-            try:
-                async with asyncio.timeout(300):
-                    async for raw in fly.stdout:
-                        lines.append(raw.decode())
-                        if "uav: land_on_ugv" in lines[-1]:
-                            land_at = time.monotonic()
-                    rc = await fly.wait()
-            except TimeoutError:
-                lines.append("mission not over within 300 s: fly stopped\n")
-            finally:
-                if fly.returncode is None:
-                    fly.kill()
-                    await fly.wait()
+            lines, land_at, ended = await watch_fly(fly, 300.0, "uav: land_on_ugv")
+            rc = fly.returncode if ended else None
             await asyncio.sleep(1.0)
             await sim.stop()
         report = sim.report

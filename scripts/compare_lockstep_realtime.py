@@ -33,7 +33,7 @@ import yaml
 from offboard_lander.errors import LanderError
 from offboard_lander.mission.schema import Mission, load_mission
 from offboard_lander.preflight import PARAMS, Needs, assess, settable
-from offboard_lander.sim_process import SimProcess, free_udp_port
+from offboard_lander.sim_process import SimProcess, free_udp_port, watch_fly
 from offboard_lander.trial import APP_GONE_S, EMERGENCY_MAX_S, run_trial
 from sim_autopilot.outcome import not_landed_because
 from sim_autopilot.world import World
@@ -81,7 +81,6 @@ def lockstep_trial(speed_m_s: float, seed: int, mission: Mission) -> dict:
 async def realtime_trial(speed_m_s: float, seed: int, mission: Mission, folder: Path) -> dict:
     world = folder / f"world_{speed_m_s}_{seed}.yaml"
     world.write_text(yaml.safe_dump(world_data(speed_m_s, seed)))
-    land_at, lines = None, []
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim:
         mission_data = yaml.safe_load(MISSION.read_text())
         mission_data["uav"]["camera"]["calibration"] = str(sim.calibration_path)  # as a user calibrates
@@ -93,19 +92,9 @@ async def realtime_trial(speed_m_s: float, seed: int, mission: Mission, folder: 
             "--command-port", "0", "--set-params",
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
         )  # fmt: skip
-        try:  # lockstep's bound, and a minute to connect and check the parameters
-            async with asyncio.timeout(mission.timeouts_s + EMERGENCY_MAX_S + 60.0):
-                async for raw in fly.stdout:
-                    lines.append(raw.decode(errors="replace"))
-                    if land_at is None and "uav: land_on_ugv" in lines[-1]:
-                        land_at = time.monotonic()
-                await fly.wait()
-        except TimeoutError:
-            lines.append("fly not over within its bound: stopped\n")
-        finally:
-            if fly.returncode is None:
-                fly.kill()
-                await fly.wait()
+        # lockstep's bound, and a minute to connect and check the parameters
+        bound_s = mission.timeouts_s + EMERGENCY_MAX_S + 60.0
+        lines, land_at, _ = await watch_fly(fly, bound_s, "uav: land_on_ugv")
         await asyncio.sleep(APP_GONE_S)  # the world runs on after the app, as in lockstep
         await sim.stop()
     report = sim.report or {}
