@@ -36,6 +36,7 @@ from .errors import SimError
 from .geo import GeoPoint, geo_to_ned
 from .mavlink import px4_modes
 from .multicopter import Contact, MulticopterTruth, Surface
+from .rotation import tilt_deg
 
 log = logging.getLogger(__name__)
 
@@ -297,5 +298,5 @@ class ExternalUav:
         elif not tr.grounded and height < CONTACT_HEIGHT_M:
             tr.grounded = True
             rel = tuple(float(v - s) for v, s in zip(tr.vel_ned_m_s, surface.vel_ned_m_s, strict=True))
-            return Contact(surface, rel, math.degrees(math.acos(max(-1.0, min(1.0, float(tr.rot[2, 2]))))))
+            return Contact(surface, rel, tilt_deg(float(tr.rot[2, 2])))
         return None

@@ -16,7 +16,7 @@ import numpy as np
 from .airframes import Airframe
 from .contact import CLEAR_M, NEAR_M, SUBSTEP_S, ContactModel, ContactParams
 from .params import Params
-from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, transpose
+from .rotation import G_M_S2, Mat3, Vec3, exp_so3, exp_so3_flat, log_so3_flat, mat_mul, tilt_deg, transpose
 
 REST_M_S = 1e-4  # a disarmed vehicle on a still surface moving slower than this (and turning): at rest
 
@@ -234,5 +234,6 @@ class Multicopter:
         pn, pe, pd = vel
         (vn, ve, sd), w = surface.vel_ned_m_s, surface.yaw_rate_rad_s
         sn, se = vn - w * (cg[1] - pivot[1]), ve + w * (cg[0] - pivot[0])
-        tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, rot[8]))))
-        return Contact(surface=surface, rel_vel_ned_m_s=(pn - sn, pe - se, pd - sd), tilt_deg=tilt_deg)
+        return Contact(
+            surface=surface, rel_vel_ned_m_s=(pn - sn, pe - se, pd - sd), tilt_deg=tilt_deg(rot[8])
+        )

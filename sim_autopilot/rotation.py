@@ -78,6 +78,11 @@ def body_z_to_flat(body_z_ned: Vec3, yaw_rad: float) -> Mat3:
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
 
 
+def tilt_deg(r22: float) -> float:
+    """A body's tilt from level, from its rotation's (2, 2) entry (body z's down component)."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, r22))))
+
+
 def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2 * math.pi) - math.pi
 
