@@ -124,8 +124,8 @@ class SimVehicle:
     def arm(self) -> Ack:
         return self._command(self.model.arm)
 
-    def disarm(self) -> Ack:
-        return self._command(self.model.disarm)
+    def disarm(self, force: bool = False) -> Ack:
+        return self._command(lambda: self.model.disarm(force=force))
 
     def takeoff(self, altitude_m: float) -> Ack:
         """PX4's takeoff to ``altitude_m`` above home (MIS_TAKEOFF_ALT)."""

@@ -97,6 +97,8 @@ PX4_DEFAULTS: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_DLL_ACT", 0, _I),
     ParamSpec("LNDMC_XY_VEL_MAX", 1.5),
     ParamSpec("LNDMC_Z_VEL_MAX", 0.25),
+    ParamSpec("LNDMC_ROT_MAX", 20.0),
+    ParamSpec("LNDMC_TRIG_TIME", 1.0),
     ParamSpec("RTL_RETURN_ALT", 30.0),
     ParamSpec("MAV_SYS_ID", 1, _I),
     ParamSpec("MAV_TYPE", 2, _I),

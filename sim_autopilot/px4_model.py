@@ -18,7 +18,7 @@ import numpy as np
 from . import failsafe
 from .airframes import Airframe
 from .estimator_error import AttitudeError, EstimatorError
-from .land_detector import LandDetector
+from .land_detector import DetectorInputs, LandDetector
 from .modes import CommandResult, FlightMode, LandedState, Severity, StatusText
 from .multicopter import AttitudeCommand, Multicopter
 from .params import Params
@@ -57,6 +57,7 @@ TAKEOFF_APPROACH_ACC_M_S2 = 0.4
 TAKEOFF_DETECT_S = 0.75  # PX4 says "Takeoff detected" +0.6 to +0.9 s after NAV_TAKEOFF, while pressing
 AUTO_APPROACH_ACC_M_S2 = 1.5  # braking in auto modes (PX4's jerk-limited planner, simplified)
 DENIED_HEALTH = "Arming denied: Resolve system health failures first"
+GROUND_CONTACT_SETPOINT = TrajectorySetpoint(acc_ned_m_s2=(0.0, 0.0, 100.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,7 +105,8 @@ class Px4Multicopter:
         self.home_ned_m = np.zeros(3)
         self.controller = PositionController(params, frame.hover_thrust)
         self.attitude_cmd: AttitudeCommand | None = None
-        self.position_target: TrajectorySetpoint | None = None
+        self.position_target: TrajectorySetpoint | None = None  # what mc_pos_control flies
+        self.trajectory_setpoint: TrajectorySetpoint | None = None  # what the mode asks of it
         self._t = 0.0
         self._armed_at_s = 0.0
         self._took_off_since_arm = False
@@ -193,7 +195,7 @@ class Px4Multicopter:
     def disarm(self, force: bool = False) -> CommandResult:
         if not self.armed:
             return CommandResult.ACCEPTED
-        if not self.detector.landed and not force:
+        if not (self.detector.landed or self.detector.maybe_landed) and not force:  # Commander.cpp
             self._say(Severity.CRITICAL, "Disarming denied: not landed")
             return CommandResult.DENIED
         self._disarm("Disarmed by external command")
@@ -370,17 +372,25 @@ class Px4Multicopter:
         self._check_failsafes()
         if not self.armed:
             self.attitude_cmd = None
-            self.position_target = None
+            self.position_target = self.trajectory_setpoint = None
             return
         sp, limits, tilt_max = self._navigate(dt)
-        self.position_target = sp
+        self.trajectory_setpoint = sp
         pressing = self.mode is FlightMode.TAKEOFF and sp is not None
         if sp is None or (self.detector.landed and not (pressing or self._wants_takeoff(sp))):
+            self.position_target = sp
             self.attitude_cmd = AttitudeCommand(
                 tuple(self.body.truth.rot.ravel().tolist()), 0.0
             )  # idle on the ground
             self.controller.reset()
             return
+        if self.detector.ground_contact and self._took_off_since_arm:
+            # mc_pos_control's flying_but_ground_contact (src/modules/mc_pos_control/
+            # MulticopterPositionControl.cpp): no position or velocity, a high downwards acceleration
+            # so there is no thrust but MPC_THR_MIN, level, and no integrator wind-up
+            sp = GROUND_CONTACT_SETPOINT
+            self.controller.reset()
+        self.position_target = sp
         est = self.est
         self.attitude_cmd = self._in_true_attitude(
             self.controller.update(sp, est.pos_ned_m, est.vel_ned_m_s, est.yaw_rad, dt, limits, tilt_max)
@@ -405,20 +415,20 @@ class Px4Multicopter:
         vz, z = sp.vel_ned_m_s[2], sp.pos_ned_m[2]
         return (not math.isnan(vz) and vz < -0.05) or (not math.isnan(z) and z < self.est.pos_ned_m[2] - 0.3)
 
-    def _ground_contact_ok(self) -> bool:
-        """PX4's conditions for ground contact besides the contact (land_detector.py)."""
-        p, vel = self.params, self.est.vel_ned_m_s
-        if math.hypot(vel[0], vel[1]) > p["LNDMC_XY_VEL_MAX"] or abs(vel[2]) > p["LNDMC_Z_VEL_MAX"]:
-            return False
-        sp = self.position_target  # every mode emulated here controls the climb rate
-        vz = sp.vel_ned_m_s[2] if sp is not None else math.nan
-        return not math.isnan(vz) and vz >= 1.1 * p["LNDMC_Z_VEL_MAX"]
-
     def _update_land_detector(self) -> None:
-        wants = self._wants_takeoff(self.position_target)
-        change = self.detector.update(
-            self._t, self.armed, self.body.truth.grounded, wants, self._ground_contact_ok()
+        sp, est, cmd = self.trajectory_setpoint, self.est, self.attitude_cmd
+        inputs = DetectorInputs(
+            armed=self.armed,
+            thrust=cmd.thrust_norm if cmd is not None else 0.0,
+            hover_thrust=self.controller.hover_thrust,
+            min_thrust=self.params["MPC_THR_MIN"],
+            vel_ned_m_s=tuple(est.vel_ned_m_s.tolist()),
+            rate_xy_rad_s=math.hypot(est.rate_body_rad_s[0], est.rate_body_rad_s[1]),
+            setpoint_vz_m_s=sp.vel_ned_m_s[2] if sp is not None else math.nan,
+            truly_grounded=self.body.truth.grounded,
+            wants_takeoff=self._wants_takeoff(sp),
         )
+        change = self.detector.update(self._t, inputs, self.params)
         if change == "takeoff":
             self._took_off_since_arm = True
             self._landed_at_s = None

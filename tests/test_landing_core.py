@@ -186,7 +186,8 @@ def test_every_nominal_transition_in_order_and_a_precise_touchdown(name, speed):
         Phase.TOUCHDOWN,
         Phase.DONE,
     ]
-    assert out.request is Request.LAND
+    assert out.request is Request.DISARM  # on the deck, pressing down; PX4 disarms once it agrees
+    assert out.vel_ned_m_s[2] == loop.core.p.press_speed_m_s
     assert loop.touchdown_error_m < 0.1
     assert all(tr.reason for tr in loop.core.transitions)
 
@@ -668,9 +669,53 @@ def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
     assert all(o.phase is Phase.TOUCHDOWN and o.request is Request.NONE for o in hovering)
     assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in hovering)  # it keeps pressing down
     sitting = _hold_still(p, -0.39 + 0.005, 3.0, vz=0.02)  # on the deck, the EKF's noise
-    assert sitting[-1].phase is Phase.DONE and sitting[-1].request is Request.LAND
+    assert sitting[-1].phase is Phase.DONE and sitting[-1].request is Request.DISARM
     assert sitting[-1].t_s == pytest.approx(p.contact_hold_s, abs=0.02)
     assert "above it" in sitting[-1].transition.reason
+
+
+def _on_deck(p, seconds: float, down_m=-0.39, tilt_deg=0.0, landed=False, deck_vel=(2.0, 0.5, 0.0)):
+    """A core gone DONE on a deck driving at ``deck_vel``, then held for ``seconds`` at down_m."""
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.0), (0.0, 0.0, -0.39), 0.1, 400.0)
+    outs = []
+    for k in range(round(seconds / 0.01) + 1):
+        t = k * 0.01
+        down = down_m if any(o.phase is Phase.DONE for o in outs) else -0.39
+        n, e = deck_vel[0] * t, deck_vel[1] * t  # riding the deck
+        uav = UavState(t, (n, e, down), (*deck_vel[:2], 0.0), 0.0, landed, tilt_deg)
+        ugv = UgvReport(t, (n, e, -0.39), deck_vel)
+        outs.append(core.step(LandingInputs(uav, ugv, (tag,) if k == 0 else ()), t))
+    return outs
+
+
+def test_on_the_deck_it_rides_with_it_pressing_down_and_asks_for_the_disarm():
+    p = preset("default")
+    outs = _on_deck(p, 2.0)
+    done = [o for o in outs if o.phase is Phase.DONE]
+    assert done[0].request is Request.DISARM  # asked once: the app asks PX4 till its detector agrees
+    assert all(o.request is Request.NONE for o in done[1:])
+    assert all(o.vel_ned_m_s == pytest.approx((2.0, 0.5, p.press_speed_m_s)) for o in done)
+
+
+def test_a_forced_disarm_only_long_in_contact_level_and_never_when_switched_off():
+    p = preset("default")
+    outs = _on_deck(p, p.force_disarm_after_s + 1.0)
+    forced = [o.t_s for o in outs if o.request is Request.FORCE_DISARM]
+    entered = next(o.t_s for o in outs if o.phase is Phase.DONE)
+    assert forced and forced[0] - entered == pytest.approx(p.force_disarm_after_s, abs=0.02)
+    tilted = _on_deck(p, p.force_disarm_after_s + 1.0, tilt_deg=15.0)
+    assert not any(o.request is Request.FORCE_DISARM for o in tilted)
+    never = _on_deck(preset("default", force_disarm_after_s=None), p.force_disarm_after_s + 1.0)
+    assert not any(o.request is Request.FORCE_DISARM for o in never)
+
+
+def test_off_the_deck_again_after_the_contact_is_touchdown_again_not_a_disarm():
+    p = preset("default")
+    outs = _on_deck(p, 1.0, down_m=-0.39 - 0.2)  # a bounce: the tag puts it 0.2 m above the deck
+    assert outs[-1].phase is Phase.TOUCHDOWN and outs[-1].request is Request.NONE
+    assert any("off the deck again" in o.transition.reason for o in outs if o.transition is not None)
 
 
 def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():

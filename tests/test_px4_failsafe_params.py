@@ -93,7 +93,7 @@ def test_ground_station_link_loss_acts_only_when_nav_dll_act_says_so():
 
 
 def test_ground_station_link_loss_does_not_interrupt_a_landing():
-    w = airborne(world(uav={"params": {"NAV_DLL_ACT": 2}}), 5.0)
+    w = airborne(world(uav={"params": {"NAV_DLL_ACT": 2}}), 10.0)
     w.uav.gcs_heartbeat()
     w.uav.land()
     w.run_for(11.0)

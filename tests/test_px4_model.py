@@ -73,7 +73,7 @@ def test_takeoff_sequence_modes_texts_and_landed_states():
 
 
 def test_land_detection_and_auto_disarm_delays():
-    w = airborne(world(), 7.0)
+    w = airborne(world(uav={"airframe": "sih-quadx"}), 7.0)  # as measured: SIH, its range finder
     texts(w)
     assert w.uav.land() is CommandResult.ACCEPTED
     assert texts(w) == ["Landing at current position"]
@@ -81,13 +81,46 @@ def test_land_detection_and_auto_disarm_delays():
     assert w.uav.landed_state is LandedState.LANDING
     t_landed = run_until(w, lambda: w.uav.landed, 40, "landed")
     touchdown = w.recorder.touchdowns[-1].time_s
-    assert 3.9 <= t_landed - touchdown <= 4.9  # real PX4: 4.3-4.6 s after the true touchdown
+    # PX4 SITL: 3.5 s after the true touchdown (scripts/px4_offboard_touchdown.py --auto-land), 3.7-4.6 s
+    # in the recorded flights (tests/data/px4_sih: the thrust to zero)
+    assert 3.2 <= t_landed - touchdown <= 4.9
     assert "Landing detected" in texts(w)
     assert w.uav.landed_state is LandedState.ON_GROUND
     t_disarm = run_until(w, lambda: not w.uav.armed, 5, "disarm")
     assert t_disarm - t_landed == pytest.approx(2.0, abs=0.02)  # COM_DISARM_LAND exactly
     assert "Disarmed by landing" in texts(w)
     assert w.uav.mode is FlightMode.HOLD  # AUTO.LOITER after the disarm
+
+
+def test_an_offboard_descent_onto_the_ground_goes_through_px4s_three_stages_and_thrust_cuts():
+    """PX4 SITL under an OFFBOARD descent at 0.6 m/s (scripts/px4_offboard_touchdown.py): the thrust
+    cut to MPC_THR_MIN (ground contact) 0.64 s after the true touchdown, to zero (landed) at 1.31 s;
+    a disarm refused before, accepted after."""
+    w = airborne(world(uav={"airframe": "sih-quadx"}), 2.0)
+    stream(w, 1.0, (0.0, 0.0, 0.6))
+    assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED
+    seen, refused = {}, False
+    for _ in range(300):
+        stream(w, 0.05, (0.0, 0.0, 0.6))
+        if not w.recorder.touchdowns:
+            continue
+        t = w.time_s - w.recorder.touchdowns[-1].time_s
+        thrust = w.uav.attitude_cmd.thrust_norm if w.uav.attitude_cmd is not None else None
+        d = w.uav.detector
+        if d.ground_contact and not d.landed:
+            seen.setdefault("contact", t)
+            assert thrust == pytest.approx(w.uav.params["MPC_THR_MIN"], abs=1e-6)  # cut, level
+            assert w.uav.attitude_cmd.attitude_flat[8] > math.cos(math.radians(2.0))  # level, by its estimate
+        if not d.ground_contact and not refused:
+            refused = w.uav.disarm() is CommandResult.DENIED
+        if d.landed:
+            seen.setdefault("landed", t)
+            assert thrust == 0.0
+            break
+    assert refused and "Disarming denied: not landed" in texts(w)
+    assert seen["contact"] == pytest.approx(0.64, abs=0.25)
+    assert seen["landed"] == pytest.approx(1.31, abs=0.3)
+    assert w.uav.disarm() is CommandResult.ACCEPTED and not w.uav.armed
 
 
 @pytest.mark.parametrize("airframe", ["sih-quadx", "x500"])

@@ -3,21 +3,23 @@
 Two tasks in one TaskGroup: the vision pipeline (camera -> tag observations; the camera is opened
 for the landing and closed after it) and the control
 loop (vehicle states + the UGV's report + new observations -> core.step -> setpoint). The UGV's
-state is asked for only while this action runs (the paper's on-demand state exchange). On any
-failure before the touchdown the UAV gets a zero-velocity setpoint before the error propagates (the
-MissionManager then holds and lands, or lands at once in the last centimetres): it never flies on a
-stale setpoint.
+state is asked for only while this action runs (the paper's on-demand state exchange). On the deck
+the loop goes on streaming (the deck's velocity, pressing down) while PX4's disarm is asked for in
+the background, till PX4 has disarmed (``Disarming``). On any failure before the touchdown the UAV
+gets a zero-velocity setpoint before the error propagates (the MissionManager then holds and lands,
+or lands at once in the last centimetres): it never flies on a stale setpoint.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ..clock import Clock
-from ..errors import ActionError, FrameSourceError, LanderError, first_error
+from ..errors import ActionError, CommandRefused, FrameSourceError, LanderError, LinkError, first_error
 from ..landing.core import (
     LandingCore,
     LandingInputs,
@@ -47,6 +49,8 @@ log = logging.getLogger(__name__)
 # what counts towards a camera outage (a frame of another size than the calibration's is never measured)
 NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON)
 TRACK_PREDICTION_RADIUS_M = 1.0  # the tag expected this close to the landing's converged track
+DISARM_RETRY_S = 0.25  # on the deck, PX4's disarm is asked for this often till it agrees
+STREAMING = (Request.NONE, Request.DISARM, Request.FORCE_DISARM)  # the core's setpoint is flown
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +101,48 @@ def _tag_prediction(
 
 
 def _core_state(st: VehicleState) -> UavState:
-    return UavState(st.t_s, st.pos_ned_m, st.vel_ned_m_s, st.yaw_rad, landed=st.landed_state == "ON_GROUND")
+    tilt_deg = math.degrees(math.acos(min(math.cos(st.roll_rad) * math.cos(st.pitch_rad), 1.0)))
+    landed = st.landed_state == "ON_GROUND"
+    return UavState(st.t_s, st.pos_ned_m, st.vel_ned_m_s, st.yaw_rad, landed=landed, tilt_deg=tilt_deg)
+
+
+class Disarming:
+    """PX4's disarm, asked for every DISARM_RETRY_S in the background once the core has asked for it,
+    while the setpoints stream on: PX4 refuses it till its land detector agrees (a refusal, or no
+    answer, is asked again); forced from the core's FORCE_DISARM on. A takeover (the authority's
+    TakenOver) ends the landing."""
+
+    def __init__(self, uav: Vehicle, clock: Clock):
+        self.uav, self.clock = uav, clock
+        self.active = self.forced = False
+        self._task: asyncio.Task | None = None
+        self._next_s = -math.inf
+
+    def request(self, force: bool) -> None:
+        if force and not self.forced:
+            log.warning("on the deck and PX4 has not landed: forcing the disarm")
+            self.forced, self._next_s = True, -math.inf
+        self.active = True
+
+    def tick(self) -> None:
+        if not self.active:
+            return
+        if self._task is not None:
+            if not self._task.done():
+                return
+            err = self._task.exception()
+            self._task = None
+            if isinstance(err, CommandRefused | LinkError):
+                log.debug("on the deck: %s", err)
+            elif err is not None:
+                raise err
+        if self.clock.now() >= self._next_s:
+            self._next_s = self.clock.now() + DISARM_RETRY_S
+            self._task = asyncio.create_task(self.uav.force_disarm() if self.forced else self.uav.disarm())
+
+    def cancel(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
 
 
 async def land_on_ugv(
@@ -136,6 +181,8 @@ async def land_on_ugv(
                 if done.is_set():
                     return
 
+    disarming = Disarming(uav, clock)
+
     async def fly() -> None:
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
         deadline = clock.now() + cfg.timeout_s
@@ -143,6 +190,9 @@ async def land_on_ugv(
         out: LandingOutput | None = None
         while True:
             st = uav.state()
+            if core.phase is Phase.DONE and not st.armed:
+                log.info("on the deck and disarmed")
+                return
             stale.check(st)
             uav_st = _core_state(st)
             pose_ned_m = core.pose_ned_m(uav_st)  # a late state dead-reckoned to its stamp, as flown
@@ -157,8 +207,11 @@ async def land_on_ugv(
             if out.track_dropped:  # the camera's tracked region is on that marker: search afresh
                 vision.detector.reset()
             in_time = clock.now() <= deadline
-            if out.request is Request.NONE and in_time:  # on the tick; the bookkeeping after it
+            if out.request in STREAMING and in_time:  # on the tick; the bookkeeping after it
                 await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)
+            if out.request in (Request.DISARM, Request.FORCE_DISARM):
+                disarming.request(force=out.request is Request.FORCE_DISARM)
+            disarming.tick()
             if out.transition is not None:
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:
@@ -176,7 +229,10 @@ async def land_on_ugv(
     try:
         async with asyncio.TaskGroup() as tg:
             eyes = tg.create_task(see())
-            await fly()
+            try:
+                await fly()
+            finally:
+                disarming.cancel()
             done.set()
             eyes.cancel()
     except BaseExceptionGroup as eg:  # a task failed: stop, then the one error that says why

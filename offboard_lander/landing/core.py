@@ -58,6 +58,7 @@ CONE_CLIMB_MAX_M_S = 0.2  # out of the descent's cone, it climbs back into it no
 # not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
 # the pad driving on after the touchdown)
 TOUCHDOWN_CORRECTION_MAX_M_S = 1.0
+FORCE_DISARM_TILT_MAX_DEG = 10.0  # a forced disarm only standing level on the deck
 
 
 class Phase(enum.StrEnum):
@@ -73,7 +74,9 @@ class Phase(enum.StrEnum):
 
 class Request(enum.StrEnum):
     NONE = "none"
-    LAND = "land"  # in contact with the deck: let PX4 finish (land detector, disarm)
+    DISARM = "disarm"  # on the deck, pressing down in OFFBOARD: disarm once PX4 agrees it has landed
+    FORCE_DISARM = "force_disarm"  # on the deck so long that PX4's land detector cannot: stop the motors
+    LAND = "land"  # no contact seen in time: PX4's Land finishes (land detector, disarm)
     HOLD = "hold"  # aborted: hover here
 
 
@@ -86,6 +89,7 @@ class UavState:
     vel_ned_m_s: tuple[float, float, float]
     yaw_rad: float = 0.0
     landed: bool = False
+    tilt_deg: float = 0.0  # of its body z from the vertical
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +168,7 @@ class LandingCore:
         self._href: float | None = None
         self._centered_since: float | None = None
         self._contact_since: float | None = None
+        self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
         self._paused_since: float | None = None  # ... since then (kept while the tag flickers)
@@ -909,10 +914,11 @@ class LandingCore:
         down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:
-            self._go(t, Phase.DONE, f"on the deck ({why}): landing (PX4 finishes and disarms)")
-            return down, Request.LAND
+            self._go(t, Phase.DONE, f"on the deck ({why}): pressing down till PX4 has landed, then disarm")
+            return self._on_done(t, inputs, est)
         if self._elapsed(t) > p.done_timeout_s:
             self._go(t, Phase.DONE, f"no contact detected within {p.done_timeout_s:.0f} s: landing anyway")
+            self._land_anyway = True
             return down, Request.LAND
         return down, Request.NONE
 
@@ -934,8 +940,30 @@ class LandingCore:
         return deck[0] + dn, deck[1] + de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
-        ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
-        return (ff[0], ff[1], self.p.touchdown_speed_m_s), Request.LAND
+        """On the deck: the deck's velocity and a press down (press_speed_m_s) in OFFBOARD, which winds
+        PX4's thrust down to its land detector's low-thrust threshold (mc_pos_control then cuts it
+        itself, MulticopterPositionControl.cpp), and PX4's own disarm, which it refuses till its land
+        detector agrees. Forced only after force_disarm_after_s with the contact still certain and the
+        UAV level: PX4's detector cannot fire on a deck faster than LNDMC_XY_VEL_MAX."""
+        p, uav = self.p, inputs.uav
+        if self._land_anyway:
+            ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
+            return (ff[0], ff[1], p.touchdown_speed_m_s), Request.LAND
+        c = self._clearance(uav)
+        if c is not None and c >= p.touchdown_height_m and not uav.landed:  # a bounce, a slide off it
+            self._go(t, Phase.TOUCHDOWN, f"off the deck again ({c:.2f} m above it)")
+            return self._on_touchdown(t, inputs, est)
+        deck = self._ugv_velocity_ne(t, inputs.ugv)
+        if deck is not None:
+            ff = self._touchdown_feedforward(t, deck, est)
+        else:
+            ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
+        press = (ff[0], ff[1], p.press_speed_m_s)
+        certain = self._contact(t, uav) is not None and uav.tilt_deg <= FORCE_DISARM_TILT_MAX_DEG
+        waited = p.force_disarm_after_s is not None and self._elapsed(t) >= p.force_disarm_after_s
+        if certain and waited:
+            return press, Request.FORCE_DISARM
+        return press, Request.DISARM
 
     def _on_abort(self, t: float, inputs: LandingInputs, est):
         vz = self._vertical_to(inputs.uav, self.p.search_altitude_m, CLIMB_MAX_M_S)

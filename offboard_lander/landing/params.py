@@ -182,6 +182,13 @@ class LandingParams(BaseModel):
     contact_speed_m_s: Pos = 0.1  # |vertical speed| under this while pressing down: in contact
     contact_hold_s: NonNeg = 0.3
     done_timeout_s: Pos = 15.0
+    # on the deck (DONE): pressing down this fast in OFFBOARD winds PX4's thrust down to its land
+    # detector's low-thrust threshold at once (on PX4 SITL a descent at 0.3 m/s onto the ground took
+    # 10.4 s to "landed", at 0.6 m/s 1.3 s: scripts/px4_offboard_touchdown.py); PX4's disarm is asked
+    # for till it agrees; forced after this long in contact (None: never), where its detector cannot
+    # fire (a deck faster than LNDMC_XY_VEL_MAX)
+    press_speed_m_s: Pos = 1.0
+    force_disarm_after_s: Pos | None = 4.0
     # a lost tag
     tag_timeout_s: Pos = 0.25  # an observation older than this is not fresh
     coast_s: NonNeg = 1.0  # fly on the estimate this long before calling the tag lost

@@ -33,7 +33,7 @@ from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, u
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, TakenOver, first_error
-from ..landing.core import LandingInputs, LandingOutput, Phase, UgvReport
+from ..landing.core import LandingInputs, LandingOutput, Phase, Request, UgvReport
 from ..preflight import Needs
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
@@ -109,7 +109,7 @@ class MissionManager:
         self._landing_phase: Phase | None = None  # the landing's latest phase, while it runs
         self._landing_out: LandingOutput | None = None  # and its latest output
         self._tag_seen_s: float | None = None  # when (the app's clock) it last had a fresh tag
-        self._handed_over = asyncio.Event()  # the landing touched down: PX4 finishes, unlogged by it
+        self._handed_over = asyncio.Event()  # the landing handed over to PX4's Land, unlogged by it
         self._landing_wait: asyncio.Task | None = None  # the emergency waiting for the touchdown
         self.result = MissionResult()
         self._queues = {"uav": deque(mission.uav.actions), "ugv": deque(mission.ugv.actions)}
@@ -374,7 +374,7 @@ class MissionManager:
         self._landing_out = out  # and moves aside of the deck as it saw it last
         if out.tag_fresh:
             self._tag_seen_s = self.clock.now()
-        if out.phase is Phase.DONE:
+        if out.request is Request.LAND:  # on the deck it streams (and logs) on till PX4 disarms
             self._handed_over.set()
         if self.on_tick is not None:
             self.on_tick(out, inputs)

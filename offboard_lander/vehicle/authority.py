@@ -225,6 +225,10 @@ class GuardedVehicle:
         self._refuse_if_taken_over("disarm")
         await self.inner.disarm()
 
+    async def force_disarm(self) -> None:
+        self._refuse_if_taken_over("forced disarm")
+        await self.inner.force_disarm()
+
     async def takeoff(self, altitude_m: float) -> None:
         await self._mode_command("takeoff", lambda: self.inner.takeoff(altitude_m))
 

@@ -140,6 +140,9 @@ class InProcessVehicle:
     async def disarm(self) -> None:
         self._check("disarm", self.sim.disarm())
 
+    async def force_disarm(self) -> None:
+        self._check("forced disarm", self.sim.disarm(force=True))
+
     async def takeoff(self, altitude_m: float) -> None:
         self._check("takeoff", self.sim.takeoff(altitude_m))
 

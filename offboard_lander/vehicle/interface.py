@@ -59,7 +59,12 @@ class Vehicle(Protocol):
     async def arm(self) -> None: ...
 
     async def disarm(self) -> None:
-        """PX4's disarm, which it refuses unless it has landed (never forced)."""
+        """PX4's disarm, which it refuses unless its land detector says landed or maybe landed."""
+        ...
+
+    async def force_disarm(self) -> None:
+        """PX4's forced disarm (MAV_CMD_COMPONENT_ARM_DISARM, param2 21196): the motors stop wherever
+        the vehicle is. Only for a vehicle standing on its deck that PX4's land detector cannot see."""
         ...
 
     async def takeoff(self, altitude_m: float) -> None: ...

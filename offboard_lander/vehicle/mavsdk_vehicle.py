@@ -103,6 +103,9 @@ class MavsdkVehicle:
     async def disarm(self) -> None:
         await self._command("disarm", self._action.disarm)
 
+    async def force_disarm(self) -> None:
+        await self._command("forced disarm", self._action.kill)  # MAVSDK's kill: param2 21196
+
     async def takeoff(self, altitude_m: float) -> None:
         """PX4 takes off to MIS_TAKEOFF_ALT (MAVSDK's takeoff leaves the command's altitude unset):
         the value is read back before the takeoff, set once more if PX4 does not have it, and the
