@@ -65,7 +65,7 @@ class Needs:
     max_xy_speed_m_s: float  # the fastest horizontal velocity setpoint it may send
     max_descent_m_s: float
     deck_speed_m_s: float | None  # the fastest the deck moves under a landing; None: no landing on it
-    touchdown_m_s: float = 0.0  # the landing's descent while it presses onto the deck
+    touchdown_m_s: float = 0.0  # the landing's descent setpoint while it presses on the deck (DONE)
     setpoint_loss_s: float = 1.0  # the landing's descent is safe if PX4 flies on its last setpoint this long
     offboard: bool = True  # it flies in OFFBOARD (goto, velocity, land_on_ugv)
 
@@ -84,7 +84,7 @@ class Needs:
         descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
         deck = max([m.ugv.max_speed_m_s, *drives]) if lands else None
         offboard = any(a.action in ("goto", "velocity", "land_on_ugv") for a in actions)
-        return cls(xy, descent, deck, p.touchdown_speed_m_s if lands else 0.0, p.setpoint_loss_s, offboard)
+        return cls(xy, descent, deck, p.press_speed_m_s if lands else 0.0, p.setpoint_loss_s, offboard)
 
     def beyond(self, checked: Needs) -> list[str]:
         """What this mission asks of PX4 that a preflight for ``checked`` did not check (empty: all)."""
@@ -296,7 +296,7 @@ def _land_detector(v: dict, needs: Needs) -> list[Finding]:
             f"PX4's land detector never fires while its estimate moves faster than {xy:g} m/s: on a "
             f"deck at up to {deck:g} m/s it would "
             + (
-                "stay armed in AUTO.LAND, never landed"
+                "never say landed (the landing would wait on it, then force the disarm)"
                 if blocks
                 else "miss the landing whenever its estimate is off"
             )

@@ -20,14 +20,16 @@ mc_pos_control cuts the thrust to MPC_THR_MIN, level, at ground_contact, and to 
 Not ported: the free-fall state (a specific force under 2 m/s^2 for 0.3 s) and the wider
 thresholds of the 2 s after landing.
 
-The way back (landed -> flying) is PX4's takeoff as its MAVLink side shows it: "Takeoff detected"
-once the setpoint asks to climb, or the vehicle is truly off the ground for AIRBORNE_CONFIRM_S.
+Landed is judged again every cycle, so a landed vehicle that moves (a deck speeding up past
+LNDMC_XY_VEL_MAX) is flying again. The takeoff is PX4's as its MAVLink side shows it: "Takeoff
+detected" once the setpoint asks to climb, or the vehicle is truly off the ground for
+AIRBORNE_CONFIRM_S. The hover thrust is the airframe's true one (PX4's estimate converges to it).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 AIRBORNE_CONFIRM_S = 0.3  # true liftoff -> not landed (when the thrust did not already say so)
 HOVER_THRUST_LOW_FRACTION = 0.6  # ground contact: low thrust, the hover thrust estimate's 60 %
@@ -95,14 +97,20 @@ class LandDetector:
             self._reset(landed=True)
             self._airborne_since_s = None
             return "landed" if changed else None
-        if self.landed:
-            return self._takeoff(t_s, x)
-        delay_s = p["LNDMC_TRIG_TIME"] / 3.0
+        was_landed = self.landed
+        if was_landed and self._takeoff(t_s, x):
+            return "takeoff"
+        if was_landed:  # its thrust is the takeoff's (above, timed as PX4's): judged on its motion
+            x = replace(x, thrust=0.0)
+        delay_s = p["LNDMC_TRIG_TIME"] / 3.0  # PX4's order: each stage on the one before, this cycle's
         self._gc.update(self._ground_contact_wanted(x, p), t_s, delay_s)
         self._ml.update(self._maybe_landed_wanted(x, p), t_s, delay_s)
         self._ld.update(self._ml.state, t_s, delay_s)
         self._publish()
-        return "landed" if self.landed else None
+        if was_landed and not self.landed:  # re-judged every cycle: moving (a deck speeding up), flying
+            self._reset(landed=False)
+            return "takeoff"
+        return "landed" if self.landed and not was_landed else None
 
     def _ground_contact_wanted(self, x: DetectorInputs, p) -> bool:
         span = x.hover_thrust - x.min_thrust
@@ -118,10 +126,10 @@ class LandDetector:
         rot_max = math.radians(p["LNDMC_ROT_MAX"]) * (WIDER_ONCE_MAYBE_LANDED if self._ml.state else 1.0)
         return minimal and x.rate_xy_rad_s <= rot_max and self._gc.state
 
-    def _takeoff(self, t_s: float, x: DetectorInputs) -> str | None:
+    def _takeoff(self, t_s: float, x: DetectorInputs) -> bool:
         self._airborne_since_s = None if x.truly_grounded else (self._airborne_since_s or t_s)
         airborne = self._airborne_since_s is not None and t_s - self._airborne_since_s >= AIRBORNE_CONFIRM_S
         if x.wants_takeoff or airborne:
             self._reset(landed=False)
-            return "takeoff"
-        return None
+            return True
+        return False

@@ -66,6 +66,23 @@ class MulticopterTruth:
     surface: Surface = field(default_factory=lambda: Surface(0.0))
 
 
+def desaturate(thrust: float, torque: Vec3) -> tuple[float, Vec3]:
+    """PX4's mixer without airmode (MC_AIRMODE 0, ControlAllocationSequentialDesaturation.cpp,
+    mixAirmodeDisabled): a motor over full thrust lowers the collective (never raises it), one under
+    zero lowers roll and pitch; yaw gets what room is left. A quadrotor's motors run at the collective
+    plus or minus half the normalized torques, so at MPC_THR_MIN (0.12) roll and pitch together get
+    0.24 of their full torque."""
+    tx, ty, tz = torque
+    rp = abs(tx) + abs(ty)
+    thrust = min(thrust, 1.0 - 0.5 * rp)  # the highest motor at full
+    room = 2.0 * max(thrust, 0.0)  # the lowest motor at zero
+    if rp > room:
+        k = room / rp
+        tx, ty, rp = tx * k, ty * k, room
+    yaw_room = max(min(room, 2.0 * (1.0 - thrust)) - rp, 0.0)
+    return thrust, (tx, ty, min(max(tz, -yaw_room), yaw_room))
+
+
 class Multicopter:
     """A quadrotor airframe flown by PX4's attitude and rate controllers."""
 
@@ -146,6 +163,7 @@ class Multicopter:
         else:
             thrust_sp = min(max(cmd.thrust_norm, 0.0), 1.0)
             tx, ty, tz = self._torque_command(rate, self._rate_setpoint(rot, cmd), dt, not tr.grounded)
+            thrust_sp, (tx, ty, tz) = desaturate(thrust_sp, (tx, ty, tz))
         self._thrust_act += alpha * (thrust_sp - self._thrust_act)
         ux, uy, uz = self._torque_act  # normalized torque, after the motors' lag
         ux, uy, uz = ux + alpha * (tx - ux), uy + alpha * (ty - uy), uz + alpha * (tz - uz)

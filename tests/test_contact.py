@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from sim_autopilot.multicopter import desaturate
 from sim_autopilot.outcome import not_landed_because
 from sim_autopilot.rotation import G_M_S2, exp_so3
 from sim_autopilot.world import World
@@ -83,3 +84,15 @@ def test_sliding_in_fast_on_its_feet_does_not_tip_a_wide_stance_but_a_tilted_one
     assert not level["tipped_over"] and 0.3 < w.uav_body.truth.pos_ned_m[0] - 10.0 < 1.2
     _, tilted = _drop((3.0, 0.0, 0.3), tilt_deg=-20.0)
     assert tilted["tipped_over"]
+
+
+def test_at_low_thrust_the_mixer_has_little_torque_and_at_full_thrust_it_lowers_the_collective():
+    """PX4's mixer without airmode: no motor under zero (roll and pitch scaled down), none over full
+    (the collective lowered); yaw gets what is left."""
+    thrust, (tx, ty, tz) = desaturate(0.12, (1.0, 0.0, 0.5))  # MPC_THR_MIN, a full roll asked
+    assert thrust == 0.12 and tx == pytest.approx(0.24) and ty == 0.0 and tz == 0.0
+    thrust, torque = desaturate(0.5, (0.3, -0.2, 0.1))  # hovering: all of it
+    assert thrust == 0.5 and torque == (0.3, -0.2, 0.1)
+    thrust, (tx, ty, tz) = desaturate(0.95, (0.4, 0.2, 0.0))
+    assert thrust == pytest.approx(0.7) and (tx, ty) == (0.4, 0.2)
+    assert desaturate(0.0, (0.5, 0.5, 0.5)) == (0.0, (0.0, 0.0, 0.0))

@@ -669,53 +669,80 @@ def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
     assert all(o.phase is Phase.TOUCHDOWN and o.request is Request.NONE for o in hovering)
     assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in hovering)  # it keeps pressing down
     sitting = _hold_still(p, -0.39 + 0.005, 3.0, vz=0.02)  # on the deck, the EKF's noise
-    assert sitting[-1].phase is Phase.DONE and sitting[-1].request is Request.DISARM
+    assert sitting[-1].phase is Phase.DONE and sitting[-1].vel_ned_m_s[2] == p.press_speed_m_s
     assert sitting[-1].t_s == pytest.approx(p.contact_hold_s, abs=0.02)
     assert "above it" in sitting[-1].transition.reason
 
 
-def _on_deck(p, seconds: float, down_m=-0.39, tilt_deg=0.0, landed=False, deck_vel=(2.0, 0.5, 0.0)):
-    """A core gone DONE on a deck driving at ``deck_vel``, then held for ``seconds`` at down_m."""
+def _on_deck(
+    p, seconds: float, down=lambda t: -0.39, tilt_deg=0.0, landed=False, deck_vel=(2.0, 0.5, 0.0), vz=0.0
+):
+    """A core in TOUCHDOWN over a deck driving at ``deck_vel`` (its top at -0.39 m), the UAV riding
+    with it at down(t), a fresh tag under it every tick."""
     core = LandingCore(p)
     core.phase = Phase.TOUCHDOWN
-    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.0), (0.0, 0.0, -0.39), 0.1, 400.0)
     outs = []
     for k in range(round(seconds / 0.01) + 1):
         t = k * 0.01
-        down = down_m if any(o.phase is Phase.DONE for o in outs) else -0.39
-        n, e = deck_vel[0] * t, deck_vel[1] * t  # riding the deck
-        uav = UavState(t, (n, e, down), (*deck_vel[:2], 0.0), 0.0, landed, tilt_deg)
-        ugv = UgvReport(t, (n, e, -0.39), deck_vel)
-        outs.append(core.step(LandingInputs(uav, ugv, (tag,) if k == 0 else ()), t))
-    return outs
+        n, e, d = deck_vel[0] * t, deck_vel[1] * t, down(t)
+        tag = TagObservation(t, 16, (0.0, 0.0, -0.39 - d), (n, e, -0.39), 0.1, 400.0)
+        uav = UavState(t, (n, e, d), (*deck_vel[:2], vz), 0.0, landed, tilt_deg)
+        outs.append(core.step(LandingInputs(uav, UgvReport(t, (n, e, -0.39), deck_vel), (tag,)), t))
+    outs_with_core = _Outputs(outs)
+    outs_with_core.core = core
+    return outs_with_core
 
 
-def test_on_the_deck_it_rides_with_it_pressing_down_and_asks_for_the_disarm():
+class _Outputs(list):
+    core: LandingCore
+
+
+def test_with_the_tag_in_view_contact_is_stillness_by_the_camera_not_by_the_ekf():
     p = preset("default")
-    outs = _on_deck(p, 2.0)
-    done = [o for o in outs if o.phase is Phase.DONE]
-    assert done[0].request is Request.DISARM  # asked once: the app asks PX4 till its detector agrees
-    assert all(o.request is Request.NONE for o in done[1:])
-    assert all(o.vel_ned_m_s == pytest.approx((2.0, 0.5, p.press_speed_m_s)) for o in done)
+    # standing on the deck, the EKF reading a sinking (PX4 SITL's, standing: 0.1-0.4 m/s)
+    sinking = _on_deck(p, 1.0, vz=0.3)
+    assert sinking[-1].phase is Phase.DONE and "by the tag" in sinking.core.transitions[0].reason
+    # still descending through the last centimetres at 0.1 m/s, the EKF reading it still
+    moving = _on_deck(p, 0.75, down=lambda t: -0.39 - 0.075 + 0.1 * t, vz=0.0)
+    assert all(o.phase is Phase.TOUCHDOWN for o in moving)
 
 
-def test_a_forced_disarm_only_long_in_contact_level_and_never_when_switched_off():
+def test_on_the_deck_it_rides_with_it_pressing_down_and_disarms_once_px4_says_landed():
     p = preset("default")
-    outs = _on_deck(p, p.force_disarm_after_s + 1.0)
-    forced = [o.t_s for o in outs if o.request is Request.FORCE_DISARM]
-    entered = next(o.t_s for o in outs if o.phase is Phase.DONE)
-    assert forced and forced[0] - entered == pytest.approx(p.force_disarm_after_s, abs=0.02)
+    done = [o for o in _on_deck(p, 2.0) if o.phase is Phase.DONE]
+    assert done and all(o.vel_ned_m_s == pytest.approx((2.0, 0.5, p.press_speed_m_s), abs=1e-3) for o in done)
+    assert all(o.request is Request.NONE for o in done)  # PX4 not sure yet: no disarm asked of it
+    landed = [o for o in _on_deck(p, 2.0, landed=True) if o.phase is Phase.DONE]
+    assert landed and all(o.request is Request.DISARM for o in landed)  # every tick it holds
+
+
+def test_a_forced_disarm_only_after_unbroken_contact_level_with_the_deck_and_never_when_off():
+    p = preset("default")
+    forced = [o.t_s for o in _on_deck(p, p.force_disarm_after_s + 1.0) if o.request is Request.FORCE_DISARM]
+    assert forced and forced[0] == pytest.approx(p.force_disarm_after_s, abs=0.02)  # contact from t = 0
     tilted = _on_deck(p, p.force_disarm_after_s + 1.0, tilt_deg=15.0)
     assert not any(o.request is Request.FORCE_DISARM for o in tilted)
     never = _on_deck(preset("default", force_disarm_after_s=None), p.force_disarm_after_s + 1.0)
     assert not any(o.request is Request.FORCE_DISARM for o in never)
 
+    def hops(t):  # on the deck, 0.1 m over it (no contact: over contact_height_m) from 2 to 2.5 s
+        return -0.39 - (0.1 if 2.0 <= t < 2.5 else 0.0)
 
-def test_off_the_deck_again_after_the_contact_is_touchdown_again_not_a_disarm():
+    outs = _on_deck(p, p.force_disarm_after_s + 3.5, down=hops)
+    first = next(o.t_s for o in outs if o.request is Request.FORCE_DISARM)
+    assert first == pytest.approx(2.5 + p.force_disarm_after_s, abs=0.02)  # counted from the new contact
+    assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in outs if 2.05 <= o.t_s < 2.5)  # no press
+
+
+def test_off_the_deck_again_it_is_touchdown_again_and_below_it_a_go_around():
     p = preset("default")
-    outs = _on_deck(p, 1.0, down_m=-0.39 - 0.2)  # a bounce: the tag puts it 0.2 m above the deck
-    assert outs[-1].phase is Phase.TOUCHDOWN and outs[-1].request is Request.NONE
-    assert any("off the deck again" in o.transition.reason for o in outs if o.transition is not None)
+    bounce = _on_deck(p, 1.0, down=lambda t: -0.39 - (0.2 if t > 0.5 else 0.0), landed=True)
+    assert bounce[-1].phase is Phase.TOUCHDOWN and bounce[-1].request is Request.NONE  # PX4's landed or not
+    assert any("off the deck again" in o.transition.reason for o in bounce if o.transition is not None)
+    slid = _on_deck(p, 1.0, down=lambda t: -0.39 + (0.15 if t > 0.5 else 0.0))
+    off = next(tr for tr in slid.core.transitions if "slid off" in tr.reason)
+    assert (off.old, off.new) == (Phase.DONE, Phase.REACQUIRE)  # a go-around
+    assert not any(o.request in (Request.DISARM, Request.FORCE_DISARM) for o in slid)
 
 
 def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():

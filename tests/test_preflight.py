@@ -88,10 +88,11 @@ def test_dangerous_failsafe_actions_and_detector_settings_are_named_with_their_f
     assert findings["COM_OF_LOSS_T"].recommended == 1.0
     assert findings["COM_DISARM_LAND"].recommended == 2.0
     assert findings["COM_LOW_BAT_ACT"].recommended == 3 and "lands there" in findings["COM_LOW_BAT_ACT"].says
-    # the landing's 0.3 m/s press and AUTO.LAND's 0.7 m/s are under 1.1 x 0.7: PX4 would lower it
-    # itself (to the slower / 1.2), so said and set, not blocking
+    # AUTO.LAND's 0.7 m/s is under 1.1 x 0.7 (the landing's press on the deck, 1 m/s, is not): PX4
+    # would lower it itself (to the slower / 1.2), so said and set, not blocking
+    assert needs.touchdown_m_s == 1.0
     assert not findings["LNDMC_Z_VEL_MAX"].blocking
-    assert findings["LNDMC_Z_VEL_MAX"].recommended * 1.1 <= 0.3
+    assert findings["LNDMC_Z_VEL_MAX"].recommended * 1.1 <= 0.7
     assert findings["MPC_Z_VEL_MAX_DN"].recommended == needs.max_descent_m_s
     fixed = {**bad, **settable(list(findings.values()))}
     assert _names(assess(fixed, needs)) == {"COM_RCL_EXCEPT"}  # said, never changed

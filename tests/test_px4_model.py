@@ -92,35 +92,52 @@ def test_land_detection_and_auto_disarm_delays():
     assert w.uav.mode is FlightMode.HOLD  # AUTO.LOITER after the disarm
 
 
-def test_an_offboard_descent_onto_the_ground_goes_through_px4s_three_stages_and_thrust_cuts():
-    """PX4 SITL under an OFFBOARD descent at 0.6 m/s (scripts/px4_offboard_touchdown.py): the thrust
-    cut to MPC_THR_MIN (ground contact) 0.64 s after the true touchdown, to zero (landed) at 1.31 s;
-    a disarm refused before, accepted after."""
+def _onto_the_ground(on_tick) -> None:
+    """An OFFBOARD descent at 0.6 m/s onto the ground (SIH); on_tick(world, time since the touchdown)
+    each 0.05 s after it, till it returns True."""
     w = airborne(world(uav={"airframe": "sih-quadx"}), 2.0)
     stream(w, 1.0, (0.0, 0.0, 0.6))
     assert w.uav.set_mode(FlightMode.OFFBOARD) is CommandResult.ACCEPTED
-    seen, refused = {}, False
     for _ in range(300):
         stream(w, 0.05, (0.0, 0.0, 0.6))
-        if not w.recorder.touchdowns:
-            continue
-        t = w.time_s - w.recorder.touchdowns[-1].time_s
-        thrust = w.uav.attitude_cmd.thrust_norm if w.uav.attitude_cmd is not None else None
-        d = w.uav.detector
+        if w.recorder.touchdowns and on_tick(w, w.time_s - w.recorder.touchdowns[-1].time_s):
+            return
+    raise AssertionError("not landed")
+
+
+def test_an_offboard_descent_onto_the_ground_goes_through_px4s_three_stages_and_thrust_cuts():
+    """PX4 SITL under an OFFBOARD descent at 0.6 m/s (scripts/px4_offboard_touchdown.py): the thrust
+    cut to MPC_THR_MIN (ground contact) 0.64 s after the true touchdown, to zero (landed) at 1.31 s;
+    a disarm refused before maybe landed (Commander.cpp), accepted from it."""
+    seen: dict[str, float] = {}
+
+    def watch(w, t) -> bool:
+        d, cmd = w.uav.detector, w.uav.attitude_cmd
         if d.ground_contact and not d.landed:
             seen.setdefault("contact", t)
-            assert thrust == pytest.approx(w.uav.params["MPC_THR_MIN"], abs=1e-6)  # cut, level
-            assert w.uav.attitude_cmd.attitude_flat[8] > math.cos(math.radians(2.0))  # level, by its estimate
-        if not d.ground_contact and not refused:
-            refused = w.uav.disarm() is CommandResult.DENIED
+            assert cmd.thrust_norm == pytest.approx(w.uav.params["MPC_THR_MIN"], abs=1e-6)  # cut, level
+            assert cmd.attitude_flat[8] > math.cos(math.radians(2.0))  # by its estimate
+        if d.ground_contact and not d.maybe_landed and "refused" not in seen:
+            assert w.uav.disarm() is CommandResult.DENIED and "Disarming denied: not landed" in texts(w)
+            seen["refused"] = t
         if d.landed:
-            seen.setdefault("landed", t)
-            assert thrust == 0.0
-            break
-    assert refused and "Disarming denied: not landed" in texts(w)
-    assert seen["contact"] == pytest.approx(0.64, abs=0.25)
+            seen["landed"] = t
+            assert cmd.thrust_norm == 0.0
+        return d.landed
+
+    _onto_the_ground(watch)
+    assert seen["contact"] == pytest.approx(0.64, abs=0.25) and "refused" in seen
     assert seen["landed"] == pytest.approx(1.31, abs=0.3)
-    assert w.uav.disarm() is CommandResult.ACCEPTED and not w.uav.armed
+
+    def disarm_when_maybe_landed(w, t) -> bool:
+        d = w.uav.detector
+        if d.maybe_landed and not d.landed:
+            assert w.uav.disarm() is CommandResult.ACCEPTED and not w.uav.armed
+            return True
+        assert not d.landed  # never past maybe landed unseen
+        return False
+
+    _onto_the_ground(disarm_when_maybe_landed)
 
 
 @pytest.mark.parametrize("airframe", ["sih-quadx", "x500"])

@@ -13,6 +13,7 @@ or lands at once in the last centimetres): it never flies on a stale setpoint.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 from collections.abc import Callable
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from ..clock import Clock
 from ..errors import ActionError, CommandRefused, FrameSourceError, LanderError, LinkError, first_error
 from ..landing.core import (
+    STANDING,
     LandingCore,
     LandingInputs,
     LandingOutput,
@@ -49,8 +51,8 @@ log = logging.getLogger(__name__)
 # what counts towards a camera outage (a frame of another size than the calibration's is never measured)
 NO_LIVE_FRAME = (STALL_REASON, FROZEN_REASON, UNDECODABLE_REASON, WRONG_SIZE_REASON)
 TRACK_PREDICTION_RADIUS_M = 1.0  # the tag expected this close to the landing's converged track
-DISARM_RETRY_S = 0.25  # on the deck, PX4's disarm is asked for this often till it agrees
-STREAMING = (Request.NONE, Request.DISARM, Request.FORCE_DISARM)  # the core's setpoint is flown
+DISARM_RETRY_S = 1.0  # on the deck, PX4's disarm is asked for this often while the core asks
+STREAMING = (Request.NONE, *STANDING)  # the core's setpoint is flown
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,42 +109,51 @@ def _core_state(st: VehicleState) -> UavState:
 
 
 class Disarming:
-    """PX4's disarm, asked for every DISARM_RETRY_S in the background once the core has asked for it,
-    while the setpoints stream on: PX4 refuses it till its land detector agrees (a refusal, or no
-    answer, is asked again); forced from the core's FORCE_DISARM on. A takeover (the authority's
-    TakenOver) ends the landing."""
+    """The core's DISARM or FORCE_DISARM, held tick by tick, as PX4 commands in the background while
+    the setpoints stream on: at most one in flight, one every DISARM_RETRY_S while the request holds
+    (a refusal or no answer is asked again), and none once it no longer holds (the one in flight is
+    cancelled: a MAVLink command already sent cannot be called back, so each is sent only on a tick
+    whose request holds). A takeover (the authority's TakenOver) ends the landing."""
 
     def __init__(self, uav: Vehicle, clock: Clock):
         self.uav, self.clock = uav, clock
-        self.active = self.forced = False
         self._task: asyncio.Task | None = None
+        self._asked: Request = Request.NONE
         self._next_s = -math.inf
 
-    def request(self, force: bool) -> None:
-        if force and not self.forced:
-            log.warning("on the deck and PX4 has not landed: forcing the disarm")
-            self.forced, self._next_s = True, -math.inf
-        self.active = True
-
-    def tick(self) -> None:
-        if not self.active:
+    def tick(self, request: Request) -> None:
+        if request not in STANDING:
+            self._asked, self._next_s = Request.NONE, -math.inf
+            if self._task is not None:
+                self._task.cancel()
+            self._reap()
             return
-        if self._task is not None:
-            if not self._task.done():
-                return
-            err = self._task.exception()
-            self._task = None
-            if isinstance(err, CommandRefused | LinkError):
-                log.debug("on the deck: %s", err)
-            elif err is not None:
-                raise err
-        if self.clock.now() >= self._next_s:
+        self._reap()
+        if request is not self._asked:  # a new request (forced after plain): at once
+            self._asked, self._next_s = request, -math.inf
+            if request is Request.FORCE_DISARM:
+                log.warning("on the deck long, level and with it, PX4 not sure it has landed: forced disarm")
+        if self._task is None and self.clock.now() >= self._next_s:
             self._next_s = self.clock.now() + DISARM_RETRY_S
-            self._task = asyncio.create_task(self.uav.force_disarm() if self.forced else self.uav.disarm())
+            forced = request is Request.FORCE_DISARM
+            self._task = asyncio.create_task(self.uav.force_disarm() if forced else self.uav.disarm())
 
-    def cancel(self) -> None:
+    def _reap(self) -> None:
+        if self._task is None or not self._task.done():
+            return
+        task, self._task = self._task, None
+        err = None if task.cancelled() else task.exception()
+        if isinstance(err, CommandRefused | LinkError):
+            log.warning("on the deck: %s", err)
+        elif err is not None:
+            raise err
+
+    async def close(self) -> None:
         if self._task is not None:
             self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, LanderError):
+                await self._task
+            self._task = None
 
 
 async def land_on_ugv(
@@ -165,6 +176,11 @@ async def land_on_ugv(
             async for r in vision.results(frames, cfg.frame_timeout_s):
                 if r.reason in NO_LIVE_FRAME:
                     silent_s = clock.now() - last_frame_s
+                    if silent_s > cfg.camera_outage_s and core.phase is Phase.DONE:
+                        log.warning(
+                            "%s: no live frame for %.1f s, on the deck: on without it", camera.name, silent_s
+                        )
+                        return
                     if silent_s > cfg.camera_outage_s:
                         raise FrameSourceError(
                             f"{camera.name}: no live frame for {silent_s:.1f} s ({r.reason})"
@@ -190,7 +206,7 @@ async def land_on_ugv(
         out: LandingOutput | None = None
         while True:
             st = uav.state()
-            if core.phase is Phase.DONE and not st.armed:
+            if core.phase in (Phase.TOUCHDOWN, Phase.DONE) and not st.armed:
                 log.info("on the deck and disarmed")
                 return
             stale.check(st)
@@ -209,9 +225,7 @@ async def land_on_ugv(
             in_time = clock.now() <= deadline
             if out.request in STREAMING and in_time:  # on the tick; the bookkeeping after it
                 await uav.set_velocity_ned(out.vel_ned_m_s, out.yaw_rad)
-            if out.request in (Request.DISARM, Request.FORCE_DISARM):
-                disarming.request(force=out.request is Request.FORCE_DISARM)
-            disarming.tick()
+            disarming.tick(out.request)
             if out.transition is not None:
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:
@@ -232,7 +246,7 @@ async def land_on_ugv(
             try:
                 await fly()
             finally:
-                disarming.cancel()
+                await disarming.close()
             done.set()
             eyes.cancel()
     except BaseExceptionGroup as eg:  # a task failed: stop, then the one error that says why

@@ -58,7 +58,13 @@ CONE_CLIMB_MAX_M_S = 0.2  # out of the descent's cone, it climbs back into it no
 # not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
 # the pad driving on after the touchdown)
 TOUCHDOWN_CORRECTION_MAX_M_S = 1.0
-FORCE_DISARM_TILT_MAX_DEG = 10.0  # a forced disarm only standing level on the deck
+# a forced disarm only standing level on the deck, moving with it, a fresh tag under the UAV
+FORCE_DISARM_TILT_MAX_DEG = 10.0
+FORCE_DISARM_REL_SPEED_MAX_M_S = 0.3
+FORCE_DISARM_ERROR_MAX_M = 0.25
+FORCE_DISARM_TAG_AGE_MAX_S = 1.0
+CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
+FALLING_M_S = 0.5  # on the deck, a descent this fast is no contact (an EKF standing still reads < 0.3)
 
 
 class Phase(enum.StrEnum):
@@ -74,10 +80,15 @@ class Phase(enum.StrEnum):
 
 class Request(enum.StrEnum):
     NONE = "none"
-    DISARM = "disarm"  # on the deck, pressing down in OFFBOARD: disarm once PX4 agrees it has landed
-    FORCE_DISARM = "force_disarm"  # on the deck so long that PX4's land detector cannot: stop the motors
+    # on every tick they hold (not asked once): on the deck, PX4 says it landed: disarm; on it long,
+    # level and with the deck, PX4 not sure: stop the motors
+    DISARM = "disarm"
+    FORCE_DISARM = "force_disarm"
     LAND = "land"  # no contact seen in time: PX4's Land finishes (land detector, disarm)
     HOLD = "hold"  # aborted: hover here
+
+
+STANDING = (Request.DISARM, Request.FORCE_DISARM)  # requests that hold tick by tick, never asked once
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +179,7 @@ class LandingCore:
         self._href: float | None = None
         self._centered_since: float | None = None
         self._contact_since: float | None = None
+        self._contact_c0: float | None = None  # the clearance where the contact's hold began
         self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
@@ -210,7 +222,7 @@ class LandingCore:
         self.phase = new
         self._phase_t0 = t
         self._centered_since = None
-        self._contact_since = None
+        self._contact_since = self._contact_c0 = None
         self._blind_since = None
         self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
@@ -411,7 +423,9 @@ class LandingCore:
         if vel is not None and (bn or be):
             vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s
-        if request is not Request.NONE and request is self._requested:
+        if request in STANDING:
+            pass
+        elif request is not Request.NONE and request is self._requested:
             request = Request.NONE  # ask once
         elif request is not Request.NONE:
             self._requested = request
@@ -547,20 +561,32 @@ class LandingCore:
         setpoint, never offboard, and ground_contact / maybe_landed stay inside PX4
         (src/modules/mavlink/streams/EXTENDED_SYS_STATE.hpp, src/modules/land_detector/
         MulticopterLandDetector.cpp); MAVSDK's telemetry has no thrust. Short of landed: the clearance
-        under contact_height_m and |vz| under contact_speed_m_s, both for contact_hold_s while
-        TOUCHDOWN commands the descent (touchdown_speed_m_s down, so a UAV in the air would move)."""
+        under contact_height_m and still for contact_hold_s while TOUCHDOWN commands the descent
+        (touchdown_speed_m_s down, so a UAV in the air would move). Still: by the camera while the
+        tag is fresh (its clearance within CONTACT_STILL_M of where the hold began: PX4 SITL's EKF,
+        standing, reads a sinking of 0.1-0.4 m/s), else by the EKF (|vz| under contact_speed_m_s)."""
         p = self.p
         c = self._clearance(uav)
         if uav.landed and (c is None or c < p.touchdown_height_m):
             return "PX4 reports it landed"
-        vz = uav.vel_ned_m_s[2]
-        if c is None or c >= p.contact_height_m or abs(vz) >= p.contact_speed_m_s:
-            self._contact_since = None
+        if c is None or c >= p.contact_height_m:
+            self._contact_since = self._contact_c0 = None
             return None
-        self._contact_since = t if self._contact_since is None else self._contact_since
+        if self._contact_since is None or self._contact_c0 is None:
+            self._contact_since, self._contact_c0 = t, c
+        camera = self._fresh(t)
+        moved = (
+            abs(c - self._contact_c0) > CONTACT_STILL_M
+            if camera
+            else abs(uav.vel_ned_m_s[2]) >= p.contact_speed_m_s
+        )
+        if moved:
+            self._contact_since, self._contact_c0 = t, c  # the hold begins again here
+            return None
         if t - self._contact_since < p.contact_hold_s:
             return None
-        return f"{max(c, 0.0):.2f} m above it, |vz| under {p.contact_speed_m_s} m/s for {p.contact_hold_s} s"
+        how = f"within {CONTACT_STILL_M} m by the tag" if camera else f"|vz| under {p.contact_speed_m_s} m/s"
+        return f"{max(c, 0.0):.2f} m above it, still ({how}) for {p.contact_hold_s} s"
 
     def _yaw_setpoint(self, t: float, uav: UavState, ugv: UgvReport | None, est: UgvEstimate | None) -> float:
         """The yaw to fly (rad, NED): the measured yaw at the first step (the land command), held; in
@@ -914,7 +940,9 @@ class LandingCore:
         down = (vn, ve, p.touchdown_speed_m_s)  # always pressing down: no pause in this phase
         why = self._contact(t, uav)
         if why is not None:
+            since = self._contact_since
             self._go(t, Phase.DONE, f"on the deck ({why}): pressing down till PX4 has landed, then disarm")
+            self._contact_since = since  # the same contact goes on
             return self._on_done(t, inputs, est)
         if self._elapsed(t) > p.done_timeout_s:
             self._go(t, Phase.DONE, f"no contact detected within {p.done_timeout_s:.0f} s: landing anyway")
@@ -940,30 +968,56 @@ class LandingCore:
         return deck[0] + dn, deck[1] + de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
-        """On the deck: the deck's velocity and a press down (press_speed_m_s) in OFFBOARD, which winds
-        PX4's thrust down to its land detector's low-thrust threshold (mc_pos_control then cuts it
-        itself, MulticopterPositionControl.cpp), and PX4's own disarm, which it refuses till its land
-        detector agrees. Forced only after force_disarm_after_s with the contact still certain and the
-        UAV level: PX4's detector cannot fire on a deck faster than LNDMC_XY_VEL_MAX."""
+        """On the deck, still in OFFBOARD: the deck's velocity and a press down (press_speed_m_s) that
+        winds PX4's thrust down to its land detector's low-thrust threshold (mc_pos_control then
+        cuts it itself, MulticopterPositionControl.cpp); once PX4 says landed, a disarm (PX4 would
+        do it itself after COM_DISARM_LAND). Forced only after force_disarm_after_s of unbroken
+        contact, still, level, moving with the deck's fresh report and with a fresh tag under the
+        UAV: PX4's detector cannot fire on a deck faster than LNDMC_XY_VEL_MAX. A fresh tag putting
+        it over contact_height_m: no press (touchdown_speed_m_s); over touchdown_height_m, TOUCHDOWN
+        again (a bounce); under the deck, a go-around (a slide off it). Falling faster than
+        FALLING_M_S: off the deck, TOUCHDOWN again (no press towards whatever is below)."""
         p, uav = self.p, inputs.uav
         if self._land_anyway:
             ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
             return (ff[0], ff[1], p.touchdown_speed_m_s), Request.LAND
-        c = self._clearance(uav)
-        if c is not None and c >= p.touchdown_height_m and not uav.landed:  # a bounce, a slide off it
+        c = self._clearance(uav) if self._fresh(t) else None
+        if c is not None and c >= p.touchdown_height_m:  # PX4's landed or not: the tag says in the air
             self._go(t, Phase.TOUCHDOWN, f"off the deck again ({c:.2f} m above it)")
             return self._on_touchdown(t, inputs, est)
-        deck = self._ugv_velocity_ne(t, inputs.ugv)
+        if c is not None and c < -p.contact_height_m:
+            return self._go_around(t, inputs, est, f"below the deck ({-c:.2f} m): slid off it")
+        if uav.vel_ned_m_s[2] > FALLING_M_S:
+            self._go(t, Phase.TOUCHDOWN, f"falling at {uav.vel_ned_m_s[2]:.1f} m/s: off the deck")
+            return self._on_touchdown(t, inputs, est)
+        lifted = c is not None and c > p.contact_height_m
+        if lifted:
+            self._contact_since = None  # the unbroken contact ends
+        elif self._contact_since is None:
+            self._contact_since = t
+        deck = self._ugv_velocity_ne(t, inputs.ugv)  # fresh, else None
         if deck is not None:
             ff = self._touchdown_feedforward(t, deck, est)
-        else:
-            ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
-        press = (ff[0], ff[1], p.press_speed_m_s)
-        certain = self._contact(t, uav) is not None and uav.tilt_deg <= FORCE_DISARM_TILT_MAX_DEG
-        waited = p.force_disarm_after_s is not None and self._elapsed(t) >= p.force_disarm_after_s
-        if certain and waited:
-            return press, Request.FORCE_DISARM
-        return press, Request.DISARM
+        else:  # riding the deck, its own velocity is the deck's
+            ff = uav.vel_ned_m_s[0], uav.vel_ned_m_s[1]
+        vel = (ff[0], ff[1], p.touchdown_speed_m_s if lifted else p.press_speed_m_s)
+        if not lifted and self._force_disarm_safe(t, uav, deck):
+            return vel, Request.FORCE_DISARM
+        return vel, (Request.DISARM if uav.landed and not lifted else Request.NONE)
+
+    def _force_disarm_safe(self, t: float, uav: UavState, deck: tuple[float, float] | None) -> bool:
+        p, tag = self.p, self._last_tag
+        if p.force_disarm_after_s is None or self._contact_since is None or deck is None or tag is None:
+            return False
+        rel = math.hypot(uav.vel_ned_m_s[0] - deck[0], uav.vel_ned_m_s[1] - deck[1])
+        return (
+            t - self._contact_since >= p.force_disarm_after_s
+            and abs(uav.vel_ned_m_s[2]) < p.contact_speed_m_s
+            and uav.tilt_deg <= FORCE_DISARM_TILT_MAX_DEG
+            and rel <= FORCE_DISARM_REL_SPEED_MAX_M_S
+            and t - tag.capture_time_s <= FORCE_DISARM_TAG_AGE_MAX_S
+            and math.hypot(tag.rel_ned_m[0], tag.rel_ned_m[1]) <= FORCE_DISARM_ERROR_MAX_M
+        )
 
     def _on_abort(self, t: float, inputs: LandingInputs, est):
         vz = self._vertical_to(inputs.uav, self.p.search_altitude_m, CLIMB_MAX_M_S)

@@ -5,10 +5,11 @@
 - Every step runs whatever the one before it did (a refused Hold does not skip the Land), and each
   one's outcome is reported, so that the run's result says what was sent and what PX4 answered.
 - Disarmed: nothing to do. On the deck (the landing's own contact evidence, its DONE phase):
-  disarm, which PX4 refuses unless its land detector says landed; refused, nothing more (PX4's own
-  Land goes on): never Hold on a deck. Nowhere else does the emergency disarm: PX4's land detector
-  alone can say landed in the air (its low-thrust, no-motion conditions can hold in a hover:
-  PX4's src/modules/land_detector/MulticopterLandDetector.cpp), and a disarm then stops the motors in flight.
+  disarm, which PX4 refuses unless its land detector says landed or maybe landed; refused, Land
+  (unless PX4 already lands): never Hold on a deck. Nowhere else does the emergency disarm: PX4's
+  land detector alone can say landed in the air (its low-thrust, no-motion conditions can hold in
+  a hover: PX4's src/modules/land_detector/MulticopterLandDetector.cpp), and a disarm then stops
+  the motors in flight.
 - Armed and not in the air (on the ground, or lifting off): Land; PX4 disarms it once landed.
 - Already landing or returning: left to PX4.
 - In the air: in OFFBOARD first a zero-velocity setpoint (MAVSDK streams it on, so the UAV hovers
