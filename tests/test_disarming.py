@@ -32,6 +32,11 @@ class Uav:
         self.sent.append(("disarm", self.clock.now()))
         if self.taken_over:
             raise TakenOver("uav: disarm not sent: taken over (POSCTL)")
+        try:
+            await asyncio.sleep(self.answer_s)
+        except asyncio.CancelledError:
+            self.finished.append("disarm cancelled")
+            raise
         raise CommandRefused("uav: disarm refused (DENIED): Disarming denied: not landed")
 
     async def force_disarm(self):
@@ -39,7 +44,7 @@ class Uav:
         try:
             await asyncio.sleep(self.answer_s)
         except asyncio.CancelledError:
-            self.finished.append("cancelled")
+            self.finished.append("force cancelled")
             raise
         self.finished.append("answered")
 
@@ -67,16 +72,27 @@ async def test_nothing_is_sent_once_the_request_lapses_and_the_one_in_flight_is_
     uav = Uav(clock, answer_s=5.0)  # the forced disarm unanswered for a while
     d = Disarming(uav, clock)
     await run(d, clock, [Request.FORCE_DISARM] * 3 + [Request.NONE] * 300)
-    assert uav.sent == [("force", 0.0)] and uav.finished == ["cancelled"]  # and never sent again
+    assert uav.sent == [("force", 0.0)] and uav.finished == ["force cancelled"]  # and never sent again
     await d.close()
 
 
-async def test_a_forced_disarm_after_a_plain_one_goes_at_once():
+async def test_a_change_of_request_cancels_the_command_in_flight_and_a_forced_one_goes_at_once():
     clock = Clock()
-    uav = Uav(clock, answer_s=0.0)
+    uav = Uav(clock, answer_s=5.0)  # neither answered for a while
     d = Disarming(uav, clock)
-    await run(d, clock, [Request.DISARM] * 10 + [Request.FORCE_DISARM])
-    assert [w for w, _ in uav.sent] == ["disarm", "force"]
+    await run(d, clock, [Request.DISARM] * 10 + [Request.FORCE_DISARM] * 10 + [Request.DISARM])
+    assert [w for w, _ in uav.sent] == ["disarm", "force"]  # the plain one's retry waits its second
+    assert uav.sent[1][1] == pytest.approx(0.1, abs=0.015)
+    assert uav.finished == ["disarm cancelled", "force cancelled"]
+    await d.close()
+
+
+async def test_a_lapse_and_a_new_request_do_not_ask_sooner_than_the_retry():
+    clock = Clock()
+    uav = Uav(clock)
+    d = Disarming(uav, clock)
+    await run(d, clock, ([Request.DISARM] * 5 + [Request.NONE] * 5) * 15)  # flickering for 1.5 s
+    assert [t for _, t in uav.sent] == pytest.approx([0.0, DISARM_RETRY_S])
     await d.close()
 
 

@@ -675,19 +675,20 @@ def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
 
 
 def _on_deck(
-    p, seconds: float, down=lambda t: -0.39, tilt_deg=0.0, landed=False, deck_vel=(2.0, 0.5, 0.0), vz=0.0
-):
+    p, seconds: float, down=lambda t: -0.39, tilt_deg=0.0, landed=False, deck_vel=(2.0, 0.5, 0.0),
+    vz=lambda t: 0.0, seen=lambda t: True,
+):  # fmt: skip
     """A core in TOUCHDOWN over a deck driving at ``deck_vel`` (its top at -0.39 m), the UAV riding
-    with it at down(t), a fresh tag under it every tick."""
+    with it at down(t), its EKF reading vz(t), a fresh tag under it every tick while seen(t)."""
     core = LandingCore(p)
     core.phase = Phase.TOUCHDOWN
     outs = []
     for k in range(round(seconds / 0.01) + 1):
         t = k * 0.01
         n, e, d = deck_vel[0] * t, deck_vel[1] * t, down(t)
-        tag = TagObservation(t, 16, (0.0, 0.0, -0.39 - d), (n, e, -0.39), 0.1, 400.0)
-        uav = UavState(t, (n, e, d), (*deck_vel[:2], vz), 0.0, landed, tilt_deg)
-        outs.append(core.step(LandingInputs(uav, UgvReport(t, (n, e, -0.39), deck_vel), (tag,)), t))
+        tags = (TagObservation(t, 16, (0.0, 0.0, -0.39 - d), (n, e, -0.39), 0.1, 400.0),) if seen(t) else ()
+        uav = UavState(t, (n, e, d), (*deck_vel[:2], vz(t)), 0.0, landed, tilt_deg)
+        outs.append(core.step(LandingInputs(uav, UgvReport(t, (n, e, -0.39), deck_vel), tags), t))
     outs_with_core = _Outputs(outs)
     outs_with_core.core = core
     return outs_with_core
@@ -700,10 +701,10 @@ class _Outputs(list):
 def test_with_the_tag_in_view_contact_is_stillness_by_the_camera_not_by_the_ekf():
     p = preset("default")
     # standing on the deck, the EKF reading a sinking (PX4 SITL's, standing: 0.1-0.4 m/s)
-    sinking = _on_deck(p, 1.0, vz=0.3)
+    sinking = _on_deck(p, 1.0, vz=lambda t: 0.3)
     assert sinking[-1].phase is Phase.DONE and "by the tag" in sinking.core.transitions[0].reason
     # still descending through the last centimetres at 0.1 m/s, the EKF reading it still
-    moving = _on_deck(p, 0.75, down=lambda t: -0.39 - 0.075 + 0.1 * t, vz=0.0)
+    moving = _on_deck(p, 0.75, down=lambda t: -0.39 - 0.075 + 0.1 * t)
     assert all(o.phase is Phase.TOUCHDOWN for o in moving)
 
 
@@ -734,15 +735,35 @@ def test_a_forced_disarm_only_after_unbroken_contact_level_with_the_deck_and_nev
     assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in outs if 2.05 <= o.t_s < 2.5)  # no press
 
 
-def test_off_the_deck_again_it_is_touchdown_again_and_below_it_a_go_around():
+def test_off_the_deck_again_it_is_touchdown_again_and_off_its_edge_an_abort_straight_up():
     p = preset("default")
     bounce = _on_deck(p, 1.0, down=lambda t: -0.39 - (0.2 if t > 0.5 else 0.0), landed=True)
     assert bounce[-1].phase is Phase.TOUCHDOWN and bounce[-1].request is Request.NONE  # PX4's landed or not
-    assert any("off the deck again" in o.transition.reason for o in bounce if o.transition is not None)
-    slid = _on_deck(p, 1.0, down=lambda t: -0.39 + (0.15 if t > 0.5 else 0.0))
-    off = next(tr for tr in slid.core.transitions if "slid off" in tr.reason)
-    assert (off.old, off.new) == (Phase.DONE, Phase.REACQUIRE)  # a go-around
-    assert not any(o.request in (Request.DISARM, Request.FORCE_DISARM) for o in slid)
+    assert bounce[-1].vel_ned_m_s[2] == p.touchdown_speed_m_s  # no press
+    assert any("off the deck again" in tr.reason for tr in bounce.core.transitions)
+
+    # over its edge: falling, the tag out of view, PX4 still saying landed
+    def falls(t):
+        return 1.2 if t > 0.5 else 0.6  # its EKF reading a sinking before it: no fall
+
+    slid = _on_deck(p, 1.0, down=lambda t: -0.39 + max(t - 0.5, 0.0) * 1.2, vz=falls, landed=True,
+                    seen=lambda t: t <= 0.5)  # fmt: skip
+    off = next(tr for tr in slid.core.transitions if "edge" in tr.reason)
+    assert (off.old, off.new) == (Phase.DONE, Phase.ABORT)
+    after = [o for o in slid if o.t_s >= off.t_s]
+    assert all(math.hypot(*o.vel_ned_m_s[:2]) < 1e-6 and o.vel_ned_m_s[2] < 0 for o in after)  # straight up
+    assert not any(o.request in (Request.DISARM, Request.FORCE_DISARM) for o in after)
+
+
+def test_the_press_only_at_the_deck_and_no_forced_disarm_on_a_stale_tag():
+    p = preset("default")
+    # in contact by the tag (0.06 m: under contact_height_m, over PRESS_CLEARANCE_M): no press
+    near = [o for o in _on_deck(p, 1.0, down=lambda t: -0.39 - 0.06) if o.phase is Phase.DONE]
+    assert near and all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in near)
+    # at the deck, the tag seen for the first second only: pressed, never forced
+    blind = _on_deck(p, p.force_disarm_after_s + 2.0, seen=lambda t: t < 1.0)
+    assert blind[-1].phase is Phase.DONE and blind[-1].vel_ned_m_s[2] == p.press_speed_m_s
+    assert not any(o.request is Request.FORCE_DISARM for o in blind)
 
 
 def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():

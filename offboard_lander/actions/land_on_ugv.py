@@ -122,17 +122,16 @@ class Disarming:
         self._next_s = -math.inf
 
     def tick(self, request: Request) -> None:
-        if request not in STANDING:
-            self._asked, self._next_s = Request.NONE, -math.inf
+        if request is not self._asked:  # a change: the one in flight was for another request
             if self._task is not None:
                 self._task.cancel()
-            self._reap()
-            return
-        self._reap()
-        if request is not self._asked:  # a new request (forced after plain): at once
-            self._asked, self._next_s = request, -math.inf
             if request is Request.FORCE_DISARM:
                 log.warning("on the deck long, level and with it, PX4 not sure it has landed: forced disarm")
+                self._next_s = -math.inf  # at once; else no sooner than DISARM_RETRY_S after the last
+            self._asked = request if request in STANDING else Request.NONE
+        self._reap()
+        if request not in STANDING:
+            return
         if self._task is None and self.clock.now() >= self._next_s:
             self._next_s = self.clock.now() + DISARM_RETRY_S
             forced = request is Request.FORCE_DISARM
@@ -151,8 +150,11 @@ class Disarming:
     async def close(self) -> None:
         if self._task is not None:
             self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, LanderError):
-                await self._task
+            with contextlib.suppress(asyncio.CancelledError):
+                try:
+                    await self._task
+                except LanderError as err:  # the landing ends anyway: said, not raised over its own end
+                    log.warning("on the deck: %s", err)
             self._task = None
 
 
@@ -180,7 +182,7 @@ async def land_on_ugv(
                         log.warning(
                             "%s: no live frame for %.1f s, on the deck: on without it", camera.name, silent_s
                         )
-                        return
+                        continue
                     if silent_s > cfg.camera_outage_s:
                         raise FrameSourceError(
                             f"{camera.name}: no live frame for {silent_s:.1f} s ({r.reason})"
@@ -206,9 +208,11 @@ async def land_on_ugv(
         out: LandingOutput | None = None
         while True:
             st = uav.state()
-            if core.phase in (Phase.TOUCHDOWN, Phase.DONE) and not st.armed:
-                log.info("on the deck and disarmed")
-                return
+            if not st.armed:
+                if core.phase is Phase.DONE:
+                    log.info("on the deck and disarmed")
+                    return
+                raise ActionError(f"the UAV disarmed during the landing ({core.phase})")
             stale.check(st)
             uav_st = _core_state(st)
             pose_ned_m = core.pose_ned_m(uav_st)  # a late state dead-reckoned to its stamp, as flown

@@ -58,13 +58,13 @@ CONE_CLIMB_MAX_M_S = 0.2  # out of the descent's cone, it climbs back into it no
 # not sent dashing after a marker suddenly far (a slide off the deck; on PX4 SITL's static ground,
 # the pad driving on after the touchdown)
 TOUCHDOWN_CORRECTION_MAX_M_S = 1.0
-# a forced disarm only standing level on the deck, moving with it, a fresh tag under the UAV
+# a forced disarm only standing level on the deck, moving with it, the tag under the UAV
 FORCE_DISARM_TILT_MAX_DEG = 10.0
 FORCE_DISARM_REL_SPEED_MAX_M_S = 0.3
 FORCE_DISARM_ERROR_MAX_M = 0.25
-FORCE_DISARM_TAG_AGE_MAX_S = 1.0
+PRESS_CLEARANCE_M = 0.03  # the tag puts the UAV this close to the deck: pressed down, at it
 CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
-FALLING_M_S = 0.5  # on the deck, a descent this fast is no contact (an EKF standing still reads < 0.3)
+FALLING_M_S = 1.0  # on the deck, a descent this fast is a fall (PX4 SITL's EKF, standing, reads up to 0.6)
 
 
 class Phase(enum.StrEnum):
@@ -567,7 +567,7 @@ class LandingCore:
         standing, reads a sinking of 0.1-0.4 m/s), else by the EKF (|vz| under contact_speed_m_s)."""
         p = self.p
         c = self._clearance(uav)
-        if uav.landed and (c is None or c < p.touchdown_height_m):
+        if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
             return "PX4 reports it landed"
         if c is None or c >= p.contact_height_m:
             self._contact_since = self._contact_c0 = None
@@ -968,42 +968,44 @@ class LandingCore:
         return deck[0] + dn, deck[1] + de
 
     def _on_done(self, t: float, inputs: LandingInputs, est):
-        """On the deck, still in OFFBOARD: the deck's velocity and a press down (press_speed_m_s) that
-        winds PX4's thrust down to its land detector's low-thrust threshold (mc_pos_control then
-        cuts it itself, MulticopterPositionControl.cpp); once PX4 says landed, a disarm (PX4 would
-        do it itself after COM_DISARM_LAND). Forced only after force_disarm_after_s of unbroken
-        contact, still, level, moving with the deck's fresh report and with a fresh tag under the
-        UAV: PX4's detector cannot fire on a deck faster than LNDMC_XY_VEL_MAX. A fresh tag putting
-        it over contact_height_m: no press (touchdown_speed_m_s); over touchdown_height_m, TOUCHDOWN
-        again (a bounce); under the deck, a go-around (a slide off it). Falling faster than
-        FALLING_M_S: off the deck, TOUCHDOWN again (no press towards whatever is below)."""
+        """On the deck, still in OFFBOARD: the deck's velocity, and a press down (press_speed_m_s)
+        once the tag puts the UAV at the deck (PRESS_CLEARANCE_M) or PX4 says landed, which winds
+        PX4's thrust down to its land detector's threshold (mc_pos_control then cuts it itself,
+        MulticopterPositionControl.cpp); once PX4 says landed, a disarm (PX4 would do it itself after
+        COM_DISARM_LAND). Forced only after force_disarm_after_s at the deck by a fresh tag without a
+        break, level, with the deck's fresh report and the tag under the UAV: PX4's detector cannot
+        fire on a deck faster than LNDMC_XY_VEL_MAX. A fresh tag over touchdown_height_m: TOUCHDOWN
+        again (a bounce). Under the deck by the tag, or falling faster than FALLING_M_S: ABORT,
+        straight up (a slide off its edge; no tracking while beside the UGV, below its deck)."""
         p, uav = self.p, inputs.uav
         if self._land_anyway:
             ff = est.vel_ne_m_s if est is not None else (0.0, 0.0)
             return (ff[0], ff[1], p.touchdown_speed_m_s), Request.LAND
-        c = self._clearance(uav) if self._fresh(t) else None
-        if c is not None and c >= p.touchdown_height_m:  # PX4's landed or not: the tag says in the air
-            self._go(t, Phase.TOUCHDOWN, f"off the deck again ({c:.2f} m above it)")
-            return self._on_touchdown(t, inputs, est)
-        if c is not None and c < -p.contact_height_m:
-            return self._go_around(t, inputs, est, f"below the deck ({-c:.2f} m): slid off it")
-        if uav.vel_ned_m_s[2] > FALLING_M_S:
-            self._go(t, Phase.TOUCHDOWN, f"falling at {uav.vel_ned_m_s[2]:.1f} m/s: off the deck")
-            return self._on_touchdown(t, inputs, est)
-        lifted = c is not None and c > p.contact_height_m
-        if lifted:
-            self._contact_since = None  # the unbroken contact ends
-        elif self._contact_since is None:
-            self._contact_since = t
+        fresh = self._fresh(t)
+        c = self._clearance(uav) if fresh else None
         deck = self._ugv_velocity_ne(t, inputs.ugv)  # fresh, else None
         if deck is not None:
             ff = self._touchdown_feedforward(t, deck, est)
         else:  # riding the deck, its own velocity is the deck's
             ff = uav.vel_ned_m_s[0], uav.vel_ned_m_s[1]
-        vel = (ff[0], ff[1], p.touchdown_speed_m_s if lifted else p.press_speed_m_s)
-        if not lifted and self._force_disarm_safe(t, uav, deck):
+        if c is not None and c >= p.touchdown_height_m:  # PX4's landed or not: the tag says in the air
+            self._go(t, Phase.TOUCHDOWN, f"off the deck again ({c:.2f} m above it)")
+            return (ff[0], ff[1], p.touchdown_speed_m_s), Request.NONE
+        falling = uav.vel_ned_m_s[2] > FALLING_M_S
+        if falling or (c is not None and c < -p.contact_height_m):
+            why = f"falling at {uav.vel_ned_m_s[2]:.1f} m/s" if falling else f"{-c:.2f} m under the deck"
+            self._go(t, Phase.ABORT, f"{why}: off the deck's edge")
+            return self._on_abort(t, inputs, est)
+        at_deck = c is not None and c <= PRESS_CLEARANCE_M
+        if not at_deck:  # the forced disarm's evidence is the camera's, without a break
+            self._contact_since = None
+        elif self._contact_since is None:
+            self._contact_since = t
+        pressing = at_deck or uav.landed or (c is None and not fresh)  # no tag: the contact stands
+        vel = (ff[0], ff[1], p.press_speed_m_s if pressing else p.touchdown_speed_m_s)
+        if at_deck and self._force_disarm_safe(t, uav, deck):
             return vel, Request.FORCE_DISARM
-        return vel, (Request.DISARM if uav.landed and not lifted else Request.NONE)
+        return vel, (Request.DISARM if uav.landed else Request.NONE)
 
     def _force_disarm_safe(self, t: float, uav: UavState, deck: tuple[float, float] | None) -> bool:
         p, tag = self.p, self._last_tag
@@ -1012,10 +1014,8 @@ class LandingCore:
         rel = math.hypot(uav.vel_ned_m_s[0] - deck[0], uav.vel_ned_m_s[1] - deck[1])
         return (
             t - self._contact_since >= p.force_disarm_after_s
-            and abs(uav.vel_ned_m_s[2]) < p.contact_speed_m_s
             and uav.tilt_deg <= FORCE_DISARM_TILT_MAX_DEG
             and rel <= FORCE_DISARM_REL_SPEED_MAX_M_S
-            and t - tag.capture_time_s <= FORCE_DISARM_TAG_AGE_MAX_S
             and math.hypot(tag.rel_ned_m[0], tag.rel_ned_m[1]) <= FORCE_DISARM_ERROR_MAX_M
         )
 
