@@ -209,8 +209,8 @@ async def land_on_ugv(
         while True:
             st = uav.state()
             if not st.armed:
-                if core.phase is Phase.DONE:
-                    log.info("on the deck and disarmed")
+                if core.phase in (Phase.TOUCHDOWN, Phase.DONE):  # within touchdown_height_m of the deck:
+                    log.info("on the deck and disarmed")  # PX4's own land detector and auto-disarm, or ours
                     return
                 raise ActionError(f"the UAV disarmed during the landing ({core.phase})")
             stale.check(st)
