@@ -185,8 +185,8 @@ class LandingParams(BaseModel):
     # on the deck (DONE): pressing down this fast in OFFBOARD winds PX4's thrust down to its land
     # detector's low-thrust threshold at once (on PX4 SITL a descent at 0.3 m/s onto the ground took
     # 10.4 s to "landed", at 0.6 m/s 1.3 s: scripts/px4_offboard_touchdown.py); PX4's disarm is asked
-    # for till it agrees; forced after this long in contact (None: never), where its detector cannot
-    # fire (a deck faster than LNDMC_XY_VEL_MAX)
+    # for once it says landed; forced after this long at the deck by the tag without a break (None:
+    # never), where its detector cannot fire (a deck faster than LNDMC_XY_VEL_MAX; core._on_done)
     press_speed_m_s: Pos = 1.0
     force_disarm_after_s: Pos | None = 4.0
     # a lost tag
