@@ -423,12 +423,8 @@ class LandingCore:
         if vel is not None and (bn or be):
             vel = (vel[0] + bn, vel[1] + be, vel[2])
         self._t_prev = t_s
-        if request in STANDING:
-            pass
-        elif request is not Request.NONE and request is self._requested:
-            request = Request.NONE  # ask once
-        elif request is not Request.NONE:
-            self._requested = request
+        if request is not Request.NONE and request not in STANDING:  # asked once
+            request, self._requested = (Request.NONE if request is self._requested else request), request
         self._watch_ugv(t_s, inputs.ugv)
         tr, self._pending = self._pending, None
         note, self._notes = "; ".join(self._notes) or None, []
