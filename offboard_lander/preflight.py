@@ -19,6 +19,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from .landing.core import TOUCHDOWN_CORRECTION_MAX_M_S
 from .mission.schema import Mission
 
 # (name, PX4's type: True for INT32); read before arming
@@ -76,13 +77,14 @@ class Needs:
         gotos = [a.speed_m_s for a in actions if a.action == "goto"]
         lands = any(a.action == "land_on_ugv" for a in actions)
         drives = [a.speed_m_s for a in m.ugv.actions]
-        xy = (
-            max([p.search_speed_m_s, p.max_horizontal_speed_m_s * math.sqrt(2), *gotos])
-            if lands
-            else max(gotos, default=0.0)
-        )
-        descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
         deck = max([m.ugv.max_speed_m_s, *drives]) if lands else None
+        # the landing's horizontal setpoint: the search's, the PID's (norm-clamped) or the deck's with
+        # the touchdown's correction, plus the EKF velocity bias it corrects (landing/core.py)
+        landing_xy = max(
+            p.search_speed_m_s, p.max_horizontal_speed_m_s, (deck or 0.0) + TOUCHDOWN_CORRECTION_MAX_M_S
+        )
+        xy = max([landing_xy + p.velocity_bias_max_m_s, *gotos]) if lands else max(gotos, default=0.0)
+        descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
         offboard = any(a.action in ("goto", "velocity", "land_on_ugv") for a in actions)
         return cls(xy, descent, deck, p.press_speed_m_s if lands else 0.0, p.setpoint_loss_s, offboard)
 

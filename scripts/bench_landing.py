@@ -35,6 +35,9 @@ from sim_autopilot.world_file import WorldConfig, parse_world
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "land.yaml"
+CAR_MISSION = ROOT / "missions" / "land_car.yaml"
+CAR_FILE = yaml.safe_load((ROOT / "sim_autopilot" / "worlds" / "car.yaml").read_text())
+CAR_WORLD = {k: v for k, v in CAR_FILE.items() if k not in ("version", "seed")}  # the row gives the seed
 SIH_WORLD = ROOT / "sim_autopilot" / "worlds" / "sih_quadx.yaml"
 FAST = {"shape": {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}}
 
@@ -51,6 +54,23 @@ def _straight(speed: float, **ugv) -> dict:
     }
     return {**row, "uav": _land_detector_for(speed)} if speed >= 1.5 else row
 
+
+def _car(speed: float, **segment) -> dict:
+    """sim_autopilot/worlds/car.yaml (PX4 set as `fly --set-params` sets it for missions/land_car.yaml)
+    with the car at ``speed``, straight or on the ``segment`` given."""
+    segments = [{"type": "constant", "speed_m_s": speed, "duration_s": 3600, **segment}]
+    return {
+        **CAR_WORLD,
+        "ugv": {**CAR_WORLD["ugv"], "motion": {**CAR_WORLD["ugv"]["motion"], "segments": segments}},
+    }
+
+
+# a car's rows fly missions/land_car.yaml (take off from the roof, chase it, land)
+CAR_ROWS: dict[str, dict] = {
+    "car: 5 m/s north": _car(5.0),
+    "car: 10 m/s north": _car(10.0),
+    "car: 5 m/s, 30 m radius turn": _car(5.0, type="turn", rate_deg_s=round(math.degrees(5.0 / 30.0), 2)),
+}
 
 ROWS: dict[str, dict] = {
     **{f"paper: {v:.1f} m/s north": _straight(v) for v in (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)},
@@ -108,6 +128,7 @@ ROWS: dict[str, dict] = {
             "estimator_error": yaml.safe_load(SIH_WORLD.read_text())["uav"]["estimator_error"],
         },
     },
+    **CAR_ROWS,
 }
 
 
@@ -116,8 +137,7 @@ def world_for(row: str, seed: int) -> WorldConfig:
 
 
 def one_trial(row: str, preset: str, seed: int) -> dict:
-    mission = load_mission(MISSION)
-    mission = mission.with_preset(preset)
+    mission = load_mission(CAR_MISSION if row in CAR_ROWS else MISSION).with_preset(preset)
     try:
         report = run_trial(world_for(row, seed), mission)
     except Exception as err:  # a crash is a failed landing in the table, not a lost benchmark
@@ -197,7 +217,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--first-seed", type=int, default=101, help="held out: the gains were chosen on seeds 1-4")
-    p.add_argument("--rows", choices=["paper", "beyond", "all"], default="all")
+    p.add_argument("--rows", choices=["paper", "beyond", "car", "all"], default="all")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_landing.json")
     args = p.parse_args()

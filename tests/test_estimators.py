@@ -257,3 +257,69 @@ def test_velocity_bias_holds_through_a_reset_and_a_position_step_moves_it_little
     for k in range(302, 340):
         pos[0] += 0.01
         assert bias.update(k * 0.01, tuple(pos), (1.3, 0.0)) == pytest.approx(held, abs=0.02)
+
+
+def _car_turn(t: float, speed: float = 5.0, radius_m: float = 30.0):
+    """A car at ``speed`` on a circle of ``radius_m``: position, velocity, acceleration (north, east)."""
+    w = speed / radius_m
+    pos = (radius_m * math.sin(w * t), radius_m * (1 - math.cos(w * t)))
+    vel = (speed * math.cos(w * t), speed * math.sin(w * t))
+    return pos, vel, (-speed * w * math.sin(w * t), speed * w * math.cos(w * t))
+
+
+def test_the_ugvs_acceleration_drives_the_trackers_prediction_through_a_car_turn():
+    """5 m/s on a 30 m radius (0.83 m/s^2): the constant-velocity filter alone lags the turn by
+    0.4-0.6 m/s; given the acceleration, 0.3 s late and with noise as the reports' slope has it, it
+    does not. Measured after 5 s, at the 30 Hz fixes of a tag 7 m below."""
+
+    def worst_lag(driven: bool) -> float:
+        rng = np.random.default_rng(4)
+        kf, worst = KalmanTracker(0.25, 0.033), 0.0
+        for k in range(30 * 20):
+            t = k / 30
+            (n, e), vel, _ = _car_turn(t)
+            if driven and k % 3 == 0:  # at 10 Hz, the acceleration 0.3 s ago
+                _, _, (an, ae) = _car_turn(t - 0.3)
+                kf.set_accel(t, an + rng.normal(0, 0.1), ae + rng.normal(0, 0.1))
+            kf.update(t, n + rng.normal(0, 0.03), e + rng.normal(0, 0.03))
+            if t > 5.0:
+                est = kf.estimate(t)
+                worst = max(worst, math.hypot(est.vel_ne_m_s[0] - vel[0], est.vel_ne_m_s[1] - vel[1]))
+        return worst
+
+    assert worst_lag(driven=False) > 0.35
+    assert worst_lag(driven=True) < 0.15
+
+
+def test_the_input_acceleration_is_replayed_with_a_late_fix_as_it_was_given():
+    """A fix arriving after an acceleration given later than its capture is fused in time order,
+    the input switched at its own time: the same state as every measurement in order."""
+    fixes = [(k / 30, *_car_turn(k / 30)[0]) for k in range(40)]
+    inputs = [(k / 10, *_car_turn(k / 10)[2]) for k in range(14)]
+    in_order = sorted([("fix", *f) for f in fixes] + [("acc", *a) for a in inputs], key=lambda m: m[1])
+    late = [m for m in in_order if m != ("fix", *fixes[30])]
+    late.insert(late.index(("acc", *inputs[11])) + 1, ("fix", *fixes[30]))  # after a newer input
+    states = []
+    for stream in (in_order, late):
+        kf = KalmanTracker(0.25, 0.03)
+        for kind, t, a, b in stream:
+            kf.update(t, a, b) if kind == "fix" else kf.set_accel(t, a, b)
+        e = kf.estimate(1.4)
+        states.append((*e.pos_ne_m, *e.vel_ne_m_s, e.vel_sigma_m_s))
+    assert states[1] == pytest.approx(states[0], abs=1e-9)
+    assert KalmanTracker().set_accel(0.0, 1.0, 0.0) is None  # no track yet: nothing to drive
+
+
+def test_a_car_turning_at_a_steady_speed_is_no_manoeuvre_and_its_acceleration_is_the_turns():
+    det = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
+    rng = np.random.default_rng(2)
+    for k in range(100):  # 10 s at 10 Hz of GPS velocity with 5 cm/s of noise
+        t = k * 0.1
+        _, (vn, ve), _ = _car_turn(t)
+        assert not det.update(t, vn + rng.normal(0, 0.05), ve + rng.normal(0, 0.05)), t
+    _, _, (an, ae) = _car_turn(9.9 - 0.3)  # the window's middle
+    assert math.hypot(det.accel_ne_m_s2[0] - an, det.accel_ne_m_s2[1] - ae) < 0.2
+    braking = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
+    active = [braking.update(k * 0.1, 10.0 - 3.0 * max(k * 0.1 - 1.0, 0.0), 0.0) for k in range(30)]
+    assert any(active[12:20])  # a car braking from 10 m/s at 3 m/s^2 from t = 1 s is one
+    assert ManoeuvreDetector(0.4, 0.6).accel_ne_m_s2 is None

@@ -52,9 +52,10 @@ def test_the_default_mission_is_the_shipped_one_whatever_lies_in_the_folder(tmp_
 
 def test_an_unknown_name_is_refused_by_name_with_the_shipped_ones_listed(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    for args, listed in ((["trial", "--mission", "lnad"], "drive_and_land, land, takeoff_land"),
+    shipped = "drive_and_land, land, land_car, takeoff_land"
+    for args, listed in ((["trial", "--mission", "lnad"], shipped),
                          (["trial", "--world", "ugv_9_9"], "ugv_0_4"),
-                         (["command", "replace", "lnad"], "drive_and_land, land, takeoff_land")):  # fmt: skip
+                         (["command", "replace", "lnad"], shipped)):  # fmt: skip
         result = CliRunner().invoke(main, args)
         assert result.exit_code == 2, result.output
         assert f"'{args[-1]}': no such file, nor a shipped" in result.output and listed in result.output

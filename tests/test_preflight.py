@@ -74,7 +74,7 @@ def test_a_speed_cap_under_the_deck_blocks_one_under_the_mission_only_warns():
     assert f.blocking and f.recommended >= needs.max_xy_speed_m_s
     capped = {**slow, "MPC_XY_VEL_MAX": 6.0}  # under the landing's 8 m/s search speed, above the deck
     (f,) = [f for f in assess(capped, needs) if f.name == "MPC_XY_VEL_MAX"]
-    assert not f.blocking and f.recommended == 8.0
+    assert not f.blocking and f.recommended == 9.0  # 8 m/s, and 0.6 of EKF velocity bias corrected
 
 
 def test_dangerous_failsafe_actions_and_detector_settings_are_named_with_their_fix():

@@ -560,7 +560,7 @@ def test_replace_applies_the_new_emergency_and_deck_and_refuses_a_new_marker_by_
         # a UGV drive the flight's preflight never saw: PX4's parameters were checked for no moving deck
         driven = mission(TAKEOFF, {"action": "land_on_ugv", "expected_s": 60})
         driven = driven.model_copy(update={"ugv": driven.ugv.model_copy(update={"max_speed_m_s": 2.0})})
-        refused = r"replace refused: .*\(a deck at 2 m/s \(checked: none\); a horizontal speed of 8 m/s"
+        refused = r"replace refused: .*\(a deck at 2 m/s \(checked: none\); a horizontal speed of 8.6 m/s"
         with pytest.raises(LanderError, match=refused):
             manager.command("replace", driven)
         deeper = new.model_copy(update={"ugv": new.ugv.model_copy(update={"deck_height_m": 0.8})})

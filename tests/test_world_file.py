@@ -57,7 +57,7 @@ def test_idealised_puts_every_idealisation_back():
 
 
 @pytest.mark.parametrize(
-    "name", ["default", "sih_quadx", "ugv_0_0", "ugv_0_2", "ugv_0_4", "ugv_0_6", "ugv_0_8", "ugv_1_0"]
+    "name", ["default", "car", "sih_quadx", "ugv_0_0", "ugv_0_2", "ugv_0_4", "ugv_0_6", "ugv_0_8", "ugv_1_0"]
 )
 def test_bundled_worlds_load_and_run(name):
     cfg = load_world(bundled_world(name))

@@ -447,13 +447,15 @@ class LandingCore:
 
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
         """The UGV's own velocity report: into the tracker as a measurement (its errors are
-        correlated in time: at a low rate, as independent samples), and to the manoeuvre detector."""
+        correlated in time: at a low rate, as independent samples), and to the manoeuvre detector,
+        whose acceleration drives the tracker's prediction once it is ugv_accel_input_min_m_s2."""
         p = self.p
         if not isinstance(self.estimator, KalmanTracker):
             return
         v = self._ugv_velocity_ne(t_s, ugv)
         if v is None:  # a stale report is not news
             self._manoeuvre.reset()
+            self.estimator.set_accel(t_s, 0.0, 0.0)
             return
         if p.fuse_ugv_velocity and ugv.t_s >= self._fused_t + p.ugv_velocity_period_s:
             self._fused_t = ugv.t_s
@@ -461,6 +463,9 @@ class LandingCore:
         self._manoeuvre.update(ugv.t_s, v[0], v[1])
         if self._manoeuvre.active:
             self._manoeuvre_t = t_s
+        a, least = self._manoeuvre.accel_ne_m_s2, p.ugv_accel_input_min_m_s2
+        drives = a is not None and least is not None and math.hypot(*a) >= least
+        self.estimator.set_accel(t_s, *(a if drives else (0.0, 0.0)))
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None,
                feedforward_ne_m_s: tuple[float, float] | None = None):  # fmt: skip

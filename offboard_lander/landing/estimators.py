@@ -4,11 +4,13 @@
   samples kept as six running sums; converged when successive estimates differ by less than a
   threshold (0.05 m/s).
 - ``KalmanTracker``: the default, a constant-velocity Kalman filter per axis with white
-  acceleration noise, so it follows a UGV that accelerates or turns; it uses each frame's capture
-  time (latency), predicts to any instant, and gives the velocity's standard deviation, so the
-  phase gate is a confidence, not a difference of two noisy numbers. It fuses fixes that arrive
-  out of sequence (captured before a velocity already fused) by re-running a short history, gates
-  each fix on its innovation, and restarts the track when the fixes keep failing the gate.
+  acceleration noise, so it follows a UGV that accelerates or turns, driven by the acceleration
+  of the UGV's own velocity reports (a car in a turn: the filter alone lags it); it uses each
+  frame's capture time (latency), predicts to any instant, and gives the velocity's standard
+  deviation, so the phase gate is a confidence, not a difference of two noisy numbers. It fuses
+  fixes that arrive out of sequence (captured before a velocity already fused) by re-running a
+  short history, gates each fix on its innovation, and restarts the track when the fixes keep
+  failing the gate.
 Both are pure: ``update(t, north, east)``, ``estimate(t)``, ``shift(north, east)`` (a frame jump).
 
 ``FrameJumpDetector`` finds those frame jumps in the UAV's own states (position against velocity),
@@ -113,7 +115,7 @@ class FixResult(enum.StrEnum):
 # chi-square, 2 degrees of freedom, 99.9 %: a correct fix fails the gate once in a thousand
 GATE_NIS_2DOF_999 = 13.82
 MAX_HISTORY = 256  # measurements kept whatever their times (the time horizon keeps far fewer)
-_POS, _VEL = 0, 1
+_POS, _VEL, _ACC = 0, 1, 2
 
 
 class KalmanTracker:
@@ -121,7 +123,10 @@ class KalmanTracker:
 
     State per axis: (position, velocity); process noise: white acceleration of ``accel_sigma``;
     measurement noise: ``meas_sigma_m`` (or per update), the same on both axes, so both axes share
-    one covariance (p00, p01, p11): plain floats, no arrays, cheap at 100 Hz.
+    one covariance (p00, p01, p11): plain floats, no arrays, cheap at 100 Hz. A known input: the
+    UGV's acceleration (``set_accel``, from its own velocity reports) drives the prediction from
+    the time it is given; a constant-velocity filter alone lags an acceleration by about half a
+    second (its velocity 0.4-0.6 m/s behind a car turning at 5 m/s on a 30 m radius).
 
     Out of sequence: every measurement (position fix or velocity) is kept for ``history_s`` with
     the state just before it. One older than the latest is inserted in time order: the state
@@ -158,6 +163,7 @@ class KalmanTracker:
     def reset(self) -> None:
         self.t: float | None = None
         self.pn = self.vn = self.pe = self.ve = 0.0
+        self.an = self.ae = 0.0  # the input acceleration
         self.p00 = self.p01 = self.p11 = 0.0
         self.n = 0
         self._times: list[float] = []  # the history, in time order ...
@@ -172,21 +178,35 @@ class KalmanTracker:
     def _state(self) -> tuple | None:
         if self.t is None:
             return None
-        return self.t, self.pn, self.vn, self.pe, self.ve, self.p00, self.p01, self.p11, self.n
+        return (
+            self.t,
+            self.pn,
+            self.vn,
+            self.pe,
+            self.ve,
+            self.p00,
+            self.p01,
+            self.p11,
+            self.n,
+            self.an,
+            self.ae,
+        )
 
     def _restore(self, s: tuple | None) -> None:
         if s is None:
             self.t = None
             self.n = 0
             return
-        self.t, self.pn, self.vn, self.pe, self.ve, self.p00, self.p01, self.p11, self.n = s
+        self.t, self.pn, self.vn, self.pe, self.ve, self.p00, self.p01, self.p11, self.n, self.an, self.ae = s
 
     def _predict(self, t_s: float) -> None:
         dt = t_s - self.t
         if dt > 0.0:
             q, dt2 = self.q, dt * dt
-            self.pn += self.vn * dt
-            self.pe += self.ve * dt
+            self.pn += self.vn * dt + 0.5 * self.an * dt2
+            self.pe += self.ve * dt + 0.5 * self.ae * dt2
+            self.vn += self.an * dt
+            self.ve += self.ae * dt
             self.p00 += 2.0 * dt * self.p01 + dt2 * self.p11 + q * dt2 * dt2 / 4.0
             self.p01 += dt * self.p11 + q * dt2 * dt / 2.0
             self.p11 += q * dt2
@@ -202,6 +222,9 @@ class KalmanTracker:
             self.n = 1
             return
         self._predict(t)
+        if kind == _ACC:  # the input from now on
+            self.an, self.ae = a, b
+            return
         p00, p01, p11 = self.p00, self.p01, self.p11
         if kind == _POS:
             s = p00 + r
@@ -226,7 +249,10 @@ class KalmanTracker:
     def _innovation(self, t: float, north_m: float, east_m: float) -> tuple[float, float]:
         """The fix's squared innovation against the state predicted to ``t``, and that state's p00."""
         dt = t - self.t
-        pn, pe = self.pn + self.vn * dt, self.pe + self.ve * dt
+        pn, pe = (
+            self.pn + self.vn * dt + 0.5 * self.an * dt * dt,
+            self.pe + self.ve * dt + 0.5 * self.ae * dt * dt,
+        )
         p00 = self.p00 + 2.0 * dt * self.p01 + dt * dt * self.p11 + self.q * dt**4 / 4.0
         return (north_m - pn) ** 2 + (east_m - pe) ** 2, p00
 
@@ -256,8 +282,8 @@ class KalmanTracker:
         if self._times and t < self._times[-1] - self.history_s:
             return FixResult.DROPPED
         before = self._before[i] if i < len(self._before) else self._state()
-        if before is None and (kind == _VEL or self._times):
-            return FixResult.DROPPED  # no track to fold it into (a velocity; a fix older than the track)
+        if before is None and (kind != _POS or self._times):
+            return FixResult.DROPPED  # no track to fold it into (a velocity, an input; a fix older than it)
         if before is not None and t < before[0]:
             return FixResult.DROPPED  # older than the oldest state kept
         latest = self._state()
@@ -293,7 +319,11 @@ class KalmanTracker:
             return FixResult.REJECTED
         fixes = sorted(self._rejected)
         dt = max(fixes[0][0] - self.t, 0.0)  # the velocity predicted to the first of them, kept
-        start = (self.vn, self.ve, self.p11 + self.q * dt * dt + self.reinit_vel_var)
+        start = (
+            self.vn + self.an * dt,
+            self.ve + self.ae * dt,
+            self.p11 + self.q * dt * dt + self.reinit_vel_var,
+        )
         self.reset()
         self._start_vel = start
         for f in fixes:
@@ -317,6 +347,11 @@ class KalmanTracker:
         """Fold in the UGV's own reported velocity (its telemetry) as a velocity measurement."""
         self._fuse((t_s, _VEL, vn, ve, sigma_m_s**2))
 
+    def set_accel(self, t_s: float, an_m_s2: float, ae_m_s2: float) -> None:
+        """The UGV's acceleration (north, east) from ``t_s`` on: the prediction's input (0, 0: none)."""
+        if (an_m_s2, ae_m_s2) != (self.an, self.ae):
+            self._fuse((t_s, _ACC, an_m_s2, ae_m_s2, 0.0))
+
     def shift(self, north_m: float, east_m: float) -> None:
         """The local frame moved by (north, east): the state, the history and its states move with it."""
         if self.t is None:
@@ -338,31 +373,40 @@ class KalmanTracker:
         p11 = self.p11 + self.q * dt * dt
         sigma = math.sqrt(p11)
         converged = self.n >= self.min_samples and sigma < self.converge_m_s
-        pos = (self.pn + self.vn * dt, self.pe + self.ve * dt)
-        return UgvEstimate(t_s, pos, (self.vn, self.ve), sigma, self.n, converged)
+        h = 0.5 * dt * dt
+        pos = (self.pn + self.vn * dt + self.an * h, self.pe + self.ve * dt + self.ae * h)
+        vel = (self.vn + self.an * dt, self.ve + self.ae * dt)
+        return UgvEstimate(t_s, pos, vel, sigma, self.n, converged)
 
 
 class ManoeuvreDetector:
-    """Whether the UGV is manoeuvring: the least-squares slope of its own velocity reports over the
-    last ``window_s`` (its acceleration) above ``accel_m_s2`` for ``PERSIST_S`` (a
-    brake, a start; a 1 m/s turn of 10 m radius, at 0.1 m/s^2, is not one). A slope, not a
-    difference: the reports' noise (GPS velocity: a few cm/s per report) averages out over the
-    window, and their slow bias cancels. Fed the reports in time order; a gap longer than the
-    window between two starts over."""
+    """The UGV's acceleration from its own velocity reports, and whether it is manoeuvring.
+
+    The acceleration (``accel_ne_m_s2``) is the least-squares slope of the reports over the last
+    ``window_s``: a slope, not a difference, so the reports' noise (GPS velocity: a few cm/s per
+    report) averages out over the window, and their slow bias cancels. The UGV manoeuvres (a brake,
+    a start) while the slope along its course is above ``accel_m_s2`` for ``PERSIST_S``: its speed
+    changes, which a prediction cannot know the end of. A turn at a steady speed is not one (a 1 m/s
+    turn of 10 m radius, 0.1 m/s^2; a car at 5 m/s on 30 m, 0.83 m/s^2 across its course): the
+    tracker's input acceleration predicts it. Slower than ``COURSE_MIN_M_S`` the course is noise and
+    the whole slope counts. Fed the reports in time order; a gap longer than the window starts over."""
 
     PERSIST_S = 0.1  # over the threshold this long (at 10 Hz: two reports; at 100 Hz: ten)
     MIN_REPORTS = 3  # in the window (a 5 Hz GPS gives three or four)
+    COURSE_MIN_M_S = 0.5
 
     def __init__(self, accel_m_s2: float, window_s: float):
         self.accel_m_s2 = accel_m_s2
         self.window_s = window_s
         self.active = False
+        self.accel_ne_m_s2: tuple[float, float] | None = None  # None: too few reports in the window
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
         self._over_since: float | None = None  # over the threshold since
 
     def reset(self) -> None:
         self._reports.clear()
         self.active = False
+        self.accel_ne_m_s2 = None
         self._over_since = None
 
     def update(self, t_s: float, vn: float, ve: float) -> bool:
@@ -374,24 +418,32 @@ class ManoeuvreDetector:
         r.append((t_s, vn, ve))
         while t_s - r[0][0] > self.window_s:
             r.popleft()
-        slope = self._slope() if len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s else None
-        if slope is None or slope <= self.accel_m_s2:
+        enough = len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s
+        self.accel_ne_m_s2 = self._slope() if enough else None
+        along = self._along(vn, ve)
+        if along is None or along <= self.accel_m_s2:
             self._over_since = None
         elif self._over_since is None:
             self._over_since = t_s
         self.active = self._over_since is not None and t_s - self._over_since >= self.PERSIST_S - 1e-9
         return self.active
 
-    def _slope(self) -> float:
+    def _along(self, vn: float, ve: float) -> float | None:
+        """The slope's size along the course (its whole size, slower than COURSE_MIN_M_S)."""
+        if self.accel_ne_m_s2 is None:
+            return None
+        an, ae = self.accel_ne_m_s2
+        speed = math.hypot(vn, ve)
+        return abs(an * vn + ae * ve) / speed if speed >= self.COURSE_MIN_M_S else math.hypot(an, ae)
+
+    def _slope(self) -> tuple[float, float]:
         r = self._reports
         n = len(r)
         tm = sum(t for t, _, _ in r) / n
         var = sum((t - tm) ** 2 for t, _, _ in r)
         if var <= 0:
-            return 0.0
-        sn = sum((t - tm) * v for t, v, _ in r) / var
-        se = sum((t - tm) * v for t, _, v in r) / var
-        return math.hypot(sn, se)
+            return 0.0, 0.0
+        return sum((t - tm) * v for t, v, _ in r) / var, sum((t - tm) * v for t, _, v in r) / var
 
 
 class VelocityBias:
