@@ -80,9 +80,8 @@ class Needs:
         deck = max([m.ugv.max_speed_m_s, *drives]) if lands else None
         # the landing's horizontal setpoint: the search's, the PID's (norm-clamped) or the deck's with
         # the touchdown's correction, plus the EKF velocity bias it corrects (landing/core.py)
-        landing_xy = max(
-            p.search_speed_m_s, p.max_horizontal_speed_m_s, (deck or 0.0) + TOUCHDOWN_CORRECTION_MAX_M_S
-        )
+        correction = max(TOUCHDOWN_CORRECTION_MAX_M_S, p.blind_velocity_mismatch_m_s)  # TOUCHDOWN's, DONE's
+        landing_xy = max(p.search_speed_m_s, p.max_horizontal_speed_m_s, (deck or 0.0) + correction)
         xy = max([landing_xy + p.velocity_bias_max_m_s, *gotos]) if lands else max(gotos, default=0.0)
         descent = max(p.descent_speed_m_s, p.final_descent_speed_m_s, p.touchdown_speed_m_s) if lands else 0.0
         offboard = any(a.action in ("goto", "velocity", "land_on_ugv") for a in actions)

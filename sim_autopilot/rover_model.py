@@ -34,10 +34,13 @@ class Px4Rover:
         estimator_error: EstimatorError,
         script: ScriptRunner | None,
         ready_after_s: float = 3.7,
+        vel_noise: tuple[float, np.random.Generator]
+        | None = None,  # white noise on each velocity: sigma, rng
     ):
         self.body = body
         self.params = params
         self.estimator_error = estimator_error
+        self.vel_noise = vel_noise
         self.script = script
         self.ready_after_s = ready_after_s
         self.outbox: deque[StatusText] = deque(maxlen=64)
@@ -135,6 +138,9 @@ class Px4Rover:
         en, ee, ed, evn, eve, _ = self.estimator_error.error.tolist()  # its GPS altitude off too
         on, oe, od = self.origin_ned_m.tolist()
         vn, ve, _ = b.vel_ned_m_s
+        if self.vel_noise is not None and self.vel_noise[0] > 0:
+            wn, we = self.vel_noise[1].normal(0.0, self.vel_noise[0], 2)
+            vn, ve = vn + wn, ve + we
         return EstimatedState(
             pos_ned_m=np.array(
                 (

@@ -62,7 +62,7 @@ class World:
         self.control_divider = config.physics_hz // CONTROL_HZ
         self.control_dt = 1.0 / CONTROL_HZ
         self.home = GeoPoint(config.home.lat_deg, config.home.lon_deg, config.home.alt_amsl_m)
-        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(7)]
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(8)]
 
         u = config.ugv
         shape = UgvShape(
@@ -84,7 +84,10 @@ class World:
             correlation_time_s=u.gps.correlation_time_s,
         )
         ugv_params = Params(overrides={"MAV_SYS_ID": 2, "MAV_TYPE": 10, **u.params})
-        self.ugv = Px4Rover(self.ugv_body, ugv_params, EstimatorError(gps, rngs[0]), script)
+        vel_noise = (u.gps.vel_noise_sigma_m_s, rngs[7])
+        self.ugv = Px4Rover(
+            self.ugv_body, ugv_params, EstimatorError(gps, rngs[0]), script, vel_noise=vel_noise
+        )
 
         self.external_uav = external_uav
         if external_uav is not None:

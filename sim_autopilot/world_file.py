@@ -178,12 +178,14 @@ class Motion(_Strict):
 
 class GpsNoise(_Finite):
     """The UGV's reported position: a slow bias (Gauss-Markov), realistically about 1 m across and
-    1.5 m in altitude (a GPS's vertical error is about 1.5 times its horizontal one)."""
+    1.5 m in altitude (a GPS's vertical error is about 1.5 times its horizontal one); its velocity:
+    a slow bias and white noise on every report (a GPS's Doppler speed, about 5 cm/s)."""
 
     sigma_m: NonNegFloat = 1.0
     alt_sigma_m: NonNegFloat = 1.5
     correlation_time_s: PositiveFloat = 60.0
     vel_sigma_m_s: NonNegFloat = 0.05
+    vel_noise_sigma_m_s: NonNegFloat = 0.05
 
 
 class NestedMarker(_Strict):
@@ -367,10 +369,11 @@ class WorldConfig(_Strict):
 
 # the world's idealisations, each switched back on: merged into a world file (deep), a world as the
 # simulator's first versions had it (a pinhole perfectly aligned and calibrated, true capture
-# times, true attitude and UGV altitude, a flat ground); for tests that need a world that exact
+# times, true attitude, UGV altitude and smooth UGV velocity, a flat ground); for tests that need
+# a world that exact
 IDEALISED: dict = {
     "uav": {"attitude_error": {"enabled": False}},
-    "ugv": {"gps": {"alt_sigma_m": 0.0}},
+    "ugv": {"gps": {"alt_sigma_m": 0.0, "vel_noise_sigma_m_s": 0.0}},
     "camera": {
         "distortion": [0.0] * 5,
         "misalignment_sigma_deg": 0.0,

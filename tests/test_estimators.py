@@ -267,20 +267,22 @@ def _car_turn(t: float, speed: float = 5.0, radius_m: float = 30.0):
     return pos, vel, (-speed * w * math.sin(w * t), speed * w * math.cos(w * t))
 
 
-def test_the_ugvs_acceleration_drives_the_trackers_prediction_through_a_car_turn():
+def test_the_ugvs_turn_drives_the_trackers_prediction_as_the_core_feeds_it():
     """5 m/s on a 30 m radius (0.83 m/s^2): the constant-velocity filter alone lags the turn by
-    0.4-0.6 m/s; given the acceleration, 0.3 s late and with noise as the reports' slope has it, it
-    does not. Measured after 5 s, at the 30 Hz fixes of a tag 7 m below."""
+    0.4-0.6 m/s. Driven by the turn the detector finds in 10 Hz GPS velocity reports (5 cm/s of
+    noise), stamped at the window's mean time as the core stamps it, it does not. Measured after
+    5 s, at the 30 Hz fixes of a tag 7 m below."""
 
     def worst_lag(driven: bool) -> float:
         rng = np.random.default_rng(4)
-        kf, worst = KalmanTracker(0.25, 0.033), 0.0
+        kf, det, worst = KalmanTracker(0.25, 0.033), ManoeuvreDetector(0.4, 0.6, 3.0), 0.0
         for k in range(30 * 20):
             t = k / 30
             (n, e), vel, _ = _car_turn(t)
-            if driven and k % 3 == 0:  # at 10 Hz, the acceleration 0.3 s ago
-                _, _, (an, ae) = _car_turn(t - 0.3)
-                kf.set_accel(t, an + rng.normal(0, 0.1), ae + rng.normal(0, 0.1))
+            if driven and k % 3 == 0:
+                assert not det.update(t, vel[0] + rng.normal(0, 0.05), vel[1] + rng.normal(0, 0.05))
+                if det.accel_t_s is not None:
+                    kf.set_accel(det.accel_t_s, *det.turn_accel_ne_m_s2)
             kf.update(t, n + rng.normal(0, 0.03), e + rng.normal(0, 0.03))
             if t > 5.0:
                 est = kf.estimate(t)
@@ -307,19 +309,54 @@ def test_the_input_acceleration_is_replayed_with_a_late_fix_as_it_was_given():
         e = kf.estimate(1.4)
         states.append((*e.pos_ne_m, *e.vel_ne_m_s, e.vel_sigma_m_s))
     assert states[1] == pytest.approx(states[0], abs=1e-9)
-    assert KalmanTracker().set_accel(0.0, 1.0, 0.0) is None  # no track yet: nothing to drive
+    undriven = KalmanTracker(0.25, 0.03)
+    undriven.set_accel(0.0, 1.0, 0.0)  # no track yet: dropped, and the track started next is not driven
+    for k in range(10):
+        undriven.update(0.1 + k / 30, 0.0, 0.0)
+    assert undriven.estimate(3.0).vel_ne_m_s == pytest.approx((0.0, 0.0), abs=1e-9)
 
 
-def test_a_car_turning_at_a_steady_speed_is_no_manoeuvre_and_its_acceleration_is_the_turns():
-    det = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
+def test_a_restarted_track_keeps_its_input():
+    kf = KalmanTracker(0.25, 0.03, gate_reinit_fixes=3)
+    for k in range(60):
+        kf.update(k / 30, *_car_turn(k / 30)[0])
+    kf.set_accel(2.0, 0.5, -0.2)
+    for k in range(3):  # the marker 2 m on: the track restarts there
+        t = 2.0 + (k + 1) / 30
+        n, e = _car_turn(t)[0]
+        assert kf.update(t, n + 2.0, e) is (FixResult.REINIT if k == 2 else FixResult.REJECTED)
+    assert (kf.an, kf.ae) == (0.5, -0.2)
+
+
+def test_a_steady_turn_is_no_manoeuvre_and_its_acceleration_is_the_turns_a_change_of_speed_is_one():
+    det = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6, max_accel_m_s2=3.0)
+    assert det.accel_t_s is None and det.turn_accel_ne_m_s2 == (0.0, 0.0)
     rng = np.random.default_rng(2)
     for k in range(100):  # 10 s at 10 Hz of GPS velocity with 5 cm/s of noise
         t = k * 0.1
         _, (vn, ve), _ = _car_turn(t)
         assert not det.update(t, vn + rng.normal(0, 0.05), ve + rng.normal(0, 0.05)), t
-    _, _, (an, ae) = _car_turn(9.9 - 0.3)  # the window's middle
-    assert math.hypot(det.accel_ne_m_s2[0] - an, det.accel_ne_m_s2[1] - ae) < 0.2
-    braking = ManoeuvreDetector(accel_m_s2=0.4, window_s=0.6)
-    active = [braking.update(k * 0.1, 10.0 - 3.0 * max(k * 0.1 - 1.0, 0.0), 0.0) for k in range(30)]
-    assert any(active[12:20])  # a car braking from 10 m/s at 3 m/s^2 from t = 1 s is one
-    assert ManoeuvreDetector(0.4, 0.6).accel_ne_m_s2 is None
+    assert det.accel_t_s == pytest.approx(9.6)  # the window's mean report time
+    _, _, (an, ae) = _car_turn(det.accel_t_s)
+    assert math.hypot(det.turn_accel_ne_m_s2[0] - an, det.turn_accel_ne_m_s2[1] - ae) < 0.2
+
+    def run(vel, det):
+        return [(k * 0.1, det.update(k * 0.1, *vel(k * 0.1))) for k in range(40)]
+
+    braking = run(lambda t: (10.0 - 3.0 * min(max(t - 1.0, 0.0), 3.0), 0.0), ManoeuvreDetector(0.4, 0.6, 3.5))
+    assert any(a for t, a in braking if 1.2 < t < 1.6)  # a car braking from 10 m/s at 3 m/s^2 is one
+    turning_brake = ManoeuvreDetector(0.4, 0.6, 3.0)
+    w = 5.0 / 30.0  # braking at 1 m/s^2 from 5 m/s through the turn of 30 m radius
+
+    def slowing_turn(t):
+        v = 5.0 - max(t - 1.0, 0.0)
+        return v * math.cos(w * t), v * math.sin(w * t)
+
+    assert any(a for t, a in run(slowing_turn, turning_brake) if 1.2 < t < 1.8)
+    glitch = ManoeuvreDetector(0.4, 0.6, 3.0)  # 5 m/s north, one report 4 m/s east: no turn, a manoeuvre
+    seen = []
+    for k in range(30):
+        t = k * 0.1
+        active = glitch.update(t, 5.0, 4.0 if k == 20 else 0.0)
+        seen.append((t, active, math.hypot(*glitch.turn_accel_ne_m_s2)))
+    assert all(turn == 0.0 for _, _, turn in seen) and any(a for t, a, _ in seen if 2.0 < t < 2.3)

@@ -461,6 +461,25 @@ def test_a_ugv_turning_at_1_m_s_on_a_10_m_radius_is_never_rejected():
     assert loop.core.estimator.stats["rejected"] == 0 and loop.core.estimator.stats["reinit"] == 0
 
 
+def test_a_car_turning_at_5_m_s_on_a_30_m_radius_is_landed_on_with_its_turn_as_the_trackers_input():
+    """0.83 m/s^2 across its course: no manoeuvre, so the track is held to the UGV's reports; the
+    constant-velocity filter alone lags the turn till the track is dropped as not the deck's."""
+    car = {"search_speed_m_s": 14.0, "max_horizontal_speed_m_s": 14.0}  # missions/land_car.yaml
+    loop = Loop(preset("default", **car), turning(5.0, 30.0), seed=1)
+    _landing(loop)
+    undriven = Loop(preset("default", ugv_accel_input_min_m_s2=None, **car), turning(5.0, 30.0), seed=1)
+    out = undriven.run(150, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+    assert out.phase is Phase.ABORT and "not its deck" in undriven.core.transitions[-1].reason
+
+
+def test_a_stale_ugv_report_stops_driving_the_tracker():
+    loop = Loop(preset("default"), turning(2.0, 5.0), seed=1, ugv_silent=lambda t: t > 8.0)  # 0.8 m/s^2
+    loop.run(8.0)
+    assert math.hypot(loop.core.estimator.an, loop.core.estimator.ae) > 0.5
+    loop.run(1.0)  # the last report 1 s old: stale
+    assert (loop.core.estimator.an, loop.core.estimator.ae) == (0.0, 0.0)
+
+
 def _stalls(seed: int, t0_s: float, t1_s: float) -> list[tuple[float, float]]:
     """Stalls of the UAV's state stream of 0.1-0.2 s, 0.2-0.6 s apart, from t0_s to t1_s."""
     rng = np.random.default_rng(seed)

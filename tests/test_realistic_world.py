@@ -145,6 +145,21 @@ def test_the_ugvs_gps_altitude_is_off_as_a_gpss_is_and_exact_when_ideal():
     assert exact.ugv.est.pos_ned_m[2] + exact.ugv.origin_ned_m[2] == 0.0
 
 
+def test_the_ugvs_reported_velocity_carries_white_noise_on_each_report_and_none_when_ideal():
+    gps = {"sigma_m": 0.0, "alt_sigma_m": 0.0, "vel_sigma_m_s": 0.0}
+    w = World(parse_world({"seed": 3, "ugv": {"gps": gps, "motion": None}}))  # standing still
+    reports = []
+    for _ in range(400):
+        w.run_for(0.01)
+        reports.append(w.ugv.est.vel_ned_m_s[:2].copy())
+    v = np.array(reports)
+    assert 0.04 <= v.std() <= 0.06  # 5 cm/s per axis ...
+    assert abs(np.corrcoef(v[:-1, 0], v[1:, 0])[0, 1]) < 0.2  # ... drawn afresh on each report
+    still = World(parse_world({"ugv": {"gps": {**gps, "vel_noise_sigma_m_s": 0.0}, "motion": None}}))
+    still.run_for(1.0)
+    assert not still.ugv.est.vel_ned_m_s.any()
+
+
 async def _frames(w: World, n: int, configured_latency_s: float):
     """``n`` frames of the in-process camera, the world stepped on the virtual clock."""
     camera = InProcessCamera(w, configured_latency_s)

@@ -196,7 +196,9 @@ class LandingCore:
         self._err_rate = (0.0, 0.0)
         self._requested = Request.NONE
         self._fused_t = -math.inf
-        self._manoeuvre = ManoeuvreDetector(params.ugv_manoeuvre_accel_m_s2, params.ugv_manoeuvre_window_s)
+        self._manoeuvre = ManoeuvreDetector(
+            params.ugv_manoeuvre_accel_m_s2, params.ugv_manoeuvre_window_s, params.ugv_accel_input_max_m_s2
+        )
         self._contradicted_t = -math.inf  # when the UGV's reports last contradicted the estimate
         self._manoeuvre_t = -math.inf  # when the UGV was last seen manoeuvring
         self._pending: Transition | None = None
@@ -448,7 +450,8 @@ class LandingCore:
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
         """The UGV's own velocity report: into the tracker as a measurement (its errors are
         correlated in time: at a low rate, as independent samples), and to the manoeuvre detector,
-        whose acceleration drives the tracker's prediction once it is ugv_accel_input_min_m_s2."""
+        whose turn (its acceleration across the course) drives the tracker's prediction once it is
+        ugv_accel_input_min_m_s2 (up to ugv_accel_input_max_m_s2: over it, a manoeuvre)."""
         p = self.p
         if not isinstance(self.estimator, KalmanTracker):
             return
@@ -463,9 +466,11 @@ class LandingCore:
         self._manoeuvre.update(ugv.t_s, v[0], v[1])
         if self._manoeuvre.active:
             self._manoeuvre_t = t_s
-        a, least = self._manoeuvre.accel_ne_m_s2, p.ugv_accel_input_min_m_s2
-        drives = a is not None and least is not None and math.hypot(*a) >= least
-        self.estimator.set_accel(t_s, *(a if drives else (0.0, 0.0)))
+        m, least = self._manoeuvre, p.ugv_accel_input_min_m_s2
+        turning = m.accel_t_s is not None and least is not None and math.hypot(*m.turn_accel_ne_m_s2) >= least
+        # the turn's acceleration from the time it is the slope at (the window's mean report time)
+        at = m.accel_t_s if m.accel_t_s is not None else t_s
+        self.estimator.set_accel(at, *(m.turn_accel_ne_m_s2 if turning else (0.0, 0.0)))
 
     def _track(self, t: float, uav: UavState, est: UgvEstimate | None,
                feedforward_ne_m_s: tuple[float, float] | None = None):  # fmt: skip
@@ -513,6 +518,12 @@ class LandingCore:
         """The UGV's report is older than ugv_stale_s (its t_s: when it was received, on the clock of
         the UAV's state; actions/land_on_ugv.py ugv_report)."""
         return ugv is not None and t - ugv.t_s > self.p.ugv_stale_s
+
+    def _estimate_at_report(self, ugv: UgvReport, est: UgvEstimate) -> tuple[float, float]:
+        """The estimate's velocity at the UGV report's own stamp, to hold against the report: in a
+        turn, a report a period old is that much of the turn behind the estimate at now."""
+        at = self.estimator.estimate(ugv.t_s) if isinstance(self.estimator, KalmanTracker) else None
+        return (at or est).vel_ne_m_s
 
     def _ugv_velocity_ne(self, t: float, ugv: UgvReport | None) -> tuple[float, float] | None:
         """The UGV's own reported horizontal velocity, while its report is fresh; else None."""
@@ -805,7 +816,7 @@ class LandingCore:
         if not kalman or said is None or est is None or not est.converged or self._manoeuvre.active:
             self._mismatch_since = None
             return True
-        v = est.vel_ne_m_s
+        v = self._estimate_at_report(ugv, est)
         if math.hypot(v[0] - said[0], v[1] - said[1]) <= self.p.track_velocity_mismatch_m_s:
             self._mismatch_since = None
             return True
@@ -858,7 +869,8 @@ class LandingCore:
         why = None
         if self._manoeuvre.active:
             why = "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
-        off = math.hypot(est.vel_ne_m_s[0] - v[0], est.vel_ne_m_s[1] - v[1])
+        at = self._estimate_at_report(ugv, est)
+        off = math.hypot(at[0] - v[0], at[1] - v[1])
         if why is None and off > self.p.blind_velocity_mismatch_m_s:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
         if why is not None:

@@ -128,7 +128,7 @@ class KalmanTracker:
     the time it is given; a constant-velocity filter alone lags an acceleration by about half a
     second (its velocity 0.4-0.6 m/s behind a car turning at 5 m/s on a 30 m radius).
 
-    Out of sequence: every measurement (position fix or velocity) is kept for ``history_s`` with
+    Out of sequence: every measurement (position fix, velocity or input) is kept for ``history_s`` with
     the state just before it. One older than the latest is inserted in time order: the state
     before it is restored and it and every later measurement are applied again (the exact filter
     on the time-ordered sequence). One older than the history, or than the track, is dropped.
@@ -170,7 +170,8 @@ class KalmanTracker:
         self._meas: list[tuple] = []  # ... (t, kind, a, b, variance) ...
         self._before: list[tuple | None] = []  # ... and the state before each (None: no track yet)
         self._rejected: list[tuple] = []  # the fixes rejected in a row
-        self._start_vel: tuple[float, float, float] | None = None  # a restarted track's (vn, ve, p11)
+        self._start_vel: tuple[float, float, float] | None = None  # a restarted track's (vn, ve, p11) ...
+        self._start_accel: tuple[float, float] = (0.0, 0.0)  # ... and its input
         self._off_gate = 0  # the fixes in a row that passed the gate only on its floor
         self._may_start = True  # the fix being fused may start a track
 
@@ -218,6 +219,7 @@ class KalmanTracker:
         if self.t is None:
             vn, ve, p11 = self._start_vel or (0.0, 0.0, 4.0)  # a new track's velocity unknown: +-2 m/s
             self.t, self.pn, self.vn, self.pe, self.ve = t, a, vn, b, ve
+            self.an, self.ae = self._start_accel
             self.p00, self.p01, self.p11 = r, 0.0, p11
             self.n = 1
             return
@@ -324,8 +326,9 @@ class KalmanTracker:
             self.ve + self.ae * dt,
             self.p11 + self.q * dt * dt + self.reinit_vel_var,
         )
+        accel = self.an, self.ae
         self.reset()
-        self._start_vel = start
+        self._start_vel, self._start_accel = start, accel
         for f in fixes:
             self._fuse(f)
         return FixResult.REINIT
@@ -382,31 +385,39 @@ class KalmanTracker:
 class ManoeuvreDetector:
     """The UGV's acceleration from its own velocity reports, and whether it is manoeuvring.
 
-    The acceleration (``accel_ne_m_s2``) is the least-squares slope of the reports over the last
-    ``window_s``: a slope, not a difference, so the reports' noise (GPS velocity: a few cm/s per
-    report) averages out over the window, and their slow bias cancels. The UGV manoeuvres (a brake,
-    a start) while the slope along its course is above ``accel_m_s2`` for ``PERSIST_S``: its speed
-    changes, which a prediction cannot know the end of. A turn at a steady speed is not one (a 1 m/s
-    turn of 10 m radius, 0.1 m/s^2; a car at 5 m/s on 30 m, 0.83 m/s^2 across its course): the
-    tracker's input acceleration predicts it. Slower than ``COURSE_MIN_M_S`` the course is noise and
-    the whole slope counts. Fed the reports in time order; a gap longer than the window starts over."""
+    The acceleration is the least-squares slope of the reports over the last ``window_s``: a slope,
+    not a difference, so the reports' noise (GPS velocity: a few cm/s per report) averages out over
+    the window, and their slow bias cancels. It is the acceleration at the window's mean report time
+    (``accel_t_s``), split on the window's mean course into the part along it (a change of speed)
+    and the part across it (a turn, ``turn_accel_ne_m_s2``). The UGV manoeuvres (a brake, a start)
+    while the part along its course is above ``accel_m_s2`` for ``PERSIST_S``: a prediction cannot
+    know where a change of speed ends. A turn at a steady speed is no manoeuvre (a 1 m/s turn of
+    10 m radius, 0.1 m/s^2; a car at 5 m/s on 30 m, 0.83 m/s^2): the tracker's input acceleration
+    predicts it. A slope over ``max_accel_m_s2``, in any direction, or reports that are no straight
+    line in time (``FIT_RMS_MAX_M_S``: a glitch, a jump), are a manoeuvre and no turn. Slower than
+    ``COURSE_MIN_M_S`` the course is noise: the whole slope counts as a change of speed. Fed the
+    reports in time order; a gap longer than the window starts over."""
 
     PERSIST_S = 0.1  # over the threshold this long (at 10 Hz: two reports; at 100 Hz: ten)
     MIN_REPORTS = 3  # in the window (a 5 Hz GPS gives three or four)
     COURSE_MIN_M_S = 0.5
+    FIT_RMS_MAX_M_S = 0.2  # the reports further than this (rms) off their line: a glitch, no slope
 
-    def __init__(self, accel_m_s2: float, window_s: float):
+    def __init__(self, accel_m_s2: float, window_s: float, max_accel_m_s2: float = math.inf):
         self.accel_m_s2 = accel_m_s2
         self.window_s = window_s
+        self.max_accel_m_s2 = max_accel_m_s2
         self.active = False
-        self.accel_ne_m_s2: tuple[float, float] | None = None  # None: too few reports in the window
+        self.accel_t_s: float | None = None  # the window's mean report time (None: too few reports)
+        self.turn_accel_ne_m_s2: tuple[float, float] = (0.0, 0.0)  # the slope across the course
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
         self._over_since: float | None = None  # over the threshold since
 
     def reset(self) -> None:
         self._reports.clear()
         self.active = False
-        self.accel_ne_m_s2 = None
+        self.accel_t_s = None
+        self.turn_accel_ne_m_s2 = (0.0, 0.0)
         self._over_since = None
 
     def update(self, t_s: float, vn: float, ve: float) -> bool:
@@ -418,9 +429,10 @@ class ManoeuvreDetector:
         r.append((t_s, vn, ve))
         while t_s - r[0][0] > self.window_s:
             r.popleft()
-        enough = len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s
-        self.accel_ne_m_s2 = self._slope() if enough else None
-        along = self._along(vn, ve)
+        along = None
+        self.accel_t_s, self.turn_accel_ne_m_s2 = None, (0.0, 0.0)
+        if len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s:
+            self.accel_t_s, along, self.turn_accel_ne_m_s2 = self._split()
         if along is None or along <= self.accel_m_s2:
             self._over_since = None
         elif self._over_since is None:
@@ -428,22 +440,26 @@ class ManoeuvreDetector:
         self.active = self._over_since is not None and t_s - self._over_since >= self.PERSIST_S - 1e-9
         return self.active
 
-    def _along(self, vn: float, ve: float) -> float | None:
-        """The slope's size along the course (its whole size, slower than COURSE_MIN_M_S)."""
-        if self.accel_ne_m_s2 is None:
-            return None
-        an, ae = self.accel_ne_m_s2
-        speed = math.hypot(vn, ve)
-        return abs(an * vn + ae * ve) / speed if speed >= self.COURSE_MIN_M_S else math.hypot(an, ae)
-
-    def _slope(self) -> tuple[float, float]:
+    def _split(self) -> tuple[float, float, tuple[float, float]]:
+        """The window's mean time, the slope's size along the mean course, and its part across it."""
         r = self._reports
         n = len(r)
         tm = sum(t for t, _, _ in r) / n
         var = sum((t - tm) ** 2 for t, _, _ in r)
         if var <= 0:
-            return 0.0, 0.0
-        return sum((t - tm) * v for t, v, _ in r) / var, sum((t - tm) * v for t, _, v in r) / var
+            return tm, 0.0, (0.0, 0.0)
+        an = sum((t - tm) * v for t, v, _ in r) / var
+        ae = sum((t - tm) * v for t, _, v in r) / var
+        vn, ve = sum(v for _, v, _ in r) / n, sum(v for _, _, v in r) / n
+        misfit = sum((a - vn - an * (t - tm)) ** 2 + (b - ve - ae * (t - tm)) ** 2 for t, a, b in r) / n
+        if misfit > self.FIT_RMS_MAX_M_S**2:
+            return tm, math.inf, (0.0, 0.0)  # not a straight line in time: a glitch, a jump
+        speed, size = math.hypot(vn, ve), math.hypot(an, ae)
+        if size > self.max_accel_m_s2 or speed < self.COURSE_MIN_M_S:
+            return tm, size, (0.0, 0.0)
+        un, ue = vn / speed, ve / speed
+        along = an * un + ae * ue
+        return tm, abs(along), (an - along * un, ae - along * ue)
 
 
 class VelocityBias:

@@ -121,10 +121,13 @@ class LandingParams(BaseModel):
     # wrong (vision alone lags a brake by a second): go around; in TOUCHDOWN, fly its velocity
     ugv_manoeuvre_accel_m_s2: Pos = 0.4
     ugv_manoeuvre_window_s: Pos = 0.6  # (the slope over it: 5 cm/s noise at 10 Hz gives 0.12 m/s^2)
-    # the slope of the UGV's reported velocity drives the tracker's prediction once it is this large
-    # (a car turning at 5 m/s on a 30 m radius: 0.83 m/s^2, which a constant-velocity filter lags by
-    # 0.4-0.6 m/s); under it, noise (None: never)
+    # the slope of the UGV's reported velocity across its course (a turn) drives the tracker's
+    # prediction once it is this large (a car turning at 5 m/s on a 30 m radius: 0.83 m/s^2, which a
+    # constant-velocity filter lags by 0.4-0.6 m/s); under it, noise (None: never) ...
     ugv_accel_input_min_m_s2: NonNeg | None = 0.3
+    # ... and a slope over this, in any direction, is no turn but a manoeuvre (a glitch in the reports,
+    # or more than the prediction is trusted with: a car at 10 m/s on a 33 m radius)
+    ugv_accel_input_max_m_s2: Pos = 3.0
     # FOLLOW and DESCEND: feedforward + PID on the horizontal error
     # chosen by lockstep sweeps on seeds 1-4 (0, 0.4, 1 m/s): kp 0.9 -> 2.5 took the worst touchdown
     # error from 0.16 to 0.06 m; the benchmark measures it on held-out seeds. ki 0.5 -> 1.5: SIH's

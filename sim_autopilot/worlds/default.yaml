@@ -29,7 +29,7 @@ ugv:
     loop: false
     segments:               # constant, turn, accelerate, stop, waypoints
       - {type: constant, speed_m_s: 0.4, duration_s: 3600}
-  gps: {sigma_m: 1.0, alt_sigma_m: 1.5, correlation_time_s: 60.0, vel_sigma_m_s: 0.05}
+  gps: {sigma_m: 1.0, alt_sigma_m: 1.5, correlation_time_s: 60.0, vel_sigma_m_s: 0.05, vel_noise_sigma_m_s: 0.05}
   marker: {dictionary: DICT_4X4_50, id: 16, size_m: 0.4, border_m: 0.1, offset_forward_m: 0.0, offset_right_m: 0.0, nested: {id: 3, size_m: 0.06}}
 camera:                     # the UAV's downward camera (each imperfection can be set to ideal)
   width_px: 640
