@@ -118,7 +118,8 @@ async def test_ugv_is_a_rover_driven_by_offboard_velocity_setpoints(tmp_path):
         assert abs(end.vy - 0.6) < 0.1
         await asyncio.sleep(2.0)  # the stream stops: failsafe, the rover stops
         stopped = await c.wait("LOCAL_POSITION_NED", since=time.monotonic())
-        assert math.hypot(stopped.vx, stopped.vy) < 0.05
+        # its report carries GPS velocity noise (a 5 cm/s bias and 5 cm/s white per axis); driving: 0.6
+        assert math.hypot(stopped.vx, stopped.vy) < 0.25
 
 
 @pytest.mark.slots(4)  # the flood keeps a core busy
