@@ -360,3 +360,28 @@ def test_a_steady_turn_is_no_manoeuvre_and_its_acceleration_is_the_turns_a_chang
         active = glitch.update(t, 5.0, 4.0 if k == 20 else 0.0)
         seen.append((t, active, math.hypot(*glitch.turn_accel_ne_m_s2)))
     assert all(turn == 0.0 for _, _, turn in seen) and any(a for t, a, _ in seen if 2.0 < t < 2.3)
+
+
+def test_a_swerve_is_a_manoeuvre_a_steady_fast_turn_is_not():
+    """A lane change at a steady 10 m/s (3.5 m across in 3 s, at most 2.4 m/s^2 across: the turn
+    changing at up to 5 m/s^3) is one: the input, half a window late, would be wrong. 10 m/s on a
+    33 m radius (3 m/s^2, its direction turning at 0.9 m/s^3) is not. Reports at 100 Hz, 5 cm/s
+    of noise."""
+    rng = np.random.default_rng(5)
+
+    def flags(vel):
+        det = ManoeuvreDetector(0.4, 0.6, 3.5)
+        return [(k * 0.01, det.update(k * 0.01, *(np.array(vel(k * 0.01)) + rng.normal(0, 0.05, 2))))
+                for k in range(800)]  # fmt: skip
+
+    w = 10.0 / 33.0
+    steady = flags(lambda t: (10.0 * math.cos(w * t), 10.0 * math.sin(w * t)))
+    assert not any(a for t, a in steady if t > 1.0)
+
+    def lane_change(t):  # the course a raised-cosine pulse from 3 to 6 s, at a steady 10 m/s
+        u = min(max((t - 3.0) / 3.0, 0.0), 1.0)
+        course = 0.233 / 2 * (1 - math.cos(2 * math.pi * u))  # rad: 3.5 m across
+        return 10.0 * math.cos(course), 10.0 * math.sin(course)
+
+    swerve = flags(lane_change)
+    assert not any(a for t, a in swerve if t < 2.8) and any(a for t, a in swerve if 3.0 < t < 6.5)

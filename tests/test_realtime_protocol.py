@@ -88,7 +88,9 @@ async def test_arming_refused_when_not_armable(tmp_path):
 
 async def test_ugv_is_a_rover_driven_by_offboard_velocity_setpoints(tmp_path):
     world = tmp_path / "driven.yaml"
-    world.write_text("ugv: {motion: null, gps: {sigma_m: 0.0, vel_sigma_m_s: 0.0}}\n")
+    world.write_text(
+        "ugv: {motion: null, gps: {sigma_m: 0.0, vel_sigma_m_s: 0.0, vel_noise_sigma_m_s: 0.0}}\n"
+    )
     async with SimProcess(free_udp_port(), free_udp_port(), world=world) as sim, MavClient(sim.ugv_port) as c:
         hb = await c.wait("HEARTBEAT")
         assert hb.type == mavlink.MAV_TYPE_GROUND_ROVER and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
@@ -118,8 +120,7 @@ async def test_ugv_is_a_rover_driven_by_offboard_velocity_setpoints(tmp_path):
         assert abs(end.vy - 0.6) < 0.1
         await asyncio.sleep(2.0)  # the stream stops: failsafe, the rover stops
         stopped = await c.wait("LOCAL_POSITION_NED", since=time.monotonic())
-        # its report carries GPS velocity noise (a 5 cm/s bias and 5 cm/s white per axis); driving: 0.6
-        assert math.hypot(stopped.vx, stopped.vy) < 0.25
+        assert math.hypot(stopped.vx, stopped.vy) < 0.05
 
 
 @pytest.mark.slots(4)  # the flood keeps a core busy

@@ -116,6 +116,7 @@ class FixResult(enum.StrEnum):
 GATE_NIS_2DOF_999 = 13.82
 MAX_HISTORY = 256  # measurements kept whatever their times (the time horizon keeps far fewer)
 _POS, _VEL, _ACC = 0, 1, 2
+ACCEL_STEP_M_S2 = 0.02  # a change of the input acceleration smaller than this is not applied
 
 
 class KalmanTracker:
@@ -351,8 +352,12 @@ class KalmanTracker:
         self._fuse((t_s, _VEL, vn, ve, sigma_m_s**2))
 
     def set_accel(self, t_s: float, an_m_s2: float, ae_m_s2: float) -> None:
-        """The UGV's acceleration (north, east) from ``t_s`` on: the prediction's input (0, 0: none)."""
-        if (an_m_s2, ae_m_s2) != (self.an, self.ae):
+        """The UGV's acceleration (north, east) from ``t_s`` on: the prediction's input (0, 0: none).
+        A change under ACCEL_STEP_M_S2 is not worth the history's re-run (over 0.3 s, 6 mm/s);
+        a switch to or from none always is."""
+        step = math.hypot(an_m_s2 - self.an, ae_m_s2 - self.ae)
+        switch = (an_m_s2, ae_m_s2) == (0.0, 0.0) or (self.an, self.ae) == (0.0, 0.0)
+        if step >= ACCEL_STEP_M_S2 or (switch and step > 0.0):
             self._fuse((t_s, _ACC, an_m_s2, ae_m_s2, 0.0))
 
     def shift(self, north_m: float, east_m: float) -> None:
@@ -394,7 +399,9 @@ class ManoeuvreDetector:
     know where a change of speed ends. A turn at a steady speed is no manoeuvre (a 1 m/s turn of
     10 m radius, 0.1 m/s^2; a car at 5 m/s on 30 m, 0.83 m/s^2): the tracker's input acceleration
     predicts it. A slope over ``max_accel_m_s2``, in any direction, or reports that are no straight
-    line in time (``FIT_RMS_MAX_M_S``: a glitch, a jump), are a manoeuvre and no turn. Slower than
+    line in time (``FIT_RMS_MAX_M_S``: a glitch, a jump), are a manoeuvre and no turn; a turn that
+    changes faster than ``JERK_MAX_M_S3`` (a swerve, a lane change: the input, a window's half
+    late, would be wrong) is a manoeuvre while still fed. Slower than
     ``COURSE_MIN_M_S`` the course is noise: the whole slope counts as a change of speed. Fed the
     reports in time order; a gap longer than the window starts over."""
 
@@ -402,6 +409,10 @@ class ManoeuvreDetector:
     MIN_REPORTS = 3  # in the window (a 5 Hz GPS gives three or four)
     COURSE_MIN_M_S = 0.5
     FIT_RMS_MAX_M_S = 0.2  # the reports further than this (rms) off their line: a glitch, no slope
+    # the turn's change over JERK_BASE_S (a steady 5 m/s turn of 30 m: 0.14 m/s^3; 10 m/s of 33 m:
+    # 0.9; the slope's noise, 5 cm/s per report at 100 Hz, about 0.2 over that baseline)
+    JERK_MAX_M_S3 = 2.0
+    JERK_BASE_S = 0.3
 
     def __init__(self, accel_m_s2: float, window_s: float, max_accel_m_s2: float = math.inf):
         self.accel_m_s2 = accel_m_s2
@@ -412,9 +423,11 @@ class ManoeuvreDetector:
         self.turn_accel_ne_m_s2: tuple[float, float] = (0.0, 0.0)  # the slope across the course
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
         self._over_since: float | None = None  # over the threshold since
+        self._turns: deque[tuple[float, float, float]] = deque()  # accel_t_s, the turn (north, east)
 
     def reset(self) -> None:
         self._reports.clear()
+        self._turns.clear()
         self.active = False
         self.accel_t_s = None
         self.turn_accel_ne_m_s2 = (0.0, 0.0)
@@ -433,12 +446,23 @@ class ManoeuvreDetector:
         self.accel_t_s, self.turn_accel_ne_m_s2 = None, (0.0, 0.0)
         if len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s:
             self.accel_t_s, along, self.turn_accel_ne_m_s2 = self._split()
+            if self._jerk() > self.JERK_MAX_M_S3:
+                along = math.inf
         if along is None or along <= self.accel_m_s2:
             self._over_since = None
         elif self._over_since is None:
             self._over_since = t_s
         self.active = self._over_since is not None and t_s - self._over_since >= self.PERSIST_S - 1e-9
         return self.active
+
+    def _jerk(self) -> float:
+        """How fast the turn changes: over JERK_BASE_S (0 till the turns span most of it)."""
+        t, (an, ae), turns = self.accel_t_s, self.turn_accel_ne_m_s2, self._turns
+        turns.append((t, an, ae))
+        while len(turns) > 1 and t - turns[1][0] >= self.JERK_BASE_S:
+            turns.popleft()
+        t0, an0, ae0 = turns[0]
+        return math.hypot(an - an0, ae - ae0) / (t - t0) if t - t0 >= 0.8 * self.JERK_BASE_S else 0.0
 
     def _split(self) -> tuple[float, float, tuple[float, float]]:
         """The window's mean time, the slope's size along the mean course, and its part across it."""
