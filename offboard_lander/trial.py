@@ -248,6 +248,8 @@ def trial_metrics(report: dict, world: World) -> dict:
     follow = next((e for e in lander["timeline"] if "estimate_error_m_s" in e), None)
     return {
         "success": success,
+        "outcome": report["uav"]["outcome"],  # how the whole run ended (sim_autopilot/outcome.py) ...
+        "unsafe_because": report["uav"].get("unsafe_because", []),  # ... and why, if unsafe
         "not_landed_because": not_landed,
         "touchdown_error_m": first["marker_distance_m"] if first else math.nan,
         "touchdown_rel_speed_m_s": first["rel_speed_m_s"] if first else math.nan,

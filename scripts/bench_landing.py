@@ -172,9 +172,14 @@ def _all_errors(rs: list[dict]) -> list[float]:
     return [math.inf if e is None or math.isnan(e) else e for e in errors]
 
 
+def _why(r: dict) -> str:
+    """A failed trial's reason: "unsafe" if its run ended so (the truth's outcome), else its first."""
+    return "unsafe" if r.get("outcome") == "unsafe" else (r.get("not_landed_because") or ["crashed"])[0]
+
+
 def _failures(rs: list[dict]) -> str:
     """Why the trials that did not land did not, counted ("2 footprint over the deck's edge")."""
-    why = Counter((r.get("not_landed_because") or ["crashed"])[0] for r in rs if not r["success"])
+    why = Counter(_why(r) for r in rs if not r["success"])
     return ", ".join(f"{n} {reason}" for reason, n in why.most_common()) or "–"
 
 

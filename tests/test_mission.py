@@ -12,6 +12,7 @@ from offboard_lander.errors import LinkError
 from offboard_lander.flightlog import FlightLogError, read_log
 from offboard_lander.fly import with_links
 from offboard_lander.mission.schema import Goto, LandOnUgv, MissionError, Takeoff, load_mission
+from offboard_lander.trial import trial_metrics
 
 LAND = Path(__file__).parents[1] / "missions" / "land.yaml"
 GOOD = (
@@ -190,3 +191,15 @@ def test_the_command_lines_overrides_are_checked_as_the_files_values_are():
             with_links(m, None, None, None, deck_height_m=bad)
     with pytest.raises(LinkError, match="both have system id 2"):
         with_links(m, None, None, None, system_id=2)
+
+
+def test_the_metrics_carry_how_the_run_ended_beside_its_first_touchdown():
+    """The benchmark names a failed landing "unsafe" by the truth's outcome (a UAV that touched the
+    car's roof gently, then slid off it at speed)."""
+    td = {"time_s": 41.7, "on_ugv_deck": True, "footprint_on_deck": True, "rel_speed_m_s": 0.3,
+          "tilt_deg": 21.0, "on_deck_after_s": True, "marker_distance_m": 0.035}  # fmt: skip
+    uav = {"touchdowns": [td], "outcome": "unsafe", "unsafe_because": ["hit the ground"]}
+    report = {"lander": {"land_command_s": 14.0, "timeline": [], "error": "failed: camera"}, "uav": uav}
+    m = trial_metrics(report, None)
+    assert not m["success"] and m["not_landed_because"] == ["the lander failed"]
+    assert m["outcome"] == "unsafe" and m["unsafe_because"] == ["hit the ground"]
