@@ -34,8 +34,7 @@ class Px4Rover:
         estimator_error: EstimatorError,
         script: ScriptRunner | None,
         ready_after_s: float = 3.7,
-        vel_noise: tuple[float, np.random.Generator]
-        | None = None,  # white noise on each velocity: sigma, rng
+        vel_noise: tuple[float, np.random.Generator] | None = None,  # white on each velocity: sigma, rng
     ):
         self.body = body
         self.params = params
