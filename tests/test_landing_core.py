@@ -682,6 +682,38 @@ def _hold_still(p, down_m: float, seconds: float, vz: float = 0.0, landed: bool 
     return outs
 
 
+def test_blind_on_the_deck_contact_survives_the_ekfs_vertical_errors():
+    """On a car's roof at 10 m/s, blind (the camera at the roof sees no whole tag), PX4's EKF read
+    0.08-0.13 m/s of sinking while the UAV stood and its height rose 0.13 m in 1.3 s: a threshold
+    of 0.1 m/s and the EKF's height alone left two UAVs of 20 in TOUCHDOWN till they slid off the
+    roof. Half the commanded descent, and the clearance the lower of the EKF's height and the tag's
+    less the EKF's vz since, find the contact; a hover 0.3 m up is still no contact."""
+    p = preset("default")
+    assert p.contact_speed_m_s == pytest.approx(p.touchdown_speed_m_s / 2)
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.05), (0.0, 0.0, -0.39), 0.1, 400.0)  # 5 cm over the deck
+    outs = []
+    for k in range(200):
+        t = k * 0.01
+        down = -0.39 - 0.05 + min(0.3 * t, 0.05) - 0.1 * max(t - 0.17, 0.0)  # down, then the EKF rises
+        vz = 0.3 if t < 0.17 else (0.16 if t < 1.2 else 0.12)  # standing: its vz reads a sinking
+        uav = UavState(t, (0.0, 0.0, down), (0.0, 0.0, vz))
+        outs.append(core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t))
+        if outs[-1].phase is not Phase.TOUCHDOWN:
+            break
+    assert outs[-1].phase is Phase.DONE, [tr.reason for tr in core.transitions]
+    assert outs[-1].t_s < 1.2 + p.contact_hold_s + 0.1
+    assert core._clearance(uav) > p.contact_height_m  # the EKF's height alone says in the air
+    hovering = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.05)  # 0.3 m up, its vz off by 5 cm/s: no contact
+    assert all(o.phase is Phase.TOUCHDOWN for o in hovering)
+
+
+def test_a_contact_speed_as_fast_as_the_touchdown_is_refused():
+    with pytest.raises(ValueError, match=r"contact_speed_m_s .* must be under touchdown_speed_m_s"):
+        preset("default", contact_speed_m_s=0.3)
+
+
 def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
     p = preset("default")
     hovering = _hold_still(p, -0.39 - 0.3, 3.0)  # 0.3 m above the deck, vz = 0
@@ -919,7 +951,7 @@ def test_a_ugv_that_brakes_under_the_last_centimetres_is_gone_around_even_with_t
 
 def _touchdown_brake(stale_ugv: bool = False) -> tuple[Loop, Braking]:
     ugv = Braking(1.0, 3.0)
-    loop = Loop(preset("default", touchdown_speed_m_s=0.1), ugv, seed=1)
+    loop = Loop(preset("default", touchdown_speed_m_s=0.1, contact_speed_m_s=0.05), ugv, seed=1)
     loop.run(90, until=lambda o: o.phase is Phase.TOUCHDOWN)
     ugv.t_brake_s = loop.t
     loop.visible = lambda t: False
@@ -978,7 +1010,33 @@ def test_a_contradiction_that_persists_ends_in_an_abort_and_a_hold_never_a_loop_
     said = [tr.reason for tr in loop.core.transitions]
     assert out.request is Request.HOLD and loop.core.phase is Phase.ABORT, said
     assert not loop.landed
-    assert sum("off the estimate" in r for r in said) == 1, said  # one go-around, climbing on
+    assert sum("re-acquiring" in r for r in said) == 1, said  # one go-around, climbing on
+
+
+def test_one_noisy_ugv_report_is_no_contradiction_but_its_window_is():
+    """In the blind segment a single report 0.4 m/s off (GPS velocity noise: at 100 Hz, 5 cm/s
+    reports reach 0.3 m/s off every few seconds) is no reason to go around: the window's mean is
+    what is held against the estimate. Its reports staying 0.4 m/s off are."""
+
+    def land(spike_s: float):
+        ugv = straight(0.4)
+        loop = Loop(preset("default", ugv_velocity_sigma_m_s=100.0), ugv, seed=1)
+        loop.run(90, until=descending_below(0.3))
+        t0 = loop.t
+
+        def noisy(t):
+            pos, (vn, ve) = ugv(t)
+            return pos, (vn + (0.4 if t0 <= t < t0 + spike_s else 0.0), ve)
+
+        loop.ugv = noisy
+        loop.run(30, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT, Phase.REACQUIRE))
+        return loop
+
+    once = land(0.005)  # one report
+    assert once.core.phase is Phase.DONE, [tr.reason for tr in once.core.transitions]
+    assert not any("off the estimate" in tr.reason for tr in once.core.transitions)
+    held = land(30.0)
+    assert held.core.phase is Phase.REACQUIRE, [tr.reason for tr in held.core.transitions]
 
 
 def test_a_paused_descent_holds_its_height_against_a_drifting_uav():
@@ -1001,7 +1059,8 @@ def _deck_slides_away(monkeypatch, cap_m_s: float) -> float:
     monkeypatch.setattr("offboard_lander.landing.core.TOUCHDOWN_CORRECTION_MAX_M_S", cap_m_s)
     monkeypatch.setattr("landing_loop.VIEW_HALF_ANGLE_RAD", math.radians(89.0))
     ugv = straight(0.4)
-    loop = Loop(preset("default", touchdown_speed_m_s=0.05, done_timeout_s=30.0), ugv, seed=1)
+    p = preset("default", touchdown_speed_m_s=0.05, contact_speed_m_s=0.025, done_timeout_s=30.0)
+    loop = Loop(p, ugv, seed=1)
     loop.run(90, until=lambda o: o.phase is Phase.TOUCHDOWN)
     t_slide = loop.t
 

@@ -50,6 +50,10 @@ BAD = {
         uav(T, "landing: {overrides: {descent_speed_m_s: -1}}\n"),
         "descent_speed_m_s",
     ),
+    "parameters at odds": (
+        uav(T, "landing: {overrides: {contact_speed_m_s: 0.5}}\n"),
+        "contact_speed_m_s (0.5) must be under touchdown_speed_m_s",
+    ),
     "land not last": (uav(f"{T}, {{action: land_on_ugv, expected_s: 5}}, {T}"), "last action"),
     "no takeoff first": (uav("{action: land_on_ugv, expected_s: 5}"), "takeoff"),
     "bad system id": ("version: 1\nuav: {system_id: 0, actions: [" + T + "]}\n", "uav.system_id"),

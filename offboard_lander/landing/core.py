@@ -180,6 +180,8 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._contact_c0: float | None = None  # the clearance where the contact's hold began
+        self._sunk_tag: TagObservation | None = None  # the tag the next one is reckoned from ...
+        self._sunk_clearance_m: float | None = None  # ... its clearance less the EKF's vz since
         self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
@@ -414,6 +416,7 @@ class LandingCore:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
+        self._sink(t_s, uav)
         est = self.estimator.estimate(t_s)
         self._mismatch_checked = False
         vel, request = self._handlers[self.phase](t_s, inputs, est)
@@ -446,6 +449,16 @@ class LandingCore:
             note,
             dropped,
         )
+
+    def _sink(self, t_s: float, uav: UavState) -> None:
+        """The clearance dead-reckoned on the EKF's vertical speed from the last tag's (_contact)."""
+        tag = self._last_tag
+        if tag is not None and tag is not self._sunk_tag:
+            self._sunk_tag = tag
+            since = max(t_s - tag.capture_time_s, 0.0)
+            self._sunk_clearance_m = tag.rel_ned_m[2] - self.p.rest_height_m - uav.vel_ned_m_s[2] * since
+        elif self._sunk_clearance_m is not None and self._t_prev is not None:
+            self._sunk_clearance_m -= uav.vel_ned_m_s[2] * max(t_s - self._t_prev, 0.0)
 
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
         """The UGV's own velocity report: into the tracker as a measurement (its errors are
@@ -576,17 +589,24 @@ class LandingCore:
         under contact_height_m and still for contact_hold_s while TOUCHDOWN commands the descent
         (touchdown_speed_m_s down, so a UAV in the air would move). Still: by the camera while the
         tag is fresh (its clearance within CONTACT_STILL_M of where the hold began: PX4 SITL's EKF,
-        standing, reads a sinking of 0.1-0.4 m/s), else by the EKF (|vz| under contact_speed_m_s)."""
+        standing, reads a sinking of 0.1-0.4 m/s), else by the EKF: |vz| under contact_speed_m_s,
+        half the descent commanded (in the air PX4 holds its estimate's vz at the setpoint, so a
+        descent that slow is the deck stopping it: MulticopterLandDetector.cpp's ground contact is
+        |vz| under LNDMC_Z_VEL_MAX while told to descend faster). Blind, the clearance is the lower of
+        the EKF's height over the deck and the last tag's clearance less the EKF's vz since: the two
+        drift apart (the height rose 0.13 m in 1.3 s on a car's roof in lockstep, the UAV standing)."""
         p = self.p
         c = self._clearance(uav)
         if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
             return "PX4 reports it landed"
+        camera = self._fresh(t)
+        if c is not None and not camera and self._sunk_clearance_m is not None:
+            c = min(c, self._sunk_clearance_m)
         if c is None or c >= p.contact_height_m:
             self._contact_since = self._contact_c0 = None
             return None
         if self._contact_since is None or self._contact_c0 is None:
             self._contact_since, self._contact_c0 = t, c
-        camera = self._fresh(t)
         moved = (
             abs(c - self._contact_c0) > CONTACT_STILL_M
             if camera
@@ -862,14 +882,23 @@ class LandingCore:
     def _estimate_contradicted(self, t: float, ugv: UgvReport | None, est) -> str | None:
         """Why the UGV's own fresh velocity reports say the estimate is wrong, if they do: the UGV
         manoeuvres (a brake, a start: the estimate lags it), or its velocity is further than
-        blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate."""
+        blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate.
+        Its velocity: the manoeuvre detector's window mean, held against the estimate at the
+        window's mean time (a report's own noise is no contradiction: at 10 m/s on the car, single
+        reports 0.32 m/s off an estimate their window put 0.13 m/s off went around); the report
+        itself while the window is short of reports."""
         v = self._ugv_velocity_ne(t, ugv)
         if est is None or v is None:
             return None
         why = None
-        if self._manoeuvre.active:
+        m = self._manoeuvre
+        if m.active:
             why = "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
-        at = self._estimate_at_report(ugv, est)
+        at_mean = self.estimator.estimate(m.accel_t_s) if m.mean_ne_m_s is not None else None
+        if at_mean is not None:
+            v, at = m.mean_ne_m_s, at_mean.vel_ne_m_s
+        else:
+            at = self._estimate_at_report(ugv, est)
         off = math.hypot(at[0] - v[0], at[1] - v[1])
         if why is None and off > self.p.blind_velocity_mismatch_m_s:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"

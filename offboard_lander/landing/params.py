@@ -18,7 +18,7 @@ from __future__ import annotations
 import enum
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -186,7 +186,9 @@ class LandingParams(BaseModel):
     # the end: contact, then PX4's land
     touchdown_height_m: Pos = 0.12  # below this height above the deck: TOUCHDOWN
     touchdown_speed_m_s: Pos = 0.3
-    contact_speed_m_s: Pos = 0.1  # |vertical speed| under this while pressing down: in contact
+    # |vertical speed| under this while pressing down, blind: in contact (half touchdown_speed_m_s;
+    # at 0.1 the EKF's own error, 0.08-0.13 m/s standing, kept two UAVs of 20 from it at 10 m/s)
+    contact_speed_m_s: Pos = 0.15
     contact_hold_s: NonNeg = 0.3
     done_timeout_s: Pos = 15.0
     # on the deck (DONE): pressing down this fast in OFFBOARD winds PX4's thrust down to its land
@@ -212,7 +214,7 @@ class LandingParams(BaseModel):
     ugv_stale_s: Pos = 0.5  # a UGV report older than this is stale (as the UAV's: actions/common.py)
     ugv_stale_timeout_s: Pos = 5.0  # SEARCH waits (hovering) this long for it, then ABORT
     # in contact: PX4 says landed, or the height above the deck (from the tag) under this and
-    # |vz| under contact_speed_m_s while commanding the descent, for contact_hold_s
+    # still while commanding the descent, for contact_hold_s (core._contact)
     contact_height_m: Pos = 0.08
     # the UAV's reference point (its local position) above the deck when it stands on it: what height_m
     # reads there (0 in sim_autopilot and tests/landing_loop.py); touchdown and contact heights are above it
@@ -220,6 +222,15 @@ class LandingParams(BaseModel):
     yaw_mode: YawMode = YawMode.HOLD
     ugv_heading_min_speed_m_s: Pos = 0.3  # ugv_heading: slower than this its course is noise: hold
     yaw_rate_max_rad_s: Pos = 0.5  # ugv_heading: the yaw setpoint turns no faster than this
+
+    @model_validator(mode="after")
+    def _contact_slower_than_touchdown(self) -> LandingParams:
+        if self.contact_speed_m_s >= self.touchdown_speed_m_s:  # else a descent in the air is "still"
+            raise ValueError(
+                f"contact_speed_m_s ({self.contact_speed_m_s}) must be under touchdown_speed_m_s "
+                f"({self.touchdown_speed_m_s})"
+            )
+        return self
 
 
 PRESETS: dict[str, LandingParams] = {

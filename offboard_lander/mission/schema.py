@@ -214,7 +214,9 @@ class Landing(_Strict):
         try:
             self.params()
         except ValidationError as err:
-            raise ValueError(f"overrides: {err.errors()[0]['loc'][0]}: {err.errors()[0]['msg']}") from None
+            e = err.errors()[0]
+            where = "".join(f"{x}: " for x in e["loc"][:1])  # a field's, or none for a rule between two
+            raise ValueError(f"overrides: {where}{e['msg']}") from None
         return self
 
     def params(self) -> LandingParams:
