@@ -385,3 +385,16 @@ def test_a_swerve_is_a_manoeuvre_a_steady_fast_turn_is_not():
 
     swerve = flags(lane_change)
     assert not any(a for t, a in swerve if t < 2.8) and any(a for t, a in swerve if 3.0 < t < 6.5)
+
+
+def test_the_manoeuvre_detectors_line_is_the_reports_velocity_now_not_a_window_ago():
+    """A speed-up under the manoeuvre threshold (0.3 m/s^2), noisy reports at 100 Hz: the fitted
+    line at the newest report is the velocity now (the window's mean is 0.09 m/s behind it)."""
+    rng = np.random.default_rng(1)
+    m = ManoeuvreDetector(0.4, 0.6)
+    for k in range(200):
+        t = k * 0.01
+        m.update(t, 1.0 + 0.3 * t + rng.normal(0.0, 0.05), rng.normal(0.0, 0.05))
+    assert not m.active
+    assert m.fit_ne_m_s[0] == pytest.approx(1.0 + 0.3 * 1.99, abs=0.03)
+    assert abs(m.fit_ne_m_s[1]) < 0.03

@@ -11,7 +11,15 @@ from landing_loop import DECK_DOWN_M, DT, Braking, Loop, straight, turning
 
 from offboard_lander.fly import LiveStatus
 from offboard_lander.landing.controller import HorizontalPid, vertical_velocity
-from offboard_lander.landing.core import LandingCore, LandingInputs, Phase, Request, UavState, UgvReport
+from offboard_lander.landing.core import (
+    CONTACT_SETTLE_S,
+    LandingCore,
+    LandingInputs,
+    Phase,
+    Request,
+    UavState,
+    UgvReport,
+)
 from offboard_lander.landing.estimators import KalmanTracker, PaperLeastSquares
 from offboard_lander.landing.params import PAPER_PER_SAMPLE_AT_30_HZ, PidGains, preset
 from offboard_lander.vision.transform import TagObservation
@@ -705,8 +713,24 @@ def test_blind_on_the_deck_contact_survives_the_ekfs_vertical_errors():
     assert outs[-1].phase is Phase.DONE, [tr.reason for tr in core.transitions]
     assert outs[-1].t_s < 1.2 + p.contact_hold_s + 0.1
     assert core._clearance(uav) > p.contact_height_m  # the EKF's height alone says in the air
-    hovering = _hold_still(p, -0.39 - 0.3, 3.0, vz=0.05)  # 0.3 m up, its vz off by 5 cm/s: no contact
+    # 0.3 m up, its vz off by 5 cm/s: no contact, however long (the reckoning lasts blind_max_s)
+    hovering = _hold_still(p, -0.39 - 0.3, p.done_timeout_s - 0.1, vz=0.05)
     assert all(o.phase is Phase.TOUCHDOWN for o in hovering)
+
+
+def test_blind_a_touchdown_begun_slowly_is_no_contact_till_the_descent_had_time():
+    """TOUCHDOWN begun from a hold, the tag lost: a slow velocity loop (time constant 1 s) is under
+    half the commanded descent for 0.7 s, in the air. Not contact till CONTACT_SETTLE_S."""
+    p = preset("default")
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.06), (0.0, 0.0, -0.39), 0.1, 400.0)  # 6 cm up
+    for k in range(80):  # 0.8 s of a descent that has not yet reached 0.15 m/s
+        t = k * 0.01
+        vz = 0.3 * (1 - math.exp(-t / 1.0)) if t < 0.7 else 0.14
+        uav = UavState(t, (0.0, 0.0, -0.45 + 0.1 * t * t), (0.0, 0.0, vz))
+        out = core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t)
+        assert out.phase is Phase.TOUCHDOWN, (t, [tr.reason for tr in core.transitions])
 
 
 def test_a_contact_speed_as_fast_as_the_touchdown_is_refused():
@@ -721,7 +745,8 @@ def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
     assert all(o.vel_ned_m_s[2] == p.touchdown_speed_m_s for o in hovering)  # it keeps pressing down
     sitting = _hold_still(p, -0.39 + 0.005, 3.0, vz=0.02)  # on the deck, the EKF's noise
     assert sitting[-1].phase is Phase.DONE and sitting[-1].vel_ned_m_s[2] == p.press_speed_m_s
-    assert sitting[-1].t_s == pytest.approx(p.contact_hold_s, abs=0.02)
+    # begun still, blind: the stillness counts from CONTACT_SETTLE_S (its descent never seen)
+    assert sitting[-1].t_s == pytest.approx(CONTACT_SETTLE_S + p.contact_hold_s, abs=0.02)
     assert "above it" in sitting[-1].transition.reason
 
 
@@ -828,7 +853,7 @@ def test_px4s_landed_is_contact_unless_the_tag_puts_the_uav_in_the_air():
 
 def test_the_rest_height_of_the_reference_point_is_not_height_above_the_deck():
     p = preset("default", rest_height_m=0.15)  # an airframe whose local position is 0.15 m above its feet
-    assert _hold_still(p, -0.39 - 0.15, 1.0, vz=0.01)[-1].phase is Phase.DONE
+    assert _hold_still(p, -0.39 - 0.15, 2.0, vz=0.01)[-1].phase is Phase.DONE
     assert _hold_still(p, -0.39 - 0.45, 3.0)[-1].phase is Phase.TOUCHDOWN
 
 
@@ -1037,6 +1062,28 @@ def test_one_noisy_ugv_report_is_no_contradiction_but_its_window_is():
     assert not any("off the estimate" in tr.reason for tr in once.core.transitions)
     held = land(30.0)
     assert held.core.phase is Phase.REACQUIRE, [tr.reason for tr in held.core.transitions]
+
+
+def test_in_the_blind_segment_reports_drifting_off_the_estimate_are_caught_as_they_cross():
+    """The UGV's reports drift off the estimate at 0.3 m/s^2, under the manoeuvre threshold: the
+    line fitted to the window is held against the estimate, so the go-around comes as the drift
+    crosses blind_velocity_mismatch_m_s (the window's mean would lag it by 0.3 s, 9 cm/s)."""
+    ugv = straight(0.4)
+    p = preset("default", ugv_velocity_sigma_m_s=100.0)
+    clean = Loop(p, ugv, seed=1)
+    clean.run(90, until=descending_below(0.3))
+    t0 = clean.t - 0.9  # when that flight reaches 0.3 m, the drift began 0.9 s before (0.27 m/s)
+
+    def drifting(t):
+        pos, (vn, ve) = ugv(t)
+        return pos, (vn + 0.3 * max(t - t0, 0.0), ve)
+
+    loop = Loop(p, drifting, seed=1)
+    loop.run(90, until=lambda o: o.phase is Phase.REACQUIRE or o.phase is Phase.TOUCHDOWN)
+    go = loop.core.transitions[-1]
+    assert go.new is Phase.REACQUIRE and "off the estimate" in go.reason, go
+    crossed = t0 + p.blind_velocity_mismatch_m_s / 0.3
+    assert go.t_s < crossed + 0.15, (go.t_s, crossed)
 
 
 def test_a_paused_descent_holds_its_height_against_a_drifting_uav():

@@ -64,6 +64,7 @@ FORCE_DISARM_REL_SPEED_MAX_M_S = 0.3
 FORCE_DISARM_ERROR_MAX_M = 0.25
 PRESS_CLEARANCE_M = 0.03  # the tag puts the UAV this close to the deck: pressed down, at it
 CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
+CONTACT_SETTLE_S = 1.0  # blind, a TOUCHDOWN's stillness counts from this long in (or its descent seen)
 FALLING_M_S = 1.0  # on the deck, a descent this fast is a fall (PX4 SITL's EKF, standing, reads up to 0.6)
 
 
@@ -180,8 +181,11 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._contact_c0: float | None = None  # the clearance where the contact's hold began
-        self._sunk_tag: TagObservation | None = None  # the tag the next one is reckoned from ...
-        self._sunk_clearance_m: float | None = None  # ... its clearance less the EKF's vz since
+        # blind contact: the last tag's clearance less the EKF's vz since its capture (_sink), ...
+        self._sunk_clearance_m: float | None = None
+        self._sunk_capture_s = -math.inf  # ... that tag's capture time ...
+        self._sunk_t: float | None = None  # ... integrated up to this time
+        self._descent_seen = False  # TOUCHDOWN has seen the EKF's |vz| reach contact_speed_m_s
         self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
@@ -227,6 +231,7 @@ class LandingCore:
         self._phase_t0 = t
         self._centered_since = None
         self._contact_since = self._contact_c0 = None
+        self._descent_seen = False
         self._blind_since = None
         self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
@@ -451,14 +456,17 @@ class LandingCore:
         )
 
     def _sink(self, t_s: float, uav: UavState) -> None:
-        """The clearance dead-reckoned on the EKF's vertical speed from the last tag's (_contact)."""
-        tag = self._last_tag
-        if tag is not None and tag is not self._sunk_tag:
-            self._sunk_tag = tag
-            since = max(t_s - tag.capture_time_s, 0.0)
-            self._sunk_clearance_m = tag.rel_ned_m[2] - self.p.rest_height_m - uav.vel_ned_m_s[2] * since
-        elif self._sunk_clearance_m is not None and self._t_prev is not None:
-            self._sunk_clearance_m -= uav.vel_ned_m_s[2] * max(t_s - self._t_prev, 0.0)
+        """The clearance dead-reckoned on the EKF's vertical speed from the last tag's (_contact):
+        from a newer capture only (a frame jump's shifted copy of the same tag is no new start),
+        integrated from the capture on, never over time before it (a stalled state stream)."""
+        tag, vz = self._last_tag, uav.vel_ned_m_s[2]
+        if tag is not None and tag.capture_time_s > self._sunk_capture_s:
+            self._sunk_capture_s = tag.capture_time_s
+            self._sunk_clearance_m = tag.rel_ned_m[2] - self.p.rest_height_m
+            self._sunk_t = tag.capture_time_s
+        if self._sunk_clearance_m is not None and self._sunk_t is not None and t_s > self._sunk_t:
+            self._sunk_clearance_m -= vz * (t_s - self._sunk_t)
+            self._sunk_t = t_s
 
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
         """The UGV's own velocity report: into the tracker as a measurement (its errors are
@@ -592,33 +600,42 @@ class LandingCore:
         standing, reads a sinking of 0.1-0.4 m/s), else by the EKF: |vz| under contact_speed_m_s,
         half the descent commanded (in the air PX4 holds its estimate's vz at the setpoint, so a
         descent that slow is the deck stopping it: MulticopterLandDetector.cpp's ground contact is
-        |vz| under LNDMC_Z_VEL_MAX while told to descend faster). Blind, the clearance is the lower of
-        the EKF's height over the deck and the last tag's clearance less the EKF's vz since: the two
-        drift apart (the height rose 0.13 m in 1.3 s on a car's roof in lockstep, the UAV standing)."""
+        |vz| under LNDMC_Z_VEL_MAX while told to descend faster); it counts once the phase has seen
+        the descent, or CONTACT_SETTLE_S into it. Blind, the clearance is the lower of the EKF's
+        height over the deck and, for blind_max_s after the last tag's capture, that tag's clearance
+        less the EKF's vz since: the two drift apart (the height rose 0.13 m in 1.3 s on a car's
+        roof in lockstep, the UAV standing)."""
         p = self.p
         c = self._clearance(uav)
         if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
             return "PX4 reports it landed"
         camera = self._fresh(t)
-        if c is not None and not camera and self._sunk_clearance_m is not None:
-            c = min(c, self._sunk_clearance_m)
-        if c is None or c >= p.contact_height_m:
+        vz = uav.vel_ned_m_s[2]
+        if abs(vz) >= p.contact_speed_m_s:
+            self._descent_seen = True
+        sunk, by = self._sunk_clearance_m, "the tag"
+        if c is not None and not camera:
+            by = "the EKF's height over the deck"
+            if sunk is not None and t - self._sunk_capture_s <= p.blind_max_s:  # no longer than blind
+                by = f"the lower of {by}, {c:.2f} m, and the last tag's less the EKF's vz since, {sunk:.2f} m"
+                c = min(c, sunk)
+        # blind, the stillness counts once the descent was seen, or CONTACT_SETTLE_S into the phase
+        # (a TOUCHDOWN begun slowly: a velocity loop with a 1 s time constant is under half the
+        # commanded descent for 0.7 s)
+        settling = not camera and not self._descent_seen and self._elapsed(t) < CONTACT_SETTLE_S
+        if c is None or c >= p.contact_height_m or settling:
             self._contact_since = self._contact_c0 = None
             return None
         if self._contact_since is None or self._contact_c0 is None:
             self._contact_since, self._contact_c0 = t, c
-        moved = (
-            abs(c - self._contact_c0) > CONTACT_STILL_M
-            if camera
-            else abs(uav.vel_ned_m_s[2]) >= p.contact_speed_m_s
-        )
+        moved = abs(c - self._contact_c0) > CONTACT_STILL_M if camera else abs(vz) >= p.contact_speed_m_s
         if moved:
             self._contact_since, self._contact_c0 = t, c  # the hold begins again here
             return None
         if t - self._contact_since < p.contact_hold_s:
             return None
         how = f"within {CONTACT_STILL_M} m by the tag" if camera else f"|vz| under {p.contact_speed_m_s} m/s"
-        return f"{max(c, 0.0):.2f} m above it, still ({how}) for {p.contact_hold_s} s"
+        return f"{c:.2f} m above it by {by}, still ({how}) for {p.contact_hold_s} s"
 
     def _yaw_setpoint(self, t: float, uav: UavState, ugv: UgvReport | None, est: UgvEstimate | None) -> float:
         """The yaw to fly (rad, NED): the measured yaw at the first step (the land command), held; in
@@ -883,10 +900,10 @@ class LandingCore:
         """Why the UGV's own fresh velocity reports say the estimate is wrong, if they do: the UGV
         manoeuvres (a brake, a start: the estimate lags it), or its velocity is further than
         blind_velocity_mismatch_m_s off the estimate's. The last centimetres fly on the estimate.
-        Its velocity: the manoeuvre detector's window mean, held against the estimate at the
-        window's mean time (a report's own noise is no contradiction: at 10 m/s on the car, single
-        reports 0.32 m/s off an estimate their window put 0.13 m/s off went around); the report
-        itself while the window is short of reports."""
+        Its velocity: the manoeuvre detector's line fitted to its window of reports, at the newest
+        one (a report's own noise is no contradiction: at 10 m/s on the car, single reports 0.32
+        m/s off an estimate their line put 0.13 m/s off went around); the report itself while the
+        window is short of reports. Held against the estimate at the report's own stamp."""
         v = self._ugv_velocity_ne(t, ugv)
         if est is None or v is None:
             return None
@@ -894,11 +911,9 @@ class LandingCore:
         m = self._manoeuvre
         if m.active:
             why = "the UGV manoeuvres (its reported velocity changes fast: a brake or a start)"
-        at_mean = self.estimator.estimate(m.accel_t_s) if m.mean_ne_m_s is not None else None
-        if at_mean is not None:
-            v, at = m.mean_ne_m_s, at_mean.vel_ne_m_s
-        else:
-            at = self._estimate_at_report(ugv, est)
+        if m.fit_ne_m_s is not None:
+            v = m.fit_ne_m_s
+        at = self._estimate_at_report(ugv, est)
         off = math.hypot(at[0] - v[0], at[1] - v[1])
         if why is None and off > self.p.blind_velocity_mismatch_m_s:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"

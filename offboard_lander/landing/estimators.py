@@ -420,7 +420,9 @@ class ManoeuvreDetector:
         self.max_accel_m_s2 = max_accel_m_s2
         self.active = False
         self.accel_t_s: float | None = None  # the window's mean report time (None: too few reports)
-        self.mean_ne_m_s: tuple[float, float] | None = None  # the reports' mean velocity, at accel_t_s
+        # the reports' fitted line (the slope through their mean) at the newest report's time: their
+        # noise averaged, not their lag (None: too few reports; also set for a glitch's window)
+        self.fit_ne_m_s: tuple[float, float] | None = None
         self.turn_accel_ne_m_s2: tuple[float, float] = (0.0, 0.0)  # the slope across the course
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
         self._over_since: float | None = None  # over the threshold since
@@ -430,7 +432,7 @@ class ManoeuvreDetector:
         self._reports.clear()
         self._turns.clear()
         self.active = False
-        self.accel_t_s = self.mean_ne_m_s = None
+        self.accel_t_s = self.fit_ne_m_s = None
         self.turn_accel_ne_m_s2 = (0.0, 0.0)
         self._over_since = None
 
@@ -444,7 +446,7 @@ class ManoeuvreDetector:
         while t_s - r[0][0] > self.window_s:
             r.popleft()
         along = None
-        self.accel_t_s, self.mean_ne_m_s, self.turn_accel_ne_m_s2 = None, None, (0.0, 0.0)
+        self.accel_t_s, self.fit_ne_m_s, self.turn_accel_ne_m_s2 = None, None, (0.0, 0.0)
         if len(r) >= self.MIN_REPORTS and t_s - r[0][0] >= 0.6 * self.window_s:
             self.accel_t_s, along, self.turn_accel_ne_m_s2 = self._split()
             if self._jerk() > self.JERK_MAX_M_S3:
@@ -476,7 +478,8 @@ class ManoeuvreDetector:
         an = sum((t - tm) * v for t, v, _ in r) / var
         ae = sum((t - tm) * v for t, _, v in r) / var
         vn, ve = sum(v for _, v, _ in r) / n, sum(v for _, _, v in r) / n
-        self.mean_ne_m_s = (vn, ve)
+        ahead = r[-1][0] - tm
+        self.fit_ne_m_s = (vn + an * ahead, ve + ae * ahead)
         misfit = sum((a - vn - an * (t - tm)) ** 2 + (b - ve - ae * (t - tm)) ** 2 for t, a, b in r) / n
         if misfit > self.FIT_RMS_MAX_M_S**2:
             return tm, math.inf, (0.0, 0.0)  # not a straight line in time: a glitch, a jump
