@@ -702,20 +702,37 @@ def test_blind_on_the_deck_contact_survives_the_ekfs_vertical_errors():
     core.phase = Phase.TOUCHDOWN
     tag = TagObservation(0.0, 16, (0.0, 0.0, 0.05), (0.0, 0.0, -0.39), 0.1, 400.0)  # 5 cm over the deck
     outs = []
-    for k in range(200):
+    for k in range(400):  # the stillness comes past blind_max_s: the reckoning has no expiry
         t = k * 0.01
         down = -0.39 - 0.05 + min(0.3 * t, 0.05) - 0.1 * max(t - 0.17, 0.0)  # down, then the EKF rises
-        vz = 0.3 if t < 0.17 else (0.16 if t < 1.2 else 0.12)  # standing: its vz reads a sinking
+        vz = 0.3 if t < 0.17 else (0.16 if t < 2.5 else 0.12)  # standing: its vz reads a sinking
         uav = UavState(t, (0.0, 0.0, down), (0.0, 0.0, vz))
         outs.append(core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t))
         if outs[-1].phase is not Phase.TOUCHDOWN:
             break
     assert outs[-1].phase is Phase.DONE, [tr.reason for tr in core.transitions]
-    assert outs[-1].t_s < 1.2 + p.contact_hold_s + 0.1
+    assert 2.5 + p.contact_hold_s - 0.02 <= outs[-1].t_s < 2.5 + p.contact_hold_s + 0.1
     assert core._clearance(uav) > p.contact_height_m  # the EKF's height alone says in the air
     # 0.3 m up, its vz off by 5 cm/s: no contact, however long (the reckoning lasts blind_max_s)
     hovering = _hold_still(p, -0.39 - 0.3, p.done_timeout_s - 0.1, vz=0.05)
     assert all(o.phase is Phase.TOUCHDOWN for o in hovering)
+
+
+def test_blind_a_descent_read_then_stopped_is_contact_at_once():
+    """The EKF read the descent (in the phase or just before it), then it stopped: contact after
+    contact_hold_s, not CONTACT_SETTLE_S."""
+    p = preset("default")
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.05), (0.0, 0.0, -0.39), 0.1, 400.0)
+    for k in range(100):
+        t = k * 0.01
+        uav = UavState(t, (0.0, 0.0, -0.44 + min(0.3 * t, 0.05)), (0.0, 0.0, 0.3 if t < 0.17 else 0.05))
+        out = core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t)
+        if out.phase is not Phase.TOUCHDOWN:
+            break
+    assert out.phase is Phase.DONE and out.t_s <= 0.17 + p.contact_hold_s + 0.03, out.t_s
+    assert out.t_s < CONTACT_SETTLE_S
 
 
 def test_blind_a_touchdown_begun_slowly_is_no_contact_till_the_descent_had_time():
@@ -1083,7 +1100,32 @@ def test_in_the_blind_segment_reports_drifting_off_the_estimate_are_caught_as_th
     go = loop.core.transitions[-1]
     assert go.new is Phase.REACQUIRE and "off the estimate" in go.reason, go
     crossed = t0 + p.blind_velocity_mismatch_m_s / 0.3
-    assert go.t_s < crossed + 0.15, (go.t_s, crossed)
+    assert crossed - 0.05 < go.t_s < crossed + 0.2, (go.t_s, crossed)
+
+
+def test_noisy_ugv_reports_at_5_hz_are_no_contradiction_of_the_estimate():
+    """A 5 Hz GPS whose velocity is 0.15 m/s noisy: the line fitted at the end of a window of three
+    or four reports is nearly as noisy as one report, so a contradiction must last two reports
+    (without that, 4 of these 20 landings went around on it). The manoeuvre detector's own
+    thresholds are not scaled for such reports: 13 of the 20 went around on a "manoeuvre"."""
+    rng = np.random.default_rng(7)
+    went_around = 0
+    for seed in range(1, 21):
+        ugv = straight(0.4)
+        noise = {}
+
+        def noisy(t, ugv=ugv, noise=noise):
+            k = int(t * 5)  # one report per 0.2 s, its noise drawn once
+            if k not in noise:
+                noise[k] = rng.normal(0.0, 0.15, 2)
+            pos, (vn, ve) = ugv(t)
+            return pos, (vn + noise[k][0], ve + noise[k][1])
+
+        loop = Loop(preset("default", ugv_velocity_sigma_m_s=100.0), noisy, seed=seed)
+        loop.ugv_silent = lambda t: (t * 5) % 1.0 > 0.051  # a new report every 0.2 s
+        loop.run(90, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
+        went_around += any("off the estimate" in tr.reason for tr in loop.core.transitions)
+    assert went_around == 0
 
 
 def test_a_paused_descent_holds_its_height_against_a_drifting_uav():

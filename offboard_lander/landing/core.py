@@ -64,7 +64,8 @@ FORCE_DISARM_REL_SPEED_MAX_M_S = 0.3
 FORCE_DISARM_ERROR_MAX_M = 0.25
 PRESS_CLEARANCE_M = 0.03  # the tag puts the UAV this close to the deck: pressed down, at it
 CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
-CONTACT_SETTLE_S = 1.0  # blind, a TOUCHDOWN's stillness counts from this long in (or its descent seen)
+CONTACT_SETTLE_S = 1.0  # blind, a TOUCHDOWN's stillness counts from this long in (or its descent read)
+CONTRADICTION_PERSIST_S = 0.1  # the UGV's reports off the estimate this long (and two reports) to count
 FALLING_M_S = 1.0  # on the deck, a descent this fast is a fall (PX4 SITL's EKF, standing, reads up to 0.6)
 
 
@@ -185,7 +186,9 @@ class LandingCore:
         self._sunk_clearance_m: float | None = None
         self._sunk_capture_s = -math.inf  # ... that tag's capture time ...
         self._sunk_t: float | None = None  # ... integrated up to this time
-        self._descent_seen = False  # TOUCHDOWN has seen the EKF's |vz| reach contact_speed_m_s
+        self._descending_t = -math.inf  # when the EKF's vz last read a descent of contact_speed_m_s
+        self._off_since: float | None = None  # the UGV's reports off the estimate since (report time)
+        self._off_last_t = -math.inf  # ... the last such report's time
         self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
@@ -231,7 +234,6 @@ class LandingCore:
         self._phase_t0 = t
         self._centered_since = None
         self._contact_since = self._contact_c0 = None
-        self._descent_seen = False
         self._blind_since = None
         self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
@@ -422,6 +424,8 @@ class LandingCore:
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
         self._sink(t_s, uav)
+        if uav.vel_ned_m_s[2] >= self.p.contact_speed_m_s:
+            self._descending_t = t_s
         est = self.estimator.estimate(t_s)
         self._mismatch_checked = False
         vel, request = self._handlers[self.phase](t_s, inputs, est)
@@ -588,46 +592,40 @@ class LandingCore:
         """Why the UAV is on the deck, or None: evidence that a hover cannot give.
 
         A small |vz| alone is also what a paused descent or a hover gives. PX4's landed state
-        (ON_GROUND) is taken unless the tag puts the UAV above touchdown_height_m (a false "landed" in
-        the air: its low-thrust, no-motion conditions can hold in a hover, MulticopterLandDetector.cpp
-        below). PX4 sends no more over MAVLink: EXTENDED_SYS_STATE's LANDING is an auto mode's land
-        setpoint, never offboard, and ground_contact / maybe_landed stay inside PX4
-        (src/modules/mavlink/streams/EXTENDED_SYS_STATE.hpp, src/modules/land_detector/
-        MulticopterLandDetector.cpp); MAVSDK's telemetry has no thrust. Short of landed: the clearance
-        under contact_height_m and still for contact_hold_s while TOUCHDOWN commands the descent
-        (touchdown_speed_m_s down, so a UAV in the air would move). Still: by the camera while the
-        tag is fresh (its clearance within CONTACT_STILL_M of where the hold began: PX4 SITL's EKF,
-        standing, reads a sinking of 0.1-0.4 m/s), else by the EKF: |vz| under contact_speed_m_s,
-        half the descent commanded (in the air PX4 holds its estimate's vz at the setpoint, so a
-        descent that slow is the deck stopping it: MulticopterLandDetector.cpp's ground contact is
-        |vz| under LNDMC_Z_VEL_MAX while told to descend faster); it counts once the phase has seen
-        the descent, or CONTACT_SETTLE_S into it. Blind, the clearance is the lower of the EKF's
-        height over the deck and, for blind_max_s after the last tag's capture, that tag's clearance
-        less the EKF's vz since: the two drift apart (the height rose 0.13 m in 1.3 s on a car's
-        roof in lockstep, the UAV standing)."""
+        (ON_GROUND) is taken unless the clearance puts the UAV at touchdown_height_m or more (a false
+        "landed" in the air: its low-thrust, no-motion conditions can hold in a hover,
+        MulticopterLandDetector.cpp below). PX4 sends no more over MAVLink: EXTENDED_SYS_STATE's
+        LANDING is an auto mode's land setpoint, never offboard, and ground_contact / maybe_landed
+        stay inside PX4 (src/modules/mavlink/streams/EXTENDED_SYS_STATE.hpp, src/modules/
+        land_detector/MulticopterLandDetector.cpp); MAVSDK's telemetry has no thrust. Short of
+        landed: the clearance under contact_height_m and still for contact_hold_s while TOUCHDOWN
+        commands the descent (touchdown_speed_m_s down, so a UAV in the air would move).
+
+        With the tag fresh, still is its clearance within CONTACT_STILL_M of where the hold began
+        (PX4 SITL's EKF, standing, reads a sinking of 0.1-0.4 m/s). Blind, it is the EKF's |vz|
+        under contact_speed_m_s, half the descent commanded: in the air PX4 holds its estimate's vz
+        at the setpoint, so a descent that slow, once the EKF has read the descent (within
+        CONTACT_SETTLE_S before the phase began, or in it), is the deck stopping it (the ground
+        contact of MulticopterLandDetector.cpp: |vz| under LNDMC_Z_VEL_MAX while told to descend
+        faster); the clearance then is _blind_clearance's. Without that descent read, the stillness
+        counts from CONTACT_SETTLE_S into the phase (a slow velocity loop), on the EKF's height."""
         p = self.p
-        c = self._clearance(uav)
-        if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
-            return "PX4 reports it landed"
         camera = self._fresh(t)
-        vz = uav.vel_ned_m_s[2]
-        if abs(vz) >= p.contact_speed_m_s:
-            self._descent_seen = True
-        sunk, by = self._sunk_clearance_m, "the tag"
-        if c is not None and not camera:
-            by = "the EKF's height over the deck"
-            if sunk is not None and t - self._sunk_capture_s <= p.blind_max_s:  # no longer than blind
-                by = f"the lower of {by}, {c:.2f} m, and the last tag's less the EKF's vz since, {sunk:.2f} m"
-                c = min(c, sunk)
-        # blind, the stillness counts once the descent was seen, or CONTACT_SETTLE_S into the phase
-        # (a TOUCHDOWN begun slowly: a velocity loop with a 1 s time constant is under half the
-        # commanded descent for 0.7 s)
-        settling = not camera and not self._descent_seen and self._elapsed(t) < CONTACT_SETTLE_S
+        descended = self._descending_t >= (self._phase_t0 or t) - CONTACT_SETTLE_S
+        c, by = self._blind_clearance(uav) if not camera and descended else (self._clearance(uav), None)
+        if by is None:
+            by = "the tag" if camera else "the EKF's height over the deck"
+        landed_c = self._blind_clearance(uav)[0] if not camera else c
+        landed_low = landed_c is None or landed_c < p.touchdown_height_m
+        if uav.landed and landed_low and uav.vel_ned_m_s[2] <= FALLING_M_S:
+            return "PX4 reports it landed"
+        settling = not camera and not descended and self._elapsed(t) < CONTACT_SETTLE_S
         if c is None or c >= p.contact_height_m or settling:
             self._contact_since = self._contact_c0 = None
             return None
         if self._contact_since is None or self._contact_c0 is None:
             self._contact_since, self._contact_c0 = t, c
+        vz = uav.vel_ned_m_s[2]
         moved = abs(c - self._contact_c0) > CONTACT_STILL_M if camera else abs(vz) >= p.contact_speed_m_s
         if moved:
             self._contact_since, self._contact_c0 = t, c  # the hold begins again here
@@ -635,7 +633,19 @@ class LandingCore:
         if t - self._contact_since < p.contact_hold_s:
             return None
         how = f"within {CONTACT_STILL_M} m by the tag" if camera else f"|vz| under {p.contact_speed_m_s} m/s"
-        return f"{c:.2f} m above it by {by}, still ({how}) for {p.contact_hold_s} s"
+        return f"{max(c, 0.0):.2f} m above it by {by}, still ({how}) for {p.contact_hold_s} s"
+
+    def _blind_clearance(self, uav: UavState) -> tuple[float | None, str]:
+        """The clearance without a fresh tag, and what it is: the lower of the EKF's height over the
+        deck and the last tag's clearance less the EKF's vz since its capture (_sink). The two drift
+        apart: on a car's roof in lockstep one EKF's height rose 0.13 m in 1.3 s while the UAV
+        stood, and its vz read 0.08-0.13 m/s of sinking."""
+        c, sunk = self._clearance(uav), self._sunk_clearance_m
+        if c is None or sunk is None:
+            return c, "the EKF's height over the deck"
+        what = f"the lower of the EKF's height over the deck, {c:.2f} m, and the last tag's less its vz since"
+        what += f", {sunk:.2f} m"
+        return min(c, sunk), what
 
     def _yaw_setpoint(self, t: float, uav: UavState, ugv: UgvReport | None, est: UgvEstimate | None) -> float:
         """The yaw to fly (rad, NED): the measured yaw at the first step (the land command), held; in
@@ -768,7 +778,8 @@ class LandingCore:
 
     def _on_descend(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        h, clearance = self._height(uav), self._clearance(uav)
+        h = self._height(uav)
+        clearance = self._clearance(uav) if self._fresh(t) else self._blind_clearance(uav)[0]
         landed = uav.landed and (clearance is None or clearance < p.blind_height_m)  # not a false one high up
         low = clearance is not None and clearance < p.touchdown_height_m
         if low and clearance >= p.contact_height_m and self._climbs_out_of_cone(t, uav, est, h):
@@ -903,7 +914,9 @@ class LandingCore:
         Its velocity: the manoeuvre detector's line fitted to its window of reports, at the newest
         one (a report's own noise is no contradiction: at 10 m/s on the car, single reports 0.32
         m/s off an estimate their line put 0.13 m/s off went around); the report itself while the
-        window is short of reports. Held against the estimate at the report's own stamp."""
+        window is short of reports or no line. Held against the estimate at the report's own
+        stamp, and off for CONTRADICTION_PERSIST_S of reports (at 5 Hz the line at its end is
+        nearly as noisy as one report: two in a row)."""
         v = self._ugv_velocity_ne(t, ugv)
         if est is None or v is None:
             return None
@@ -915,7 +928,13 @@ class LandingCore:
             v = m.fit_ne_m_s
         at = self._estimate_at_report(ugv, est)
         off = math.hypot(at[0] - v[0], at[1] - v[1])
-        if why is None and off > self.p.blind_velocity_mismatch_m_s:
+        if off <= self.p.blind_velocity_mismatch_m_s:
+            self._off_since = None
+        elif self._off_since is None or ugv.t_s - self._off_last_t > self.p.ugv_stale_s:
+            self._off_since = ugv.t_s
+        self._off_last_t = ugv.t_s
+        persists = self._off_since is not None and ugv.t_s - self._off_since >= CONTRADICTION_PERSIST_S
+        if why is None and persists:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
         if why is not None:
             self._contradicted_t = t

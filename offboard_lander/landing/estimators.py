@@ -421,7 +421,7 @@ class ManoeuvreDetector:
         self.active = False
         self.accel_t_s: float | None = None  # the window's mean report time (None: too few reports)
         # the reports' fitted line (the slope through their mean) at the newest report's time: their
-        # noise averaged, not their lag (None: too few reports; also set for a glitch's window)
+        # noise averaged, not their lag (None: too few reports, or no straight line: a glitch)
         self.fit_ne_m_s: tuple[float, float] | None = None
         self.turn_accel_ne_m_s2: tuple[float, float] = (0.0, 0.0)  # the slope across the course
         self._reports: deque[tuple[float, float, float]] = deque()  # t, vn, ve
@@ -478,11 +478,11 @@ class ManoeuvreDetector:
         an = sum((t - tm) * v for t, v, _ in r) / var
         ae = sum((t - tm) * v for t, _, v in r) / var
         vn, ve = sum(v for _, v, _ in r) / n, sum(v for _, _, v in r) / n
-        ahead = r[-1][0] - tm
-        self.fit_ne_m_s = (vn + an * ahead, ve + ae * ahead)
         misfit = sum((a - vn - an * (t - tm)) ** 2 + (b - ve - ae * (t - tm)) ** 2 for t, a, b in r) / n
         if misfit > self.FIT_RMS_MAX_M_S**2:
             return tm, math.inf, (0.0, 0.0)  # not a straight line in time: a glitch, a jump
+        ahead = r[-1][0] - tm
+        self.fit_ne_m_s = (vn + an * ahead, ve + ae * ahead)
         speed, size = math.hypot(vn, ve), math.hypot(an, ae)
         if size > self.max_accel_m_s2 or speed < self.COURSE_MIN_M_S:
             return tm, size, (0.0, 0.0)
