@@ -693,29 +693,45 @@ def _hold_still(p, down_m: float, seconds: float, vz: float = 0.0, landed: bool 
 def test_blind_on_the_deck_contact_survives_the_ekfs_vertical_errors():
     """On a car's roof at 10 m/s, blind (the camera at the roof sees no whole tag), PX4's EKF read
     0.08-0.13 m/s of sinking while the UAV stood and its height rose 0.13 m in 1.3 s: a threshold
-    of 0.1 m/s and the EKF's height alone left two UAVs of 20 in TOUCHDOWN till they slid off the
-    roof. Half the commanded descent, and the clearance the lower of the EKF's height and the tag's
-    less the EKF's vz since, find the contact; a hover 0.3 m up is still no contact."""
+    of 0.1 m/s and the clearance under contact_height_m by the EKF's height left two UAVs of 20
+    in TOUCHDOWN till they slid off the roof. Half the commanded descent, and, the descent read
+    then stopped, a clearance under touchdown_height_m + BLIND_CONTACT_MARGIN_M, find the contact."""
     p = preset("default")
     assert p.contact_speed_m_s == pytest.approx(p.touchdown_speed_m_s / 2)
     core = LandingCore(p)
     core.phase = Phase.TOUCHDOWN
     tag = TagObservation(0.0, 16, (0.0, 0.0, 0.05), (0.0, 0.0, -0.39), 0.1, 400.0)  # 5 cm over the deck
     outs = []
-    for k in range(400):  # the stillness comes past blind_max_s: the reckoning has no expiry
+    for k in range(300):
         t = k * 0.01
         down = -0.39 - 0.05 + min(0.3 * t, 0.05) - 0.1 * max(t - 0.17, 0.0)  # down, then the EKF rises
-        vz = 0.3 if t < 0.17 else (0.16 if t < 2.5 else 0.12)  # standing: its vz reads a sinking
+        vz = 0.3 if t < 0.17 else (0.16 if t < 1.2 else 0.12)  # standing: its vz reads a sinking
         uav = UavState(t, (0.0, 0.0, down), (0.0, 0.0, vz))
         outs.append(core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t))
         if outs[-1].phase is not Phase.TOUCHDOWN:
             break
     assert outs[-1].phase is Phase.DONE, [tr.reason for tr in core.transitions]
-    assert 2.5 + p.contact_hold_s - 0.02 <= outs[-1].t_s < 2.5 + p.contact_hold_s + 0.1
-    assert core._clearance(uav) > p.contact_height_m  # the EKF's height alone says in the air
-    # 0.3 m up, its vz off by 5 cm/s: no contact, however long (the reckoning lasts blind_max_s)
-    hovering = _hold_still(p, -0.39 - 0.3, p.done_timeout_s - 0.1, vz=0.05)
-    assert all(o.phase is Phase.TOUCHDOWN for o in hovering)
+    assert 1.2 + p.contact_hold_s - 0.02 <= outs[-1].t_s < 1.2 + p.contact_hold_s + 0.05
+    assert core._clearance(uav) > p.contact_height_m  # the EKF's height: over the deck by more
+    assert "its descent read, then stopped" in core.transitions[-1].reason
+
+
+def test_blind_a_hover_is_no_contact_even_with_px4s_landed_or_a_descent_read():
+    """0.3 m up and blind, the EKF's vz reading 5 cm/s of sinking, for as long as TOUCHDOWN lasts:
+    no contact, begun still, nor with PX4's land detector falsely saying landed, nor after the
+    descent was read (the clearance by the EKF's height is over touchdown_height_m + margin)."""
+    p = preset("default")
+    seconds = p.done_timeout_s - 0.1
+    assert all(o.phase is Phase.TOUCHDOWN for o in _hold_still(p, -0.69, seconds, vz=0.05))
+    assert all(o.phase is Phase.TOUCHDOWN for o in _hold_still(p, -0.69, seconds, vz=0.05, landed=True))
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.3), (0.0, 0.0, -0.39), 0.1, 400.0)
+    for k in range(round(seconds / 0.01)):
+        t = k * 0.01
+        uav = UavState(t, (0.0, 0.0, -0.69), (0.0, 0.0, 0.3 if t < 0.5 else 0.05))  # read, then held
+        out = core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t)
+        assert out.phase is Phase.TOUCHDOWN, (t, [tr.reason for tr in core.transitions])
 
 
 def test_blind_a_descent_read_then_stopped_is_contact_at_once():
@@ -751,8 +767,8 @@ def test_blind_a_touchdown_begun_slowly_is_no_contact_till_the_descent_had_time(
 
 
 def test_a_contact_speed_as_fast_as_the_touchdown_is_refused():
-    with pytest.raises(ValueError, match=r"contact_speed_m_s .* must be under touchdown_speed_m_s"):
-        preset("default", contact_speed_m_s=0.3)
+    with pytest.raises(ValueError, match=r"contact_speed_m_s .* must be at most half touchdown_speed_m_s"):
+        preset("default", contact_speed_m_s=0.16)
 
 
 def test_a_hover_above_the_deck_is_not_contact_but_sitting_on_it_is():
@@ -1106,8 +1122,8 @@ def test_in_the_blind_segment_reports_drifting_off_the_estimate_are_caught_as_th
 def test_noisy_ugv_reports_at_5_hz_are_no_contradiction_of_the_estimate():
     """A 5 Hz GPS whose velocity is 0.15 m/s noisy: the line fitted at the end of a window of three
     or four reports is nearly as noisy as one report, so a contradiction must last two reports
-    (without that, 4 of these 20 landings went around on it). The manoeuvre detector's own
-    thresholds are not scaled for such reports: 13 of the 20 went around on a "manoeuvre"."""
+    (without that, 6 of these 20 landings went around on it). The manoeuvre detector's own
+    thresholds are not scaled for such reports: 12 of the 20 went around on a "manoeuvre"."""
     rng = np.random.default_rng(7)
     went_around = 0
     for seed in range(1, 21):
@@ -1122,7 +1138,7 @@ def test_noisy_ugv_reports_at_5_hz_are_no_contradiction_of_the_estimate():
             return pos, (vn + noise[k][0], ve + noise[k][1])
 
         loop = Loop(preset("default", ugv_velocity_sigma_m_s=100.0), noisy, seed=seed)
-        loop.ugv_silent = lambda t: (t * 5) % 1.0 > 0.051  # a new report every 0.2 s
+        loop.ugv_silent = lambda t: round(t * 100) % 20 != 0  # a new report every 0.2 s
         loop.run(90, until=lambda o: o.phase in (Phase.DONE, Phase.ABORT))
         went_around += any("off the estimate" in tr.reason for tr in loop.core.transitions)
     assert went_around == 0

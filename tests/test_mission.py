@@ -52,7 +52,7 @@ BAD = {
     ),
     "parameters at odds": (
         uav(T, "landing: {overrides: {contact_speed_m_s: 0.5}}\n"),
-        "contact_speed_m_s (0.5) must be under touchdown_speed_m_s",
+        "contact_speed_m_s (0.5) must be at most half touchdown_speed_m_s",
     ),
     "land not last": (uav(f"{T}, {{action: land_on_ugv, expected_s: 5}}, {T}"), "last action"),
     "no takeoff first": (uav("{action: land_on_ugv, expected_s: 5}"), "takeoff"),

@@ -65,6 +65,7 @@ FORCE_DISARM_ERROR_MAX_M = 0.25
 PRESS_CLEARANCE_M = 0.03  # the tag puts the UAV this close to the deck: pressed down, at it
 CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
 CONTACT_SETTLE_S = 1.0  # blind, a TOUCHDOWN's stillness counts from this long in (or its descent read)
+BLIND_CONTACT_MARGIN_M = 0.1  # blind, the descent read then stopped: over touchdown_height_m by this
 CONTRADICTION_PERSIST_S = 0.1  # the UGV's reports off the estimate this long (and two reports) to count
 FALLING_M_S = 1.0  # on the deck, a descent this fast is a fall (PX4 SITL's EKF, standing, reads up to 0.6)
 
@@ -182,10 +183,6 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._contact_c0: float | None = None  # the clearance where the contact's hold began
-        # blind contact: the last tag's clearance less the EKF's vz since its capture (_sink), ...
-        self._sunk_clearance_m: float | None = None
-        self._sunk_capture_s = -math.inf  # ... that tag's capture time ...
-        self._sunk_t: float | None = None  # ... integrated up to this time
         self._descending_t = -math.inf  # when the EKF's vz last read a descent of contact_speed_m_s
         self._off_since: float | None = None  # the UGV's reports off the estimate since (report time)
         self._off_last_t = -math.inf  # ... the last such report's time
@@ -234,6 +231,7 @@ class LandingCore:
         self._phase_t0 = t
         self._centered_since = None
         self._contact_since = self._contact_c0 = None
+        self._off_since = None
         self._blind_since = None
         self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
@@ -423,7 +421,6 @@ class LandingCore:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
-        self._sink(t_s, uav)
         if uav.vel_ned_m_s[2] >= self.p.contact_speed_m_s:
             self._descending_t = t_s
         est = self.estimator.estimate(t_s)
@@ -458,19 +455,6 @@ class LandingCore:
             note,
             dropped,
         )
-
-    def _sink(self, t_s: float, uav: UavState) -> None:
-        """The clearance dead-reckoned on the EKF's vertical speed from the last tag's (_contact):
-        from a newer capture only (a frame jump's shifted copy of the same tag is no new start),
-        integrated from the capture on, never over time before it (a stalled state stream)."""
-        tag, vz = self._last_tag, uav.vel_ned_m_s[2]
-        if tag is not None and tag.capture_time_s > self._sunk_capture_s:
-            self._sunk_capture_s = tag.capture_time_s
-            self._sunk_clearance_m = tag.rel_ned_m[2] - self.p.rest_height_m
-            self._sunk_t = tag.capture_time_s
-        if self._sunk_clearance_m is not None and self._sunk_t is not None and t_s > self._sunk_t:
-            self._sunk_clearance_m -= vz * (t_s - self._sunk_t)
-            self._sunk_t = t_s
 
     def _use_ugv_velocity(self, t_s: float, ugv: UgvReport | None) -> None:
         """The UGV's own velocity report: into the tracker as a measurement (its errors are
@@ -603,49 +587,42 @@ class LandingCore:
 
         With the tag fresh, still is its clearance within CONTACT_STILL_M of where the hold began
         (PX4 SITL's EKF, standing, reads a sinking of 0.1-0.4 m/s). Blind, it is the EKF's |vz|
-        under contact_speed_m_s, half the descent commanded: in the air PX4 holds its estimate's vz
-        at the setpoint, so a descent that slow, once the EKF has read the descent (within
-        CONTACT_SETTLE_S before the phase began, or in it), is the deck stopping it (the ground
-        contact of MulticopterLandDetector.cpp: |vz| under LNDMC_Z_VEL_MAX while told to descend
-        faster); the clearance then is _blind_clearance's. Without that descent read, the stillness
-        counts from CONTACT_SETTLE_S into the phase (a slow velocity loop), on the EKF's height."""
+        under contact_speed_m_s, at most half the descent commanded, once the EKF has read that
+        descent in this phase: in the air PX4 holds its estimate's vz at the setpoint, so a descent
+        read and then stopped is the deck stopping it (half of the ground contact of
+        MulticopterLandDetector.cpp, |vz| under LNDMC_Z_VEL_MAX while told to descend faster; its
+        low thrust MAVSDK cannot see). The EKF's height drifts from the last tag's (on a car's roof
+        in lockstep it rose 0.13 m in 1.3 s while the UAV stood), so then the clearance need only be
+        under touchdown_height_m + BLIND_CONTACT_MARGIN_M. Without the descent read (a TOUCHDOWN
+        begun at the deck, or slowly), the stillness counts from CONTACT_SETTLE_S into the phase,
+        the clearance under contact_height_m."""
         p = self.p
-        camera = self._fresh(t)
-        descended = self._descending_t >= (self._phase_t0 or t) - CONTACT_SETTLE_S
-        c, by = self._blind_clearance(uav) if not camera and descended else (self._clearance(uav), None)
-        if by is None:
-            by = "the tag" if camera else "the EKF's height over the deck"
-        landed_c = self._blind_clearance(uav)[0] if not camera else c
-        landed_low = landed_c is None or landed_c < p.touchdown_height_m
-        if uav.landed and landed_low and uav.vel_ned_m_s[2] <= FALLING_M_S:
+        c = self._clearance(uav)
+        if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
             return "PX4 reports it landed"
+        camera = self._fresh(t)
+        descended = not camera and self._phase_t0 is not None and self._descending_t >= self._phase_t0
+        near = p.touchdown_height_m + BLIND_CONTACT_MARGIN_M if descended else p.contact_height_m
         settling = not camera and not descended and self._elapsed(t) < CONTACT_SETTLE_S
-        if c is None or c >= p.contact_height_m or settling:
+        if c is None or c >= near or settling:
             self._contact_since = self._contact_c0 = None
             return None
         if self._contact_since is None or self._contact_c0 is None:
             self._contact_since, self._contact_c0 = t, c
-        vz = uav.vel_ned_m_s[2]
-        moved = abs(c - self._contact_c0) > CONTACT_STILL_M if camera else abs(vz) >= p.contact_speed_m_s
+        moved = (
+            abs(c - self._contact_c0) > CONTACT_STILL_M
+            if camera
+            else abs(uav.vel_ned_m_s[2]) >= p.contact_speed_m_s
+        )
         if moved:
             self._contact_since, self._contact_c0 = t, c  # the hold begins again here
             return None
         if t - self._contact_since < p.contact_hold_s:
             return None
         how = f"within {CONTACT_STILL_M} m by the tag" if camera else f"|vz| under {p.contact_speed_m_s} m/s"
-        return f"{max(c, 0.0):.2f} m above it by {by}, still ({how}) for {p.contact_hold_s} s"
-
-    def _blind_clearance(self, uav: UavState) -> tuple[float | None, str]:
-        """The clearance without a fresh tag, and what it is: the lower of the EKF's height over the
-        deck and the last tag's clearance less the EKF's vz since its capture (_sink). The two drift
-        apart: on a car's roof in lockstep one EKF's height rose 0.13 m in 1.3 s while the UAV
-        stood, and its vz read 0.08-0.13 m/s of sinking."""
-        c, sunk = self._clearance(uav), self._sunk_clearance_m
-        if c is None or sunk is None:
-            return c, "the EKF's height over the deck"
-        what = f"the lower of the EKF's height over the deck, {c:.2f} m, and the last tag's less its vz since"
-        what += f", {sunk:.2f} m"
-        return min(c, sunk), what
+        if descended:
+            how += ", its descent read, then stopped"
+        return f"{max(c, 0.0):.2f} m above it, still ({how}) for {p.contact_hold_s} s"
 
     def _yaw_setpoint(self, t: float, uav: UavState, ugv: UgvReport | None, est: UgvEstimate | None) -> float:
         """The yaw to fly (rad, NED): the measured yaw at the first step (the land command), held; in
@@ -778,8 +755,7 @@ class LandingCore:
 
     def _on_descend(self, t: float, inputs: LandingInputs, est):
         p, uav = self.p, inputs.uav
-        h = self._height(uav)
-        clearance = self._clearance(uav) if self._fresh(t) else self._blind_clearance(uav)[0]
+        h, clearance = self._height(uav), self._clearance(uav)
         landed = uav.landed and (clearance is None or clearance < p.blind_height_m)  # not a false one high up
         low = clearance is not None and clearance < p.touchdown_height_m
         if low and clearance >= p.contact_height_m and self._climbs_out_of_cone(t, uav, est, h):
@@ -933,10 +909,10 @@ class LandingCore:
         elif self._off_since is None or ugv.t_s - self._off_last_t > self.p.ugv_stale_s:
             self._off_since = ugv.t_s
         self._off_last_t = ugv.t_s
-        persists = self._off_since is not None and ugv.t_s - self._off_since >= CONTRADICTION_PERSIST_S
+        persists = self._off_since is not None and ugv.t_s - self._off_since >= CONTRADICTION_PERSIST_S - 1e-9
         if why is None and persists:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
-        if why is not None:
+        if why is not None or self._off_since is not None:  # agreement, for a settle, is every report's
             self._contradicted_t = t
         return why
 

@@ -224,10 +224,10 @@ class LandingParams(BaseModel):
     yaw_rate_max_rad_s: Pos = 0.5  # ugv_heading: the yaw setpoint turns no faster than this
 
     @model_validator(mode="after")
-    def _contact_slower_than_touchdown(self) -> LandingParams:
-        if self.contact_speed_m_s >= self.touchdown_speed_m_s:  # else a descent in the air is "still"
+    def _contact_half_the_touchdown(self) -> LandingParams:
+        if self.contact_speed_m_s > self.touchdown_speed_m_s / 2:  # else PX4's descent in the air is "still"
             raise ValueError(
-                f"contact_speed_m_s ({self.contact_speed_m_s}) must be under touchdown_speed_m_s "
+                f"contact_speed_m_s ({self.contact_speed_m_s}) must be at most half touchdown_speed_m_s "
                 f"({self.touchdown_speed_m_s})"
             )
         return self
