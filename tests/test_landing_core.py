@@ -734,6 +734,20 @@ def test_blind_a_hover_is_no_contact_even_with_px4s_landed_or_a_descent_read():
         assert out.phase is Phase.TOUCHDOWN, (t, [tr.reason for tr in core.transitions])
 
 
+def test_blind_a_descent_stopped_on_the_ground_beside_the_deck_is_no_contact_with_it():
+    """A UAV that slid off a slow UGV's edge and, blind, came down to the ground beside it (0.39 m
+    under the deck by the EKF's height): no contact with the deck; PX4's Land ends it."""
+    p = preset("default")
+    core = LandingCore(p)
+    core.phase = Phase.TOUCHDOWN
+    tag = TagObservation(0.0, 16, (0.0, 0.0, 0.05), (0.0, 0.0, -0.39), 0.1, 400.0)
+    for k in range(round((p.done_timeout_s - 0.1) / 0.01)):
+        t = k * 0.01
+        uav = UavState(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.3 if t < 0.5 else 0.02))
+        out = core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t)
+        assert out.phase is Phase.TOUCHDOWN, (t, [tr.reason for tr in core.transitions])
+
+
 def test_blind_a_descent_read_then_stopped_is_contact_at_once():
     """The EKF read the descent (in the phase or just before it), then it stopped: contact after
     contact_hold_s, not CONTACT_SETTLE_S."""
@@ -758,12 +772,15 @@ def test_blind_a_touchdown_begun_slowly_is_no_contact_till_the_descent_had_time(
     core = LandingCore(p)
     core.phase = Phase.TOUCHDOWN
     tag = TagObservation(0.0, 16, (0.0, 0.0, 0.06), (0.0, 0.0, -0.39), 0.1, 400.0)  # 6 cm up
-    for k in range(80):  # 0.8 s of a descent that has not yet reached 0.15 m/s
+    for k in range(200):  # a descent that never reads 0.8 of the touchdown's, then stands
         t = k * 0.01
-        vz = 0.3 * (1 - math.exp(-t / 1.0)) if t < 0.7 else 0.14
-        uav = UavState(t, (0.0, 0.0, -0.45 + 0.1 * t * t), (0.0, 0.0, vz))
+        vz = 0.3 * (1 - math.exp(-t / 1.0)) if t < 0.7 else 0.02
+        uav = UavState(t, (0.0, 0.0, -0.45 + 0.1 * min(t, 0.7) ** 2), (0.0, 0.0, vz))
         out = core.step(LandingInputs(uav, None, (tag,) if k == 0 else ()), t)
-        assert out.phase is Phase.TOUCHDOWN, (t, [tr.reason for tr in core.transitions])
+        if out.phase is not Phase.TOUCHDOWN:
+            break
+    assert out.phase is Phase.DONE, [tr.reason for tr in core.transitions]
+    assert out.t_s == pytest.approx(CONTACT_SETTLE_S + p.contact_hold_s, abs=0.02)  # not at 0.7 + 0.3 s
 
 
 def test_a_contact_speed_as_fast_as_the_touchdown_is_refused():
@@ -1073,8 +1090,8 @@ def test_a_contradiction_that_persists_ends_in_an_abort_and_a_hold_never_a_loop_
 
 def test_one_noisy_ugv_report_is_no_contradiction_but_its_window_is():
     """In the blind segment a single report 0.4 m/s off (GPS velocity noise: at 100 Hz, 5 cm/s
-    reports reach 0.3 m/s off every few seconds) is no reason to go around: the window's mean is
-    what is held against the estimate. Its reports staying 0.4 m/s off are."""
+    reports reach 0.3 m/s off every few seconds) is no reason to go around: the line fitted to the
+    window is what is held against the estimate. Its reports staying 0.4 m/s off are."""
 
     def land(spike_s: float):
         ugv = straight(0.4)
@@ -1131,7 +1148,7 @@ def test_noisy_ugv_reports_at_5_hz_are_no_contradiction_of_the_estimate():
         noise = {}
 
         def noisy(t, ugv=ugv, noise=noise):
-            k = int(t * 5)  # one report per 0.2 s, its noise drawn once
+            k = round(t * 5)  # one report per 0.2 s, its noise drawn once
             if k not in noise:
                 noise[k] = rng.normal(0.0, 0.15, 2)
             pos, (vn, ve) = ugv(t)

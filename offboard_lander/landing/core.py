@@ -65,8 +65,10 @@ FORCE_DISARM_ERROR_MAX_M = 0.25
 PRESS_CLEARANCE_M = 0.03  # the tag puts the UAV this close to the deck: pressed down, at it
 CONTACT_STILL_M = 0.02  # the tag's clearance moving less than this over contact_hold_s: still
 CONTACT_SETTLE_S = 1.0  # blind, a TOUCHDOWN's stillness counts from this long in (or its descent read)
+DESCENT_READ_FRACTION = 0.8  # x touchdown_speed_m_s: the EKF's vz reads TOUCHDOWN's descent
 BLIND_CONTACT_MARGIN_M = 0.1  # blind, the descent read then stopped: over touchdown_height_m by this
-CONTRADICTION_PERSIST_S = 0.1  # the UGV's reports off the estimate this long (and two reports) to count
+# the UGV's reports off the estimate for two reports and this long to count (at 10 Hz, with jitter)
+CONTRADICTION_PERSIST_S = 0.05
 FALLING_M_S = 1.0  # on the deck, a descent this fast is a fall (PX4 SITL's EKF, standing, reads up to 0.6)
 
 
@@ -183,9 +185,11 @@ class LandingCore:
         self._centered_since: float | None = None
         self._contact_since: float | None = None
         self._contact_c0: float | None = None  # the clearance where the contact's hold began
-        self._descending_t = -math.inf  # when the EKF's vz last read a descent of contact_speed_m_s
-        self._off_since: float | None = None  # the UGV's reports off the estimate since (report time)
-        self._off_last_t = -math.inf  # ... the last such report's time
+        self._descending_t = -math.inf  # when the EKF's vz last read the touchdown's descent
+        self._off_since: float | None = None  # the UGV's reports off the estimate since (report time) ...
+        self._off_reports = 0  # ... so many of them
+        self._off_last_t = -math.inf  # the last report the check judged
+        self._off_checked = False  # this step judged the UGV's reports against the estimate
         self._land_anyway = False  # DONE without a contact seen: PX4's Land finishes
         self._blind_since: float | None = None
         self._pause_h: float | None = None  # DESCEND paused (the error outside the cone) at this height ...
@@ -231,7 +235,6 @@ class LandingCore:
         self._phase_t0 = t
         self._centered_since = None
         self._contact_since = self._contact_c0 = None
-        self._off_since = None
         self._blind_since = None
         self._pause_h = self._paused_since = self._inside_since = None
         self._settle = False
@@ -421,13 +424,15 @@ class LandingCore:
             self._deck_down_m = inputs.ugv.deck_ned_m[2]
         self._use_ugv_velocity(t_s, inputs.ugv)
         uav = inputs.uav
-        if uav.vel_ned_m_s[2] >= self.p.contact_speed_m_s:
+        if uav.vel_ned_m_s[2] >= DESCENT_READ_FRACTION * self.p.touchdown_speed_m_s:
             self._descending_t = t_s
         est = self.estimator.estimate(t_s)
-        self._mismatch_checked = False
+        self._mismatch_checked = self._off_checked = False
         vel, request = self._handlers[self.phase](t_s, inputs, est)
         if not self._mismatch_checked:  # its persistence counts on consecutive ticks judged
             self._mismatch_since = None
+        if not self._off_checked:  # and so does the blind segment's
+            self._off_since, self._off_reports = None, 0
         dropped, self._track_dropped = self._track_dropped, False
         if dropped:
             est = None
@@ -588,14 +593,15 @@ class LandingCore:
         With the tag fresh, still is its clearance within CONTACT_STILL_M of where the hold began
         (PX4 SITL's EKF, standing, reads a sinking of 0.1-0.4 m/s). Blind, it is the EKF's |vz|
         under contact_speed_m_s, at most half the descent commanded, once the EKF has read that
-        descent in this phase: in the air PX4 holds its estimate's vz at the setpoint, so a descent
-        read and then stopped is the deck stopping it (half of the ground contact of
-        MulticopterLandDetector.cpp, |vz| under LNDMC_Z_VEL_MAX while told to descend faster; its
-        low thrust MAVSDK cannot see). The EKF's height drifts from the last tag's (on a car's roof
-        in lockstep it rose 0.13 m in 1.3 s while the UAV stood), so then the clearance need only be
-        under touchdown_height_m + BLIND_CONTACT_MARGIN_M. Without the descent read (a TOUCHDOWN
-        begun at the deck, or slowly), the stillness counts from CONTACT_SETTLE_S into the phase,
-        the clearance under contact_height_m."""
+        descent (DESCENT_READ_FRACTION of it) in this phase: in the air PX4 holds its estimate's vz
+        at the setpoint, so a descent read and then stopped is the deck stopping it (half of the
+        ground contact of MulticopterLandDetector.cpp, |vz| under LNDMC_Z_VEL_MAX while told to
+        descend faster; its low thrust MAVSDK cannot see). The EKF's height drifts from the last
+        tag's (on a car's roof in lockstep it rose 0.13 m in 1.3 s while the UAV stood), so then
+        the clearance need only be within touchdown_height_m + BLIND_CONTACT_MARGIN_M of the deck
+        (further under it is beside it). Without the descent read (a TOUCHDOWN begun at the deck, or
+        slowly), the stillness counts from CONTACT_SETTLE_S into the phase, the clearance within
+        contact_height_m."""
         p = self.p
         c = self._clearance(uav)
         if uav.landed and (c is None or c < p.touchdown_height_m) and uav.vel_ned_m_s[2] <= FALLING_M_S:
@@ -604,7 +610,7 @@ class LandingCore:
         descended = not camera and self._phase_t0 is not None and self._descending_t >= self._phase_t0
         near = p.touchdown_height_m + BLIND_CONTACT_MARGIN_M if descended else p.contact_height_m
         settling = not camera and not descended and self._elapsed(t) < CONTACT_SETTLE_S
-        if c is None or c >= near or settling:
+        if c is None or abs(c) >= near or settling:  # far under the deck: beside it, on the ground
             self._contact_since = self._contact_c0 = None
             return None
         if self._contact_since is None or self._contact_c0 is None:
@@ -891,8 +897,8 @@ class LandingCore:
         one (a report's own noise is no contradiction: at 10 m/s on the car, single reports 0.32
         m/s off an estimate their line put 0.13 m/s off went around); the report itself while the
         window is short of reports or no line. Held against the estimate at the report's own
-        stamp, and off for CONTRADICTION_PERSIST_S of reports (at 5 Hz the line at its end is
-        nearly as noisy as one report: two in a row)."""
+        stamp, and off on two reports in a row over CONTRADICTION_PERSIST_S, on consecutive ticks
+        judged (at 5 Hz the line at its end is nearly as noisy as one report)."""
         v = self._ugv_velocity_ne(t, ugv)
         if est is None or v is None:
             return None
@@ -904,12 +910,16 @@ class LandingCore:
             v = m.fit_ne_m_s
         at = self._estimate_at_report(ugv, est)
         off = math.hypot(at[0] - v[0], at[1] - v[1])
+        self._off_checked = True
         if off <= self.p.blind_velocity_mismatch_m_s:
-            self._off_since = None
-        elif self._off_since is None or ugv.t_s - self._off_last_t > self.p.ugv_stale_s:
-            self._off_since = ugv.t_s
-        self._off_last_t = ugv.t_s
-        persists = self._off_since is not None and ugv.t_s - self._off_since >= CONTRADICTION_PERSIST_S - 1e-9
+            self._off_since, self._off_reports = None, 0
+        elif ugv.t_s > self._off_last_t:  # a new report, off
+            if self._off_since is None:
+                self._off_since = ugv.t_s
+            self._off_reports += 1
+        self._off_last_t = max(self._off_last_t, ugv.t_s)
+        span = ugv.t_s - self._off_since if self._off_since is not None else -math.inf
+        persists = self._off_reports >= 2 and span >= CONTRADICTION_PERSIST_S - 1e-9
         if why is None and persists:
             why = f"the UGV reports a velocity {off:.2f} m/s off the estimate"
         if why is not None or self._off_since is not None:  # agreement, for a settle, is every report's
