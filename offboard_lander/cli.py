@@ -438,6 +438,10 @@ def fly(
     except LanderError as err:
         _fail(str(err), EXIT_FAILED)
     click.echo(f"mission {result.outcome}: {result.reason or 'every action done'}")
+    landing = result.landing
+    if landing is not None and landing.handed_over_s is not None:
+        sent = landing.targets_sent
+        click.echo(f"landing: PX4's precision landing took the descent; {sent} LANDING_TARGETs sent")
     if result.emergency:
         click.echo(f"emergency: {'; '.join(result.emergency)}")
     sys.exit(OUTCOME_EXIT[result.outcome])

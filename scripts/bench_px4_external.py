@@ -41,16 +41,54 @@ async def start_px4(script: str) -> dict:
     return dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())
 
 
-async def one_run(
-    script: str, speed_m_s: float, seed: int, folder: Path, logs: Path | None, mission: Path
-) -> dict:
+def pad_world(seed: int, segment: dict) -> dict:
+    """sim_autopilot/worlds/px4_sitl.yaml with the pad driving ``segment`` (world file's motion)."""
     data = yaml.safe_load(WORLD.read_text())
     data["seed"] = seed
-    data["ugv"]["motion"]["segments"] = [{"type": "constant", "speed_m_s": speed_m_s, "duration_s": 3600}]
-    world = folder / f"pad_{speed_m_s}_{seed}.yaml"
+    data["ugv"]["motion"]["segments"] = [{"duration_s": 3600, **segment}]
+    return data
+
+
+async def start_estimator(px4: dict) -> None:
+    """PX4's landing_target_estimator, which SIH's airframe does not start (PX4's module client
+    beside the running px4 binary)."""
+    exe = Path(os.readlink(f"/proc/{px4['pid']}/exe"))
+    client = exe.with_name("px4-landing_target_estimator")
+    proc = await asyncio.create_subprocess_exec(
+        str(client), "--instance", px4["instance"], "start", cwd=px4["workdir"],
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        out, _ = await asyncio.wait_for(proc.communicate(), 30)
+    except TimeoutError:
+        proc.kill()
+        await proc.wait()
+        sys.exit("landing_target_estimator start: no answer from PX4's module client in 30 s")
+    if proc.returncode != 0:
+        sys.exit(f"landing_target_estimator start failed: {out.decode(errors='replace')[-300:]}")
+
+
+async def one_run(
+    script: str,
+    speed_m_s: float,
+    seed: int,
+    folder: Path,
+    logs: Path | None,
+    mission: Path,
+    world_data: dict | None = None,
+    estimator: bool = False,
+    name: str = "",
+) -> dict:
+    """One flight of ``mission`` by a fresh PX4 SITL over the pad (``world_data``, else the pad
+    straight at ``speed_m_s``); ``estimator``: PX4's landing_target_estimator started first."""
+    data = world_data or pad_world(seed, {"type": "constant", "speed_m_s": speed_m_s})
+    name = name or f"{speed_m_s}_{seed}"
+    world = folder / f"pad_{name}.yaml"
     world.write_text(yaml.safe_dump(data))
     px4 = await start_px4(script)
     try:
+        if estimator:
+            await start_estimator(px4)
         gcs = 18570 + int(px4["instance"])
         extra = ["--external-uav", f"udpout:127.0.0.1:{gcs}", "--external-uav-sysid", px4["sysid"]]
         async with SimProcess(free_udp_port(), free_udp_port(), world=world, extra=extra) as sim:
@@ -60,7 +98,7 @@ async def one_run(
                 "--connection", px4["url"], "--system-id", px4["sysid"], "--ugv", sim.ugv_url,
                 "--camera", sim.camera_url, "--deck-height", "0", "--command-port", "0", "--normal-priority",
                 "--set-params",
-                *(["--log", str(logs / f"fly_{speed_m_s}_{seed}.csv")] if logs else []),
+                *(["--log", str(logs / f"fly_{name}.csv")] if logs else []),
                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
             )  # fmt: skip
             lines, land_at, ended = await watch_fly(fly, 300.0, "uav: land_on_ugv")
@@ -76,7 +114,7 @@ async def one_run(
     outcome = next((ln.strip() for ln in reversed(lines) if ln.startswith("mission ")), "no outcome")
     row = {"speed_m_s": speed_m_s, "seed": seed, "rc": rc, "outcome": outcome, "touchdown": first}
     if logs:
-        (logs / f"fly_{speed_m_s}_{seed}.txt").write_text("".join(lines))
+        (logs / f"fly_{name}.txt").write_text("".join(lines))
     if first is not None and land_at is not None:  # the simulator's clock runs in real time
         row["land_to_touchdown_s"] = round(first["time_s"] - (land_at - sim_t0), 1)
     return row

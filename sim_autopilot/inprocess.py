@@ -158,8 +158,21 @@ class SimVehicle:
         """An offboard position setpoint in the local NED frame (SET_POSITION_TARGET_LOCAL_NED)."""
         self._setpoint(OffboardSetpoint(SetpointFrame.LOCAL_NED, pos_m=pos_ned_m, yaw_rad=yaw_rad))
 
+    def landing_target_local(self, pos_ned_m: tuple[float, float, float]) -> None:
+        """LANDING_TARGET, MAV_FRAME_LOCAL_NED, position_valid (lost as a setpoint is)."""
+        if not self._uplink_lost():
+            self.model.landing_target_local(pos_ned_m)
+
+    def landing_target_angles(self, tan_x: float, tan_y: float) -> None:
+        """LANDING_TARGET without position_valid: the angles' tangents, for PX4's estimator."""
+        if not self._uplink_lost():
+            self.model.landing_target_angles(tan_x, tan_y)
+
+    def _uplink_lost(self) -> bool:
+        return self._packet_lost() or self.world.faults.deaf(self.which, self.world.time_s)
+
     def _setpoint(self, sp: OffboardSetpoint) -> None:
-        if self._packet_lost() or self.world.faults.deaf(self.which, self.world.time_s):
+        if self._uplink_lost():
             return
         self.model.offboard_setpoint(sp)
 

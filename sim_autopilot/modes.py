@@ -20,6 +20,7 @@ class FlightMode(enum.StrEnum):
     LAND = "AUTO.LAND"
     RTL = "AUTO.RTL"
     MISSION = "AUTO.MISSION"
+    PRECLAND = "AUTO.PRECLAND"  # src/modules/navigator/precland.cpp (sim_autopilot/precland.py)
     OFFBOARD = "OFFBOARD"
 
 

@@ -19,10 +19,12 @@ from . import failsafe
 from .airframes import Airframe
 from .estimator_error import AttitudeError, EstimatorError
 from .land_detector import DetectorInputs, LandDetector
+from .landing_target_estimator import IrlockReport, LandingTargetEstimator
 from .modes import CommandResult, FlightMode, LandedState, Severity, StatusText
 from .multicopter import AttitudeCommand, Multicopter
 from .params import Params
 from .position_control import PositionController, TrajectorySetpoint, VelocityLimits
+from .precland import PrecisionLand, TargetPose
 from .rotation import euler_to_matrix, matrix_to_euler, wrap_pi
 from .setpoints import OffboardSetpoint, SetpointFrame
 
@@ -133,6 +135,11 @@ class Px4Multicopter:
         self._takeoff_in_air = False
         self._takeoff_done_s: float | None = None
         self._rtl_phase = "climb"
+        # precision landing: the navigator's mode and the estimator module (started, as PX4's
+        # irlock airframes start it: on PX4 SITL's SIH airframe it must be started by hand)
+        self.precland = PrecisionLand(params)
+        self._before_precland = FlightMode.HOLD
+        self.target_estimator = LandingTargetEstimator(params)
         self.est = self._estimate()
 
     # -- state the MAVLink layer reports ------------------------------------------------------
@@ -158,7 +165,11 @@ class Px4Multicopter:
             self._takeoff_done_s is not None and self._t - self._takeoff_done_s < IN_AIR_AFTER_TAKEOFF_S
         ):
             return LandedState.TAKING_OFF
-        if self.nav_mode is FlightMode.LAND or (self.mode is FlightMode.RTL and self._rtl_phase == "land"):
+        if (
+            self.nav_mode is FlightMode.LAND
+            or (self.mode is FlightMode.RTL and self._rtl_phase == "land")
+            or (self.nav_mode is FlightMode.PRECLAND and self.precland.sp.land)
+        ):
             return LandedState.LANDING
         return LandedState.IN_AIR
 
@@ -180,6 +191,9 @@ class Px4Multicopter:
     def arm(self) -> CommandResult:
         if self.armed:
             return CommandResult.ACCEPTED
+        if self.mode is FlightMode.PRECLAND:  # HealthAndArmingChecks/checks/modeCheck.cpp
+            self._say(Severity.CRITICAL, "Arming denied: Mode not suitable for arming")
+            return CommandResult.TEMPORARILY_REJECTED
         if not self.preflight_ok():
             self._say(Severity.CRITICAL, DENIED_HEALTH)
             return CommandResult.TEMPORARILY_REJECTED
@@ -206,6 +220,8 @@ class Px4Multicopter:
         self._failsafe_action = self._sticky_action = failsafe.Action.NONE
         self.attitude_cmd = None
         self._say(Severity.INFO, text)
+        if self.mode is FlightMode.PRECLAND:  # it prevents arming: PX4 keeps the one before it
+            self.mode = self._before_precland
         if self.mode is not FlightMode.OFFBOARD:  # PX4 shows the user's OFFBOARD intention again
             self.mode = FlightMode.HOLD
 
@@ -239,6 +255,27 @@ class Px4Multicopter:
         self._enter(FlightMode.LAND)
         return CommandResult.ACCEPTED
 
+    def precision_land(self) -> CommandResult:
+        """AUTO.PRECLAND (DO_SET_MODE 4/9 or NAV_PRECLAND): the commander takes it in the air with a
+        local position (src/modules/commander/ModeUtil/mode_requirements.cpp); on the ground too,
+        though arming in it is refused."""
+        if self.mode is FlightMode.PRECLAND:  # a command resent: no mode change, no new activation
+            return CommandResult.ACCEPTED
+        self._before_precland = self.mode  # PX4 keeps the mode for after a disarm (UserModeIntention.cpp)
+        self._enter(FlightMode.PRECLAND)
+        est = self.est
+        self.precland.activate(self._t, est.pos_ned_m.tolist(), est.vel_ned_m_s.tolist())
+        return CommandResult.ACCEPTED
+
+    def landing_target_local(self, pos_ned_m: tuple[float, float, float]) -> None:
+        """LANDING_TARGET in MAV_FRAME_LOCAL_NED with position_valid: landing_target_pose at once,
+        stamped on receipt (PX4's timesync with a peer that does not answer it never converges)."""
+        self.precland.target(TargetPose(self._t, tuple(float(v) for v in pos_ned_m)))
+
+    def landing_target_angles(self, tan_x: float, tan_y: float) -> None:
+        """LANDING_TARGET without position_valid: an irlock_report for the estimator, on receipt."""
+        self.target_estimator.report(IrlockReport(self._t, tan_x, tan_y))
+
     def return_to_launch(self) -> CommandResult:
         if not self.armed or self.detector.landed:
             return CommandResult.TEMPORARILY_REJECTED
@@ -269,6 +306,8 @@ class Px4Multicopter:
         if mode is FlightMode.HOLD:
             self._enter(FlightMode.HOLD)
             return CommandResult.ACCEPTED
+        if mode is FlightMode.PRECLAND:
+            return self.precision_land()
         # manual modes need RC, and there is none; no mission is loaded
         self._say(Severity.CRITICAL, f"Switching to {mode.value} is currently not available")
         return CommandResult.TEMPORARILY_REJECTED
@@ -368,6 +407,7 @@ class Px4Multicopter:
         if self.attitude_error is not None:
             self.attitude_error.step(dt)
         self.est = self._estimate()
+        self._run_target_estimator()
         self._update_land_detector()
         self._check_failsafes()
         if not self.armed:
@@ -395,6 +435,16 @@ class Px4Multicopter:
         self.attitude_cmd = self._in_true_attitude(
             self.controller.update(sp, est.pos_ned_m, est.vel_ned_m_s, est.yaw_rad, dt, limits, tilt_max)
         )
+
+    def _run_target_estimator(self) -> None:
+        est = self.est
+        ranged = self.body.frame.range_sensor
+        r_ned_body = euler_to_matrix(est.roll_rad, est.pitch_rad, est.yaw_rad)
+        pose = self.target_estimator.step(
+            self._t, r_ned_body, est.pos_ned_m, est.vel_ned_m_s, est.dist_bottom_m if ranged else None
+        )
+        if pose is not None:
+            self.precland.target(pose)
 
     def _in_true_attitude(self, cmd: AttitudeCommand) -> AttitudeCommand:
         """PX4 steers its estimated attitude to the setpoint; the rigid body's controller steers the
@@ -478,7 +528,7 @@ class Px4Multicopter:
             dll
             and self._gcs_heartbeat_s is not None
             and t - self._gcs_heartbeat_s > p["COM_DL_LOSS_T"]
-            and self.mode is not FlightMode.LAND
+            and self.mode not in (FlightMode.LAND, FlightMode.PRECLAND)  # failsafe.cpp: landing already
         ):
             out.append(dll)
         battery = self._battery_action()
@@ -511,6 +561,8 @@ class Px4Multicopter:
             return None
         if action is failsafe.Action.RTL and self.mode in (FlightMode.LAND, FlightMode.RTL):
             return None  # landing or returning already: PX4 only warns (a Return never replaces a Land)
+        if action in (failsafe.Action.RTL, failsafe.Action.LAND) and self.mode is FlightMode.PRECLAND:
+            return None  # a precision landing goes on (src/modules/commander/failsafe/framework.cpp)
         delay_s = p["COM_FAIL_ACT_T"]
         return failsafe.Action.HOLD if delay_s > 0.1 and self._t - since < delay_s else action
 
@@ -550,6 +602,8 @@ class Px4Multicopter:
             return self._hold_xy_descend(dt, self._land_speed()), cruise, math.radians(p["MPC_TILTMAX_LND"])
         if mode is FlightMode.RTL:
             return self._rtl_setpoint(dt), cruise, None
+        if mode is FlightMode.PRECLAND:
+            return self._precland_setpoint(dt), cruise, math.radians(p["MPC_TILTMAX_LND"])
         if self.detector.landed:  # HOLD on the ground: idle
             return None, cruise, None
         return self._goto_setpoint(self._hold_target_ned_m, dt), cruise, None
@@ -643,6 +697,17 @@ class Px4Multicopter:
             vel_ned_m_s=(horiz.vel_ned_m_s[0], horiz.vel_ned_m_s[1], vd),
             yaw_rad=self._hold_yaw_rad,
         )
+
+    def _precland_setpoint(self, dt: float) -> TrajectorySetpoint:
+        """The navigator's precision landing (precland.py): a POSITION setpoint flown as Hold flies
+        one, or LAND: PX4's land descent over the target's horizontal position."""
+        est = self.est
+        pos, vel = est.pos_ned_m.tolist(), est.vel_ned_m_s.tolist()
+        sp = self.precland.step(self._t, pos, vel, self.detector.landed)
+        if sp.land:
+            self._hold_target_ned_m = np.array([*sp.ne_m, est.pos_ned_m[2]])
+            return self._hold_xy_descend(dt, self._land_speed())
+        return self._goto_setpoint(np.array([*sp.ne_m, sp.down_m]), dt)
 
     def _rtl_setpoint(self, dt: float) -> TrajectorySetpoint:
         p = self.params

@@ -8,6 +8,11 @@ the loop goes on streaming (the deck's velocity, pressing down) while PX4's disa
 the background, till PX4 has disarmed (``Disarming``). On any failure before the touchdown the UAV
 gets a zero-velocity setpoint before the error propagates (the MissionManager then holds and lands,
 or lands at once in the last centimetres): it never flies on a stale setpoint.
+
+With ``px4_precland`` (docs/precland.md) the control loop hands the descent to PX4's AUTO.PRECLAND
+once the tag is acquired (the core's ESTIMATE), then only watches (``watch_precland``) while the
+vision task sends every sighting as LANDING_TARGET: done once PX4 has disarmed by the UGV; failed
+when PX4 leaves the mode in the air, lands beside the UGV, or the action's timeout passes.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from ..vision.pipeline import (
 from ..vision.prediction import TagPrediction
 from ..vision.transform import TagObservation, VehiclePose
 from .common import StaleWatch, Ticker, landed_and_disarmed, start_offboard, zero_velocity
+from .px4_precland import Px4Landing, Px4Precland
 
 log = logging.getLogger(__name__)
 # what counts towards a camera outage (a frame of another size than the calibration's is never measured)
@@ -55,6 +61,7 @@ DISARM_RETRY_S = 1.0  # on the deck, PX4's disarm is asked for this often while 
 STREAMING = (Request.NONE, *STANDING)  # the core's setpoint is flown
 
 
+# out of PX4's precision landing this long (a mode report heard late is no change): it has ended
 @dataclass(frozen=True, slots=True)
 class LandOnUgvConfig:
     params: LandingParams
@@ -65,6 +72,7 @@ class LandOnUgvConfig:
     # the camera sending nothing this long fails the landing; shorter, it is a lost tag (the core
     # coasts, climbs, re-acquires): a stream that drops for a moment comes back
     camera_outage_s: float = 5.0
+    precland: Px4Precland | None = None  # None: this project's offboard landing
 
 
 @dataclass
@@ -75,6 +83,8 @@ class LandingResult:
     transitions: list[Transition] = field(default_factory=list)
     frames: int = 0
     observations: int = 0
+    handed_over_s: float | None = None  # px4_precland: when PX4's precision landing took the descent
+    targets_sent: int = 0  # ... and the LANDING_TARGETs it was sent
 
 
 def ugv_report(uav: VehicleState, ugv: VehicleState, deck_height_m: float) -> UgvReport:
@@ -166,9 +176,12 @@ async def land_on_ugv(
     clock: Clock,
     cfg: LandOnUgvConfig,
     on_tick: Callable[[LandingOutput, LandingInputs], None] | None = None,
+    on_phase: Callable[[Phase], None] = lambda phase: None,
 ) -> LandingResult:
+    """``on_phase``: the phase once PX4's precision landing has the descent (px4_precland.py)."""
     core = LandingCore(cfg.params)
     result = LandingResult(started_s=clock.now())
+    px4 = Px4Landing(uav, clock, cfg.precland, vision.poses) if cfg.precland is not None else None
     inbox: list[TagObservation] = []
     done = asyncio.Event()
 
@@ -196,8 +209,22 @@ async def land_on_ugv(
                 if r.observation is not None:
                     inbox.append(r.observation)
                     result.observations += 1
+                    if px4 is not None:
+                        await px4.send(r.observation)
                 if done.is_set():
                     return
+
+    def feed_vision(st: VehicleState, pose_ned_m, out: LandingOutput | None) -> UgvReport:
+        """The camera's poses and where it should find the tag; the UGV's report, as the core reads it."""
+        vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, pose_ned_m))
+        report = ugv_report(st, ugv.state(), cfg.deck_height_m)
+        vision.expect(_tag_prediction(out, report, pose_ned_m[2], st.t_s, cfg.params))  # None: anywhere
+        return report
+
+    def watched(st: VehicleState) -> UgvReport:
+        """PX4 descending: its pose as it is (the core has stopped), the tag looked for by the UGV."""
+        inbox.clear()  # the sightings went to PX4 as they came
+        return feed_vision(st, st.pos_ned_m, None)
 
     disarming = Disarming(uav, clock)
 
@@ -215,11 +242,7 @@ async def land_on_ugv(
                 raise ActionError(f"the UAV disarmed during the landing ({core.phase})")
             stale.check(st)
             uav_st = _core_state(st)
-            pose_ned_m = core.pose_ned_m(uav_st)  # a late state dead-reckoned to its stamp, as flown
-            vision.poses.add(VehiclePose(st.t_s, st.roll_rad, st.pitch_rad, st.yaw_rad, pose_ned_m))
-            ugv_st = ugv.state()
-            report = ugv_report(st, ugv_st, cfg.deck_height_m)
-            vision.expect(_tag_prediction(out, report, pose_ned_m[2], st.t_s, cfg.params))  # None: anywhere
+            report = feed_vision(st, core.pose_ned_m(uav_st), out)  # a late state dead-reckoned, as flown
             tags = tuple(inbox)
             inbox.clear()
             inputs = LandingInputs(uav_st, report, tags)
@@ -234,6 +257,9 @@ async def land_on_ugv(
                 log.info("%s -> %s: %s", out.transition.old, out.transition.new, out.transition.reason)
             if on_tick is not None:
                 on_tick(out, inputs)
+            if px4 is not None and core.phase in (Phase.ESTIMATE, Phase.FOLLOW) and in_time:  # acquired
+                await px4.watch(ugv, watched, cfg.params.touchdown_height_m, deadline, on_phase)
+                return
             if out.request is Request.LAND:
                 await uav.land()
                 return
@@ -268,6 +294,8 @@ async def land_on_ugv(
     finally:
         result.transitions = list(core.transitions)
         result.final_phase = core.phase
+        if px4 is not None:
+            result.handed_over_s, result.targets_sent = px4.handed_over_s, px4.sent
     await landed_and_disarmed(uav, clock, cfg.landed_timeout_s, "the landing to be detected")
     result.ended_s = clock.now()
     return result

@@ -201,11 +201,12 @@ async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report
     CLIMB_OFF_DECK_EXTRA_S) until telemetry newer than the setpoint shows it within
     CLIMB_OFF_DECK_DONE_M of that height. A position, not a velocity: MAVSDK re-sends the last
     setpoint on its own, whatever the app does next (taken over, or its link lost), and a position
-    still ends in a hover. True once there."""
+    still ends in a hover. True once there. In another mode (PX4's precision landing, which has
+    the descent: docs/precland.md) straight up by PX4's reposition, the deck driving on below."""
     st = uav.state()
-    if st.flight_mode != "OFFBOARD" or aside.deck_vel_ne_m_s is None:
+    if aside.deck_vel_ne_m_s is None:
         return False
-    vn, ve = aside.deck_vel_ne_m_s
+    vn, ve = aside.deck_vel_ne_m_s if st.flight_mode == "OFFBOARD" else (0.0, 0.0)
     here = st.position  # up to CLEAR_CLIMB_MAX_M at most, as the move aside: the deck's altitude may be GPS's
     to_alt = min(aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M, here.alt_amsl_m + CLEAR_CLIMB_MAX_M)
     climb_m = to_alt - here.alt_amsl_m
@@ -214,7 +215,11 @@ async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report
     to_down = local_ned_m(st.origin, here.lat_deg, here.lon_deg, to_alt)[2]
     to = (n + vn * climb_s, e + ve * climb_s, to_down)
     what = f"uav climb {climb_m:.1f} m off the deck, {math.hypot(vn, ve) * climb_s:.1f} m along it"
-    if not await report.attempt(what, lambda: uav.set_position_ned(to, st.yaw_rad)):
+    if st.flight_mode == "OFFBOARD":
+        climb = lambda: uav.set_position_ned(to, st.yaw_rad)  # noqa: E731
+    else:
+        climb = lambda: uav.goto_location(GeoPosition(here.lat_deg, here.lon_deg, to_alt))  # noqa: E731
+    if not await report.attempt(what, climb):
         return False
     t0 = clock.now()
     deadline = t0 + climb_s + CLIMB_OFF_DECK_EXTRA_S

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 from ..actions.common import Ticker, landed_and_disarmed
 from ..actions.flight import GotoParams, goto, hold, land, return_home, takeoff, velocity_steps
-from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, land_on_ugv, ugv_report
+from ..actions.land_on_ugv import LandingResult, LandOnUgvConfig, Px4Precland, land_on_ugv, ugv_report
 from ..actions.ugv import ugv_drive, ugv_goto
 from ..clock import Clock
 from ..errors import LanderError, TakenOver, first_error
@@ -38,6 +38,7 @@ from ..preflight import Needs
 from ..vehicle.authority import GuardedVehicle
 from ..vehicle.geo import home_down_m, local_ned_m
 from ..vehicle.interface import Vehicle, VehicleState
+from ..vehicle.landing_target import TargetForm
 from ..vision.frames import FrameSource
 from ..vision.pipeline import VisionPipeline
 from . import schema as s
@@ -82,6 +83,14 @@ class Vision:
 
     camera: FrameSource
     pipeline: VisionPipeline
+
+
+def px4_precland(m: s.Mission) -> Px4Precland | None:
+    """The mission's px4_precland strategy, or None (the offboard landing)."""
+    if m.landing.strategy != "px4_precland":
+        return None
+    form = TargetForm(m.landing.target_form)
+    return Px4Precland(form, m.marker.size_m, m.uav.camera.mount_offset_m, m.ugv.deck_radius_m)
 
 
 class MissionManager:
@@ -218,8 +227,12 @@ class MissionManager:
                 await asyncio.wait([self._current["uav"], handed], return_when=asyncio.FIRST_COMPLETED)
                 handed.cancel()
             else:
-                if doing == "land_on_ugv":  # handed over: the rows go on with the landing's phase
-                    doing = Phase.DONE.value
+                if doing == "land_on_ugv":  # handed over to PX4's Land, or its precision landing
+                    doing = (
+                        "px4_precland"
+                        if self.mission.landing.strategy == "px4_precland"
+                        else Phase.DONE.value
+                    )
                 with contextlib.suppress(LanderError):
                     st = uav.state()
                     deck_m = self.mission.ugv.deck_height_m  # a replace may change it
@@ -346,13 +359,14 @@ class MissionManager:
             case s.LandOnUgv():
                 if self.vision is None:
                     raise LanderError("land_on_ugv needs a camera: give uav.camera or --camera")
-                cfg = LandOnUgvConfig(self.mission.landing.params(), self.mission.ugv.deck_height_m, t)
+                m = self.mission
+                cfg = LandOnUgvConfig(m.landing.params(), m.ugv.deck_height_m, t, precland=px4_precland(m))
                 ugv = self.vehicles.get("ugv")
                 if ugv is None:
                     raise LanderError("land_on_ugv needs the UGV's link: give ugv.connection or --ugv")
                 vis = self.vision
                 self.result.landing = await land_on_ugv(
-                    v, ugv, vis.camera, vis.pipeline, clock, cfg, self._landing_tick
+                    v, ugv, vis.camera, vis.pipeline, clock, cfg, self._landing_tick, self._px4_landing_phase
                 )
             case s.UgvDrive():
                 await ugv_drive(v, clock, act.speed_m_s, act.heading_deg, act.duration_s)
@@ -378,6 +392,12 @@ class MissionManager:
             self._handed_over.set()
         if self.on_tick is not None:
             self.on_tick(out, inputs)
+
+    def _px4_landing_phase(self, phase: Phase) -> None:
+        """PX4's precision landing has the descent: its phase for the emergency (TOUCHDOWN: land at
+        once, never Hold over the deck), the states logged on (the landing's ticks have stopped)."""
+        self._landing_phase = phase
+        self._handed_over.set()
 
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:
@@ -453,10 +473,17 @@ class MissionManager:
 
 
 def replaced(running: s.Mission, new: s.Mission) -> s.Mission:
-    """The running mission with what ``new`` may change in flight: its landing, the UAV's emergency
-    and the UGV's deck height (its actions are queued by the caller). The marker and the camera's
-    geometry cannot change in flight (the vision pipeline is built for them): LanderError naming them.
-    The links and the camera's URL are the flight's own (the command line's), whatever ``new`` says."""
+    """The running mission with what ``new`` may change in flight: its landing (not its strategy),
+    the UAV's emergency and the UGV's deck height (its actions are queued by the caller). The marker
+    and the camera's geometry cannot change in flight (the vision pipeline is built for them):
+    LanderError naming them. The links and the camera's URL are the flight's own (the command
+    line's), whatever ``new`` says."""
+    how = ("strategy", "target_form", "px4_params")
+    if any(getattr(new.landing, k) != getattr(running.landing, k) for k in how):
+        raise LanderError(
+            "replace refused: landing.strategy, target_form and px4_params cannot change in flight "
+            "(PX4's parameters are set before arming)"
+        )
     if new.marker != running.marker:
         raise LanderError("replace refused: the marker cannot change in flight (land, then fly the new file)")
     link_free = {"url"}
@@ -470,6 +497,7 @@ def replaced(running: s.Mission, new: s.Mission) -> s.Mission:
         update={
             "deck_height_m": new.ugv.deck_height_m,
             "clearance_m": new.ugv.clearance_m,
+            "deck_radius_m": new.ugv.deck_radius_m,
             "actions": new.ugv.actions,
         }
     )

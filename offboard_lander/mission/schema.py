@@ -185,6 +185,9 @@ class Ugv(_Strict):
     # the UAV's emergency never lands closer than this to the UGV's centre line: over or near the
     # UGV, it moves this far aside first (half the UGV's width, the UAV's own radius, and a margin)
     clearance_m: Annotated[float, Field(ge=1.0, le=10)] = 2.5
+    # landing.strategy px4_precland: PX4's touchdown this close to the marker's centre is on the deck
+    # (the app does not steer it: the Husky's half-width)
+    deck_radius_m: Annotated[float, Field(gt=0.05, le=5)] = 0.33
     actions: list[UgvAction] = []
 
 
@@ -200,9 +203,41 @@ class Marker(_Strict):
     nested: NestedMarker | None = NestedMarker()
 
 
+PRECLAND_PARAM_PREFIXES = ("PLD_", "LTEST_")  # PX4's precision landing and its estimator
+# their INT32 ones (src/modules/navigator/precland_params.c, src/modules/landing_target_estimator/
+# landing_target_estimator_params.c); the others are REAL32
+PRECLAND_INTEGER = frozenset({"PLD_MAX_SRCH", "LTEST_MODE", "LTEST_SENS_ROT"})
+# the estimator's sensor geometry, read at its start only (landing_target_estimator_params.c)
+REBOOT_ONLY = frozenset({"LTEST_SENS_ROT", "LTEST_SENS_POS_X", "LTEST_SENS_POS_Y", "LTEST_SENS_POS_Z"})
+Px4ParamName = Annotated[str, Field(pattern=r"^[A-Z][A-Z0-9_]{0,15}$")]
+
+
 class Landing(_Strict):
+    """How the UAV lands on the deck: ``offboard`` (this project's landing: velocity setpoints at
+    100 Hz) or ``px4_precland`` (the same approach and camera, then PX4's precision landing fed the
+    tag as LANDING_TARGET in ``target_form``, with ``px4_params`` set before arming)."""
+
     preset: str = "default"
     overrides: dict = {}
+    strategy: Literal["offboard", "px4_precland"] = "offboard"
+    target_form: Literal["local_ned", "angular"] = "local_ned"
+    px4_params: dict[Px4ParamName, float] = {}
+
+    @model_validator(mode="after")
+    def _precland_only(self) -> Landing:
+        wrong = [n for n in self.px4_params if not n.startswith(PRECLAND_PARAM_PREFIXES)]
+        if wrong:
+            raise ValueError(f"px4_params: {wrong[0]!r} is not a precision landing's (PLD_*, LTEST_*)")
+        reboot = sorted(REBOOT_ONLY & self.px4_params.keys())
+        if reboot:
+            raise ValueError(f"px4_params: {reboot[0]} acts only after PX4 reboots: set it on the vehicle")
+        given = self.px4_params
+        fractional = [n for n in sorted(PRECLAND_INTEGER & given.keys()) if not given[n].is_integer()]
+        if fractional:
+            raise ValueError(f"px4_params: {fractional[0]} is an integer parameter")
+        if self.strategy != "px4_precland" and (self.target_form != "local_ned" or self.px4_params):
+            raise ValueError("target_form and px4_params apply to strategy px4_precland only")
+        return self
 
     @model_validator(mode="after")
     def _known(self) -> Landing:

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from ..clock import Clock, LoopClock
 from ..errors import CommandRefused, ModeNotSeen, TakenOver
 from .interface import GeoPosition, Vehicle, VehicleState
+from .landing_target import LandingTarget
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +70,7 @@ MODES_AFTER: dict[str, frozenset[str]] = {
     "hold": frozenset({"HOLD"}),
     "goto": frozenset({"HOLD"}),  # PX4 repositions in AUTO.LOITER
     "return": frozenset({"RETURN_TO_LAUNCH"}),
+    "precision land": frozenset({"PRECLAND"}),
     "offboard start": frozenset({"OFFBOARD"}),
     "offboard stop": frozenset({"HOLD"}),  # MAVSDK's offboard.stop() asks for Hold
 }
@@ -243,6 +245,16 @@ class GuardedVehicle:
 
     async def return_to_launch(self) -> None:
         await self._mode_command("return", self.inner.return_to_launch)
+
+    async def precision_land(self) -> None:
+        await self._mode_command("precision land", self.inner.precision_land)
+
+    async def send_landing_target(self, target: LandingTarget) -> None:
+        """Refused once taken over; a mode not explained yet on the ground (PX4's own switch as it
+        disarms, perhaps) is left to the grace: a target overrides no one's mode."""
+        if self.taken_over is not None:
+            raise TakenOver(f"{self.name}: landing target not sent: {self.taken_over}")
+        await self.inner.send_landing_target(target)
 
     async def start_offboard(self) -> None:
         await self._mode_command("offboard start", self.inner.start_offboard)

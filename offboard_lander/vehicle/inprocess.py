@@ -16,6 +16,7 @@ from sim_autopilot.world import World
 
 from ..errors import CommandRefused, LinkError
 from .interface import GeoPosition, VehicleState
+from .landing_target import LandingTarget
 
 # the simulator's modes as MAVSDK's Telemetry names them
 MODE_NAMES = {
@@ -29,6 +30,7 @@ MODE_NAMES = {
     FlightMode.ALTCTL: "ALTCTL",
     FlightMode.STABILIZED: "STABILIZED",
     FlightMode.MANUAL: "MANUAL",
+    FlightMode.PRECLAND: "PRECLAND",
 }
 
 
@@ -175,6 +177,15 @@ class InProcessVehicle:
 
     async def return_to_launch(self) -> None:
         self._check("return", self.sim.return_to_launch())
+
+    async def precision_land(self) -> None:
+        self._check("precision land", self.sim.set_mode(FlightMode.PRECLAND))
+
+    async def send_landing_target(self, target: LandingTarget) -> None:
+        if target.position_valid:
+            self.sim.landing_target_local((target.x_m, target.y_m, target.z_m))
+        else:
+            self.sim.landing_target_angles(target.angle_x, target.angle_y)
 
     def local_time(self, t_vehicle_s: float) -> float:
         """One clock, the world's; its reports stamped on arrival, as fly's clock map (the least

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from .landing_target import LandingTarget
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +75,15 @@ class Vehicle(Protocol):
     async def land(self) -> None: ...
 
     async def hold(self) -> None: ...
+
+    async def precision_land(self) -> None:
+        """PX4's precision landing (AUTO.PRECLAND, src/modules/navigator/precland.cpp): it flies to
+        the LANDING_TARGETs it is sent and lands on them."""
+        ...
+
+    async def send_landing_target(self, target: LandingTarget) -> None:
+        """One LANDING_TARGET (landing_target.py), sent at once; no answer comes back."""
+        ...
 
     async def goto_location(self, target: GeoPosition) -> None:
         """PX4's reposition (MAV_CMD_DO_REPOSITION): it flies to ``target`` in Hold (AUTO.LOITER), at

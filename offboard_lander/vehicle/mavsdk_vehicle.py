@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
-from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -31,6 +32,7 @@ from ..errors import CommandRefused, LinkError, ModeNotSeen
 from ..sched import make_realtime_since, native_threads
 from .discovery import add_connections, check_url, ground_station, systems_by_id
 from .interface import GeoPosition, VehicleState
+from .landing_target import LandingTarget
 from .state_node import StateNode
 
 log = logging.getLogger(__name__)
@@ -43,6 +45,10 @@ MODE_TIMEOUT_S = 3.0
 TEARDOWN_TIMEOUT_S = 5.0
 TAKEOFF_ALTITUDE_TRIES = 2  # MIS_TAKEOFF_ALT set, read back, set once more if PX4 does not have it
 TAKEOFF_ALTITUDE_TOLERANCE_M = 0.05
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PX4_MAIN_AUTO, PX4_SUB_AUTO_PRECLAND = 4, 9  # src/modules/commander/px4_custom_mode.h
+MAV_RESULT_NAMES = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED"}
 
 
 class MavsdkVehicle:
@@ -132,6 +138,35 @@ class MavsdkVehicle:
 
     async def return_to_launch(self) -> None:
         await self._command("return", self._action.return_to_launch)
+
+    async def precision_land(self) -> None:
+        """DO_SET_MODE to AUTO.PRECLAND (MAVSDK's Action has no precision landing)."""
+        fields = {"target_system": self.node.sysid, "target_component": 1, "confirmation": 0,
+                  "command": MAV_CMD_DO_SET_MODE, "param1": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                  "param2": PX4_MAIN_AUTO, "param3": PX4_SUB_AUTO_PRECLAND}  # fmt: skip
+        fields |= {f"param{i}": 0 for i in range(4, 8)}
+        cmd = MavlinkMessage("COMMAND_LONG", 0, 0, self.node.sysid, 1, json.dumps(fields))
+        await self._command("precision land", lambda: self._direct_command(cmd))
+        await self._wait_mode("PRECLAND", "precision land")
+
+    async def _direct_command(self, cmd: MavlinkMessage) -> None:
+        try:
+            ack = await self.node.direct.send_command(cmd)
+        except MavlinkDirectError as err:
+            raise LinkError(f"{self.name}: no answer to {cmd.message_name} ({err})") from None
+        result = int(json.loads(ack.fields_json or "{}").get("result", -1))
+        if result != 0:
+            said = self.last_status_text(self.clock.now() - 2.0)
+            name = MAV_RESULT_NAMES.get(result, str(result))
+            raise CommandRefused(f"{self.name}: mode change refused ({name})" + (f": {said}" if said else ""))
+
+    async def send_landing_target(self, target: LandingTarget) -> None:
+        """On the loop: MavlinkDirect packs and sends one datagram (no hop through an executor)."""
+        msg = MavlinkMessage("LANDING_TARGET", 0, 0, self.node.sysid, 0, json.dumps(target.fields()))
+        try:
+            self.node.direct._plugin.send_message(msg)
+        except MavlinkDirectError as err:
+            raise LinkError(f"{self.name}: LANDING_TARGET not sent ({err})") from None
 
     async def goto_location(self, target: GeoPosition) -> None:
         lat, lon, alt = target.lat_deg, target.lon_deg, target.alt_amsl_m

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..geo import geo_to_ned
-from ..modes import CommandResult
+from ..modes import CommandResult, Severity, StatusText
 from ..params import ParamType
 from ..setpoints import OffboardSetpoint, SetpointFrame
 from . import px4_modes
@@ -48,6 +48,11 @@ TARGETED = {
     "COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT",
     "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET", "SET_MODE", "SET_ATTITUDE_TARGET",
 }  # fmt: skip
+
+# PX4's VEHICLE_CMD_NAV_PRECLAND (msg/VehicleCommand.msg), which its commander takes over MAVLink
+# as AUTO.PRECLAND (src/modules/commander/Commander.cpp); MAVLink's common.xml names 23
+# MAV_CMD_NAV_LAND_LOCAL
+PX4_CMD_NAV_PRECLAND = 23
 
 
 def _pick(
@@ -207,6 +212,8 @@ class VehicleEndpoint:
                 self.stats.setpoint_rx_s.append(arrival[0])
                 self.stats.setpoint_read_s.append(arrival[1])
             return []
+        if kind == "LANDING_TARGET":
+            return self._landing_target(msg)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, kind == "COMMAND_INT", t_s)
         if kind == "SET_MODE":
@@ -235,6 +242,24 @@ class VehicleEndpoint:
                 return [self.enc.pack(self.enc.mav.timesync_encode(int(t_s * 1e9), msg.ts1))]
             return []
         c["ignored"] += 1
+        return []
+
+    def _landing_target(self, msg) -> list[bytes]:
+        """PX4's handle_message_landing_target (src/modules/mavlink/mavlink_receiver.cpp): with
+        position_valid, MAV_FRAME_LOCAL_NED only (another frame is refused, said critically); without
+        it, the angles as an irlock_report (target number, distance and sizes unused here)."""
+        if not hasattr(self.model, "landing_target_local"):
+            self.stats.counters["ignored"] += 1
+            return []
+        if getattr(msg, "position_valid", 0):
+            if msg.frame != mavlink.MAV_FRAME_LOCAL_NED:
+                self.stats.counters["unsupported_frame"] += 1
+                text = f"landing target: coordinate frame {msg.frame} unsupported"
+                self.model.outbox.append(StatusText(Severity.CRITICAL, text))
+                return []
+            self.model.landing_target_local((msg.x, msg.y, msg.z))
+            return []
+        self.model.landing_target_angles(msg.angle_x, msg.angle_y)
         return []
 
     def _ack(self, command: int, result: CommandResult, msg) -> bytes:
@@ -267,6 +292,8 @@ class VehicleEndpoint:
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             mode = px4_modes.mode_from_main_sub(int(p[1]), int(p[2] if not math.isnan(p[2]) else 0))
             result = model.set_mode(mode) if mode else CommandResult.UNSUPPORTED
+        elif cmd == PX4_CMD_NAV_PRECLAND and hasattr(model, "precision_land"):
+            result = model.precision_land()
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             result = self._reposition(x, y, z, p[3])
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:

@@ -6,7 +6,7 @@ from ..modes import FlightMode
 
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD = 1, 2, 3, 4, 5, 6
 MAIN_STABILIZED = 7
-SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "PRECLAND": 9}
 
 _MODE_TO_MAIN_SUB: dict[FlightMode, tuple[int, int]] = {
     FlightMode.MANUAL: (MAIN_MANUAL, 0),
@@ -19,6 +19,7 @@ _MODE_TO_MAIN_SUB: dict[FlightMode, tuple[int, int]] = {
     FlightMode.LAND: (MAIN_AUTO, SUB_AUTO["LAND"]),
     FlightMode.RTL: (MAIN_AUTO, SUB_AUTO["RTL"]),
     FlightMode.MISSION: (MAIN_AUTO, SUB_AUTO["MISSION"]),
+    FlightMode.PRECLAND: (MAIN_AUTO, SUB_AUTO["PRECLAND"]),
 }
 _MAIN_SUB_TO_MODE = {v: k for k, v in _MODE_TO_MAIN_SUB.items()}
 
@@ -52,7 +53,14 @@ def mode_from_custom(custom: int) -> FlightMode | None:
 def base_mode(mode: FlightMode, armed: bool) -> int:
     """base_mode as PX4 sets it: 29 disarmed AUTO, 157 armed AUTO, 145 armed OFFBOARD, 209 armed POSCTL."""
     flags = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED
-    if mode in (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL, FlightMode.MISSION):
+    if mode in (
+        FlightMode.HOLD,
+        FlightMode.TAKEOFF,
+        FlightMode.LAND,
+        FlightMode.RTL,
+        FlightMode.MISSION,
+        FlightMode.PRECLAND,
+    ):
         flags |= AUTO_ENABLED | GUIDED_ENABLED
     elif mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.STABILIZED, FlightMode.MANUAL):
         flags |= MANUAL_INPUT_ENABLED

@@ -1,0 +1,168 @@
+"""The ``px4_precland`` strategy's half of land_on_ugv: PX4's precision landing takes the descent.
+
+Once the landing core has acquired the tag (its ESTIMATE), the UAV gets a zero-velocity setpoint
+and PX4 is switched to AUTO.PRECLAND (src/modules/navigator/precland.cpp); from then on every
+sighting goes to PX4 as LANDING_TARGET (vehicle/landing_target.py) and the app only watches:
+
+- done: PX4 disarmed, its touchdown judged on the deck by the camera: the last sighting before
+  PX4 says landed, taken low (LOW_SIGHTING_M), the deck's drive since added, within
+  ``deck_radius_m`` of the marker's centre;
+- failed (the mission's emergency follows): the touchdown off the deck, or with no sighting to
+  judge it by; PX4 out of AUTO.PRECLAND in the air for PRECLAND_LEFT_S (the pilot, a failsafe);
+  PX4 descending with no target sent for BLIND_DESCENT_S (its fallback lands wherever it is);
+  LANDING_TARGETs failing to go out for SEND_OUTAGE_S; the action's deadline.
+The manager hears the phase: DESCEND while PX4 descends, TOUCHDOWN within the landing's
+``touchdown_height_m`` of the deck (an emergency there lands at once, as in the offboard landing).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from ..clock import Clock
+from ..errors import ActionError, LinkError
+from ..landing.core import Phase, UgvReport
+from ..vehicle.interface import Vehicle, VehicleState
+from ..vehicle.landing_target import TargetForm, landing_target
+from ..vision.transform import PoseHistory, TagObservation
+from .common import StaleWatch, Ticker, zero_velocity
+
+log = logging.getLogger(__name__)
+
+PRECLAND_LEFT_S = 0.5  # out of the mode this long in the air (a report heard late is no change)
+SEND_OUTAGE_S = 2.0  # PX4 holds a target PLD_BTOUT (5 s): a shorter outage of the link is ridden out
+# the touchdown judged on a sighting at most this old: the camera loses the tag in the last
+# decimetres, and PX4's land detector says landed seconds after the touchdown (its three stages,
+# waiting for the EKF's height to settle: 5 s after the last sighting in lockstep on SIH's EKF)
+SIGHTING_MAX_AGE_S = 10.0
+LOW_SIGHTING_M = 1.5  # ... and at most this high over the tag: where the touchdown is decided
+LAND_CRAWL_M_S = 0.3  # PX4's MPC_LAND_CRWL: its descent in the last metre, with a distance sensor
+DECK_STILL_M_S = 0.2  # a deck reported slower is taken as still: a GPS velocity's noise
+BLIND_DESCENT_S = 5.0  # PX4's LAND with no target this long: its fallback (PLD_BTOUT's default)
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Precland:
+    """How PX4's precision landing is fed and judged (the mission's landing and ugv sections)."""
+
+    target_form: TargetForm = TargetForm.LOCAL_NED
+    marker_size_m: float = 0.4
+    camera_offset_body_m: tuple[float, float, float] = (0.0, 0.0, -0.10)
+    deck_radius_m: float = 0.33  # a touchdown this close to the marker's centre is on the deck
+
+
+def deck_offset_m(sighting: TagObservation | None, ugv: UgvReport, t_s: float) -> float | None:
+    """How far the marker's centre is from the UAV at ``t_s``, horizontally, by the camera: the last
+    sighting's offset, taken at most LOW_SIGHTING_M over the tag and SIGHTING_MAX_AGE_S ago, with
+    the deck's drive (the UGV's reported velocity) while PX4 comes down the rest on the last target.
+    None without such a sighting. No EKF in it: on the ground PX4 SITL's drifts a metre in 5 s."""
+    if sighting is None or sighting.rel_ned_m[2] > LOW_SIGHTING_M:
+        return None
+    age_s = t_s - sighting.capture_time_s
+    if age_s > SIGHTING_MAX_AGE_S:
+        return None
+    # the deck drives on while the UAV comes down the rest at PX4's crawl (a stale target held), no
+    # longer: on the deck the UAV drives with it, and the GPS velocity's noise would add up
+    dt = min(age_s, sighting.rel_ned_m[2] / LAND_CRAWL_M_S)
+    vn, ve = ugv.vel_ned_m_s[:2] if math.hypot(*ugv.vel_ned_m_s[:2]) >= DECK_STILL_M_S else (0.0, 0.0)
+    n, e = sighting.rel_ned_m[0] + vn * dt, sighting.rel_ned_m[1] + ve * dt
+    return math.hypot(n, e)
+
+
+class Px4Landing:
+    """The hand-over, the LANDING_TARGETs and the watch, for one landing."""
+
+    def __init__(self, uav: Vehicle, clock: Clock, how: Px4Precland, poses: PoseHistory):
+        self.uav, self.clock, self.how, self.poses = uav, clock, how, poses
+        self.handed_over_s: float | None = None
+        self.sent = 0
+        self._sighting: TagObservation | None = None  # the latest one sent
+        self._sent_s: float | None = None  # when a target last went out
+        self._failing_since: float | None = None
+
+    async def send(self, obs: TagObservation) -> None:
+        """A sighting, once PX4 has the descent (the core had accepted the tag by then)."""
+        if self.handed_over_s is None:
+            return
+        pose = self.poses.at(obs.capture_time_s)
+        how = self.how
+        target = None if pose is None else landing_target(
+            obs, pose, how.target_form, how.marker_size_m, how.camera_offset_body_m
+        )  # fmt: skip
+        if target is None:
+            return
+        try:
+            await self.uav.send_landing_target(target)
+        except LinkError as err:
+            now = self.clock.now()
+            self._failing_since = self._failing_since or now
+            if now - self._failing_since > SEND_OUTAGE_S:
+                raise ActionError(f"LANDING_TARGETs not sent for {SEND_OUTAGE_S:.0f} s: {err}") from None
+            log.warning("%s", err)
+            return
+        self._failing_since, self._sent_s, self._sighting = None, self.clock.now(), obs
+        self.sent += 1
+
+    async def watch(
+        self,
+        ugv: Vehicle,
+        report_of: Callable[[VehicleState], UgvReport],
+        touchdown_height_m: float,
+        deadline_s: float,
+        on_phase: Callable[[Phase], None],
+    ) -> None:
+        """The hand-over, then the watch till PX4 has disarmed on the deck (the module's rules).
+        ``report_of``: the UGV's report (and the vision fed) for a state of the UAV."""
+        uav, clock = self.uav, self.clock
+        await zero_velocity(uav)  # MAVSDK re-sends it while the mode command is on its way
+        await uav.precision_land()
+        self.handed_over_s = clock.now()
+        on_phase(Phase.DESCEND)
+        log.info("the tag acquired: PX4's precision landing descends (%s targets)", self.how.target_form)
+        ticker, stale = Ticker(clock), StaleWatch(uav, clock)
+        left_s, judged = None, False
+        while True:
+            st = uav.state()
+            report = report_of(st)
+            if st.landed_state == "ON_GROUND" and not judged:  # the touchdown: on the deck?
+                self._judge_touchdown(st, report)
+                judged = True
+                on_phase(Phase.DONE)
+            if not st.armed:
+                if not judged:  # disarmed unseen on the ground (PX4's landed state came late)
+                    self._judge_touchdown(st, report)
+                log.info("PX4's precision landing: landed and disarmed")
+                return
+            stale.check(st)
+            if st.flight_mode != "PRECLAND" and st.landed_state != "ON_GROUND":  # on it, PX4's own
+                left_s = clock.now() if left_s is None else left_s  # switch as it disarms
+                if clock.now() - left_s > PRECLAND_LEFT_S:
+                    raise ActionError(f"PX4's precision landing ended in {st.flight_mode}, in the air")
+            else:
+                left_s = None
+            height_m = report.deck_ned_m[2] - st.pos_ned_m[2]
+            if not judged and height_m < touchdown_height_m:
+                on_phase(Phase.TOUCHDOWN)
+            last_s = self._sent_s if self._sent_s is not None else self.handed_over_s
+            if st.landed_state == "LANDING" and clock.now() - last_s > BLIND_DESCENT_S and height_m > 1.0:
+                raise ActionError(
+                    f"PX4 descends {height_m:.1f} m over the deck with no target sent for "
+                    f"{BLIND_DESCENT_S:.0f} s (its fallback: a plain land wherever it is)"
+                )
+            if clock.now() > deadline_s:
+                raise ActionError("PX4's precision landing not finished within the landing's timeout")
+            await ticker.wait()
+
+    def _judge_touchdown(self, st: VehicleState, report: UgvReport) -> None:
+        off_m = deck_offset_m(self._sighting, report, st.t_s)
+        if off_m is None:
+            raise ActionError(
+                f"PX4 touched down with no sighting of the tag within {LOW_SIGHTING_M:.1f} m over it in "
+                f"its last {SIGHTING_MAX_AGE_S:.0f} s: not known to be on the deck"
+            )
+        if off_m > self.how.deck_radius_m:
+            raise ActionError(f"PX4 touched down {off_m:.2f} m from the marker's centre: off the deck")
+        log.info("PX4's precision landing touched down %.2f m from the marker's centre", off_m)
