@@ -3,7 +3,7 @@
 Both strategies fly the same mission (take off from the pad to 7 m, then land_on_ugv: the same GPS
 approach, camera and detector); ``offboard`` lands with this project's velocity setpoints,
 ``px4_precland`` hands the descent to PX4's AUTO.PRECLAND once the tag is acquired and feeds it every
-sighting as LANDING_TARGET (``local_ned``; with --forms, also ``angular``, through PX4's
+sighting as LANDING_TARGET (``local_ned``; ``px4_precland angular``: the angular form, through PX4's
 landing_target_estimator, started for it). Scenarios: a ground-level pad (external-UAV mode's)
 at 0, 0.4, 1.0 and 2.0 m/s straight, and at 1 m/s on a 10 m radius turn.
 
@@ -194,7 +194,7 @@ def main() -> None:
     ap.add_argument(
         "--scenarios", default=",".join(SCENARIOS), help="comma-separated, of: " + ", ".join(SCENARIOS)
     )
-    ap.add_argument("--forms", action="store_true", help="also px4_precland with the angular form")
+    ap.add_argument("--strategies", default="offboard,px4_precland", help="of: " + ", ".join(STRATEGIES))
     ap.add_argument("--parallel", type=int, default=2, help="flights (PX4) or trials (lockstep) at a time")
     ap.add_argument("--logs", type=Path, help="--engine px4: each flight's log and output in this folder")
     ap.add_argument("--out", type=Path, help="every run as JSON")
@@ -203,7 +203,10 @@ def main() -> None:
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
         sys.exit(f"error: unknown scenario {unknown[0]!r}; known: {', '.join(SCENARIOS)}")
-    strategies = [s for s in STRATEGIES if args.forms or s != "px4_precland angular"]
+    strategies = [s.strip() for s in args.strategies.split(",")]
+    unknown = [s for s in strategies if s not in STRATEGIES]
+    if unknown:
+        sys.exit(f"error: unknown strategy {unknown[0]!r}; known: {', '.join(STRATEGIES)}")
     jobs = [(sc, st, seed) for sc in scenarios for seed in range(1, args.seeds + 1) for st in strategies]
     if args.engine == "px4":
         if not args.px4_sitl or not Path(args.px4_sitl).is_file():
