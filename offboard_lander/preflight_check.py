@@ -55,9 +55,11 @@ async def check_params(
     return findings
 
 
-# the angular form is encoded for PX4's estimator with its sensor as these say (vehicle/landing_target.py)
-ANGULAR_GEOMETRY = {"LTEST_SENS_ROT": 2.0, "LTEST_SCALE_X": 1.0, "LTEST_SCALE_Y": 1.0,
-                    "LTEST_SENS_POS_X": 0.0, "LTEST_SENS_POS_Y": 0.0, "LTEST_SENS_POS_Z": 0.0}  # fmt: skip
+# the angular form is encoded for PX4's estimator with its sensor as these say (vehicle/landing_target.py);
+# LTEST_SENS_POS_X/Y: the camera's mount offset (uav.camera.mount_offset_m), within SENS_POS_TOL_M: it
+# biases the target by as much (LTEST_SENS_POS_Z scales the height only, by a few per cent)
+ANGULAR_GEOMETRY = {"LTEST_SENS_ROT": 2.0, "LTEST_SCALE_X": 1.0, "LTEST_SCALE_Y": 1.0}
+SENS_POS_TOL_M = 0.05
 
 
 async def check_precland_params(
@@ -89,12 +91,15 @@ async def check_precland_params(
             continue
         echo(f"preflight: {uav.name}: set {name} to {value:g} (was {has:g}; landing.px4_params)")
     if landing.target_form == "angular":
-        for name, want in ANGULAR_GEOMETRY.items():
+        mount = dict(
+            zip(("LTEST_SENS_POS_X", "LTEST_SENS_POS_Y"), mission.uav.camera.mount_offset_m[:2], strict=True)
+        )
+        for name, want in {**ANGULAR_GEOMETRY, **mount}.items():
             has = await uav.get_param(name, name in PRECLAND_INTEGER)
             if has is None:
                 wrong.append(f"no {name}: PX4 has no landing_target_estimator for the angular form")
                 break
-            if not math.isclose(has, want, abs_tol=1e-6):
+            if not math.isclose(has, want, abs_tol=SENS_POS_TOL_M if name in mount else 1e-6):
                 wrong.append(f"{name} is {has:g}: the angular form is sent for {want:g}")
         mode = await uav.get_param("LTEST_MODE", True)
         if mode == 1 and Needs.of(mission).deck_speed_m_s:

@@ -36,6 +36,8 @@ def test_local_ned_form_carries_the_tag_in_px4s_local_frame_and_the_capture_time
     t = landing_target(obs, pose, TargetForm.LOCAL_NED, 0.4, CAMERA_OFFSET_M)
     assert (t.position_valid, t.frame) == (1, MAV_FRAME_LOCAL_NED)  # the only frame PX4 takes with a position
     assert (t.x_m, t.y_m, t.z_m) == pytest.approx((4.0, -1.5, -0.4))
+    raised = landing_target(obs, pose, TargetForm.LOCAL_NED, 0.4, CAMERA_OFFSET_M, rest_height_m=0.15)
+    assert raised.z_m == pytest.approx(-0.55)  # the reference point's height at contact
     assert t.time_usec == 12_345_678
     assert t.target_num == 16
 

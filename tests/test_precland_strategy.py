@@ -12,9 +12,10 @@ import pytest
 from sim_helpers import load_script
 from test_safety import ScriptedVehicle, guarded
 
-from offboard_lander.actions.px4_precland import deck_offset_m
-from offboard_lander.errors import PreflightError, TakenOver
+from offboard_lander.actions.px4_precland import Px4Landing, Px4Precland, camera_height_m, deck_offset_m
+from offboard_lander.errors import LanderError, PreflightError, TakenOver
 from offboard_lander.landing.core import UgvReport
+from offboard_lander.mission.manager import replaced
 from offboard_lander.mission.schema import MissionError, parse_mission
 from offboard_lander.preflight_check import check_precland_params
 from offboard_lander.trial import run_trial
@@ -79,6 +80,37 @@ def test_the_touchdown_is_judged_by_the_camera_the_deck_carried_on_by_its_veloci
     assert deck_offset_m(None, ugv, 10.0) is None
 
 
+def test_a_touchdown_the_camera_puts_off_the_deck_fails_the_landing_and_nothing_flies_off():
+    """The same still-pad landing, the deck said to be 5 cm wide: the app's verdict is off the deck;
+    the emergency finds the UAV on the ground (nothing to climb off, nothing to move)."""
+    mission = _mission("px4_precland")
+    mission = mission.model_copy(update={"ugv": mission.ugv.model_copy(update={"deck_radius_m": 0.06})})
+    report = run_trial(parse_world(compare.lockstep_world("pad 0 m/s", 2)), mission)
+    assert "from the marker's centre: off the deck" in (report["lander"]["error"] or ""), report["lander"]
+    assert report["uav"]["outcome"] == "landed_on_deck"  # the truth: it stands where PX4 put it
+    assert len(report["uav"]["touchdowns"]) == 1  # no lift-off after the verdict
+
+
+def test_replace_cannot_change_the_landing_strategy_in_flight():
+    running = _mission("offboard")
+    with pytest.raises(LanderError, match="strategy"):
+        replaced(running, _mission("px4_precland"))
+    assert replaced(running, _mission("offboard")).landing.strategy == "offboard"
+
+
+def test_the_camera_puts_the_uav_over_the_deck_and_gates_another_marker():
+    seen = TagObservation(9.0, 16, (0.1, 0.0, 0.6), (5.0, 0.0, 0.0), 0.3, 40.0)
+    assert camera_height_m(seen, 0.1, 10.0) == pytest.approx(0.6 - 0.1 - 0.3)  # the crawl since
+    assert camera_height_m(dataclasses.replace(seen, rel_ned_m=(0.0, 0.0, 4.0)), 0.1, 9.0) is None
+    px4 = Px4Landing(None, None, Px4Precland(), None)
+    px4._sighting, px4._deck_vel_ne_m_s = seen, (1.0, 0.0)
+    ahead = dataclasses.replace(seen, capture_time_s=10.0, local_ned_m=(6.2, 0.1, 0.0))  # 1 s on, 1 m/s
+    beside = dataclasses.replace(ahead, local_ned_m=(5.0, 3.0, 0.0))
+    assert px4._on_track(ahead) and not px4._on_track(beside) and px4.gated == 1
+    later = dataclasses.replace(beside, capture_time_s=13.5)  # nothing passed for 4.5 s: afresh
+    assert px4._on_track(later)
+
+
 def test_no_landing_target_goes_to_a_vehicle_taken_over():
     log: list[str] = []
     v = ScriptedVehicle("uav", log, mode="PRECLAND")
@@ -112,6 +144,11 @@ def test_no_landing_target_goes_to_a_vehicle_taken_over():
         ({"strategy": "offboard", "target_form": "angular"}, "px4_precland only"),
         ({"strategy": "px4_land"}, "landing.strategy"),
         ({"strategy": "px4_precland", "target_form": "polar"}, "landing.target_form"),
+        ({"strategy": "px4_precland", "px4_params": {"LTEST_SENS_ROT": 0}}, "after PX4 reboots"),
+        (
+            {"strategy": "px4_precland", "target_form": "angular", "px4_params": {"LTEST_SCALE_X": 1.2}},
+            "as it is, not LTEST_SCALE_X",
+        ),
     ],
 )
 def test_a_wrong_landing_strategy_is_a_clear_mission_error(landing, says):

@@ -10,9 +10,8 @@ gets a zero-velocity setpoint before the error propagates (the MissionManager th
 or lands at once in the last centimetres): it never flies on a stale setpoint.
 
 With ``px4_precland`` (docs/precland.md) the control loop hands the descent to PX4's AUTO.PRECLAND
-once the tag is acquired (the core's ESTIMATE), then only watches (``watch_precland``) while the
-vision task sends every sighting as LANDING_TARGET: done once PX4 has disarmed by the UGV; failed
-when PX4 leaves the mode in the air, lands beside the UGV, or the action's timeout passes.
+once the tag is acquired (the core's ESTIMATE), then only watches while the vision task sends the
+sightings as LANDING_TARGET (actions/px4_precland.py: the rules of the watch).
 """
 
 from __future__ import annotations
@@ -61,7 +60,6 @@ DISARM_RETRY_S = 1.0  # on the deck, PX4's disarm is asked for this often while 
 STREAMING = (Request.NONE, *STANDING)  # the core's setpoint is flown
 
 
-# out of PX4's precision landing this long (a mode report heard late is no change): it has ended
 @dataclass(frozen=True, slots=True)
 class LandOnUgvConfig:
     params: LandingParams

@@ -1,18 +1,22 @@
 """The ``px4_precland`` strategy's half of land_on_ugv: PX4's precision landing takes the descent.
 
-Once the landing core has acquired the tag (its ESTIMATE), the UAV gets a zero-velocity setpoint
-and PX4 is switched to AUTO.PRECLAND (src/modules/navigator/precland.cpp); from then on every
-sighting goes to PX4 as LANDING_TARGET (vehicle/landing_target.py) and the app only watches:
+Once the landing core has acquired the tag (its ESTIMATE), the UAV gets the deck's velocity as its
+setpoint and PX4 is switched to AUTO.PRECLAND (src/modules/navigator/precland.cpp); from then on
+every sighting near the last one (the core's gating has stopped: GATE_M, carried on by the UGV's
+velocity) goes to PX4 as LANDING_TARGET (vehicle/landing_target.py), and the app only watches:
 
-- done: PX4 disarmed, its touchdown judged on the deck by the camera: the last sighting before
-  PX4 says landed, taken low (LOW_SIGHTING_M), the deck's drive since added, within
-  ``deck_radius_m`` of the marker's centre;
-- failed (the mission's emergency follows): the touchdown off the deck, or with no sighting to
-  judge it by; PX4 out of AUTO.PRECLAND in the air for PRECLAND_LEFT_S (the pilot, a failsafe);
-  PX4 descending with no target sent for BLIND_DESCENT_S (its fallback lands wherever it is);
-  LANDING_TARGETs failing to go out for SEND_OUTAGE_S; the action's deadline.
-The manager hears the phase: DESCEND while PX4 descends, TOUCHDOWN within the landing's
-``touchdown_height_m`` of the deck (an emergency there lands at once, as in the offboard landing).
+- done: PX4 says landed, its touchdown judged on the deck by the camera (``deck_offset_m``: the
+  last sighting taken low, the deck's drive while PX4 came down the rest at its crawl, within
+  ``deck_radius_m`` of the marker's centre); `landed_and_disarmed` then waits for the disarm;
+- failed (the mission's emergency follows): the touchdown off the deck, or with no low sighting to
+  judge it by; a disarm in the air; PX4 out of AUTO.PRECLAND in the air for PRECLAND_LEFT_S (the
+  pilot, a failsafe); PX4 descending with no target sent for BLIND_DESCENT_S while not low over
+  the tag (its fallback lands wherever it is), or OFF_TAG_M off the tag for OFF_TAG_S (its
+  estimator not running); LANDING_TARGETs failing to go out for SEND_OUTAGE_S; the deadline.
+The manager hears the phase: DESCEND while PX4 descends, TOUCHDOWN once the camera puts the UAV
+within the landing's ``touchdown_height_m`` of the deck (an emergency there lands at once, as in
+the offboard landing: no climb off a deck it stands on); the heights are the camera's, never the
+UGV's GPS altitude.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from ..landing.core import Phase, UgvReport
 from ..vehicle.interface import Vehicle, VehicleState
 from ..vehicle.landing_target import TargetForm, landing_target
 from ..vision.transform import PoseHistory, TagObservation
-from .common import StaleWatch, Ticker, zero_velocity
+from .common import StaleWatch, Ticker
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +45,11 @@ SIGHTING_MAX_AGE_S = 10.0
 LOW_SIGHTING_M = 1.5  # ... and at most this high over the tag: where the touchdown is decided
 LAND_CRAWL_M_S = 0.3  # PX4's MPC_LAND_CRWL: its descent in the last metre, with a distance sensor
 DECK_STILL_M_S = 0.2  # a deck reported slower is taken as still: a GPS velocity's noise
+GATE_M = 1.0  # a sighting this far from the last one, carried on by the UGV's velocity: another marker
+GATE_RESEED_S = 3.0  # ... unless nothing passed for this long: the track is lost, start it afresh
+OFF_TAG_M = 1.0  # PX4 descending this far from the tag (the camera's view) ...
+OFF_TAG_S = 3.0  # ... this long: it is not landing on it (its estimator not running, its fallback)
+FRESH_SIGHTING_S = 0.5
 BLIND_DESCENT_S = 5.0  # PX4's LAND with no target this long: its fallback (PLD_BTOUT's default)
 
 
@@ -52,6 +61,7 @@ class Px4Precland:
     marker_size_m: float = 0.4
     camera_offset_body_m: tuple[float, float, float] = (0.0, 0.0, -0.10)
     deck_radius_m: float = 0.33  # a touchdown this close to the marker's centre is on the deck
+    rest_height_m: float = 0.0  # the UAV's reference point over the deck when it stands on it
 
 
 def deck_offset_m(sighting: TagObservation | None, ugv: UgvReport, t_s: float) -> float | None:
@@ -72,6 +82,14 @@ def deck_offset_m(sighting: TagObservation | None, ugv: UgvReport, t_s: float) -
     return math.hypot(n, e)
 
 
+def camera_height_m(sighting: TagObservation | None, rest_height_m: float, t_s: float) -> float | None:
+    """The UAV's height over the deck by the camera: the last low sighting's (LOW_SIGHTING_M at most),
+    less the reference point's height at rest, less PX4's crawl since; None without one."""
+    if sighting is None or sighting.rel_ned_m[2] > LOW_SIGHTING_M:
+        return None
+    return sighting.rel_ned_m[2] - rest_height_m - LAND_CRAWL_M_S * max(t_s - sighting.capture_time_s, 0.0)
+
+
 class Px4Landing:
     """The hand-over, the LANDING_TARGETs and the watch, for one landing."""
 
@@ -82,15 +100,18 @@ class Px4Landing:
         self._sighting: TagObservation | None = None  # the latest one sent
         self._sent_s: float | None = None  # when a target last went out
         self._failing_since: float | None = None
+        self._deck_vel_ne_m_s = (0.0, 0.0)  # the UGV's, as last reported
+        self.gated = 0  # sightings not sent: too far from the track (another marker)
 
     async def send(self, obs: TagObservation) -> None:
         """A sighting, once PX4 has the descent (the core had accepted the tag by then)."""
-        if self.handed_over_s is None:
+        if self.handed_over_s is None or not self._on_track(obs):
             return
-        pose = self.poses.at(obs.capture_time_s)
+        # PX4 turns the angular form into NED with its attitude on receipt: the app's latest
+        pose = self.poses.latest()
         how = self.how
         target = None if pose is None else landing_target(
-            obs, pose, how.target_form, how.marker_size_m, how.camera_offset_body_m
+            obs, pose, how.target_form, how.marker_size_m, how.camera_offset_body_m, how.rest_height_m
         )  # fmt: skip
         if target is None:
             return
@@ -106,6 +127,20 @@ class Px4Landing:
         self._failing_since, self._sent_s, self._sighting = None, self.clock.now(), obs
         self.sent += 1
 
+    def _on_track(self, obs: TagObservation) -> bool:
+        """Near the last sighting sent, carried on by the UGV's velocity (the core's own gating has
+        stopped with it); the first, and any once nothing passed for GATE_RESEED_S, start it."""
+        last = self._sighting
+        if last is None or obs.capture_time_s - last.capture_time_s > GATE_RESEED_S:
+            return True
+        dt = obs.capture_time_s - last.capture_time_s
+        n = last.local_ned_m[0] + self._deck_vel_ne_m_s[0] * dt
+        e = last.local_ned_m[1] + self._deck_vel_ne_m_s[1] * dt
+        if math.hypot(obs.local_ned_m[0] - n, obs.local_ned_m[1] - e) <= GATE_M:
+            return True
+        self.gated += 1
+        return False
+
     async def watch(
         self,
         ugv: Vehicle,
@@ -117,44 +152,71 @@ class Px4Landing:
         """The hand-over, then the watch till PX4 has disarmed on the deck (the module's rules).
         ``report_of``: the UGV's report (and the vision fed) for a state of the UAV."""
         uav, clock = self.uav, self.clock
-        await zero_velocity(uav)  # MAVSDK re-sends it while the mode command is on its way
+        st = uav.state()
+        report = report_of(st)
+        # the deck's velocity, which MAVSDK re-sends while the mode command is on its way: no chase
+        # setpoint left behind, no stop against a deck driving on under the UAV
+        await uav.set_velocity_ned((*report.vel_ned_m_s[:2], 0.0), st.yaw_rad)
         await uav.precision_land()
         self.handed_over_s = clock.now()
         on_phase(Phase.DESCEND)
         log.info("the tag acquired: PX4's precision landing descends (%s targets)", self.how.target_form)
         ticker, stale = Ticker(clock), StaleWatch(uav, clock)
-        left_s, judged = None, False
+        left_s = off_since = None
+        phase = Phase.DESCEND
         while True:
             st = uav.state()
             report = report_of(st)
-            if st.landed_state == "ON_GROUND" and not judged:  # the touchdown: on the deck?
-                self._judge_touchdown(st, report)
-                judged = True
-                on_phase(Phase.DONE)
+            self._deck_vel_ne_m_s = report.vel_ned_m_s[:2]
             if not st.armed:
-                if not judged:  # disarmed unseen on the ground (PX4's landed state came late)
-                    self._judge_touchdown(st, report)
-                log.info("PX4's precision landing: landed and disarmed")
+                if st.landed_state not in ("ON_GROUND", "UNKNOWN"):
+                    raise ActionError("PX4 disarmed in the air during its precision landing")
+                self._judge_touchdown(st, report)  # disarmed before its landed state showed
+                on_phase(Phase.DONE)
+                return
+            if st.landed_state == "ON_GROUND":  # the touchdown: on the deck? PX4 disarms next
+                self._judge_touchdown(st, report)
+                on_phase(Phase.DONE)
                 return
             stale.check(st)
-            if st.flight_mode != "PRECLAND" and st.landed_state != "ON_GROUND":  # on it, PX4's own
-                left_s = clock.now() if left_s is None else left_s  # switch as it disarms
+            if st.flight_mode != "PRECLAND":  # on the ground (above) PX4 switches itself as it disarms
+                left_s = clock.now() if left_s is None else left_s
                 if clock.now() - left_s > PRECLAND_LEFT_S:
                     raise ActionError(f"PX4's precision landing ended in {st.flight_mode}, in the air")
             else:
                 left_s = None
-            height_m = report.deck_ned_m[2] - st.pos_ned_m[2]
-            if not judged and height_m < touchdown_height_m:
-                on_phase(Phase.TOUCHDOWN)
+            landing = st.landed_state == "LANDING"
+            height_m = camera_height_m(self._sighting, self.how.rest_height_m, st.t_s)
+            now_phase = (
+                Phase.TOUCHDOWN
+                if landing and height_m is not None and height_m < touchdown_height_m
+                else Phase.DESCEND
+            )
+            if now_phase is not phase:
+                phase = now_phase
+                on_phase(phase)
             last_s = self._sent_s if self._sent_s is not None else self.handed_over_s
-            if st.landed_state == "LANDING" and clock.now() - last_s > BLIND_DESCENT_S and height_m > 1.0:
+            low = height_m is not None and height_m < 1.0
+            if landing and clock.now() - last_s > BLIND_DESCENT_S and not low:
                 raise ActionError(
-                    f"PX4 descends {height_m:.1f} m over the deck with no target sent for "
-                    f"{BLIND_DESCENT_S:.0f} s (its fallback: a plain land wherever it is)"
+                    f"PX4 descends with no target sent for {BLIND_DESCENT_S:.0f} s, and not low over the tag "
+                    "(its fallback: a plain land wherever it is)"
                 )
+            off_m = self._fresh_offset_m(st.t_s)
+            off_since = (
+                (off_since or clock.now()) if landing and off_m is not None and off_m > OFF_TAG_M else None
+            )
+            if off_since is not None and clock.now() - off_since > OFF_TAG_S:
+                raise ActionError(f"PX4 descends {off_m:.1f} m off the tag: not landing on it")
             if clock.now() > deadline_s:
                 raise ActionError("PX4's precision landing not finished within the landing's timeout")
             await ticker.wait()
+
+    def _fresh_offset_m(self, t_s: float) -> float | None:
+        s = self._sighting
+        if s is None or t_s - s.capture_time_s > FRESH_SIGHTING_S:
+            return None
+        return math.hypot(s.rel_ned_m[0], s.rel_ned_m[1])
 
     def _judge_touchdown(self, st: VehicleState, report: UgvReport) -> None:
         off_m = deck_offset_m(self._sighting, report, st.t_s)

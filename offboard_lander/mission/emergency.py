@@ -163,7 +163,7 @@ async def move_clear(uav: GuardedVehicle, aside: Aside, clock: Clock, report: Re
     Not seen there (an unanswered reposition PX4 never heard, a telemetry that stays stale): asked
     once more, then Hold, and False: it never lands over or beside the UGV. Refused: Hold, False."""
     if aside.deck_vel_ne_m_s is not None and not await climb_off_deck(uav, aside, clock, report):
-        return False  # hovering above the deck on its position setpoint, or not in OFFBOARD: no reposition
+        return False  # hovering above the deck on its position setpoint, or refused: no reposition
     st = await stop_setpoint(uav, report)  # stop following the deck at once, whatever PX4 says next
     north, east, down = local_ned_m(st.origin, aside.to.lat_deg, aside.to.lon_deg, aside.to.alt_amsl_m)
     d_n, d_e, d_d = north - st.pos_ned_m[0], east - st.pos_ned_m[1], down - st.pos_ned_m[2]
@@ -202,11 +202,12 @@ async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report
     CLIMB_OFF_DECK_DONE_M of that height. A position, not a velocity: MAVSDK re-sends the last
     setpoint on its own, whatever the app does next (taken over, or its link lost), and a position
     still ends in a hover. True once there. In another mode (PX4's precision landing, which has
-    the descent: docs/precland.md) straight up by PX4's reposition, the deck driving on below."""
+    the descent: docs/precland.md) the same setpoint, then OFFBOARD: a reposition or a Hold would
+    brake against the deck driving on under it."""
     st = uav.state()
     if aside.deck_vel_ne_m_s is None:
         return False
-    vn, ve = aside.deck_vel_ne_m_s if st.flight_mode == "OFFBOARD" else (0.0, 0.0)
+    vn, ve = aside.deck_vel_ne_m_s
     here = st.position  # up to CLEAR_CLIMB_MAX_M at most, as the move aside: the deck's altitude may be GPS's
     to_alt = min(aside.deck_alt_amsl_m + CLEAR_ABOVE_DECK_M, here.alt_amsl_m + CLEAR_CLIMB_MAX_M)
     climb_m = to_alt - here.alt_amsl_m
@@ -215,11 +216,14 @@ async def climb_off_deck(uav: GuardedVehicle, aside: Aside, clock: Clock, report
     to_down = local_ned_m(st.origin, here.lat_deg, here.lon_deg, to_alt)[2]
     to = (n + vn * climb_s, e + ve * climb_s, to_down)
     what = f"uav climb {climb_m:.1f} m off the deck, {math.hypot(vn, ve) * climb_s:.1f} m along it"
-    if st.flight_mode == "OFFBOARD":
-        climb = lambda: uav.set_position_ned(to, st.yaw_rad)  # noqa: E731
-    else:
-        climb = lambda: uav.goto_location(GeoPosition(here.lat_deg, here.lon_deg, to_alt))  # noqa: E731
-    if not await report.attempt(what, climb):
+    offboard = st.flight_mode == "OFFBOARD"
+
+    async def climb() -> None:
+        await uav.set_position_ned(to, st.yaw_rad)
+        if not offboard:  # the setpoint first: PX4 takes OFFBOARD only on a live one
+            await uav.start_offboard()
+
+    if not await report.attempt(what if offboard else f"{what}, in OFFBOARD", climb):
         return False
     t0 = clock.now()
     deadline = t0 + climb_s + CLIMB_OFF_DECK_EXTRA_S

@@ -89,8 +89,8 @@ def px4_precland(m: s.Mission) -> Px4Precland | None:
     """The mission's px4_precland strategy, or None (the offboard landing)."""
     if m.landing.strategy != "px4_precland":
         return None
-    form = TargetForm(m.landing.target_form)
-    return Px4Precland(form, m.marker.size_m, m.uav.camera.mount_offset_m, m.ugv.deck_radius_m)
+    form, rest_m = TargetForm(m.landing.target_form), m.landing.params().rest_height_m
+    return Px4Precland(form, m.marker.size_m, m.uav.camera.mount_offset_m, m.ugv.deck_radius_m, rest_m)
 
 
 class MissionManager:
@@ -398,6 +398,7 @@ class MissionManager:
         once, never Hold over the deck), the states logged on (the landing's ticks have stopped)."""
         self._landing_phase = phase
         self._handed_over.set()
+        self._tag_seen_s = None  # the core's last view of the deck is past: the emergency places it by GPS
 
     # -- safety -----------------------------------------------------------------------------------
     async def _stand_still(self, robot: str) -> None:

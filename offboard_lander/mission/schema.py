@@ -231,6 +231,11 @@ class Landing(_Strict):
         reboot = sorted(REBOOT_ONLY & self.px4_params.keys())
         if reboot:
             raise ValueError(f"px4_params: {reboot[0]} acts only after PX4 reboots: set it on the vehicle")
+        geometry = sorted(n for n in self.px4_params if n.startswith("LTEST_SCALE_"))
+        if geometry and self.target_form == "angular":
+            raise ValueError(
+                f"px4_params: the angular form is sent for PX4's estimator as it is, not {geometry[0]}"
+            )
         given = self.px4_params
         fractional = [n for n in sorted(PRECLAND_INTEGER & given.keys()) if not given[n].is_integer()]
         if fractional:

@@ -71,12 +71,19 @@ class LandingTarget:
 
 
 def landing_target(
-    obs: TagObservation, pose: VehiclePose, form: TargetForm, marker_size_m: float, camera_offset_body_m
+    obs: TagObservation,
+    pose: VehiclePose,
+    form: TargetForm,
+    marker_size_m: float,
+    camera_offset_body_m,
+    rest_height_m: float = 0.0,
 ) -> LandingTarget | None:
-    """``obs`` as LANDING_TARGET in ``form``. ``pose``: the UAV's attitude at the capture; the ray is
-    the camera's (``obs`` is measured from the UAV's reference point, the camera sits
-    ``camera_offset_body_m`` from it). None: the tag is not below the sensor's plane, or a value is
-    not finite."""
+    """``obs`` as LANDING_TARGET in ``form``. ``pose``: the UAV's attitude as PX4 will rotate the
+    angles (its latest); the ray is the camera's (``obs`` is measured from the UAV's reference
+    point, the camera sits ``camera_offset_body_m`` from it: PX4's LTEST_SENS_POS_*). The local
+    form's z is where the reference point stands on the deck (``rest_height_m`` over the tag), so
+    that PX4's height over the target is 0 at contact (its FinalApproach needs it under
+    PLD_FAPPR_ALT). None: the tag is not below the sensor's plane, or a value is not finite."""
     if not all(math.isfinite(v) for v in (*obs.rel_ned_m, *obs.local_ned_m, pose.roll_rad, pose.pitch_rad)):
         return None
     r = ned_from_body(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
@@ -88,6 +95,7 @@ def landing_target(
     size_rad = 2.0 * math.atan2(marker_size_m / 2.0, distance_m)
     local = form is TargetForm.LOCAL_NED
     x, y, z = obs.local_ned_m if local else (0.0, 0.0, 0.0)
+    z = z - rest_height_m if local else z
     return LandingTarget(
         time_usec=round(obs.capture_time_s * 1e6),
         target_num=obs.marker_id,

@@ -13,7 +13,7 @@ AUTO_MAIN = 4
 AUTO_NAMES = {
     1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RETURN_TO_LAUNCH", 6: "LAND",
     8: "FOLLOW_ME",
-    9: "PRECLAND",  # MAVSDK's Telemetry has no name for it (UNKNOWN), nor for any other
+    9: "PRECLAND",  # precision land: MAVSDK's Telemetry names it UNKNOWN, as any sub mode not listed
 }  # fmt: skip
 
 

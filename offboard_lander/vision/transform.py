@@ -92,6 +92,9 @@ class PoseHistory:
             self._t.popleft()
             self._poses.popleft()
 
+    def latest(self) -> VehiclePose | None:
+        return self._poses[-1] if self._poses else None
+
     def at(self, t_s: float) -> VehiclePose | None:
         """The pose at ``t_s`` (linear, yaw on the circle); None when ``t_s`` is outside the history."""
         if not self._t or t_s < self._t[0] - MAX_EXTRAPOLATION_S or t_s > self._t[-1] + MAX_EXTRAPOLATION_S:
