@@ -41,11 +41,17 @@ async def start_px4(script: str) -> dict:
     return dict(part.split("=", 1) for part in out.strip().splitlines()[-1].split())
 
 
+PAD_MAX_SPEED_M_S = 1.0  # the world's UGV (the Husky's) drives no faster: a faster pad is told so
+FAST_PAD = {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}  # as scripts/bench_landing.py's fast rows
+
+
 def pad_world(seed: int, segment: dict) -> dict:
     """sim_autopilot/worlds/px4_sitl.yaml with the pad driving ``segment`` (world file's motion)."""
     data = yaml.safe_load(WORLD.read_text())
     data["seed"] = seed
     data["ugv"]["motion"]["segments"] = [{"duration_s": 3600, **segment}]
+    if segment.get("speed_m_s", 0.0) > PAD_MAX_SPEED_M_S:
+        data["ugv"]["shape"] = {**data["ugv"]["shape"], **FAST_PAD}
     return data
 
 

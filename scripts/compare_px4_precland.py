@@ -12,9 +12,11 @@ at 0, 0.4, 1.0 and 2.0 m/s straight, and at 1 m/s on a 10 m radius turn.
     # the simulator's PX4 emulation (sim_autopilot/precland.py, landing_target_estimator.py), lockstep
     python scripts/compare_px4_precland.py --engine lockstep --seeds 20
 
-Prints per row: landed on the pad (the simulator's ground truth), the touchdown's distance to the
-marker's centre (median and max over the landings on the pad), the time from the land command to
-the touchdown (median), and the runs that did not land on the pad, with why.
+Prints per row: on the pad (the simulator's ground truth: the first touchdown inside the pad, and
+the mission completed; external-UAV mode's pad cannot carry the UAV on, so nothing later counts),
+the touchdown's distance to the marker's centre (median and max over those), the time from the
+land command to the touchdown (median), and the runs not on the pad, with why. Lockstep's rows
+also keep the stricter "landed" of bench_landing.py (gently, still on the deck 2 s on).
 """
 
 from __future__ import annotations
@@ -90,11 +92,12 @@ def lockstep_trial(job: tuple[str, str, int]) -> dict:
     scenario, strategy, seed = job
     mission = parse_mission(mission_data(strategy, SCENARIOS[scenario]["speed_m_s"]))
     report = run_trial(parse_world(lockstep_world(scenario, seed)), mission)
-    m = report["metrics"]
+    m, lander = report["metrics"], report["lander"]
     td = next((t for t in report["uav"]["touchdowns"]), None)
+    on = bool(td and td["on_ugv_deck"]) and lander["error"] is None  # as PX4 SITL's rows judge it
     return {
         "scenario": scenario, "strategy": strategy, "seed": seed, "engine": "lockstep",
-        "on_pad": bool(m["success"]), "error_m": m["touchdown_error_m"],
+        "on_pad": on, "landed": bool(m["success"]), "error_m": m["touchdown_error_m"],
         "land_to_touchdown_s": m["land_to_touchdown_s"], "outcome": m["outcome"],
         "why": "; ".join(m["not_landed_because"]) or None, "lander_error": report["lander"]["error"],
         "touchdown": td,

@@ -13,14 +13,14 @@ from sim_helpers import load_script
 from test_safety import ScriptedVehicle, guarded
 
 from offboard_lander.actions.px4_precland import Px4Landing, Px4Precland, camera_height_m, deck_offset_m
-from offboard_lander.errors import LanderError, PreflightError, TakenOver
+from offboard_lander.errors import ActionError, LanderError, LinkError, PreflightError, TakenOver
 from offboard_lander.landing.core import UgvReport
 from offboard_lander.mission.manager import replaced
 from offboard_lander.mission.schema import MissionError, parse_mission
 from offboard_lander.preflight_check import check_precland_params
 from offboard_lander.trial import run_trial
 from offboard_lander.vehicle.landing_target import LandingTarget
-from offboard_lander.vision.transform import TagObservation
+from offboard_lander.vision.transform import PoseHistory, TagObservation, VehiclePose
 from sim_autopilot.world_file import parse_world
 
 compare = load_script("compare_px4_precland")
@@ -215,3 +215,32 @@ def test_the_angular_form_needs_px4s_estimator_as_it_is_encoded_for(has, says):
     with pytest.raises(PreflightError, match=says):
         _check(Params(has), True, target_form="angular")
     _check(Params(ESTIMATOR), False, target_form="angular")  # as encoded for: flies
+
+
+def test_landing_targets_that_fail_to_go_out_end_the_landing_only_after_an_outage():
+    class Clock:
+        t = 0.0
+
+        def now(self):
+            return self.t
+
+    class Refusing:
+        async def send_landing_target(self, target):
+            raise LinkError("uav: LANDING_TARGET not sent (CONNECTION_ERROR)")
+
+    clock, poses = Clock(), PoseHistory()
+    poses.add(VehiclePose(0.0, 0.0, 0.0, 0.0, (0.0, 0.0, -5.0)))
+    px4 = Px4Landing(Refusing(), clock, Px4Precland(), poses)
+    px4.handed_over_s = 0.0
+    obs = TagObservation(0.0, 16, (0.1, 0.0, 5.0), (0.1, 0.0, 0.0), 0.3, 40.0)
+
+    async def main():
+        for t in (0.0, 1.0, 2.0):  # ridden out: PX4 holds a target for PLD_BTOUT
+            clock.t = t
+            await px4.send(obs)
+        clock.t = 2.5
+        with pytest.raises(ActionError, match="not sent for 2 s"):
+            await px4.send(obs)
+
+    asyncio.run(main())
+    assert px4.sent == 0

@@ -119,7 +119,7 @@ class Px4Landing:
             await self.uav.send_landing_target(target)
         except LinkError as err:
             now = self.clock.now()
-            self._failing_since = self._failing_since or now
+            self._failing_since = now if self._failing_since is None else self._failing_since
             if now - self._failing_since > SEND_OUTAGE_S:
                 raise ActionError(f"LANDING_TARGETs not sent for {SEND_OUTAGE_S:.0f} s: {err}") from None
             log.warning("%s", err)
@@ -203,9 +203,10 @@ class Px4Landing:
                     "(its fallback: a plain land wherever it is)"
                 )
             off_m = self._fresh_offset_m(st.t_s)
-            off_since = (
-                (off_since or clock.now()) if landing and off_m is not None and off_m > OFF_TAG_M else None
-            )
+            if not (landing and off_m is not None and off_m > OFF_TAG_M):
+                off_since = None
+            elif off_since is None:
+                off_since = clock.now()
             if off_since is not None and clock.now() - off_since > OFF_TAG_S:
                 raise ActionError(f"PX4 descends {off_m:.1f} m off the tag: not landing on it")
             if clock.now() > deadline_s:
