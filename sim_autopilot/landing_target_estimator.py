@@ -85,6 +85,11 @@ class LandingTargetEstimator:
         self._prev_vel_ne: tuple[float, float] | None = None
         self._warned = False
 
+    @property
+    def idle(self) -> bool:
+        """No report waiting and no target tracked: a cycle would do nothing."""
+        return self._report is None and self._filters is None
+
     def report(self, r: IrlockReport) -> None:
         """An irlock_report was published (the latest of a cycle is the one read)."""
         self._report = r

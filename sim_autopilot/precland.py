@@ -183,24 +183,18 @@ class PrecisionLand:
         self._go(PrecState.START)
         return True
 
+    def _switch(self, state: PrecState) -> bool:
+        """switch_to_state_*: only if the state's guard holds."""
+        if not self._ok(state):
+            return False
+        self._go(state)
+        return True
+
     def _switch_to_horizontal_approach(self) -> bool:
-        if not self._ok(PrecState.HORIZONTAL_APPROACH):
+        if not self._switch(PrecState.HORIZONTAL_APPROACH):
             return False
-        self._approach_down_m = self._pos[2]
+        self._approach_down_m = self._pos[2]  # the height it approaches at
         self._point_reached_s = None
-        self._go(PrecState.HORIZONTAL_APPROACH)
-        return True
-
-    def _switch_to_descend_above_target(self) -> bool:
-        if not self._ok(PrecState.DESCEND_ABOVE_TARGET):
-            return False
-        self._go(PrecState.DESCEND_ABOVE_TARGET)
-        return True
-
-    def _switch_to_final_approach(self) -> bool:
-        if not self._ok(PrecState.FINAL_APPROACH):
-            return False
-        self._go(PrecState.FINAL_APPROACH)
         return True
 
     def _switch_to_search(self) -> None:
@@ -238,7 +232,7 @@ class PrecisionLand:
             if self._point_reached_s is None:
                 self._point_reached_s = self._t
             waited = self._t - self._point_reached_s > POINT_REACHED_WAIT_S
-            if waited and self._switch_to_descend_above_target():
+            if waited and self._switch(PrecState.DESCEND_ABOVE_TARGET):
                 return
         tp = self._tp
         assert tp is not None  # the approach is entered on a target only
@@ -247,7 +241,7 @@ class PrecisionLand:
 
     def _run_descend_above_target(self) -> None:
         if not self._ok(PrecState.DESCEND_ABOVE_TARGET):
-            if not self._switch_to_final_approach():
+            if not self._switch(PrecState.FINAL_APPROACH):
                 self._start_again_or_fall_back()
             return
         tp = self._tp

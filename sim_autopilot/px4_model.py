@@ -437,6 +437,8 @@ class Px4Multicopter:
         )
 
     def _run_target_estimator(self) -> None:
+        if self.target_estimator.idle:  # every control tick of every flight: nothing to build for it
+            return
         est = self.est
         ranged = self.body.frame.range_sensor
         r_ned_body = euler_to_matrix(est.roll_rad, est.pitch_rad, est.yaw_rad)

@@ -64,12 +64,17 @@ class Px4Precland:
     rest_height_m: float = 0.0  # the UAV's reference point over the deck when it stands on it
 
 
+def _low(sighting: TagObservation | None) -> bool:
+    """A sighting taken at most LOW_SIGHTING_M over the tag: where the touchdown is decided."""
+    return sighting is not None and sighting.rel_ned_m[2] <= LOW_SIGHTING_M
+
+
 def deck_offset_m(sighting: TagObservation | None, ugv: UgvReport, t_s: float) -> float | None:
     """How far the marker's centre is from the UAV at ``t_s``, horizontally, by the camera: the last
     sighting's offset, taken at most LOW_SIGHTING_M over the tag and SIGHTING_MAX_AGE_S ago, with
     the deck's drive (the UGV's reported velocity) while PX4 comes down the rest on the last target.
     None without such a sighting. No EKF in it: on the ground PX4 SITL's drifts a metre in 5 s."""
-    if sighting is None or sighting.rel_ned_m[2] > LOW_SIGHTING_M:
+    if not _low(sighting):
         return None
     age_s = t_s - sighting.capture_time_s
     if age_s > SIGHTING_MAX_AGE_S:
@@ -85,7 +90,7 @@ def deck_offset_m(sighting: TagObservation | None, ugv: UgvReport, t_s: float) -
 def camera_height_m(sighting: TagObservation | None, rest_height_m: float, t_s: float) -> float | None:
     """The UAV's height over the deck by the camera: the last low sighting's (LOW_SIGHTING_M at most),
     less the reference point's height at rest, less PX4's crawl since; None without one."""
-    if sighting is None or sighting.rel_ned_m[2] > LOW_SIGHTING_M:
+    if not _low(sighting):
         return None
     return sighting.rel_ned_m[2] - rest_height_m - LAND_CRAWL_M_S * max(t_s - sighting.capture_time_s, 0.0)
 

@@ -94,8 +94,8 @@ def landing_target(
     distance_m = float(np.linalg.norm(ray_sensor))
     size_rad = 2.0 * math.atan2(marker_size_m / 2.0, distance_m)
     local = form is TargetForm.LOCAL_NED
-    x, y, z = obs.local_ned_m if local else (0.0, 0.0, 0.0)
-    z = z - rest_height_m if local else z
+    n, e, d = obs.local_ned_m
+    x, y, z = (n, e, d - rest_height_m) if local else (0.0, 0.0, 0.0)
     return LandingTarget(
         time_usec=round(obs.capture_time_s * 1e6),
         target_num=obs.marker_id,

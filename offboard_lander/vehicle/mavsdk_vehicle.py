@@ -33,7 +33,7 @@ from ..sched import make_realtime_since, native_threads
 from .discovery import add_connections, check_url, ground_station, systems_by_id
 from .interface import GeoPosition, VehicleState
 from .landing_target import LandingTarget
-from .state_node import StateNode
+from .state_node import StateNode, command_long
 
 log = logging.getLogger(__name__)
 
@@ -141,11 +141,8 @@ class MavsdkVehicle:
 
     async def precision_land(self) -> None:
         """DO_SET_MODE to AUTO.PRECLAND (MAVSDK's Action has no precision landing)."""
-        fields = {"target_system": self.node.sysid, "target_component": 1, "confirmation": 0,
-                  "command": MAV_CMD_DO_SET_MODE, "param1": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                  "param2": PX4_MAIN_AUTO, "param3": PX4_SUB_AUTO_PRECLAND}  # fmt: skip
-        fields |= {f"param{i}": 0 for i in range(4, 8)}
-        cmd = MavlinkMessage("COMMAND_LONG", 0, 0, self.node.sysid, 1, json.dumps(fields))
+        mode = (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_AUTO, PX4_SUB_AUTO_PRECLAND)
+        cmd = command_long(self.node.sysid, MAV_CMD_DO_SET_MODE, *mode)
         await self._command("precision land", lambda: self._direct_command(cmd))
         await self._wait_mode("PRECLAND", "precision land")
 

@@ -41,7 +41,16 @@ STATE_RATE_HZ = 100.0
 ORIGIN_TRIES = 3
 ORIGIN_TIMEOUT_S = 5.0  # per try; MAVSDK retries the request itself within it
 CURRENT_MODE_ID = 436
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 CURRENT_MODE_INTERVAL_US = 50_000  # at most 20 Hz, and only when the mode may have changed
+
+
+def command_long(sysid: int, command: int, *params: float) -> MavlinkMessage:
+    """A COMMAND_LONG to the autopilot (component 1) of ``sysid`` for MavlinkDirect's send_command;
+    the parameters not given are 0."""
+    fields = {"target_system": sysid, "target_component": 1, "confirmation": 0, "command": command}
+    fields |= {f"param{i}": params[i - 1] if i <= len(params) else 0 for i in range(1, 8)}
+    return MavlinkMessage("COMMAND_LONG", 0, 0, sysid, 1, json.dumps(fields))
 
 
 class StateNode:
@@ -155,10 +164,8 @@ class StateNode:
 
     async def _ask_current_mode(self) -> None:
         """PX4's CURRENT_MODE at up to 20 Hz, asked for once (one that refuses keeps the heartbeat's pace)."""
-        interval = {"command": 511, "param1": CURRENT_MODE_ID, "param2": CURRENT_MODE_INTERVAL_US}
-        fields = {"target_system": self.sysid, "target_component": 1, "confirmation": 0, **interval}
-        fields |= {f"param{i}": 0 for i in range(3, 8)}
-        ask = MavlinkMessage("COMMAND_LONG", 0, 0, self.sysid, 1, json.dumps(fields))
+        interval = (CURRENT_MODE_ID, CURRENT_MODE_INTERVAL_US)
+        ask = command_long(self.sysid, MAV_CMD_SET_MESSAGE_INTERVAL, *interval)
         try:
             await asyncio.wait_for(self.direct.send_command(ask), 3.0)
         except Exception as err:  # MAVSDK raises plain errors too
