@@ -11,7 +11,6 @@ import asyncio
 import ipaddress
 import json
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -585,6 +584,20 @@ def _speeds(value: str) -> list[float] | None:
     return speeds
 
 
+def ENGINE_OPTIONS(command):
+    """Where a sweep's trials run (bench/engines.py)."""
+    for option in reversed((
+        click.option("--engine", "engine_name", type=click.Choice(["local", "ray"]), default="local",
+                     show_default=True, help="A process pool here, or a Ray cluster."),
+        click.option("--address", help="Ray: auto, or the head's HOST:PORT (default: a Ray instance here "
+                     "for the run)."),
+        click.option("--workers", type=click.IntRange(1, 1024),
+                     help="Trials at once, one per core (default: every core here, or the cluster's)."),
+    )):  # fmt: skip
+        command = option(command)
+    return command
+
+
 @main.command()
 @click.option("--mission", "mission_path", type=MISSION,
               help="The mission tuned: a file or a shipped name (default: the shipped land).")  # fmt: skip
@@ -597,29 +610,39 @@ def _speeds(value: str) -> list[float] | None:
 )
 @click.option("--held-out", default=3, show_default=True, type=click.IntRange(0, 1000),
               help="Seeds (not tuned on) to compare the start and the best on.")  # fmt: skip
-@click.option("--budget", default=30, show_default=True, type=click.IntRange(1, 100000), help="Candidates.")
-@click.option("--workers", type=click.IntRange(1, 1024),
-              help="Trials run at once, one per process (default: one per CPU).")  # fmt: skip
-@click.option("--seed", "sampler_seed", default=0, show_default=True, type=int, help="The optimiser's seed.")
+@click.option("--budget", default=30, show_default=True, type=click.IntRange(1, 100000),
+              help="Candidates in the study, earlier runs' and other processes' included.")  # fmt: skip
+@click.option("--seed", "sampler_seed", default=0, show_default=True, type=int,
+              help="The optimiser's seed (give each process sharing a study its own).")  # fmt: skip
 @click.option("--vertical", is_flag=True, help="Also tune the vertical gain and the descent rate.")
 @click.option("--out", "out_path", default="gains.yaml", show_default=True,
               type=click.Path(dir_okay=False, path_type=Path),
               help="The YAML snippet (a mission's landing section); all candidates: OUT.json.")  # fmt: skip
+@click.option("--storage", help="Optuna's RDB storage URL: sqlite:///FILE.db, postgresql://..., mysql://... "
+              "(default: sqlite:///OUT.db beside the output).")  # fmt: skip
+@click.option("--study", "study_name", help="The study's name in the storage (default: OUT's name).")
+@ENGINE_OPTIONS
 def tune(
-    mission_path, world_paths, speeds, seeds, held_out, budget, workers, sampler_seed, vertical, out_path
-):
+    mission_path, world_paths, speeds, seeds, held_out, budget, sampler_seed, vertical, out_path, storage,
+    study_name, engine_name, address, workers,
+):  # fmt: skip
     """Tune the landing gains over lockstep landings.
 
     Optuna's TPE from the paper's gains, scored on ground-truth touchdown error and time;
-    writes the best as a mission's landing section.
+    writes the best as a mission's landing section. The study lives in Optuna's storage: the same
+    command resumes it after a Ctrl-C, several processes (on several machines, through one
+    PostgreSQL or MySQL URL) share it, and `optuna-dashboard STORAGE` shows it.
 
     \b
     offboard-lander tune --budget 30 --out gains.yaml
     offboard-lander tune --world sih_quadx --speeds 0,0.4,1.0 --seeds 3 --vertical
+    offboard-lander tune --engine ray --address auto --storage postgresql://host/tuning --study pid
     """
     from sim_autopilot.errors import SimError
     from sim_autopilot.world_file import load_world
 
+    from .bench.engines import open_engine
+    from .errors import SweepError
     from .trial import scenario_trial
     from .tuning.run import run_tuning
 
@@ -637,12 +660,82 @@ def tune(
             _fail(str(err))
     if not out_path.parent.is_dir():
         _fail(f"--out: folder {out_path.parent} does not exist")
+    storage = storage or f"sqlite:///{out_path.with_suffix('.db')}"
     try:
-        workers = workers or os.cpu_count() or 1
-        run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, workers, sampler_seed,
-                   vertical, out_path, scenario_trial, click.echo)  # fmt: skip
+        with open_engine(engine_name, address, workers) as engine:
+            run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, engine, sampler_seed,
+                       vertical, out_path, storage, study_name or out_path.stem, scenario_trial,
+                       click.echo)  # fmt: skip
+    except SweepError as err:
+        _fail(str(err))
     except KeyboardInterrupt:
-        _fail("interrupted before any candidate was scored: nothing written", EXIT_INTERRUPTED)
+        _fail(f"interrupted: the candidates scored are kept in {storage}; the same command resumes",
+              EXIT_INTERRUPTED)  # fmt: skip
+
+
+@main.command(short_help="Run the landing benchmark and the fault matrix at scale.")
+@click.option("--rows", default="paper,beyond,faults", show_default=True,
+              help="Comma-separated: paper, beyond, car (the landing rows by group), faults (the fault "
+              "matrix); or all.")  # fmt: skip
+@click.option(
+    "--presets",
+    default="default,paper",
+    show_default=True,
+    help="Landing presets, comma-separated.",
+)
+@click.option("--seeds", default=20, show_default=True, type=click.IntRange(1, 100000),
+              help="Seeds per row and preset.")  # fmt: skip
+@click.option("--first-seed", default=101, show_default=True, type=click.IntRange(0, 2**31),
+              help="The first seed (the gains were tuned on seeds 1-4).")  # fmt: skip
+@click.option("--faults", "fault_kinds", default=None,
+              help="The fault matrix's faults, comma-separated (default: all; none: no fault).")  # fmt: skip
+@click.option("--speeds", default="0,0.4,1.0", show_default=True,
+              help="The fault matrix's UGV speeds north (m/s).")  # fmt: skip
+@click.option("--out", "out_path", default="out/bench.json", show_default=True,
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="The result (JSON); the tables beside it, OUT.md.")  # fmt: skip
+@click.option("--cache", "cache_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="The finished trials, for a run to resume (default: OUT.cache.jsonl).")  # fmt: skip
+@ENGINE_OPTIONS
+def bench(rows, presets, seeds, first_seed, fault_kinds, speeds, out_path, cache_path, engine_name, address,
+          workers):  # fmt: skip
+    """Run the landing benchmark and the fault matrix in lockstep, judged by the ground truth.
+
+    Every finished trial is cached (keyed by its row, preset, seed and the code's version): an
+    interrupted run resumes where it stopped. Prints and writes the tables.
+
+    \b
+    offboard-lander bench --rows paper --seeds 20
+    offboard-lander bench --rows faults --faults none,gust,camera_freeze --seeds 10
+    offboard-lander bench --engine ray --address auto --seeds 200
+    """
+    from .bench.engines import open_engine
+    from .bench.jobs import FAULT_KINDS, select_jobs
+    from .bench.run import run_bench
+    from .errors import SweepError
+
+    try:
+        speed_list = _speeds(speeds)
+    except click.BadParameter as err:
+        _fail(f"--speeds: {err.message}")
+    if speed_list is None:
+        _fail("--speeds: give the UGV's speeds in m/s")
+    if out_path.suffix != ".json":
+        _fail(f"--out {out_path}: a .json file")
+    try:
+        jobs = select_jobs(rows, presets, seeds, first_seed, fault_kinds or ",".join(FAULT_KINDS), speed_list)
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        cache_path = cache_path or out_path.with_suffix(".cache.jsonl")
+        with open_engine(engine_name, address, workers) as engine:
+            run = run_bench(jobs, engine, cache_path, out_path, click.echo)
+    except SweepError as err:
+        _fail(str(err))
+    except OSError as err:
+        _fail(f"--out {out_path}: {err}")
+    except KeyboardInterrupt:
+        run = None
+    if run is None or run.interrupted:
+        _fail("interrupted: the finished trials are cached; the same command resumes", EXIT_INTERRUPTED)
 
 
 @main.command()

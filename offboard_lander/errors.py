@@ -52,3 +52,7 @@ class TakenOver(LanderError):
 
 class PreflightError(LanderError):
     """PX4's parameters would make the mission end badly (preflight.py): nothing was armed."""
+
+
+class SweepError(LanderError):
+    """A sweep (`bench`, `tune`) cannot run: its engine, cluster, cache or study storage is not usable."""

@@ -16,7 +16,8 @@ Prints per row: on the pad (the simulator's ground truth: the first touchdown in
 the mission completed; external-UAV mode's pad cannot carry the UAV on, so nothing later counts),
 the touchdown's distance to the marker's centre (median and max over those), the time from the
 land command to the touchdown (median), and the runs not on the pad, with why. Lockstep's rows
-also keep the stricter "landed" of bench_landing.py (gently, still on the deck 2 s on).
+also keep the landing benchmark's stricter "landed" (offboard_lander/bench/landing_rows.py: gently,
+still on the deck 2 s on).
 """
 
 from __future__ import annotations

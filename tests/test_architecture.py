@@ -68,7 +68,9 @@ def test_the_flight_path_loads_no_simulator_code():
     assert out.stdout.strip() == "[]"
 
 
-ALLOWED_SIM_IMPORTERS = {  # the `sim` and `trial` commands, and the drivers and trial of lockstep
+ALLOWED_SIM_IMPORTERS = {  # the `sim` and `trial` commands, the drivers and trial of lockstep, the benchmark
+    "offboard_lander/bench/fault_rows.py",
+    "offboard_lander/bench/landing_rows.py",
     "offboard_lander/cli.py",
     "offboard_lander/trial.py",
     "offboard_lander/vehicle/inprocess.py",
@@ -78,7 +80,7 @@ ALLOWED_SIM_IMPORTERS = {  # the `sim` and `trial` commands, and the drivers and
 
 def test_only_the_drivers_and_the_trial_import_the_simulator():
     """The flight path (landing/, actions/, mission/, vision/, vehicle/) never reaches for the
-    simulator, lazily or not, and nothing but cli.py reaches for the trial."""
+    simulator, lazily or not, and nothing but cli.py and the benchmark's rows reach for the trial."""
     app = SIM.parent / "offboard_lander"
     sim_importers, trial_importers = set(), set()
     for path in sorted(app.rglob("*.py")):
@@ -94,4 +96,5 @@ def test_only_the_drivers_and_the_trial_import_the_simulator():
         ):
             trial_importers.add(name)
     assert sim_importers == ALLOWED_SIM_IMPORTERS
-    assert trial_importers <= {"offboard_lander/cli.py"}
+    rows = {"offboard_lander/bench/fault_rows.py", "offboard_lander/bench/landing_rows.py"}
+    assert trial_importers <= {"offboard_lander/cli.py", *rows}

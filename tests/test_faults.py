@@ -12,10 +12,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from sim_helpers import airborne, load_script, run_until, world
+from sim_helpers import airborne, run_until, world
 from vision_helpers import detector, pose_uav
 
 from offboard_lander.actions.common import STALE_TELEMETRY_S, StaleWatch
+from offboard_lander.bench import fault_rows
 from offboard_lander.errors import ActionError, FrameDecodeError
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.mission.vision import vision_pipeline
@@ -562,7 +563,7 @@ def test_a_camera_fault_low_in_the_descent_ends_on_the_deck(fault):
 
 
 def _fault_matrix():
-    return load_script("fault_matrix")
+    return fault_rows
 
 
 def test_the_fault_matrix_draws_valid_faults_the_same_for_the_same_seed():

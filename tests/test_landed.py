@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from sim_helpers import load_script
 
+from offboard_lander.bench import landing_rows
 from sim_autopilot.multicopter import Contact
 from sim_autopilot.outcome import not_landed_because
 from sim_autopilot.world import World
@@ -103,7 +103,7 @@ def test_a_hop_off_the_deck_and_back_within_the_2_s_is_not_still_on_it():
 def test_the_benchmarks_error_is_over_all_trials_with_the_failures_beside_it():
     """A row of 20: 17 landed 0.01-0.03 m off, one off the deck 0.6 m away, one that never touched
     down, one crashed: the median is the 20's, the p95 infinite, each failure counted by its reason."""
-    bench = load_script("bench_landing")
+    bench = landing_rows
     row = next(iter(bench.ROWS))
     landed = [
         {"row": row, "preset": "default", "success": True, "not_landed_because": [], "touchdown_error_m": e,

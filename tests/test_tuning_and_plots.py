@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -61,13 +60,20 @@ def synthetic_trial(world: dict, mission, seed: int) -> dict:
             "overshoot_m": 0.1, "land_to_touchdown_s": 15.0}  # fmt: skip
 
 
+class InThread:
+    """An engine (bench/engines.py) that runs each job here, in order."""
+
+    name, workers = "here", 1
+
+    def map(self, fn, jobs):
+        return [fn(*job) for job in jobs]
+
+
 def test_the_search_starts_from_the_papers_gains_improves_and_is_reproducible():
     mission = load_mission(LAND)
     runs = []
     for _ in range(2):
-        with ThreadPoolExecutor(2) as pool:
-            result = Tuner(mission, [{}], [1, 2], synthetic_trial, pool, seed=7).run(25)
-        runs.append(result)
+        runs.append(Tuner(mission, [{}], [1, 2], synthetic_trial, InThread(), seed=7).run(25))
     first, second = runs
     assert first.start.params == PAPER_PID
     assert first.best.score < first.start.score
@@ -86,11 +92,19 @@ def test_tune_on_a_tiny_budget_writes_gains_a_mission_loads(tmp_path):
     record = json.loads(out.with_suffix(".json").read_text())
     scores = [c["score"] for c in record["candidates"]]
     assert record["candidates"][0]["params"] == PAPER_PID and len(scores) == 2
-    best = record["candidates"][record["best"]]
+    best = next(c for c in record["candidates"] if c["number"] == record["best"])
     assert best["score"] == min(scores) <= scores[0]  # at least as good as the start
     snippet = yaml.safe_load(out.read_text())
     mission = parse_mission({**yaml.safe_load(LAND.read_text()), **snippet})  # the mission loads it
     assert mission.landing.params().pid.kp_per_s == pytest.approx(best["params"]["kp_per_s"], abs=1e-3)
+    # the study is in the storage beside the output: a bigger budget resumes it, the first two kept
+    budget = args.index("--budget") + 1
+    more = run_cli(*args[:budget], "3", *args[budget + 1 :], timeout_s=400)
+    assert more.returncode == 0 and "2 candidate(s) already scored" in more.stdout, more.stdout + more.stderr
+    resumed = json.loads(out.with_suffix(".json").read_text())["candidates"]
+    assert resumed[:2] == record["candidates"] and len(resumed) == 3
+    other = run_cli(*args[:2], "0.4", *args[3:], timeout_s=60)  # another problem (--speeds): refused
+    assert other.returncode == 2 and "tunes another problem (worlds differ)" in other.stderr, other.stderr
     bad = run_cli("tune", "--speeds", "fast", "--out", str(out))
     assert bad.returncode == 2 and "--speeds" in bad.stderr and "Traceback" not in bad.stderr
 

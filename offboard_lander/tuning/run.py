@@ -1,5 +1,6 @@
-"""`offboard-lander tune`: scenarios from worlds x speeds, the search in a process pool with a
-progress bar, the held-out comparison, and the outputs (a YAML landing section, a JSON record)."""
+"""`offboard-lander tune`: scenarios from worlds x speeds, the search on an engine (a process pool or
+Ray) with a progress bar and its study in Optuna's storage, the held-out comparison, and the outputs
+(a YAML landing section, a JSON record)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,8 @@ import json
 import logging
 import math
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import cv2
 import yaml
 from tqdm import tqdm
 
@@ -39,38 +38,38 @@ def scenarios(worlds: list[dict], speeds: list[float] | None) -> list[dict]:
     return out
 
 
-def _one_thread() -> None:
-    cv2.setNumThreads(1)  # one trial per core
-
-
 def _clean(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def run_tuning(
     mission: Mission, worlds: list[dict], speeds: list[float] | None, seeds: int, held_out: int, budget: int,
-    workers: int, sampler_seed: int, vertical: bool, out_path: Path, trial_fn: Callable,
-    echo: Callable[[str], None],
+    engine, sampler_seed: int, vertical: bool, out_path: Path, storage: str, study_name: str,
+    trial_fn: Callable, echo: Callable[[str], None],
 ) -> tuple[Candidate, Candidate]:  # fmt: skip
     scen = scenarios(worlds, speeds)
-    echo(f"tuning on {len(scen)} scenario(s) x {seeds} seed(s), {budget} candidates, {workers} workers")
-    with ProcessPoolExecutor(workers, initializer=_one_thread) as pool:
-        tuner = Tuner(mission, scen, list(range(1, seeds + 1)), trial_fn, pool, sampler_seed, vertical)
-        with tqdm(total=budget, desc="candidates") as bar:
+    tuner = Tuner(mission, scen, list(range(1, seeds + 1)), trial_fn, engine, sampler_seed, vertical,
+                  storage=storage, study_name=study_name)  # fmt: skip
+    already = len(tuner.scored())
+    echo(f"tuning on {len(scen)} scenario(s) x {seeds} seed(s), {budget} candidates, on {engine.name} "
+         f"({engine.workers} at once); study {study_name!r} in {storage}"
+         + (f", {already} candidate(s) already scored" if already else ""))  # fmt: skip
+    with tqdm(total=budget, initial=min(already, budget), desc="candidates") as bar:
 
-            def progress(cand: Candidate, best: Candidate) -> None:
-                bar.update(1)
-                bar.set_postfix(score=f"{cand.score:.3f}", best=f"{best.score:.3f}")
+        def progress(cand: Candidate, best: Candidate) -> None:
+            bar.update(1)
+            bar.set_postfix(score=f"{cand.score:.3f}", best=f"{best.score:.3f}")
 
-            result = tuner.run(budget, progress)
-        # after a Ctrl-C the workers are gone too: keep what was found, skip the held-out runs
-        held = [] if result.interrupted else list(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + held_out))
-        start_held = tuner.evaluate(result.start.params, held)[0] if held else math.nan
-        best_held = tuner.evaluate(result.best.params, held)[0] if held else math.nan
+        result = tuner.run(budget, progress)
+    # after a Ctrl-C: keep what was found, skip the held-out runs
+    held = [] if result.interrupted else list(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + held_out))
+    start_held = tuner.evaluate(result.start.params, held)[0] if held else math.nan
+    best_held = tuner.evaluate(result.best.params, held)[0] if held else math.nan
     s, b = result.start, result.best
     echo(f"start (the paper's gains) {s.params}: score {s.score:.3f}; held-out {start_held:.3f}")
     echo(f"best #{b.number} {_rounded(b.params)}: score {b.score:.3f}; held-out {best_held:.3f}")
-    _write(out_path, mission, result, seeds, scen, held, start_held, best_held)
+    study = {"storage": storage, "name": study_name}
+    _write(out_path, mission, result, seeds, scen, held, start_held, best_held, study)
     echo(f"wrote {out_path} and {out_path.with_suffix('.json')}")
     return s, b
 
@@ -79,7 +78,7 @@ def _rounded(params: dict[str, float]) -> dict[str, float]:
     return {k: round(v, 4) for k, v in params.items()}
 
 
-def _write(out_path, mission, result, seeds, scen, held, start_held, best_held) -> None:
+def _write(out_path, mission, result, seeds, scen, held, start_held, best_held, study) -> None:
     b = result.best
     head = (
         f"# offboard-lander tune, {datetime.date.today()}: best of {len(result.history)} candidates on "
@@ -96,6 +95,7 @@ def _write(out_path, mission, result, seeds, scen, held, start_held, best_held) 
     out_path.write_text(head + body)
     record = {
         "interrupted": result.interrupted,
+        "study": study,
         "scenarios": scen,
         "seeds": seeds,
         "held_out": {"seeds": held, "start": _clean(start_held), "best": _clean(best_held)},

@@ -1,44 +1,33 @@
-"""The landing benchmark: the paper's table and beyond it, both presets on the same seeds, in lockstep.
-
-    python scripts/bench_landing.py [--seeds 20] [--rows paper|beyond|all] [--workers 2] [--out bench.json]
+"""The landing benchmark's rows: the paper's table and beyond it, in lockstep, judged by the ground truth.
 
 Each trial flies missions/land.yaml (take off, go to (-10, 20) m, land on the UGV) against a world
-that only differs by the row's UGV motion or wind, in the simulator's realistic world. Every figure
-comes from the simulator's ground truth. "Landed" is sim_autopilot/outcome.py's: on the deck with
-the UAV's footprint inside it, at most 0.5 m/s relative to it, level, still there 2 s later; the
-touchdown error's statistics are over all trials (a trial with no touchdown counts as infinite),
-the reasons for the failures beside them. One trial is one pure function of (row, preset, seed):
-the sweep moves to a cluster engine unchanged.
+that only differs by the row's UGV motion or wind, in the simulator's realistic world; a car's rows
+fly missions/land_car.yaml. Every figure comes from the simulator's ground truth. "Landed" is
+sim_autopilot/outcome.py's: on the deck with the UAV's footprint inside it, at most 0.5 m/s relative
+to it, level, still there 2 s later; the touchdown error's statistics are over all trials (a trial
+with no touchdown counts as infinite), the reasons for the failures beside them. One trial is one
+pure function of (row, preset, seed): `offboard-lander bench` runs it on any engine.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-import platform
 import statistics
-import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from pathlib import Path
 
-import cv2
 import yaml
-from tqdm import tqdm
 
-from offboard_lander.mission.schema import load_mission
-from offboard_lander.preflight import recommended_land_detector_xy_m_s
-from offboard_lander.trial import run_trial
-from sim_autopilot.world_file import WorldConfig, parse_world
+from sim_autopilot.world_file import WorldConfig, bundled_world, parse_world
 
-ROOT = Path(__file__).resolve().parents[1]
-MISSION = ROOT / "missions" / "land.yaml"
-CAR_MISSION = ROOT / "missions" / "land_car.yaml"
-CAR_FILE = yaml.safe_load((ROOT / "sim_autopilot" / "worlds" / "car.yaml").read_text())
+from ..mission.schema import load_mission, shipped_mission
+from ..preflight import recommended_land_detector_xy_m_s
+from ..trial import run_trial
+
+MISSION = shipped_mission("land")
+CAR_MISSION = shipped_mission("land_car")
+CAR_FILE = yaml.safe_load(bundled_world("car").read_text())
 CAR_WORLD = {k: v for k, v in CAR_FILE.items() if k not in ("version", "seed")}  # the row gives the seed
-SIH_WORLD = ROOT / "sim_autopilot" / "worlds" / "sih_quadx.yaml"
+SIH_WORLD = bundled_world("sih_quadx")
 FAST = {"shape": {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}}
 
 
@@ -150,11 +139,6 @@ def one_trial(row: str, preset: str, seed: int) -> dict:
     return {"row": row, "preset": preset, "seed": seed, **report["metrics"], **extra}
 
 
-def _one_thread() -> None:
-    """One trial per core: OpenCV's own threads would compete with the other workers."""
-    cv2.setNumThreads(1)
-
-
 def _median(values):
     v = [x for x in values if x is not None and not math.isnan(x)]
     return statistics.median(v) if v else math.nan
@@ -184,9 +168,10 @@ def _failures(rs: list[dict]) -> str:
 
 
 def summarise(results: list[dict]) -> list[dict]:
+    """A line per (row, preset), in the order of ROWS."""
     out = []
     for row in ROWS:
-        for preset in ("paper", "default"):
+        for preset in dict.fromkeys(r["preset"] for r in results):
             rs = [r for r in results if r["row"] == row and r["preset"] == preset]
             if not rs:
                 continue
@@ -216,43 +201,3 @@ def markdown(rows: list[dict]) -> str:
             f"{r['estimate_s']:.2f} | {r['estimate_error_m_s']:.3f} |"
         )
     return "\n".join(lines)
-
-
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--first-seed", type=int, default=101, help="held out: the gains were chosen on seeds 1-4")
-    p.add_argument("--rows", choices=["paper", "beyond", "car", "all"], default="all")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--out", type=Path, default=ROOT / "out" / "bench_landing.json")
-    args = p.parse_args()
-    rows = [r for r in ROWS if args.rows == "all" or r.startswith(args.rows)]
-    jobs = [
-        (row, preset, seed)
-        for row in rows
-        for preset in ("paper", "default")
-        for seed in range(args.first_seed, args.first_seed + args.seeds)
-    ]
-    t0 = time.perf_counter()
-    results = []
-    with ProcessPoolExecutor(args.workers, initializer=_one_thread) as pool:
-        futures = [pool.submit(one_trial, *j) for j in jobs]
-        for f in tqdm(as_completed(futures), total=len(futures), desc="landings"):
-            results.append(f.result())
-    wall = time.perf_counter() - t0
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"results": results}, indent=1) + "\n")  # kept if summarising fails
-    table = summarise(results)
-    # strict JSON: an infinite error (trials with no touchdown) is null, a missing figure NaN as before
-    finite = [{k: None if isinstance(v, float) and math.isinf(v) else v for k, v in r.items()} for r in table]
-    args.out.write_text(json.dumps({"results": results, "summary": finite}, indent=1) + "\n")
-    cpu = platform.processor() or platform.machine()
-    print(f"\nmachine: {cpu}, {os.cpu_count()} cores")
-    print(f"{len(jobs)} trials in {wall:.0f} s with {args.workers} workers")
-    print(markdown(table))
-    print(f"\nmedian lockstep speed: {_median([r['speed_x'] for r in results]):.1f}x real time per trial")
-    print(f"results: {args.out}")
-
-
-if __name__ == "__main__":
-    main()

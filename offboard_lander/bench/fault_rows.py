@@ -1,8 +1,6 @@
-"""The fault matrix: every fault type x UGV speed x seed, in lockstep, judged by the ground truth.
+"""The fault matrix's rows: every fault type x UGV speed x seed, in lockstep, judged by the ground truth.
 
-    python scripts/fault_matrix.py [--seeds 20] [--speeds 0,0.4,1.0] [--workers 2] [--out out/faults.json]
-
-Each trial flies missions/land.yaml (the `default` preset) onto a UGV driving north at the row's
+Each trial flies missions/land.yaml (in the preset asked) onto a UGV driving north at the row's
 speed, with one fault whose parameters are drawn per seed from the ranges in FAULTS (the same
 seeds give the same faults). Prints, per row, the outcome counts (sim_autopilot/outcome.py), the
 touchdown error on the deck and the time lost against the same seeds without a fault; the
@@ -12,30 +10,20 @@ within 2 s.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-import platform
 import statistics
-import subprocess
-import time
 import zlib
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from pathlib import Path
 
-import cv2
 import numpy as np
-from tqdm import tqdm
 
-from offboard_lander.mission.schema import load_mission
-from offboard_lander.trial import run_trial
 from sim_autopilot.outcome import unsafe_reasons
 from sim_autopilot.world_file import parse_world
 
-ROOT = Path(__file__).resolve().parents[1]
-MISSION = ROOT / "missions" / "land.yaml"
+from ..mission.schema import load_mission, shipped_mission
+from ..trial import run_trial
+
+MISSION = shipped_mission("land")
 HOLD = {"COM_OBL_RC_ACT": 5}
 ROW_PARAMS = {"link_loss_both_hold": HOLD, "link_loss_both_low_hold": HOLD}  # PX4 parameters a row sets
 # rows flown with PX4's defaults that fly's preflight refuses to arm with over a moving deck (COM_OBL_RC_ACT
@@ -171,7 +159,7 @@ def fault_for(kind: str, seed: int) -> dict | None:
     return FAULTS[kind][0](rng)
 
 
-def one_trial(kind: str, speed: float, seed: int) -> dict:
+def one_trial(kind: str, speed: float, seed: int, preset: str = "default") -> dict:
     fault = fault_for(kind, seed)
     if kind == "false_marker":  # drawn about the UGV as the landing goes on, not about its start
         fault = {**fault, "north_m": round(fault["north_m"] + speed * FALSE_MARKER_AT_S, 3)}
@@ -180,9 +168,9 @@ def one_trial(kind: str, speed: float, seed: int) -> dict:
     world = parse_world(
         {"seed": seed, "uav": uav, "ugv": {"motion": motion}, "faults": [fault] if fault else []}
     )
-    row = {"fault": kind, "speed_m_s": speed, "seed": seed, "params": fault}
+    row = {"fault": kind, "speed_m_s": speed, "seed": seed, "preset": preset, "params": fault}
     try:
-        report = run_trial(world, load_mission(MISSION))
+        report = run_trial(world, load_mission(MISSION).with_preset(preset))
     except Exception as err:  # a crash is its own outcome in the table, not a lost matrix
         return {**row, "outcome": "crash", "why": [repr(err)], "error_m": math.nan, "land_s": math.nan}
     m = report["metrics"]
@@ -307,56 +295,3 @@ def goals_met(rows: list[dict]) -> list[str]:
         if r["clears_in_2_s"] and r["landed_on_deck"] < 0.9 * r["trials"]:
             missed.append(f"{name}: {r['landed_on_deck']} of {r['trials']} on the deck (goal 90 %)")
     return missed
-
-
-def _one_thread() -> None:
-    cv2.setNumThreads(1)
-
-
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--first-seed", type=int, default=101)
-    p.add_argument("--speeds", default="0,0.4,1.0")
-    p.add_argument("--faults", default=",".join(["none", *FAULTS]), help="comma-separated; none: no fault")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--out", type=Path, default=ROOT / "out" / "faults.json")
-    args = p.parse_args()
-    kinds = args.faults.split(",")
-    unknown = [k for k in kinds if k != "none" and k not in FAULTS]
-    if unknown:
-        p.error(f"unknown fault {', '.join(unknown)}; known: none, {', '.join(FAULTS)}")
-    speeds = [float(s) for s in args.speeds.split(",")]
-    jobs = [
-        (k, v, s) for k in kinds for v in speeds for s in range(args.first_seed, args.first_seed + args.seeds)
-    ]
-    t0 = time.perf_counter()
-    results = []
-    with ProcessPoolExecutor(args.workers, initializer=_one_thread) as pool:
-        futures = [pool.submit(one_trial, *job) for job in jobs]
-        for f in tqdm(as_completed(futures), total=len(futures), desc="trials"):
-            results.append(f.result())
-    wall = time.perf_counter() - t0
-    rows = summarise(results)
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT, check=False
-    )
-    print(
-        f"\n{len(results)} trials in {wall:.0f} s on {args.workers} workers; commit {commit.stdout.strip()}, "
-        f"{platform.machine()}, {os.cpu_count()} cores\n"
-    )
-    print(markdown(rows))
-    print("\nby fault, the UGV's speeds together:\n")
-    print(markdown_by_fault(rows))
-    missed = goals_met(rows)
-    print("\ngoals: " + ("all met" if not missed else "missed:\n  " + "\n  ".join(missed)))
-    for r in rows:
-        if r["fault"] in REFUSED_BY_PREFLIGHT and r["speed_m_s"] > 0 and r["unsafe"]:
-            at = f"{r['fault']} at {r['speed_m_s']:.1f} m/s"
-            print(f"  (a configuration fly does not arm with: {at}, {r['unsafe']} unsafe)")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"results": results, "summary": rows}, indent=1, default=str))
-
-
-if __name__ == "__main__":
-    main()
