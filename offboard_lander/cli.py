@@ -8,9 +8,11 @@ Bad input ends with a one-line error and a non-zero exit code, never a traceback
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import ipaddress
 import json
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -584,6 +586,20 @@ def _speeds(value: str) -> list[float] | None:
     return speeds
 
 
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """A sweep stopped by SIGTERM (a scheduler, a shutdown) keeps what it finished, as on Ctrl-C."""
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def ENGINE_OPTIONS(command):
     """Where a sweep's trials run (bench/engines.py)."""
     for option in reversed((
@@ -638,6 +654,9 @@ def tune(
     offboard-lander tune --world sih_quadx --speeds 0,0.4,1.0 --seeds 3 --vertical
     offboard-lander tune --engine ray --address auto --storage postgresql://host/tuning --study pid
     """
+    import optuna
+    from sqlalchemy.exc import SQLAlchemyError
+
     from sim_autopilot.errors import SimError
     from sim_autopilot.world_file import load_world
 
@@ -660,15 +679,20 @@ def tune(
             _fail(str(err))
     if not out_path.parent.is_dir():
         _fail(f"--out: folder {out_path.parent} does not exist")
-    storage = storage or f"sqlite:///{out_path.with_suffix('.db')}"
+    storage = storage or f"sqlite:///{out_path.resolve().with_suffix('.db')}"
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
-        with open_engine(engine_name, address, workers) as engine:
-            run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, engine, sampler_seed,
-                       vertical, out_path, storage, study_name or out_path.stem, scenario_trial,
-                       click.echo)  # fmt: skip
+        with _sigterm_as_ctrl_c(), open_engine(engine_name, address, workers) as engine:
+            result = run_tuning(mission, worlds or [{}], speed_list, seeds, held_out, budget, engine,
+                                sampler_seed, vertical, out_path, storage, study_name or out_path.stem,
+                                scenario_trial, click.echo)  # fmt: skip
     except SweepError as err:
         _fail(str(err))
+    except SQLAlchemyError as err:  # the storage, failing after it opened
+        _fail(f"--storage {storage}: {err}", EXIT_FAILED)
     except KeyboardInterrupt:
+        result = None
+    if result is None or result.interrupted:
         _fail(f"interrupted: the candidates scored are kept in {storage}; the same command resumes",
               EXIT_INTERRUPTED)  # fmt: skip
 
@@ -709,6 +733,7 @@ def bench(rows, presets, seeds, first_seed, fault_kinds, speeds, out_path, cache
     offboard-lander bench --rows faults --faults none,gust,camera_freeze --seeds 10
     offboard-lander bench --engine ray --address auto --seeds 200
     """
+    from .bench.cache import TrialCache
     from .bench.engines import open_engine
     from .bench.jobs import FAULT_KINDS, select_jobs
     from .bench.run import run_bench
@@ -722,16 +747,23 @@ def bench(rows, presets, seeds, first_seed, fault_kinds, speeds, out_path, cache
         _fail("--speeds: give the UGV's speeds in m/s")
     if out_path.suffix != ".json":
         _fail(f"--out {out_path}: a .json file")
+    cache_path = cache_path or out_path.with_suffix(".cache.jsonl")
+    if cache_path.resolve() in (out_path.resolve(), out_path.with_suffix(".md").resolve()):
+        _fail(f"--cache {cache_path}: the result's own file; give another")
     try:
-        jobs = select_jobs(rows, presets, seeds, first_seed, fault_kinds or ",".join(FAULT_KINDS), speed_list)
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        cache_path = cache_path or out_path.with_suffix(".cache.jsonl")
-        with open_engine(engine_name, address, workers) as engine:
-            run = run_bench(jobs, engine, cache_path, out_path, click.echo)
-    except SweepError as err:
-        _fail(str(err))
     except OSError as err:
         _fail(f"--out {out_path}: {err}")
+    try:
+        jobs = select_jobs(rows, presets, seeds, first_seed, fault_kinds or ",".join(FAULT_KINDS), speed_list)
+        with (
+            _sigterm_as_ctrl_c(),
+            TrialCache(cache_path) as cache,
+            open_engine(engine_name, address, workers) as engine,
+        ):
+            run = run_bench(jobs, engine, cache, out_path, click.echo)
+    except SweepError as err:
+        _fail(str(err))
     except KeyboardInterrupt:
         run = None
     if run is None or run.interrupted:
@@ -743,7 +775,7 @@ def bench(rows, presets, seeds, first_seed, fault_kinds, speeds, out_path, cache
 @click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, path_type=Path),
               help="The PNG to write (default: beside the input, .png).")  # fmt: skip
 @click.option("--bench", "bench_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Plot a landing benchmark result (scripts/bench_landing.py) instead.")  # fmt: skip
+              help="Plot a landing benchmark result (offboard-lander bench) instead.")  # fmt: skip
 def plot(log_path, out_path, bench_path) -> None:
     """Plot a flight log, or a landing benchmark's result.
 
@@ -752,7 +784,7 @@ def plot(log_path, out_path, bench_path) -> None:
 
     \b
     offboard-lander plot flight.csv -o flight.png
-    offboard-lander plot --bench out/bench_landing.json
+    offboard-lander plot --bench out/bench.json
     """
     if (log_path is None) == (bench_path is None):
         _fail("give a flight log, or --bench RESULT.json")

@@ -159,7 +159,7 @@ def _offboard_loss(v: dict, needs: Needs) -> list[Finding]:
     """COM_OF_LOSS_T, and COM_OBL_RC_ACT: what PX4 does when the app's setpoints stop. Over a deck
     that moves, any fallback that descends where it is or stops the motors blocks: a link lost both
     ways with the default (Position: a descent, with no RC) put 3 of 20 lockstep landings at 1 m/s
-    onto the deck's edge at over 1 m/s (scripts/fault_matrix.py, row link_loss_both)."""
+    onto the deck's edge at over 1 m/s (offboard_lander/bench/fault_rows.py, row link_loss_both)."""
     out = []
     moving_deck = bool(needs.deck_speed_m_s)
     loss_t = v.get("COM_OF_LOSS_T")

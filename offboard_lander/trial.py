@@ -23,6 +23,7 @@ from sim_autopilot.outcome import not_landed_because
 from sim_autopilot.world import World
 from sim_autopilot.world_file import WorldConfig, parse_world
 
+from .bench.cache import code_version
 from .clock import LoopClock
 from .errors import LanderError
 from .flightlog import FlightLog
@@ -264,4 +265,5 @@ def trial_metrics(report: dict, world: World) -> dict:
 def scenario_trial(world_data: dict, mission: Mission, seed: int) -> dict:
     """One landing as a pure function of (world, mission, seed): its metrics (for tuning sweeps)."""
     report = run_trial(parse_world({**world_data, "seed": seed}), mission)
-    return {**report["metrics"], "error": report["lander"]["error"], "seed": seed}
+    lander_error = report["lander"]["error"]
+    return {**report["metrics"], "error": lander_error, "seed": seed, "code_version": code_version()}

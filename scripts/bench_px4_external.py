@@ -42,7 +42,7 @@ async def start_px4(script: str) -> dict:
 
 
 PAD_MAX_SPEED_M_S = 1.0  # the world's UGV (the Husky's) drives no faster: a faster pad is told so
-FAST_PAD = {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}  # as scripts/bench_landing.py's fast rows
+FAST_PAD = {"max_speed_m_s": 3.5, "max_accel_m_s2": 1.5}  # as the landing benchmark's fast rows
 
 
 def pad_world(seed: int, segment: dict) -> dict:

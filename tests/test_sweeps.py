@@ -19,15 +19,17 @@ from pathlib import Path
 
 import optuna
 import pytest
+from optuna.trial import TrialState
 from sim_helpers import run_cli
 
 from offboard_lander.bench.cache import TrialCache, code_version, digest
+from offboard_lander.bench.engines import LocalEngine
 from offboard_lander.bench.jobs import FAULT_KINDS, select_jobs
 from offboard_lander.bench.run import run_jobs
 from offboard_lander.errors import SweepError
 from offboard_lander.mission.schema import load_mission
 from offboard_lander.sim_process import free_tcp_port
-from offboard_lander.tuning.search import Tuner
+from offboard_lander.tuning.search import PAPER_PID, Tuner
 
 ROOT = Path(__file__).parents[1]
 BIN = Path(sys.executable).parent
@@ -74,10 +76,13 @@ def test_a_bad_selection_names_what_is_wrong(rows, presets, faults, named):
 @pytest.mark.parametrize(
     "args",
     [("--rows", "papers"), ("--presets", "fast"), ("--speeds", "fast"), ("--out", "bench.txt"),
-     ("--engine", "local", "--address", "auto"), ("--engine", "slurm"), ("--seeds", "0")],
+     ("--engine", "local", "--address", "auto"), ("--engine", "slurm"), ("--seeds", "0"),
+     ("--engine", "ray", "--address", "http://head:6379"), ("--engine", "ray", "--address", "head:70000"),
+     ("--cache", "CACHE_IS_A_FOLDER"), ("--cache", "OUT")],
 )  # fmt: skip
 def test_bench_refuses_bad_arguments_with_a_clear_error_and_no_trial(args, tmp_path):
     out = tmp_path / "bench.json"
+    args = [str(tmp_path) if a == "CACHE_IS_A_FOLDER" else str(out) if a == "OUT" else a for a in args]
     proc = run_cli("bench", "--out", str(out), *args) if "--out" not in args else run_cli("bench", *args)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr and "trials on" not in proc.stdout
@@ -96,7 +101,10 @@ def test_the_code_version_digests_the_sources_and_data_not_the_bytecode(tmp_path
     assert digest(tmp_path) == before
     (tmp_path / "sim_autopilot" / "worlds" / "w.yaml").write_text("seed: 2\n")
     assert digest(tmp_path) != before
-    assert code_version() == digest(ROOT) and len(code_version()) == 12  # this checkout's
+    assert digest(tmp_path, "numpy 2.1.0 cv2 4.11.0") != digest(
+        tmp_path, "numpy 2.2.0 cv2 4.11.0"
+    )  # the libraries
+    assert len(code_version()) == 12
 
 
 def test_the_cache_keeps_its_trials_and_skips_a_line_cut_by_a_kill(tmp_path):
@@ -104,10 +112,12 @@ def test_the_cache_keeps_its_trials_and_skips_a_line_cut_by_a_kill(tmp_path):
     with TrialCache(path) as cache:
         cache.put("a", {"error_m": 0.02, "land_s": math.nan})
     path.write_text(path.read_text() + '{"key": "b", "resu')  # the run killed mid-write
-    cache = TrialCache(path)
-    assert len(cache) == 1 and cache.get("a")["error_m"] == 0.02 and math.isnan(cache.get("a")["land_s"])
-    assert cache.get("b") is None
-    cache.close()
+    with TrialCache(path) as cache:
+        assert len(cache) == 1 and cache.get("a")["error_m"] == 0.02 and math.isnan(cache.get("a")["land_s"])
+        assert cache.get("b") is None
+        cache.put("c", {"error_m": 0.03})  # the next run's first trial: on its own line
+    with TrialCache(path) as cache:
+        assert len(cache) == 2 and cache.get("c") == {"error_m": 0.03}
 
 
 class Scripted:
@@ -138,6 +148,19 @@ def test_an_interrupted_run_resumes_with_only_the_trials_not_finished(tmp_path):
     assert [r["job"] for r in run.results] == [j.key for j in jobs]  # all, in the jobs' order
 
 
+def _boom(job):
+    raise ValueError(f"no such row {job.scenario!r}")
+
+
+def test_a_trial_that_raises_in_a_worker_is_a_sweep_error_naming_its_job():
+    jobs = select_jobs("paper", "default", 1, 101, "none", [0.0])[:2]
+    with (
+        LocalEngine(1) as engine,
+        pytest.raises(SweepError, match=r"the trial failed in a worker.*no such row"),
+    ):
+        engine.map(_boom, [(j,) for j in jobs])
+
+
 def test_a_result_flown_by_other_code_is_refused_and_not_cached(tmp_path):
     jobs = select_jobs("paper", "default", 1, 101, "none", [0.0])
     with TrialCache(tmp_path / "c.jsonl") as cache, pytest.raises(SweepError, match="same offboard-lander"):
@@ -163,6 +186,7 @@ BENCH = [
 ]  # fmt: skip  (four trials)
 
 
+@pytest.mark.timeout(600)
 def test_a_ctrl_c_keeps_the_finished_trials_and_the_same_command_resumes_from_them(tmp_path):
     out = tmp_path / "bench.json"
     cache = out.with_suffix(".cache.jsonl")
@@ -204,23 +228,22 @@ def ray_cluster():
     ray = _tool("ray")
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's sockets live under it
     port = free_tcp_port()
-    ports = [
-        f"--port={port}",
-        f"--dashboard-port={free_tcp_port()}",
-        f"--ray-client-server-port={free_tcp_port()}",
-    ]
+    named = ("dashboard-port", "ray-client-server-port", "node-manager-port", "object-manager-port",
+             "dashboard-agent-listen-port", "dashboard-agent-grpc-port", "metrics-export-port",
+             "runtime-env-agent-port")  # fmt: skip
+    ports = [f"--port={port}", *(f"--{name}={free_tcp_port()}" for name in named)]
     cmd = [ray, "start", "--head", "--block", *ports, "--node-ip-address=127.0.0.1", "--num-cpus=2",
            "--include-dashboard=false", f"--temp-dir={temp}", "--disable-usage-stats"]  # fmt: skip
-    head = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
+    head = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         yield f"127.0.0.1:{port}"
     finally:
-        os.killpg(head.pid, signal.SIGTERM)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(head.pid, signal.SIGTERM)
         with contextlib.suppress(subprocess.TimeoutExpired):
             head.wait(timeout=3)
-        os.killpg(head.pid, signal.SIGKILL)  # its raylet and workers too: Ray's own stop can hang
+        with contextlib.suppress(ProcessLookupError):  # its raylet and workers too: Ray's own stop can hang
+            os.killpg(head.pid, signal.SIGKILL)
         head.wait(timeout=30)
         shutil.rmtree(temp, ignore_errors=True)
 
@@ -229,6 +252,7 @@ def _without_wall_time(results: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "speed_x"} for r in results]
 
 
+@pytest.mark.timeout(900)
 def test_the_same_seeds_give_the_same_results_on_the_local_pool_and_on_a_ray_cluster(tmp_path, ray_cluster):
     args = ["bench", "--rows", "faults", "--faults", "none,gust", "--speeds", "0.4", "--presets", "default",
             "--seeds", "1", "--first-seed", "7"]  # fmt: skip
@@ -302,22 +326,66 @@ def test_a_study_cut_by_a_ctrl_c_keeps_its_candidates_and_resumes_to_its_budget(
         Tuner(mission, [{}], [1, 2], _trial, Interrupting(), storage=storage, study_name="s")  # other seeds
 
 
+def test_a_study_cut_in_its_first_candidate_still_starts_from_the_papers_gains(tmp_path):
+    mission = load_mission(ROOT / "missions" / "land.yaml")
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    with pytest.raises(KeyboardInterrupt):  # nothing scored: nothing to keep
+        Tuner(mission, [{}], [1], _trial, Interrupting(at=1), storage=storage, study_name="s").run(3)
+    done = Tuner(mission, [{}], [1], _trial, Interrupting(), storage=storage, study_name="s").run(3)
+    assert done.start.params == PAPER_PID and done.start.number == 1  # asked again, after the cut #0
+    assert [c.number for c in done.history] == [1, 2, 3]
+
+
+@pytest.mark.timeout(600)
+def test_tune_stopped_by_ctrl_c_exits_130_with_the_candidate_in_hand_failed_not_left_running(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    out = str(tmp_path / "gains.yaml")
+    cmd = [sys.executable, "-m", "offboard_lander", "tune", "--speeds", "0", "--seeds", "1", "--held-out",
+           "0", "--budget", "6", "--workers", "1", "--storage", storage, "--out", out]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while _scored(storage) < 1 and proc.poll() is None:
+            assert time.monotonic() < deadline, "no candidate scored"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "the same command resumes" in err and "Traceback" not in err, out + err
+    study = optuna.load_study(study_name="gains", storage=storage)
+    states = [t.state for t in study.trials]
+    assert TrialState.RUNNING not in states and states.count(TrialState.COMPLETE) >= 1
+    record = json.loads((tmp_path / "gains.json").read_text())  # the best so far, written
+    assert record["interrupted"] and len(record["candidates"]) == states.count(TrialState.COMPLETE)
+
+
+def _scored(storage: str) -> int:
+    try:
+        study = optuna.load_study(study_name="gains", storage=storage)
+    except Exception:  # not made yet
+        return 0
+    return len(study.get_trials(states=(TrialState.COMPLETE,)))
+
+
+@pytest.mark.timeout(600)
 def test_two_tune_processes_share_one_study_and_optuna_dashboard_opens_it(tmp_path):
     dashboard = _tool("optuna-dashboard")
     storage = f"sqlite:///{tmp_path / 'shared.db'}"
     base = [sys.executable, "-m", "offboard_lander", "tune", "--speeds", "0", "--seeds", "1", "--held-out",
             "0", "--budget", "4", "--workers", "1", "--storage", storage, "--study", "shared"]  # fmt: skip
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
-    procs = []
-    for n in (1, 2):  # the second joins a few seconds on, as another machine would
-        procs.append(
-            subprocess.Popen([*base, "--seed", str(n), "--out", str(tmp_path / f"g{n}.yaml")], **pipes)
-        )
-        time.sleep(3.0 if n == 1 else 0.0)
+    procs = [  # started together: one creates the study, the other finds it made
+        subprocess.Popen([*base, "--seed", str(n), "--out", str(tmp_path / f"g{n}.yaml")], **pipes)
+        for n in (1, 2)
+    ]
     outs = [p.communicate(timeout=400) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     study = optuna.load_study(study_name="shared", storage=storage)
-    done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    done = study.get_trials(states=(TrialState.COMPLETE,))
     assert 4 <= len(done) <= 5  # the budget, and one more at most (the other's candidate in hand)
     assert len({t.user_attrs["by"] for t in done}) == 2  # both processes scored candidates
     assert sum(bool(t.user_attrs.get("start")) for t in study.trials) == 1  # the paper's gains asked once

@@ -11,12 +11,14 @@ offboard-lander installed: bench/jobs.py refuses a result from other code).
 
 from __future__ import annotations
 
+import functools
 import logging
+import multiprocessing
 import os
 import signal
 import socket
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import BrokenExecutor, ProcessPoolExecutor, as_completed
 from typing import Any
 
 import cv2
@@ -26,21 +28,27 @@ from ..errors import SweepError
 log = logging.getLogger(__name__)
 
 ENGINES = ("local", "ray")
+SPAWN = multiprocessing.get_context("spawn")
 PROBE_TIMEOUT_S = 5.0
 
 
-def one_thread() -> None:
+def _worker() -> None:
+    """A trial's process: OpenCV on one thread, and the app's log kept off the terminal (a trial's
+    failure is in its result; a sweep's hundreds would bury the progress bar)."""
     cv2.setNumThreads(1)
+    root = logging.getLogger()
+    if not root.handlers:
+        root.addHandler(logging.NullHandler())
 
 
 def _pool_worker() -> None:
-    """A pool's worker: one thread, and deaf to Ctrl-C (the sweep, in the main process, stops it)."""
-    one_thread()
+    """A pool's worker, deaf to Ctrl-C besides: the sweep, in the main process, stops it."""
+    _worker()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _call(fn: Callable, args: tuple) -> Any:
-    one_thread()  # a Ray worker has no initializer: set it per task (cheap)
+    _worker()  # a Ray worker has no initializer: set it per task (cheap)
     return fn(*args)
 
 
@@ -71,26 +79,35 @@ class Engine:
 
 
 class LocalEngine(Engine):
-    """A process pool on this machine. A Ctrl-C stops the sweep in the main process: the trials not
-    begun are cancelled, those in flight finish (a few seconds each)."""
+    """A process pool on this machine. A Ctrl-C stops the sweep in the main process at once: the
+    trials not begun are cancelled, those in flight abandoned with their workers."""
 
     name = "local"
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self._pool = ProcessPoolExecutor(workers, initializer=_pool_worker)
+        # spawned, not forked: a fork of a process with threads (tqdm's, a caller's) can deadlock
+        self._pool = ProcessPoolExecutor(workers, mp_context=SPAWN, initializer=_pool_worker)
 
     def imap_unordered(self, fn, jobs):
-        futures = {self._pool.submit(fn, *args): i for i, args in enumerate(jobs)}
+        try:
+            futures = {self._pool.submit(fn, *args): i for i, args in enumerate(jobs)}
+        except BrokenExecutor:
+            raise SweepError("a worker process died (out of memory?): the finished trials are kept") from None
         try:
             for f in as_completed(futures):
-                yield futures[f], f.result()
+                yield futures[f], _result(f.result, jobs[futures[f]])
         finally:
             for f in futures:
                 f.cancel()
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        workers = list(getattr(self._pool, "_processes", {}).values())  # CPython's pool keeps them there
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers:  # a trial in flight is not waited for: it flies again on a resume
+            process.terminate()
+        for process in workers:
+            process.join(timeout=10)
 
 
 class RayEngine(Engine):
@@ -138,7 +155,7 @@ class RayEngine(Engine):
                 for ref in done:
                     i = pending.pop(ref)
                     submit_next()
-                    yield i, ray.get(ref)
+                    yield i, _result(functools.partial(ray.get, ref), jobs[i])
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -147,10 +164,24 @@ class RayEngine(Engine):
         self._ray.shutdown()  # stops the instance it started; only disconnects from a cluster
 
 
+def _result(get: Callable[[], Any], args: tuple) -> Any:
+    """A finished job's result; its failure in the worker (a trial that raised, a worker that died)
+    as a SweepError naming the job."""
+    try:
+        return get()
+    except BrokenExecutor:
+        raise SweepError("a worker process died (out of memory?): the finished trials are kept") from None
+    except Exception as err:  # Ray's RayTaskError, WorkerCrashedError, ... among them
+        job = args[0] if len(args) == 1 else args
+        raise SweepError(f"{job}: the trial failed in a worker: {err!r}") from None
+
+
 def _answers(address: str) -> None:
     """Whether a Ray head listens at HOST:PORT (Ray itself retries an absent one for minutes)."""
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if not host or not port.isdigit():
+    rest = address.removeprefix("ray://")
+    host, _, port = rest.rpartition(":")
+    host = host.removeprefix("[").removesuffix("]")  # [::1]:6379
+    if "://" in rest or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise SweepError(f"--address {address}: give auto, or the Ray head's HOST:PORT")
     try:
         socket.create_connection((host, int(port)), timeout=PROBE_TIMEOUT_S).close()

@@ -28,7 +28,7 @@ class Job:
 
     @property
     def key(self) -> str:
-        speed = "" if self.speed_m_s is None else f"{self.speed_m_s:g} m/s"
+        speed = "" if self.speed_m_s is None else f"{float(self.speed_m_s)!r} m/s"
         return f"{self.suite}|{self.scenario}|{speed}|{self.preset}|{self.seed}"
 
 
@@ -56,6 +56,7 @@ def select_jobs(
     preset_names = _names(presets, tuple(PRESETS), "--presets")
     kinds = _names(faults, FAULT_KINDS, "--faults")
     seed_list = range(first_seed, first_seed + seeds)
+    speeds_m_s = list(dict.fromkeys(float(v) for v in speeds_m_s))  # 0.4 and 0.40: one speed
     jobs = [
         Job("landing", row, p, s)
         for row in landing_rows.ROWS

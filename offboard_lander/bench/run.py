@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import platform
 import statistics
 import time
 from collections.abc import Callable
-from concurrent.futures import BrokenExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +17,7 @@ from tqdm import tqdm
 
 from ..errors import SweepError
 from . import fault_rows, landing_rows
-from .cache import TrialCache, code_version
+from .cache import TrialCache, check_code_version, code_version, json_safe
 from .engines import Engine
 from .jobs import Job, run_job
 
@@ -46,16 +44,12 @@ def run_jobs(jobs: list[Job], engine: Engine, cache: TrialCache, show_progress: 
     with tqdm(total=len(jobs), initial=cached, desc="trials", disable=not show_progress) as bar:
         try:
             for n, result in engine.imap_unordered(run_job, [(jobs[i],) for i in todo]):
-                if result.get("code_version") != code_version():
-                    raise SweepError(
-                        f"a worker flew code version {result.get('code_version')}, this machine has "
-                        f"{code_version()}: install the same offboard-lander on every machine of the cluster"
-                    )
+                check_code_version(result)
                 i = todo[n]
                 done[i] = result
                 cache.put(_key(jobs[i]), result)
                 bar.update(1)
-        except (KeyboardInterrupt, BrokenExecutor):  # a Ctrl-C, or a pool whose worker died
+        except KeyboardInterrupt:
             interrupted = True
     results = [done[i] for i in sorted(done)]
     return BenchRun(results, cached, time.perf_counter() - t0, interrupted)
@@ -88,17 +82,6 @@ def markdown(tables: dict) -> str:
     return "\n".join(parts).strip() + "\n"
 
 
-def _strict(value):
-    """JSON without NaN or infinity (null), as a strict reader wants it."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_strict(v) for v in value]
-    return value
-
-
 def write_outputs(run: BenchRun, engine: Engine, jobs: int, out_path: Path) -> tuple[dict, str]:
     """OUT.json (the machine, the engine, every result and the tables) and OUT.md (the tables)."""
     tables = summaries(run.results)
@@ -118,7 +101,7 @@ def write_outputs(run: BenchRun, engine: Engine, jobs: int, out_path: Path) -> t
     }
     table = markdown(tables)
     try:
-        out_path.write_text(json.dumps(_strict(record), indent=1) + "\n")
+        out_path.write_text(json.dumps(json_safe(record), indent=1) + "\n")
         out_path.with_suffix(".md").write_text(table)
     except OSError as err:
         raise SweepError(f"--out {out_path}: {err}") from None
@@ -126,11 +109,10 @@ def write_outputs(run: BenchRun, engine: Engine, jobs: int, out_path: Path) -> t
 
 
 def run_bench(
-    jobs: list[Job], engine: Engine, cache_path: Path, out_path: Path, echo: Callable[[str], None]
+    jobs: list[Job], engine: Engine, cache: TrialCache, out_path: Path, echo: Callable[[str], None]
 ) -> BenchRun:
-    with TrialCache(cache_path) as cache:
-        echo(f"{len(jobs)} trials on {engine.name} ({engine.workers} at once); cache {cache_path}")
-        run = run_jobs(jobs, engine, cache)
+    echo(f"{len(jobs)} trials on {engine.name} ({engine.workers} at once); cache {cache.path}")
+    run = run_jobs(jobs, engine, cache)
     if run.interrupted:
         return run
     record, table = write_outputs(run, engine, len(jobs), out_path)

@@ -14,8 +14,10 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
+from ..bench.cache import json_safe
+from ..errors import SweepError
 from ..mission.schema import Mission
-from .search import Candidate, Tuner, landing_overrides
+from .search import Candidate, Tuner, TuneResult, landing_overrides
 
 log = logging.getLogger(__name__)
 
@@ -38,22 +40,19 @@ def scenarios(worlds: list[dict], speeds: list[float] | None) -> list[dict]:
     return out
 
 
-def _clean(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
-
-
 def run_tuning(
     mission: Mission, worlds: list[dict], speeds: list[float] | None, seeds: int, held_out: int, budget: int,
     engine, sampler_seed: int, vertical: bool, out_path: Path, storage: str, study_name: str,
     trial_fn: Callable, echo: Callable[[str], None],
-) -> tuple[Candidate, Candidate]:  # fmt: skip
+) -> TuneResult:  # fmt: skip
     scen = scenarios(worlds, speeds)
     tuner = Tuner(mission, scen, list(range(1, seeds + 1)), trial_fn, engine, sampler_seed, vertical,
                   storage=storage, study_name=study_name)  # fmt: skip
     already = len(tuner.scored())
     echo(f"tuning on {len(scen)} scenario(s) x {seeds} seed(s), {budget} candidates, on {engine.name} "
          f"({engine.workers} at once); study {study_name!r} in {storage}"
-         + (f", {already} candidate(s) already scored" if already else ""))  # fmt: skip
+         + (f", resumed: {already} candidate(s) already scored (--seed steers only those still to ask)"
+            if already else ""))  # fmt: skip
     with tqdm(total=budget, initial=min(already, budget), desc="candidates") as bar:
 
         def progress(cand: Candidate, best: Candidate) -> None:
@@ -71,7 +70,7 @@ def run_tuning(
     study = {"storage": storage, "name": study_name}
     _write(out_path, mission, result, seeds, scen, held, start_held, best_held, study)
     echo(f"wrote {out_path} and {out_path.with_suffix('.json')}")
-    return s, b
+    return result
 
 
 def _rounded(params: dict[str, float]) -> dict[str, float]:
@@ -92,18 +91,18 @@ def _write(out_path, mission, result, seeds, scen, held, start_held, best_held, 
     body = yaml.safe_dump(
         {"landing": {"preset": mission.landing.preset, "overrides": overrides}}, sort_keys=False
     )
-    out_path.write_text(head + body)
     record = {
         "interrupted": result.interrupted,
         "study": study,
         "scenarios": scen,
         "seeds": seeds,
-        "held_out": {"seeds": held, "start": _clean(start_held), "best": _clean(best_held)},
+        "held_out": {"seeds": held, "start": start_held, "best": best_held},
         "best": b.number,
-        "candidates": [
-            {"number": c.number, "params": c.params, "score": c.score,
-             "trials": [{k: _clean(v) for k, v in t.items()} for t in c.trials]}
-            for c in result.history
-        ],
+        "candidates": [{"number": c.number, "params": c.params, "score": c.score, "trials": c.trials}
+                       for c in result.history],
     }  # fmt: skip
-    out_path.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
+    try:
+        out_path.write_text(head + body)
+        out_path.with_suffix(".json").write_text(json.dumps(json_safe(record), indent=1) + "\n")
+    except OSError as err:
+        raise SweepError(f"--out {out_path}: {err}") from None

@@ -9,6 +9,7 @@ search; the study lives in Optuna's storage, so it resumes and can be shared.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -17,13 +18,15 @@ import socket
 import statistics
 import time
 from collections.abc import Callable
-from concurrent.futures import BrokenExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 
+from ..bench.cache import check_code_version, code_version, json_safe
 from ..errors import SweepError
 from ..mission.schema import Mission
 from .metrics import BAND_M
@@ -35,7 +38,10 @@ PID_SPACE = {"kp_per_s": (0.2, 5.0), "ki_per_s2": (0.0, 2.0), "kd_s": (0.0, 1.5)
 VERTICAL_SPACE = {"vertical_gain_per_s": (0.3, 3.0), "follow_descent_rate_m_s": (0.1, 1.5)}
 FAILURE_PENALTY = 10.0
 OPEN_ATTEMPTS = 5
-SQLITE_WAIT = {"connect_args": {"timeout": 60}}
+RETRY_S = 1.0
+SQLITE_LOCK_WAIT_S = 60.0
+PROBLEM_WAIT_S = 10.0  # for the process that created a study to record its problem
+ALIVE = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)
 SCORER = f"{socket.gethostname()} pid {os.getpid()}"  # who scored a candidate, in a shared study
 
 
@@ -119,14 +125,20 @@ class Tuner:
             **PAPER_PID,
             **({k: float(getattr(current, k)) for k in VERTICAL_SPACE} if tune_vertical else {}),
         }
-        self.study = open_study(storage, study_name, seed, self._problem())
-        if not self.study.trials:
-            self.study.enqueue_trial(dict(self.start), user_attrs={"start": True})
+        self.study = open_study(storage, study_name, seed, self._problem(), self.start)
 
     def _problem(self) -> dict:
-        """What the scores depend on, as JSON: a study resumes only on the same."""
-        problem = {"mission": self.mission.model_dump(mode="json"), "worlds": self.worlds,
-                   "seeds": self.seeds, "space": self.space}  # fmt: skip
+        """What the scores depend on, as JSON: a study resumes only on the same. The mission without
+        what does not fly in lockstep (its name, the connections, the camera's URL), its calibration
+        file by its content; the scenarios in any order; the code's version."""
+        mission = self.mission.model_dump(mode="json", exclude={"name": True, "ugv": {"connection"},
+                                          "uav": {"connection": True, "camera": {"url"}}})  # fmt: skip
+        calibration = self.mission.uav.camera.calibration
+        if calibration is not None:
+            mission["uav"]["camera"]["calibration"] = _file_digest(calibration)
+        worlds = sorted(json.dumps(w, sort_keys=True, default=str) for w in self.worlds)
+        problem = {"mission": mission, "worlds": worlds, "seeds": sorted(self.seeds), "space": self.space,
+                   "code": code_version()}  # fmt: skip
         return json.loads(json.dumps(problem, sort_keys=True, default=str))
 
     def evaluate(self, params: dict[str, float], seeds: list[int] | None = None) -> tuple[float, list[dict]]:
@@ -134,94 +146,139 @@ class Tuner:
         m = with_params(self.mission, params)
         jobs = [(w, m, s) for w in self.worlds for s in (seeds or self.seeds)]
         trials = self.engine.map(self.trial_fn, jobs)
+        for t in trials:
+            check_code_version(t)  # a worker elsewhere, with other code: its scores would not compare
         return statistics.fmean(trial_score(t) for t in trials), trials
-
-    def _ask(self) -> optuna.Trial:
-        trial = self.study.ask()
-        for name, (lo, hi) in self.space.items():
-            trial.suggest_float(name, lo, hi)
-        return trial
-
-    def scored(self) -> list[Candidate]:
-        """The study's scored candidates (every process's), by number."""
-        done = sorted(self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=_number)
-        attrs = [t.user_attrs for t in done]
-        return [Candidate(t.number, dict(t.params), float(t.value), a.get("trials", []), bool(a.get("start")))
-                for t, a in zip(done, attrs, strict=True)]  # fmt: skip
 
     def run(self, budget: int, progress: Callable[[Candidate, Candidate], None] | None = None) -> TuneResult:
         """Score candidates until the study holds ``budget`` (with another process at work, up to
-        one more each); a Ctrl-C fails the candidate in hand and keeps the rest."""
+        one more each). A Ctrl-C fails the candidate in hand and keeps the rest; any other error
+        fails it too, and goes on up."""
         interrupted = False
         while len(self.scored()) < budget:
-            trial = self._ask()
-            params = {k: float(v) for k, v in trial.params.items()}
+            trial = self.study.ask()
             try:
-                score, trials = self.evaluate(params)
-            except (KeyboardInterrupt, BrokenExecutor):  # a Ctrl-C, or a pool whose worker died
+                trial.set_user_attr("by", SCORER)
+                for name, (lo, hi) in self.space.items():
+                    trial.suggest_float(name, lo, hi)
+                score, trials = self.evaluate({k: float(v) for k, v in trial.params.items()})
+                trial.set_user_attr("trials", [json_safe(t) for t in trials])
+                self.study.tell(trial, score)
+            except KeyboardInterrupt:
                 self.study.tell(trial, state=TrialState.FAIL)
                 interrupted = True
                 log.warning("interrupted: keeping the %d candidates scored", len(self.scored()))
                 break
-            trial.set_user_attr("trials", [{k: _finite(v) for k, v in t.items()} for t in trials])
-            trial.set_user_attr("by", SCORER)
-            self.study.tell(trial, score)
+            except BaseException:
+                self.study.tell(trial, state=TrialState.FAIL)
+                raise
             if progress is not None:
                 history = self.scored()
                 progress(next(c for c in history if c.number == trial.number), min(history, key=_score))
         history = self.scored()
         if not history:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt  # interrupted before any candidate was scored: nothing to write
         start = next((c for c in history if c.start), None) or Candidate(-1, dict(self.start), math.nan)
         return TuneResult(start, min(history, key=_score), history, interrupted)
 
+    def scored(self) -> list[Candidate]:
+        """The study's scored candidates (every process's), by number."""
+        done = self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        return sorted((_candidate(t) for t in done), key=_number)
 
-def _number(t: optuna.trial.FrozenTrial) -> int:
-    return t.number
+
+def _candidate(t: optuna.trial.FrozenTrial) -> Candidate:
+    a = t.user_attrs
+    return Candidate(t.number, dict(t.params), float(t.value), a.get("trials", []), bool(a.get("start")))
+
+
+def _number(c: Candidate) -> int:
+    return c.number
 
 
 def _score(c: Candidate) -> float:
     return c.score
 
 
-def _finite(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
+def _file_digest(path: Path) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return str(path)
 
 
-def open_study(storage: str | None, name: str, seed: int, problem: dict) -> optuna.Study:
+def open_study(
+    storage: str | None, name: str, seed: int, problem: dict, start: dict[str, float]
+) -> optuna.Study:
     """The study ``name`` in ``storage``, created or resumed (SweepError: a storage that does not
-    open, or a study begun on another problem). The sampler's seed moves on with the study's length:
-    a resumed study does not ask its first candidates again."""
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    open, or a study begun on another problem), the start candidate queued until it is scored.
+
+    The process that creates the study records its problem; one that finds it made waits for that
+    record, then compares. The sampler's seed moves on with the study's length: a resumed study
+    does not ask its first candidates again."""
     for attempt in range(OPEN_ATTEMPTS):
         try:
-            study = _open(storage, name, seed)
+            study, created = _open(storage, name, seed)
             break
         except OperationalError as err:  # two processes creating the tables at once; SQLite busy
             if attempt == OPEN_ATTEMPTS - 1:
                 raise SweepError(f"--storage {storage}: {err}") from None
-            log.warning("--storage %s: %s; again in 1 s", storage, err.orig)
-            time.sleep(1.0)
-        except (ImportError, ValueError, SQLAlchemyError, optuna.exceptions.OptunaError) as err:
+            log.warning("--storage %s: %s; again in %.0f s", storage, err.orig, RETRY_S)
+            time.sleep(RETRY_S)
+        except (ImportError, ValueError, RuntimeError, SQLAlchemyError, optuna.exceptions.OptunaError) as err:
             raise SweepError(f"--storage {storage}: {err}") from None
-    old = study.user_attrs.get("problem")
-    if old is None:
+    if created:
         study.set_user_attr("problem", problem)
-    elif old != problem:
-        differs = ", ".join(k for k in problem if old.get(k) != problem[k])
-        raise SweepError(f"study {name!r} in {storage} tunes another problem ({differs} differ): "
+    deadline = time.monotonic() + PROBLEM_WAIT_S
+    while (old := study.user_attrs.get("problem")) is None and not created and time.monotonic() < deadline:
+        time.sleep(0.2)  # made a moment ago by another process, its problem not yet written
+    if old != problem:
+        what = "it records none"
+        if isinstance(old, dict):
+            what = ", ".join(k for k in problem if old.get(k) != problem[k]) + " differ"
+        raise SweepError(f"study {name!r} in {storage} tunes another problem ({what}): "
                          "give another --study or --storage")  # fmt: skip
+    _fail_orphans(study)
+    starts = [t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("start")]
+    if created or (starts and not any(t.state in ALIVE for t in starts)):  # new, or its start cut short
+        study.enqueue_trial(dict(start), user_attrs={"start": True})
     return study
 
 
-def _open(storage: str | None, name: str, seed: int) -> optuna.Study:
+def _open(storage: str | None, name: str, seed: int) -> tuple[optuna.Study, bool]:
+    """The study, and whether this call created it."""
     rdb = None
     if storage:  # SQLite shared by processes: wait for its lock rather than fail (sqlite3's timeout)
-        sqlite = storage.startswith("sqlite")
-        rdb = optuna.storages.RDBStorage(storage, engine_kwargs=SQLITE_WAIT if sqlite else None)
-    names = {s.study_name for s in optuna.get_all_study_summaries(rdb)} if rdb else set()
-    asked = len(optuna.load_study(study_name=name, storage=rdb).trials) if name in names else 0
-    sampler = optuna.samplers.TPESampler(seed=seed + asked, n_startup_trials=5)
-    return optuna.create_study(
-        storage=rdb, study_name=name, direction="minimize", sampler=sampler, load_if_exists=True
-    )
+        engine_kwargs = (
+            {"connect_args": {"timeout": SQLITE_LOCK_WAIT_S}} if storage.startswith("sqlite") else None
+        )
+        rdb = optuna.storages.RDBStorage(storage, engine_kwargs=engine_kwargs)
+    exists = rdb is not None and name in optuna.get_all_study_names(rdb)
+    asked = len(rdb.get_all_trials(rdb.get_study_id_from_name(name), deepcopy=False)) if exists else 0
+    sampler_seed = int(np.random.SeedSequence([seed, asked]).generate_state(1)[0])
+    sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=5, constant_liar=True)
+    try:
+        return optuna.create_study(storage=rdb, study_name=name, direction="minimize", sampler=sampler), True
+    except optuna.exceptions.DuplicatedStudyError:  # made by another process (or an earlier run)
+        return optuna.load_study(study_name=name, storage=rdb, sampler=sampler), False
+
+
+def _fail_orphans(study: optuna.Study) -> None:
+    """Fail the candidates this machine's processes left in flight when they were killed: they
+    would stay "running" for ever (Optuna's ask-and-tell keeps no heartbeat)."""
+    host = socket.gethostname()
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        by_host, _, pid = str(t.user_attrs.get("by", "")).rpartition(" pid ")
+        if by_host == host and pid.isdigit() and not _alive(int(pid)):
+            log.warning("candidate #%d: its process (%s) is gone: failed", t.number, t.user_attrs["by"])
+            study.tell(t.number, state=TrialState.FAIL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
