@@ -628,7 +628,7 @@ def ENGINE_OPTIONS(command):
               help="Seeds (not tuned on) to compare the start and the best on.")  # fmt: skip
 @click.option("--budget", default=30, show_default=True, type=click.IntRange(1, 100000),
               help="Candidates in the study, earlier runs' and other processes' included.")  # fmt: skip
-@click.option("--seed", "sampler_seed", default=0, show_default=True, type=int,
+@click.option("--seed", "sampler_seed", default=0, show_default=True, type=click.IntRange(0, 2**32 - 1),
               help="The optimiser's seed (give each process sharing a study its own).")  # fmt: skip
 @click.option("--vertical", is_flag=True, help="Also tune the vertical gain and the descent rate.")
 @click.option("--out", "out_path", default="gains.yaml", show_default=True,
@@ -688,7 +688,7 @@ def tune(
                                 scenario_trial, click.echo)  # fmt: skip
     except SweepError as err:
         _fail(str(err))
-    except SQLAlchemyError as err:  # the storage, failing after it opened
+    except (SQLAlchemyError, optuna.exceptions.OptunaError) as err:  # the storage, failing after it opened
         _fail(f"--storage {storage}: {err}", EXIT_FAILED)
     except KeyboardInterrupt:
         result = None

@@ -39,7 +39,7 @@ def sample(n: int) -> list[Job]:
 
 
 def warm() -> str:
-    """A worker's imports done (Ray's workers start cold; the pool's fork the loaded parent)."""
+    """A worker's imports done (the pool's spawned workers and Ray's start cold)."""
     import offboard_lander.trial  # noqa: F401, PLC0415
 
     return code_version()

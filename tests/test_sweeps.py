@@ -86,6 +86,7 @@ def test_bench_refuses_bad_arguments_with_a_clear_error_and_no_trial(args, tmp_p
     proc = run_cli("bench", "--out", str(out), *args) if "--out" not in args else run_cli("bench", *args)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr and "trials on" not in proc.stdout
+    assert args[0] in proc.stderr or args[-2] in proc.stderr  # the option at fault, named
     assert not out.exists()
 
 
@@ -371,10 +372,24 @@ def _scored(storage: str) -> int:
     return len(study.get_trials(states=(TrialState.COMPLETE,)))
 
 
+@pytest.fixture
+def postgresql():
+    """A PostgreSQL server of its own (pgserver's bundled binaries), in a short temporary folder,
+    stopped by its own handle; its URL."""
+    pgserver = pytest.importorskip("pgserver") if not os.environ.get("CI") else __import__("pgserver")
+    data = tempfile.mkdtemp(prefix="pg", dir="/tmp")  # short: its socket lives there
+    server = pgserver.get_server(data, cleanup_mode="stop")
+    try:
+        yield server.get_uri().replace("postgresql://", "postgresql+psycopg://", 1)  # psycopg 3, by name
+    finally:
+        server.cleanup()
+        shutil.rmtree(data, ignore_errors=True)
+
+
 @pytest.mark.timeout(600)
-def test_two_tune_processes_share_one_study_and_optuna_dashboard_opens_it(tmp_path):
+def test_two_tune_processes_share_one_study_in_postgresql_and_optuna_dashboard_opens_it(tmp_path, postgresql):
     dashboard = _tool("optuna-dashboard")
-    storage = f"sqlite:///{tmp_path / 'shared.db'}"
+    storage = postgresql
     base = [sys.executable, "-m", "offboard_lander", "tune", "--speeds", "0", "--seeds", "1", "--held-out",
             "0", "--budget", "4", "--workers", "1", "--storage", storage, "--study", "shared"]  # fmt: skip
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}

@@ -42,9 +42,11 @@ def _worker() -> None:
 
 
 def _pool_worker() -> None:
-    """A pool's worker, deaf to Ctrl-C besides: the sweep, in the main process, stops it."""
+    """A pool's worker, deaf to Ctrl-C and SIGTERM besides (sent to the whole process group by a
+    terminal or a scheduler): the sweep, in the main process, stops it."""
     _worker()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _call(fn: Callable, args: tuple) -> Any:
@@ -105,7 +107,7 @@ class LocalEngine(Engine):
         workers = list(getattr(self._pool, "_processes", {}).values())  # CPython's pool keeps them there
         self._pool.shutdown(wait=False, cancel_futures=True)
         for process in workers:  # a trial in flight is not waited for: it flies again on a resume
-            process.terminate()
+            process.kill()
         for process in workers:
             process.join(timeout=10)
 
@@ -172,7 +174,7 @@ def _result(get: Callable[[], Any], args: tuple) -> Any:
     except BrokenExecutor:
         raise SweepError("a worker process died (out of memory?): the finished trials are kept") from None
     except Exception as err:  # Ray's RayTaskError, WorkerCrashedError, ... among them
-        job = args[0] if len(args) == 1 else args
+        job = args[0] if len(args) == 1 else f"seed {args[-1]} of {args[0]}"  # tune's: (world, mission, seed)
         raise SweepError(f"{job}: the trial failed in a worker: {err!r}") from None
 
 

@@ -9,6 +9,7 @@ search; the study lives in Optuna's storage, so it resumes and can be shared.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -23,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 import optuna
+from optuna.exceptions import StorageInternalError
 from optuna.trial import TrialState
-from sqlalchemy.exc import OperationalError, SQLAlchemyError
+from sqlalchemy.exc import IntegrityError, OperationalError, ProgrammingError, SQLAlchemyError
 
 from ..bench.cache import check_code_version, code_version, json_safe
 from ..errors import SweepError
@@ -42,7 +44,6 @@ RETRY_S = 1.0
 SQLITE_LOCK_WAIT_S = 60.0
 PROBLEM_WAIT_S = 10.0  # for the process that created a study to record its problem
 ALIVE = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)
-SCORER = f"{socket.gethostname()} pid {os.getpid()}"  # who scored a candidate, in a shared study
 
 
 def trial_score(m: dict) -> float:
@@ -154,27 +155,27 @@ class Tuner:
         """Score candidates until the study holds ``budget`` (with another process at work, up to
         one more each). A Ctrl-C fails the candidate in hand and keeps the rest; any other error
         fails it too, and goes on up."""
-        interrupted = False
-        while len(self.scored()) < budget:
-            trial = self.study.ask()
-            try:
-                trial.set_user_attr("by", SCORER)
+        interrupted, trial = False, None
+        try:
+            while len(self.scored()) < budget:
+                trial = None
+                trial = self.study.ask()
+                trial.set_user_attr("owner", OWNER)
+                trial.set_user_attr("by", f"{OWNER['host']} pid {OWNER['pid']}")
                 for name, (lo, hi) in self.space.items():
                     trial.suggest_float(name, lo, hi)
                 score, trials = self.evaluate({k: float(v) for k, v in trial.params.items()})
                 trial.set_user_attr("trials", [json_safe(t) for t in trials])
                 self.study.tell(trial, score)
-            except KeyboardInterrupt:
-                self.study.tell(trial, state=TrialState.FAIL)
-                interrupted = True
-                log.warning("interrupted: keeping the %d candidates scored", len(self.scored()))
-                break
-            except BaseException:
-                self.study.tell(trial, state=TrialState.FAIL)
-                raise
-            if progress is not None:
-                history = self.scored()
-                progress(next(c for c in history if c.number == trial.number), min(history, key=_score))
+                if progress is not None:
+                    history = self.scored()
+                    progress(next(c for c in history if c.number == trial.number), min(history, key=_score))
+        except KeyboardInterrupt:
+            interrupted = True
+            log.warning("interrupted: keeping the candidates scored")
+        finally:  # the candidate in hand, on any way out (a no-op once it is told)
+            if trial is not None:
+                self.study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
         history = self.scored()
         if not history:
             raise KeyboardInterrupt  # interrupted before any candidate was scored: nothing to write
@@ -220,10 +221,11 @@ def open_study(
         try:
             study, created = _open(storage, name, seed)
             break
-        except OperationalError as err:  # two processes creating the tables at once; SQLite busy
+        except (OperationalError, IntegrityError, ProgrammingError, StorageInternalError) as err:
+            # two processes creating the tables at once (SQLite: locked; PostgreSQL: a duplicate type)
             if attempt == OPEN_ATTEMPTS - 1:
                 raise SweepError(f"--storage {storage}: {err}") from None
-            log.warning("--storage %s: %s; again in %.0f s", storage, err.orig, RETRY_S)
+            log.warning("--storage %s: %s; again in %.0f s", storage, getattr(err, "orig", err), RETRY_S)
             time.sleep(RETRY_S)
         except (ImportError, ValueError, RuntimeError, SQLAlchemyError, optuna.exceptions.OptunaError) as err:
             raise SweepError(f"--storage {storage}: {err}") from None
@@ -263,22 +265,46 @@ def _open(storage: str | None, name: str, seed: int) -> tuple[optuna.Study, bool
         return optuna.load_study(study_name=name, storage=rdb, sampler=sampler), False
 
 
-def _fail_orphans(study: optuna.Study) -> None:
-    """Fail the candidates this machine's processes left in flight when they were killed: they
-    would stay "running" for ever (Optuna's ask-and-tell keeps no heartbeat)."""
-    host = socket.gethostname()
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        by_host, _, pid = str(t.user_attrs.get("by", "")).rpartition(" pid ")
-        if by_host == host and pid.isdigit() and not _alive(int(pid)):
-            log.warning("candidate #%d: its process (%s) is gone: failed", t.number, t.user_attrs["by"])
-            study.tell(t.number, state=TrialState.FAIL)
-
-
-def _alive(pid: int) -> bool:
+def _process_start(pid: int) -> str | None:
+    """When process ``pid`` started (Linux: /proc/PID/stat's 22nd field, in clock ticks since boot);
+    None when there is no such process, or no /proc to ask."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rpartition(")")[2].split()[19]
+
+
+def _boot_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return ""
+
+
+# this process, as a candidate's owner: a machine (its host name and its boot) and a process on it
+# (its pid and when it started: a pid reused since is another process)
+OWNER = {"host": socket.gethostname(), "boot": _boot_id(), "pid": os.getpid(),
+         "started": _process_start(os.getpid())}  # fmt: skip
+
+
+def _fail_orphans(study: optuna.Study) -> None:
+    """Fail the candidates that a process of this machine (since its boot) left in flight when it
+    was killed: they would stay "running" for ever (Optuna's ask-and-tell keeps no heartbeat)."""
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        owner = t.user_attrs.get("owner")
+        if not isinstance(owner, dict) or (owner.get("host"), owner.get("boot")) != (
+            OWNER["host"],
+            OWNER["boot"],
+        ):
+            continue  # another machine's (or one unknown): only a process there can tell
+        pid = owner.get("pid")
+        if (
+            not OWNER["boot"]
+            or not isinstance(pid, int)
+            or (pid != OWNER["pid"] and _process_start(pid) == owner.get("started"))
+        ):
+            continue  # still running (this process has asked nothing yet: one of its pid is a predecessor's)
+        log.warning("candidate #%d: its process (pid %s) is gone: failed", t.number, pid)
+        with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError, ValueError):  # told meanwhile
+            study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
