@@ -600,18 +600,15 @@ def _sigterm_as_ctrl_c():
         signal.signal(signal.SIGTERM, previous)
 
 
-def ENGINE_OPTIONS(command):
+def _engine_options(command):
     """Where a sweep's trials run (bench/engines.py)."""
-    for option in reversed((
-        click.option("--engine", "engine_name", type=click.Choice(["local", "ray"]), default="local",
-                     show_default=True, help="A process pool here, or a Ray cluster."),
-        click.option("--address", help="Ray: auto, or the head's HOST:PORT (default: a Ray instance here "
-                     "for the run)."),
-        click.option("--workers", type=click.IntRange(1, 1024),
-                     help="Trials at once, one per core (default: every core here, or the cluster's)."),
-    )):  # fmt: skip
-        command = option(command)
-    return command
+    workers = "Trials at once, one per core (default: every core here, or the cluster's)."
+    address = "Ray: auto, or the head's HOST:PORT (default: a Ray instance here, for the run)."
+    command = click.option("--workers", type=click.IntRange(1, 1024), help=workers)(command)
+    command = click.option("--address", help=address)(command)
+    engine = click.option("--engine", "engine_name", type=click.Choice(["local", "ray"]), default="local",
+                          show_default=True, help="A process pool here, or a Ray cluster.")  # fmt: skip
+    return engine(command)
 
 
 @main.command()
@@ -637,7 +634,7 @@ def ENGINE_OPTIONS(command):
 @click.option("--storage", help="Optuna's RDB storage URL: sqlite:///FILE.db, postgresql://..., mysql://... "
               "(default: sqlite:///OUT.db beside the output).")  # fmt: skip
 @click.option("--study", "study_name", help="The study's name in the storage (default: OUT's name).")
-@ENGINE_OPTIONS
+@_engine_options
 def tune(
     mission_path, world_paths, speeds, seeds, held_out, budget, sampler_seed, vertical, out_path, storage,
     study_name, engine_name, address, workers,
@@ -701,12 +698,8 @@ def tune(
 @click.option("--rows", default="paper,beyond,faults", show_default=True,
               help="Comma-separated: paper, beyond, car (the landing rows by group), faults (the fault "
               "matrix); or all.")  # fmt: skip
-@click.option(
-    "--presets",
-    default="default,paper",
-    show_default=True,
-    help="Landing presets, comma-separated.",
-)
+@click.option("--presets", default="default,paper", show_default=True,
+              help="Landing presets, comma-separated.")  # fmt: skip
 @click.option("--seeds", default=20, show_default=True, type=click.IntRange(1, 100000),
               help="Seeds per row and preset.")  # fmt: skip
 @click.option("--first-seed", default=101, show_default=True, type=click.IntRange(0, 2**31),
@@ -720,7 +713,7 @@ def tune(
               help="The result (JSON); the tables beside it, OUT.md.")  # fmt: skip
 @click.option("--cache", "cache_path", type=click.Path(dir_okay=False, path_type=Path),
               help="The finished trials, for a run to resume (default: OUT.cache.jsonl).")  # fmt: skip
-@ENGINE_OPTIONS
+@_engine_options
 def bench(rows, presets, seeds, first_seed, fault_kinds, speeds, out_path, cache_path, engine_name, address,
           workers):  # fmt: skip
     """Run the landing benchmark and the fault matrix in lockstep, judged by the ground truth.
