@@ -10,6 +10,7 @@ import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -229,14 +230,23 @@ def ray_cluster():
     ray = _tool("ray")
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's sockets live under it
     port = free_tcp_port()
-    named = ("dashboard-port", "ray-client-server-port", "node-manager-port", "object-manager-port",
+    named = ("dashboard-port", "node-manager-port", "object-manager-port",
              "dashboard-agent-listen-port", "dashboard-agent-grpc-port", "metrics-export-port",
              "runtime-env-agent-port")  # fmt: skip
     ports = [f"--port={port}", *(f"--{name}={free_tcp_port()}" for name in named)]
     cmd = [ray, "start", "--head", "--block", *ports, "--node-ip-address=127.0.0.1", "--num-cpus=2",
            "--include-dashboard=false", f"--temp-dir={temp}", "--disable-usage-stats"]  # fmt: skip
-    head = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    log = Path(temp) / "head.log"
+    with log.open("w") as out:
+        head = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
     try:
+        deadline = time.monotonic() + 120  # up when its GCS answers (a few seconds; longer on a busy machine)
+        while not _listens(port):
+            if head.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(
+                    f"`ray start --head` did not come up (exit {head.poll()}):\n{log.read_text()[-3000:]}"
+                )
+            time.sleep(0.5)
         yield f"127.0.0.1:{port}"
     finally:
         with contextlib.suppress(ProcessLookupError):
@@ -249,6 +259,14 @@ def ray_cluster():
         shutil.rmtree(temp, ignore_errors=True)
 
 
+def _listens(port: int) -> bool:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+    except OSError:
+        return False
+    return True
+
+
 def _without_wall_time(results: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "speed_x"} for r in results]
 
@@ -259,13 +277,8 @@ def test_the_same_seeds_give_the_same_results_on_the_local_pool_and_on_a_ray_clu
             "--seeds", "1", "--first-seed", "7"]  # fmt: skip
     local = run_cli(*args, "--out", str(tmp_path / "local.json"), timeout_s=300)
     assert local.returncode == 0, local.stdout + local.stderr
-    deadline = time.monotonic() + 60  # the head takes a few seconds to start
-    while True:
-        ray = run_cli(*args, "--engine", "ray", "--address", ray_cluster, "--out", str(tmp_path / "ray.json"),
-                      timeout_s=300)  # fmt: skip
-        if ray.returncode == 0 or time.monotonic() > deadline:
-            break
-        time.sleep(2)
+    ray = run_cli(*args, "--engine", "ray", "--address", ray_cluster, "--out", str(tmp_path / "ray.json"),
+                  timeout_s=300)  # fmt: skip
     assert ray.returncode == 0, ray.stdout + ray.stderr
     assert "on ray (2 at once)" in ray.stdout
     on_pool, on_ray = (json.loads((tmp_path / f"{n}.json").read_text())["results"] for n in ("local", "ray"))
