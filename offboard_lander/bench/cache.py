@@ -77,11 +77,10 @@ class TrialCache:
         self.path = path
         self._done: dict[str, dict] = {}
         try:
-            if path.exists():
-                self._read()
+            cut = self._read() if path.exists() else False
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = path.open("a")
-            if self._file.tell() and not path.read_bytes().endswith(b"\n"):
+            if cut:
                 self._file.write("\n")  # a line cut by a kill: the next one starts on its own
         except (OSError, UnicodeDecodeError) as err:
             raise SweepError(f"--cache {path}: {err}") from None
@@ -93,13 +92,16 @@ class TrialCache:
         except OSError as err:
             raise SweepError(f"--cache {self.path}: {err}") from None
 
-    def _read(self) -> None:
-        for n, line in enumerate(self.path.read_text().splitlines(), 1):
+    def _read(self) -> bool:
+        """Load the finished trials; whether the file ends in a line cut short (no line break)."""
+        text = self.path.read_text()
+        for n, line in enumerate(text.splitlines(), 1):
             try:
                 entry = json.loads(line)
                 self._done[entry["key"]] = entry["result"]
             except (ValueError, KeyError, TypeError):
                 log.warning("%s line %d: not a finished trial (a run cut mid-write?): skipped", self.path, n)
+        return bool(text) and not text.endswith("\n")
 
     def __len__(self) -> int:
         return len(self._done)

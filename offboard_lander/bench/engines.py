@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 ENGINES = ("local", "ray")
 SPAWN = multiprocessing.get_context("spawn")
 PROBE_TIMEOUT_S = 5.0
+WORKER_DIED = "a worker process died (out of memory?): the finished trials are kept"
 
 
 def _worker() -> None:
@@ -95,7 +96,7 @@ class LocalEngine(Engine):
         try:
             futures = {self._pool.submit(fn, *args): i for i, args in enumerate(jobs)}
         except BrokenExecutor:
-            raise SweepError("a worker process died (out of memory?): the finished trials are kept") from None
+            raise SweepError(WORKER_DIED) from None
         try:
             for f in as_completed(futures):
                 yield futures[f], _result(f.result, jobs[futures[f]])
@@ -172,7 +173,7 @@ def _result(get: Callable[[], Any], args: tuple) -> Any:
     try:
         return get()
     except BrokenExecutor:
-        raise SweepError("a worker process died (out of memory?): the finished trials are kept") from None
+        raise SweepError(WORKER_DIED) from None
     except Exception as err:  # Ray's RayTaskError, WorkerCrashedError, ... among them
         job = args[0] if len(args) == 1 else f"seed {args[-1]} of {args[0]}"  # tune's: (world, mission, seed)
         raise SweepError(f"{job}: the trial failed in a worker: {err!r}") from None

@@ -22,6 +22,7 @@ from sim_autopilot.world_file import parse_world
 
 from ..mission.schema import load_mission, shipped_mission
 from ..trial import run_trial
+from .stats import finite_median
 
 MISSION = shipped_mission("land")
 HOLD = {"COM_OBL_RC_ACT": 5}
@@ -204,11 +205,6 @@ def _fired_s(fault: dict) -> float | None:
     return fault["first_in_view_s"] if fault["type"] == "false_marker" else fault["fired_s"]
 
 
-def _median(values):
-    v = [x for x in values if x is not None and not math.isnan(x)]
-    return statistics.median(v) if v else math.nan
-
-
 def summarise(results: list[dict]) -> list[dict]:
     baseline = {
         (r["speed_m_s"], r["seed"]): r["land_s"]
@@ -230,8 +226,8 @@ def summarise(results: list[dict]) -> list[dict]:
                 "crash": counts.get("crash", 0), "fired": sum(r.get("fired_s") is not None for r in rs),
                 "unsafe_after_app": sum(r["outcome"] == "unsafe" and not r.get("unsafe_while_app_flew", True)
                                         for r in rs),
-                "error_median_m": _median(errors), "error_max_m": max(errors, default=math.nan),
-                "time_lost_s": _median(lost),
+                "error_median_m": finite_median(errors), "error_max_m": max(errors, default=math.nan),
+                "time_lost_s": finite_median(lost),
                 "clears_in_2_s": FAULTS[kind][1] if kind in FAULTS else True,
             })  # fmt: skip
     return out

@@ -22,6 +22,7 @@ from sim_autopilot.world_file import WorldConfig, bundled_world, parse_world
 from ..mission.schema import load_mission, shipped_mission
 from ..preflight import recommended_land_detector_xy_m_s
 from ..trial import run_trial
+from .stats import finite_median
 
 MISSION = shipped_mission("land")
 CAR_MISSION = shipped_mission("land_car")
@@ -139,11 +140,6 @@ def one_trial(row: str, preset: str, seed: int) -> dict:
     return {"row": row, "preset": preset, "seed": seed, **report["metrics"], **extra}
 
 
-def _median(values):
-    v = [x for x in values if x is not None and not math.isnan(x)]
-    return statistics.median(v) if v else math.nan
-
-
 def _p95(values):
     v = sorted(x for x in values if x is not None and not math.isnan(x))
     return v[min(len(v) - 1, int(0.95 * (len(v) - 1) + 0.5))] if v else math.nan
@@ -181,9 +177,9 @@ def summarise(results: list[dict]) -> list[dict]:
                 "failures": _failures(rs),  # over all trials: a failure's error counts too
                 "touchdown_median_m": statistics.median(_all_errors(rs)),
                 "touchdown_p95_m": _p95(_all_errors(rs)),
-                "land_to_touchdown_s": _median([r["land_to_touchdown_s"] for r in ok]),
-                "estimate_s": _median([r.get("estimate_converge_s", math.nan) for r in rs]),
-                "estimate_error_m_s": _median([r.get("estimate_error_m_s", math.nan) for r in rs]),
+                "land_to_touchdown_s": finite_median([r["land_to_touchdown_s"] for r in ok]),
+                "estimate_s": finite_median([r.get("estimate_converge_s", math.nan) for r in rs]),
+                "estimate_error_m_s": finite_median([r.get("estimate_error_m_s", math.nan) for r in rs]),
             })  # fmt: skip
     return out
 

@@ -7,7 +7,6 @@ import json
 import logging
 import os
 import platform
-import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from . import fault_rows, landing_rows
 from .cache import TrialCache, check_code_version, code_version, json_safe
 from .engines import Engine
 from .jobs import Job, run_job
+from .stats import finite_median
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +85,6 @@ def markdown(tables: dict) -> str:
 def write_outputs(run: BenchRun, engine: Engine, jobs: int, out_path: Path) -> tuple[dict, str]:
     """OUT.json (the machine, the engine, every result and the tables) and OUT.md (the tables)."""
     tables = summaries(run.results)
-    speeds = [r["speed_x"] for r in run.results if isinstance(r.get("speed_x"), float) and r["speed_x"] > 0]
     record = {
         "code_version": code_version(),
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()},
@@ -94,7 +93,7 @@ def write_outputs(run: BenchRun, engine: Engine, jobs: int, out_path: Path) -> t
         "finished": len(run.results),
         "cached": run.cached,
         "wall_s": round(run.wall_s, 1),
-        "median_lockstep_speed_x": statistics.median(speeds) if speeds else None,
+        "median_lockstep_speed_x": finite_median(r.get("speed_x") for r in run.results),  # NaN: null
         "summary": tables["landing"],  # `offboard-lander plot --bench` draws it
         "faults": tables["faults"],
         "results": run.results,

@@ -156,8 +156,9 @@ class Tuner:
         one more each). A Ctrl-C fails the candidate in hand and keeps the rest; any other error
         fails it too, and goes on up."""
         interrupted, trial = False, None
+        history = self.scored()
         try:
-            while len(self.scored()) < budget:
+            while len(history) < budget:
                 trial = None
                 trial = self.study.ask()
                 trial.set_user_attr("owner", OWNER)
@@ -167,8 +168,8 @@ class Tuner:
                 score, trials = self.evaluate({k: float(v) for k, v in trial.params.items()})
                 trial.set_user_attr("trials", [json_safe(t) for t in trials])
                 self.study.tell(trial, score)
+                history = self.scored()  # every process's, this one's new candidate among them
                 if progress is not None:
-                    history = self.scored()
                     progress(next(c for c in history if c.number == trial.number), min(history, key=_score))
         except KeyboardInterrupt:
             interrupted = True
